@@ -1,0 +1,253 @@
+"""The transient chute-flow model of MODEL.md section 5a, written once in UFL.
+
+Fully developed flow down a plane: fields depend on the distance y from the plane and time t.
+The mass coordinate xi = m/M in [0, 1] (m the mass per unit area below y) makes continuity (1)
+exact, puts the free surface at xi = 1 and turns the hold-up H = M/(rho_p d) into a parameter.
+Scales: length d, velocity sqrt(g d cos theta), time sqrt(d/(g cos theta)), T* = T/(g d cos theta),
+stress rho_p g d cos theta.  With d/dy~ = (nu/H) d/dxi the equations (1)-(3) read
+
+    normal:      f1 T* + N_f* = H (1 - xi) + W(nu_s)                       (quasi-static, A1)
+    tangential:  du~/dt~ = B + (1/H) dS/dxi,  S = f2 sqrt(T*) gamma + N_f* sin(phi) sgn_eps(gamma)
+    energy:      (3/2) dT*/dt~ = (1/H) d/dxi[f3 sqrt(T*) (nu/H) dT*/dxi] + S_c gamma / nu
+                                 - f5 T*^(3/2)/nu + (f1 T*/nu^2) dnu/dt~
+
+with gamma = (nu/H) du~/dxi and S_c = f2 sqrt(T*) gamma the collisional + kinetic shear stress
+(friction does no work on the pseudo-thermal energy, section 2).  Boundary conditions: at the
+free surface xi = 1 zero energy flux and S = B W, at the plane xi = 0 the wall laws (17)-(18).
+
+The unknowns are transformed so that every Newton iterate is physical:
+    nu = nu0 / (1 + exp(-z))   (0 < nu < nu0),    T* = exp(s)   (T* > 0),    u~ = u.
+The residual F(w, w_dot) is written once; the steady problem is F(w, 0).  Scalars (the hold-up H,
+the surface volume fraction nu_s, the depth A and every physical parameter) are R-space
+functions, so that any of them can be an unknown or a continuation parameter and UFL gives the
+exact derivative with respect to it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import ufl
+from mpi4py import MPI
+
+import basix.ufl
+from dolfinx import fem, mesh
+
+from . import closures as cl
+from .params import Parameters
+
+BASE, SURFACE = 1, 2
+FIELDS = ("z", "u", "s")
+
+# parameters that are R-space functions (continuable); angles in radians inside the forms
+_SCALAR_PARAMS = ("theta", "e", "e_w", "phi", "delta", "specularity", "p_f", "eps",
+                  "Fr_star", "nu_min")
+
+
+@dataclass(frozen=True)
+class Discretization:
+    """Mesh and element choice.
+
+    Attributes:
+        cells: number of cells in xi.
+        degree: Lagrange degree (1 or 2) of every field.
+        grading: strength of the geometric grading toward the plane (0 = uniform); cell sizes
+            grow like exp(grading * xi).
+        surface_grading: the same toward the free surface (0 = none).
+    """
+
+    cells: int = 120
+    degree: int = 2
+    grading: float = 4.0
+    surface_grading: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.cells < 4:
+            raise ValueError(f"cells = {self.cells} must be at least 4")
+        if self.degree not in (1, 2, 3):
+            raise ValueError(f"degree = {self.degree} must be 1, 2 or 3")
+        if self.grading < 0 or self.surface_grading < 0:
+            raise ValueError("grading must be non-negative")
+
+
+def graded_points(disc: Discretization) -> np.ndarray:
+    """Vertices in xi: a mapped uniform grid, fine near xi = 0 (and xi = 1 if asked)."""
+    s = np.linspace(0.0, 1.0, disc.cells + 1)
+    a, b = disc.grading, disc.surface_grading
+
+    def density_integral(x):  # cell size ~ 1/density; density exp(-a x) + exp(-b (1 - x))
+        base = x if a == 0 else (1.0 - np.exp(-a * x)) / a
+        top = x if b == 0 else (np.exp(-b * (1.0 - x)) - np.exp(-b)) / b
+        return base + (top if b > 0 else 0.0)
+
+    # invert s = G(xi)/G(1) with bisection (vectorized, monotone G)
+    target = s * density_integral(1.0)
+    lo, hi = np.zeros_like(s), np.ones_like(s)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        low = density_integral(mid) < target
+        lo, hi = np.where(low, mid, lo), np.where(low, hi, mid)
+    x = 0.5 * (lo + hi)
+    x[0], x[-1] = 0.0, 1.0
+    return x
+
+
+class ChuteModel:
+    """Fields, scalars and the UFL residual of one chute configuration.
+
+    Attributes:
+        w, w_dot: the state (z, u, s) and its time derivative (Functions on V).
+        scalars: R-space Functions by name: "H", "nu_s", "depth" and the physical parameters.
+        F: the residual form F(w, w_dot) (tested with the three test functions).
+        constraints: UFL functionals by name: "nu_s" (nu(1) - nu_s) and "depth" (A(w) - depth).
+        functionals: UFL functionals of the state: holdup, depth, mdot, nu_mean, ...
+    """
+
+    def __init__(self, params: Parameters, disc: Discretization = Discretization(),
+                 comm: MPI.Comm = MPI.COMM_SELF) -> None:
+        self.disc = disc
+        x = graded_points(disc)
+        cells = np.stack([np.arange(disc.cells), np.arange(1, disc.cells + 1)], axis=1)
+        coord = basix.ufl.element("Lagrange", "interval", 1, shape=(1,))
+        self.mesh = mesh.create_mesh(comm, cells.astype(np.int64), ufl.Mesh(coord),
+                                     x.reshape(-1, 1))
+        fdim = 0
+        facets = mesh.locate_entities_boundary(self.mesh, fdim, lambda p: np.isclose(p[0], 0.0))
+        top = mesh.locate_entities_boundary(self.mesh, fdim, lambda p: np.isclose(p[0], 1.0))
+        idx = np.concatenate([facets, top]).astype(np.int32)
+        val = np.concatenate([np.full(len(facets), BASE), np.full(len(top), SURFACE)]).astype(np.int32)
+        order = np.argsort(idx)
+        tags = mesh.meshtags(self.mesh, fdim, idx[order], val[order])
+        ds = ufl.Measure("ds", domain=self.mesh, subdomain_data=tags)
+        dx = ufl.Measure("dx", domain=self.mesh)
+        self.ds, self.dx = ds, dx
+
+        el = basix.ufl.element("Lagrange", "interval", disc.degree)
+        self.V = fem.functionspace(self.mesh, basix.ufl.mixed_element([el] * 3))
+        self.R = fem.functionspace(self.mesh, basix.ufl.real_element("interval", ()))
+        self.w = fem.Function(self.V, name="state")
+        self.w_dot = fem.Function(self.V, name="rate")
+        self.scalars: dict[str, fem.Function] = {}
+        for name in ("H", "nu_s", "depth") + _SCALAR_PARAMS:
+            self.scalars[name] = fem.Function(self.R, name=name)
+        self.nu0 = params.nu0  # fixed: sets the transform and the packing limit
+        self.fixed = {"nu0": params.nu0, "p": params.p, "n": params.n, "k": params.k_surface}
+        self.set_parameters(params)
+        self._build_forms()
+
+    # --- parameters -------------------------------------------------------------------------
+    def set_parameters(self, params: Parameters) -> None:
+        """Load a parameter set into the R-space scalars (forms are not recompiled)."""
+        changed = {k: v for k, v in dict(nu0=params.nu0, p=params.p, n=params.n,
+                                          k=params.k_surface).items() if v != self.fixed[k]}
+        if changed:
+            raise ValueError(f"{sorted(changed)} change the compiled forms; build a new model")
+        self.params = params
+        values = dict(theta=math.radians(params.theta), e=params.e, e_w=params.e_w,
+                      phi=math.radians(params.phi), delta=math.radians(params.delta),
+                      specularity=params.specularity, p_f=params.p_f, eps=params.eps,
+                      Fr_star=params.Fr_star, nu_min=params.nu_min)
+        for name, value in values.items():
+            self.scalars[name].x.array[:] = value
+
+    def scalar(self, name: str) -> float:
+        return float(self.scalars[name].x.array[0])
+
+    def set_scalar(self, name: str, value: float) -> None:
+        self.scalars[name].x.array[:] = value
+
+    # --- the residual ---------------------------------------------------------------------
+    def primitive(self, w):
+        """(nu, u~, T*) from the transformed state (z, u, s)."""
+        z, u, s = ufl.split(w) if isinstance(w, fem.Function) else (w[0], w[1], w[2])
+        return self.nu0 / (1.0 + ufl.exp(-z)), u, ufl.exp(s)
+
+    def _build_forms(self) -> None:
+        c = self.scalars
+        nu0, p, n, k = (self.fixed[key] for key in ("nu0", "p", "n", "k"))
+        H, nu_s = c["H"], c["nu_s"]
+        B, cos_t = ufl.tan(c["theta"]), ufl.cos(c["theta"])
+        eps = c["eps"]
+        xi = ufl.SpatialCoordinate(self.mesh)[0]
+        dx, ds = self.dx, self.ds
+
+        z, u, s = ufl.split(self.w)
+        zd, ud, sd = ufl.split(self.w_dot)
+        q_n, q_u, q_T = ufl.TestFunctions(self.V)
+        nu = nu0 / (1.0 + ufl.exp(-z))
+        T = ufl.exp(s)
+        sqT = ufl.exp(0.5 * s)
+        nu_dot = nu * (1.0 - nu / nu0) * zd
+        T_dot = T * sd
+
+        Nf = cl.frictional_normal_stress(nu, nu0, c["nu_min"], c["Fr_star"], p, n, cos_t, c["p_f"])
+        W = cl.surface_load(nu_s, nu0, k)
+        gamma = nu / H * u.dx(0)                       # du~/dy~
+        S_c = cl.f2(nu, nu0) * sqT * gamma             # collisional + kinetic shear stress
+        S = S_c + Nf * ufl.sin(c["phi"]) * cl.regularized_sign(gamma, eps)
+        wall = cl.wall_coefficient(nu, nu0) * c["specularity"]
+        S_wall = wall * sqT * u + Nf * ufl.tan(c["delta"]) * cl.regularized_sign(u, eps)   # (17)
+        Q_in = wall * sqT * u**2 - 1.5 * cl.wall_coefficient(nu, nu0) * (1.0 - c["e_w"]**2) * T * sqT  # (18)
+        flux = cl.f3(nu, nu0) * sqT * nu / H * T * s.dx(0)     # f3 sqrt(T) dT/dy~
+
+        F_normal = (cl.f1(nu, nu0) * T + Nf - H * (1.0 - xi) - W) * q_n * dx
+        F_momentum = (H * ud * q_u + S * q_u.dx(0) - H * B * q_u) * dx \
+            + S_wall * q_u * ds(BASE) - B * W * q_u * ds(SURFACE)
+        F_energy = (1.5 * H * T_dot * q_T + flux * q_T.dx(0) - S_c * u.dx(0) * q_T
+                    + H * cl.f5(nu, nu0, c["e"]) * T * sqT / nu * q_T
+                    - H * cl.f1(nu, nu0) * T / nu**2 * nu_dot * q_T) * dx - Q_in * q_T * ds(BASE)
+        self.F = F_normal + F_momentum + F_energy
+        self.F_steady = ufl.replace(self.F, {self.w_dot: ufl.as_vector([0.0, 0.0, 0.0])})
+
+        depth = H / nu * dx                                      # A = H int dxi / nu
+        self.constraints = {"nu_s": (nu - nu_s) * ds(SURFACE), "depth": depth - c["depth"] * dx}
+        mdot = H * ufl.sqrt(cos_t) * u * dx                      # mdot* = H sqrt(cos) int u~ dxi
+        self.functionals = {"depth": depth, "holdup": H * dx, "mdot": mdot}
+        self.point_values = {"nu": nu, "u": u, "T": T}
+
+    # --- derived quantities (numpy, on the current state) ---------------------------------
+    def evaluate(self) -> dict:
+        """Scalar results of the current state (paper's starred quantities)."""
+        vals = {k: fem.assemble_scalar(fem.form(f)) for k, f in self.functionals.items()}
+        prof = self.profiles()
+        A, H = vals["depth"], vals["holdup"]
+        scale = math.sqrt(A * self.params.B)          # u* = u~ / sqrt(A B)
+        return dict(depth=A, holdup=H, mdot=vals["mdot"], T_base=prof["T"][0],
+                    u_slip=prof["u"][0] / scale, u_surface=prof["u"][-1] / scale,
+                    nu_mean=H / A, nu_surface=prof["nu"][-1])
+
+    def profiles(self) -> dict:
+        """Nodal profiles ordered in xi: xi, y/h, nu, u~, u*, T* and the normal stress parts."""
+        xs, vals = self._nodal()
+        z, u, s = vals
+        nu = self.nu0 / (1.0 + np.exp(-z))
+        T = np.exp(s)
+        H = self.scalar("H")
+        # depth coordinate: y~ = H int_0^xi dxi'/nu (trapezoid on the nodal values, exact for
+        # the quadratic-in-xi profiles only to O(h^2); y/h is for plotting)
+        y = np.concatenate([[0.0], np.cumsum(0.5 * (1 / nu[1:] + 1 / nu[:-1]) * np.diff(xs))]) * H
+        p = self.params
+        cos_t = math.cos(math.radians(p.theta))
+        Nf = cl.frictional_normal_stress(nu, self.nu0, p.nu_min, p.Fr_star, p.p, p.n, cos_t, p.p_f)
+        scale = math.sqrt(y[-1] * p.B)
+        return dict(xi=xs, y_over_h=y / y[-1], y=y, nu=nu, u=u, u_star=u / scale, T=T,
+                    normal_stress_collisional=cl.f1(nu, self.nu0) * T, normal_stress_frictional=Nf)
+
+    def _nodal(self):
+        """Dof coordinates (sorted) and the nodal values of the three components."""
+        out = []
+        for i in range(3):
+            Vi, (dofs,) = self.V.sub(i).collapse()
+            xs = Vi.tabulate_dof_coordinates()[:, 0]
+            order = np.argsort(xs)
+            out.append(self.w.x.array[dofs][order])
+        return xs[order], out
+
+    def set_state(self, nu, u, T) -> None:
+        """Interpolate callables nu(xi), u(xi), T(xi) into the transformed state."""
+        funcs = (lambda x: np.log(nu(x) / (self.nu0 - nu(x))), u, lambda x: np.log(T(x)))
+        for i, f in enumerate(funcs):
+            self.w.sub(i).interpolate(lambda x, f=f: f(x[0]) + 0.0 * x[0])
+        self.w.x.scatter_forward()

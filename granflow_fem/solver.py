@@ -1,0 +1,211 @@
+"""Bordered nonlinear systems on DOLFINx forms, solved with PETSc SNES (physics-free).
+
+A system couples a finite-element state w (residual form F, one row per dof) with k global
+scalars s_j (R-space Functions) that close it through k scalar functionals G_j:
+
+    F(w, s; lam) = 0,   G_j(w, s; lam) = 0,                (n + k equations)
+
+optionally with a parameter lam promoted to an unknown and one more linear row l . X = r
+(pseudo-arclength).  Every block of the Jacobian comes from UFL differentiation of the same
+forms, so the derivative with respect to a scalar or to the parameter is exact.  The matrix is a
+PETSc AIJ matrix with dense border rows and columns, factorized by LU.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import ufl
+from petsc4py import PETSc
+
+from dolfinx import fem
+
+
+class ConvergenceError(RuntimeError):
+    """Newton failed; the message gives the reason in one line."""
+
+
+_REASONS = {v: k for k, v in PETSc.SNES.ConvergedReason.__dict__.items() if not k.startswith("_")}
+
+
+def _compile(form):
+    """fem.form of a UFL form, or None when the form is identically zero."""
+    form = ufl.algorithms.expand_derivatives(form)
+    if form.empty():
+        return None
+    return fem.form(form)
+
+
+def _d(form, f: fem.Function, direction=None):
+    """Derivative of a form with respect to a Function (an R-space scalar: direction 1)."""
+    return ufl.derivative(form, f, ufl.as_ufl(1.0) if direction is None else direction)
+
+
+class BorderedSystem:
+    """The square system [F; G; arclength] in the unknowns X = [w dofs, s, (lam)].
+
+    Args:
+        F: residual form, linear in the test function of w's space.
+        w: the finite-element unknown.
+        scalars: unknown R-space scalars s_j.
+        constraints: scalar functionals G_j, as many as scalars.
+        parameter: an R-space scalar made an unknown, closed by the arclength row.
+        options: PETSc options for the SNES (prefix given by ``prefix``).
+    """
+
+    def __init__(self, F: ufl.Form, w: fem.Function, scalars: Sequence[fem.Function] = (),
+                 constraints: Sequence[ufl.Form] = (), parameter: fem.Function | None = None,
+                 options: dict | None = None, prefix: str = "granflow_") -> None:
+        if len(scalars) != len(constraints):
+            raise ValueError("one constraint per unknown scalar is needed")
+        self.w, self.scalars, self.parameter = w, list(scalars), parameter
+        self.columns = self.scalars + ([parameter] if parameter is not None else [])
+        V = w.function_space
+        v = ufl.TestFunction(V)
+        self.n = w.x.index_map.size_local * w.x.block_size
+        self.k = len(self.columns) + (0 if parameter is None else 0)
+        self.m = self.n + len(self.columns)            # total unknowns
+
+        self.F = fem.form(F)
+        self.J = fem.form(ufl.derivative(F, w, ufl.TrialFunction(V)))
+        self.dF = [_compile(_d(F, s)) for s in self.columns]
+        self.G = [fem.form(g) for g in constraints]
+        self.dGdw = [_compile(ufl.derivative(g, w, v)) for g in constraints]
+        self.dGds = [[_compile(_d(g, s)) for s in self.columns] for g in constraints]
+        self.arclength = np.zeros(self.m)              # row l of l . X = r
+        self.arclength_rhs = 0.0
+
+        self._Jcsr = fem.create_matrix(self.J)
+        self._b = np.zeros(self.n)
+        self._build_pattern()
+        self._snes_setup(options or {}, prefix)
+
+    # --- matrix layout ------------------------------------------------------------------------
+    def _build_pattern(self) -> None:
+        n, c = self.n, len(self.columns)
+        rows = n + len(self.G) + (1 if self.parameter is not None else 0)
+        assert rows == self.m, "system is not square"
+        ip, ind = self._Jcsr.indptr[: n + 1], self._Jcsr.indices
+        counts = np.diff(ip) + c
+        indptr = np.concatenate([[0], np.cumsum(counts), ])
+        dense_rows = self.m - n
+        indptr = np.concatenate([indptr, indptr[-1] + self.m * np.arange(1, dense_rows + 1)])
+        indices = np.empty(indptr[-1], dtype=np.int32)
+        row_of = np.repeat(np.arange(n), np.diff(ip))
+        pos_in_row = np.arange(len(ind[: ip[-1]])) - ip[row_of]
+        self._pos_J = indptr[row_of] + pos_in_row
+        indices[self._pos_J] = ind[: ip[-1]]
+        self._pos_cols = (indptr[1:n + 1, None] - c + np.arange(c)[None, :])  # n x c
+        indices[self._pos_cols] = n + np.arange(c)[None, :]
+        start = indptr[n]
+        indices[start:] = np.tile(np.arange(self.m), dense_rows)
+        self._indptr, self._indices = indptr.astype(np.int32), indices
+        self._data = np.zeros(len(indices))
+        self.A = PETSc.Mat().createAIJ((self.m, self.m), csr=(self._indptr, self._indices, self._data),
+                                       comm=PETSc.COMM_SELF)
+        self.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+
+    # --- state <-> vector ---------------------------------------------------------------------
+    def get(self) -> np.ndarray:
+        """The current unknowns X as a numpy array."""
+        return np.concatenate([self.w.x.array[: self.n]] + [s.x.array[:1] for s in self.columns])
+
+    def set(self, X: np.ndarray) -> None:
+        self.w.x.array[: self.n] = X[: self.n]
+        for j, s in enumerate(self.columns):
+            s.x.array[:] = X[self.n + j]
+        self.w.x.scatter_forward()
+
+    # --- assembly -------------------------------------------------------------------------
+    def residual(self, X: np.ndarray | None = None) -> np.ndarray:
+        if X is not None:
+            self.set(X)
+        self._b[:] = 0.0
+        fem.assemble_vector(self._b, self.F)
+        g = [fem.assemble_scalar(G) for G in self.G]
+        if self.parameter is not None:
+            g.append(self.arclength @ self.get() - self.arclength_rhs)
+        return np.concatenate([self._b, g])
+
+    def jacobian(self, X: np.ndarray | None = None) -> PETSc.Mat:
+        if X is not None:
+            self.set(X)
+        Jc = self._Jcsr
+        Jc.data[:] = 0.0
+        fem.assemble_matrix(Jc, self.J)
+        d = self._data
+        d[self._pos_J] = Jc.data[: len(self._pos_J)]
+        n, m = self.n, self.m
+        for j, form in enumerate(self.dF):
+            d[self._pos_cols[:, j]] = self._vector(form)
+        start = self._indptr[n]
+        for i in range(len(self.G)):
+            row = np.zeros(m)
+            row[:n] = self._vector(self.dGdw[i])
+            row[n:] = [fem.assemble_scalar(f) if f is not None else 0.0 for f in self.dGds[i]]
+            d[start + i * m: start + (i + 1) * m] = row
+        if self.parameter is not None:
+            d[start + len(self.G) * m:] = self.arclength
+        self.A.setValuesCSR(self._indptr, self._indices, d)
+        self.A.assemble()
+        return self.A
+
+    def parameter_derivative(self) -> np.ndarray:
+        """dR/dlam for the parameter column (used by the continuation predictor)."""
+        return np.array(self.A.getValues(range(self.m), [self.m - 1])).ravel()
+
+    def _vector(self, form) -> np.ndarray:
+        out = np.zeros(self.n)
+        if form is not None:
+            fem.assemble_vector(out, form)
+        return out
+
+    # --- SNES -------------------------------------------------------------------------------
+    def _snes_setup(self, options: dict, prefix: str) -> None:
+        opts = PETSc.Options()
+        defaults = {"snes_type": "newtonls", "snes_linesearch_type": "bt", "snes_rtol": 1e-9,
+                    "snes_atol": 1e-9, "snes_stol": 1e-9, "snes_max_it": 40,
+                    "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc"}
+        for key, val in {**defaults, **options}.items():
+            opts[prefix + key] = val
+        snes = PETSc.SNES().create(PETSc.COMM_SELF)
+        snes.setOptionsPrefix(prefix)
+        self._x, self._r = self.A.createVecs()
+        snes.setFunction(self._snes_F, self._r)
+        snes.setJacobian(self._snes_J, self.A)
+        snes.setFromOptions()
+        self.snes = snes
+
+    def _snes_F(self, snes, x, r) -> None:
+        with x.localForm() as xl:
+            val = self.residual(xl.array_r.copy())
+        with r.localForm() as rl:  # a non-finite residual becomes huge: the line search backtracks
+            rl.array[:] = np.nan_to_num(val, nan=1e100, posinf=1e100, neginf=-1e100)
+
+    def _snes_J(self, snes, x, A, P) -> None:
+        with x.localForm() as xl:
+            self.jacobian(xl.array_r.copy())
+
+    def solve(self, X0: np.ndarray | None = None) -> int:
+        """Newton from X0 (default: the current state); returns the iteration count."""
+        X0 = self.get() if X0 is None else X0
+        self._x.array[:] = X0
+        self.snes.solve(None, self._x)
+        reason = self.snes.getConvergedReason()
+        its = self.snes.getIterationNumber()
+        if reason <= 0:
+            self.set(X0)
+            raise ConvergenceError(f"Newton did not converge ({_REASONS.get(reason, reason)} after "
+                                   f"{its} iterations, residual {self.snes.getFunctionNorm():.3e})")
+        self.set(self._x.array_r.copy())
+        return its
+
+    def solve_linear(self, rhs: np.ndarray) -> np.ndarray:
+        """Solve A y = rhs with the factorization of the last assembled Jacobian."""
+        ksp = self.snes.getKSP()
+        b, y = self.A.createVecs()
+        b.array[:] = rhs
+        ksp.setOperators(self.A)
+        ksp.solve(b, y)
+        return y.array_r.copy()
