@@ -145,8 +145,7 @@ class Continuation:
             while True:
                 try:
                     point = self._correct(prev, ds)
-                    if self._turned_back(prev, point):
-                        raise ConvergenceError("corrector jumped branches")
+                    self._check_step(prev, point, ds)
                     break
                 except ConvergenceError:
                     ds *= c.shrink
@@ -167,9 +166,13 @@ class Continuation:
                 ds = max(ds * c.shrink, c.ds_min)
             prev, prev_signs = point, signs
 
-    def _turned_back(self, a: Point, b: Point) -> bool:
-        """True when the tangent reversed (a jump onto the same branch backwards)."""
-        return float(np.sum(self.weight * a.tangent * b.tangent)) < 0.0
+    def _check_step(self, a: Point, b: Point, ds: float) -> None:
+        """Reject a corrector that may have jumped to another branch: it reversed the tangent,
+        needed many Newton iterations, or landed far from the predictor."""
+        drift = self.norm(b.X - (a.X + ds * a.tangent))
+        if (float(np.sum(self.weight * a.tangent * b.tangent)) < 0.0
+                or b.newton_its > 2 * self.control.target_its + 2 or drift > 0.5 * ds):
+            raise ConvergenceError("corrector rejected")
 
     # --- events ------------------------------------------------------------------------
     def _rates(self, point: Point) -> dict[str, float]:

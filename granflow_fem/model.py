@@ -58,7 +58,7 @@ class Discretization:
         surface_grading: the same toward the free surface (0 = none).
     """
 
-    cells: int = 120
+    cells: int = 200
     degree: int = 2
     grading: float = 4.0
     surface_grading: float = 1.0

@@ -62,7 +62,7 @@ class Parameters:
     g: float = 981.0
     p_f: float = 1.0
     k_surface: float = 2.0 / 3.0
-    eps: float = 1e-6
+    eps: float = 1e-4
     units: dict = field(default_factory=lambda: dict(UNITS["cgs"]), compare=False, repr=False)
 
     def __post_init__(self) -> None:
