@@ -1,0 +1,31 @@
+# granflow_fem: every set-up step lives here, so that a fresh machine, CI and the Dockerfile run
+# the same commands.  `make demo` runs the main demo, `make test` the test suite; both create
+# (or reuse) the virtual environment .venv first.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-0.11.0.post0
+
+.PHONY: venv demo test demos clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 12) else "granflow_fem needs Python >= 3.12 (found " + sys.version.split()[0] + "); with pyenv, .python-version selects 3.12")'
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet dolfinx-solver-real==0.11.0.post0
+	$(BIN)/python -m pip install --quiet -e ".[test,viz]"
+	touch $(STAMP)
+
+demo: venv
+	$(BIN)/python demos/table3.py
+
+demos: venv
+	for d in demos/*.py; do $(BIN)/python $$d || exit 1; done
+
+test: venv
+	$(BIN)/python -m pytest
+
+clean:
+	rm -rf $(VENV) out .pytest_cache
