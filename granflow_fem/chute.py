@@ -172,3 +172,22 @@ class Chute:
         sys_.set(chosen.X)
         return Solution(dict(self.model.evaluate()), chosen.newton_its, pick,
                         [c.values for c in crossings])
+
+    def branch(self, lower: float, upper: float, max_points: int = MAX_POINTS
+               ) -> Iterator[Point | Event]:
+        """The steady branch in depth from h/d = lower until it leaves [lower, upper].
+
+        Starts from a thin layer, moves to h/d = lower, then continues upward through every fold;
+        yields points (in branch order) and located folds/extrema as they are found.
+        """
+        if not (0 < lower < upper):
+            raise ValueError(f"need 0 < from < to, got from = {lower}, to = {upper}")
+        _, cont = self.system("depth")
+        point = self.start("depth")
+        if point.X[-1] > lower:
+            for item in self.trace("depth", point, lambda p: p.X[-1] < lower, direction=-1.0):
+                if isinstance(item, Point):
+                    point = item
+        point = cont.solve_at(point.X, lower)
+        yield from self.trace("depth", point, lambda p: not (lower <= p.X[-1] <= upper),
+                              max_points=max_points)

@@ -116,6 +116,57 @@ def cmd_steady(args: argparse.Namespace) -> int:
     return 0
 
 
+BRANCH_COLUMNS = ("depth", "holdup", "mdot", "T_base", "u_slip", "u_surface", "nu_mean",
+                  "nu_surface")
+
+
+def cmd_branch(args: argparse.Namespace) -> int:
+    from .chute import Chute
+    from .continuation import Event, progress
+    from .model import Discretization
+    from .solver import ConvergenceError
+
+    params = _params(args)
+    chute = Chute(params, Discretization(cells=args.cells, degree=args.degree))
+    folds, extrema, count = [], [], 0
+    status, reason = 0, None
+    t0 = time.perf_counter()
+    with open(args.out, "w") as csv:  # each point is written and flushed as it is found
+        csv.write(",".join(BRANCH_COLUMNS) + ",newton_iterations\n")
+        try:
+            for item in chute.branch(args.lower, args.upper):
+                if isinstance(item, Event):
+                    v = item.point.values
+                    if item.kind == "fold":
+                        folds.append({k: v[k] for k in ("depth", "mdot", "holdup")})
+                    elif item.name == "mdot":
+                        extrema.append({"kind": item.kind, "depth": v["depth"], "mdot": v["mdot"]})
+                    continue
+                v = item.values
+                csv.write(",".join(f"{float(v[k]):.12g}" for k in BRANCH_COLUMNS)
+                          + f",{item.newton_its}\n")
+                csv.flush()
+                count += 1
+                progress(f"branch: {count} points, h/d = {v['depth']:.4f}, mdot* = {v['mdot']:.4f}, "
+                         f"folds {len(folds)}, {time.perf_counter() - t0:.1f} s")
+        except (ConvergenceError, KeyboardInterrupt) as err:
+            status, reason = 1, str(err) or "interrupted"
+            print(f"\ngranflow branch: stopped early: {reason}; {count} points kept in {args.out}",
+                  file=sys.stderr)
+    progress("")
+    summary = {"points": count, "folds": folds, "mdot_extrema": extrema, "out": args.out,
+               "completed": status == 0, "wall_time_s": time.perf_counter() - t0}
+    if reason:
+        summary["reason"] = reason
+    if args.json:
+        _emit(summary, True)
+    else:
+        print(f"{count} points written to {args.out}; folds at h/d = "
+              f"{[round(f['depth'], 6) for f in folds]}; mdot* extrema "
+              f"{[(e['kind'], round(e['mdot'], 6)) for e in extrema]}")
+    return status
+
+
 def cmd_haff(args: argparse.Namespace) -> int:
     from .analytic import haff
     _emit(haff(_params(args)), args.json)
@@ -155,6 +206,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profiles", action="store_true", help="include the profiles in the output")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_steady)
+
+    p = sub.add_parser("branch", help="steady branch mdot* vs depth by arclength continuation",
+                       description="The steady branch from h/d = FROM upward, through its folds, "
+                                   "until h/d leaves [FROM, TO]; each point is written to the CSV "
+                                   "as it is found (an interrupted run keeps them).")
+    _parameter_options(p)
+    p.add_argument("--from", dest="lower", type=float, default=1.0, help="first depth h/d (default 1)")
+    p.add_argument("--to", dest="upper", type=float, default=30.0, help="last depth h/d (default 30)")
+    p.add_argument("--out", default="branch.csv", help="CSV file (default branch.csv)")
+    p.add_argument("--cells", type=int, default=200, help="cells in the mass coordinate")
+    p.add_argument("--degree", type=int, default=2, choices=[1, 2, 3], help="Lagrange degree")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=cmd_branch)
 
     p = sub.add_parser("haff", help="Haff's high-density theory (paper section 3)",
                        description="Case, limiting inclination theta0 (eq. 32), depth (eq. 30) "
