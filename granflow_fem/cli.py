@@ -181,6 +181,19 @@ def cmd_locked(args: argparse.Namespace) -> int:
     return 0
 
 
+def _subcommand(sub, func, name: str, help: str, description: str, theory: bool = True,
+                mesh: bool = False) -> argparse.ArgumentParser:
+    """A subcommand with the parameter options, --json and (if asked) the mesh options."""
+    p = sub.add_parser(name, help=help, description=description)
+    _parameter_options(p, theory)
+    if mesh:
+        p.add_argument("--cells", type=int, default=200, help="cells in the mass coordinate")
+        p.add_argument("--degree", type=int, default=2, choices=[1, 2, 3], help="Lagrange degree")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=func)
+    return p
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="granflow",
@@ -191,49 +204,32 @@ def build_parser() -> argparse.ArgumentParser:
                     "sqrt(g d^3)), u* = u/sqrt(g h sin theta), T* = T/(g d cos theta).")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("steady", help="steady state at a given depth or hold-up",
-                       description="Steady fully developed flow at a given depth h/d or hold-up "
-                                   "H, found from a cold start by continuation from a thin layer.")
-    _parameter_options(p)
+    p = _subcommand(sub, cmd_steady, "steady", "steady state at a given depth or hold-up",
+                    "Steady fully developed flow at a given depth h/d or hold-up H, found from a "
+                    "cold start by continuation from a thin layer.", mesh=True)
     grp = p.add_argument_group("target (exactly one)")
     grp.add_argument("--depth", type=float, help="layer depth h/d")
     grp.add_argument("--holdup", type=float, help="hold-up H (mass per unit area / (rho_p d))")
     p.add_argument("--near-mdot", type=float, help="where several steady states share the target, "
                    "pick the one with mdot* nearest this value (default: the first one met on "
                    "the branch from a thin layer)")
-    p.add_argument("--cells", type=int, default=200, help="cells in the mass coordinate")
-    p.add_argument("--degree", type=int, default=2, choices=[1, 2, 3], help="Lagrange degree")
     p.add_argument("--profiles", action="store_true", help="include the profiles in the output")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=cmd_steady)
 
-    p = sub.add_parser("branch", help="steady branch mdot* vs depth by arclength continuation",
-                       description="The steady branch from h/d = FROM upward, through its folds, "
-                                   "until h/d leaves [FROM, TO]; each point is written to the CSV "
-                                   "as it is found (an interrupted run keeps them).")
-    _parameter_options(p)
+    p = _subcommand(sub, cmd_branch, "branch", "steady branch mdot* vs depth by arclength "
+                    "continuation", "The steady branch from h/d = FROM upward, through its "
+                    "folds, until h/d leaves [FROM, TO]; each point is written to the CSV as it "
+                    "is found (an interrupted run keeps them).", mesh=True)
     p.add_argument("--from", dest="lower", type=float, default=1.0, help="first depth h/d (default 1)")
     p.add_argument("--to", dest="upper", type=float, default=30.0, help="last depth h/d (default 30)")
     p.add_argument("--out", default="branch.csv", help="CSV file (default branch.csv)")
-    p.add_argument("--cells", type=int, default=200, help="cells in the mass coordinate")
-    p.add_argument("--degree", type=int, default=2, choices=[1, 2, 3], help="Lagrange degree")
-    p.add_argument("--json", action="store_true", help="print a JSON summary")
-    p.set_defaults(func=cmd_branch)
 
-    p = sub.add_parser("haff", help="Haff's high-density theory (paper section 3)",
-                       description="Case, limiting inclination theta0 (eq. 32), depth (eq. 30) "
-                                   "and the constants L, M, l, m of eqs. (25), (28).")
-    _parameter_options(p, theory=False)
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=cmd_haff)
-
-    p = sub.add_parser("locked", help="explicit locked-flow solution (Appendix A9-A22)",
-                       description="The paper's explicit solution for dense 'locked' flow with "
-                                   "the Table-2 (g0 >> 1) functions.")
-    _parameter_options(p, theory=False)
+    _subcommand(sub, cmd_haff, "haff", "Haff's high-density theory (paper section 3)",
+                "Case, limiting inclination theta0 (eq. 32), depth (eq. 30) and the constants "
+                "L, M, l, m of eqs. (25), (28).", theory=False)
+    p = _subcommand(sub, cmd_locked, "locked", "explicit locked-flow solution (Appendix A9-A22)",
+                    "The paper's explicit solution for dense 'locked' flow with the Table-2 "
+                    "(g0 >> 1) functions.", theory=False)
     p.add_argument("--depth", type=float, required=True, help="layer depth h/d")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=cmd_locked)
     return parser
 
 
