@@ -104,7 +104,7 @@ def cmd_steady(args: argparse.Namespace) -> int:
     out = dict(sol.values, converged=True, newton_iterations=sol.newton_iterations,
                solution_index=sol.index,
                solutions_found=[{k: c[k] for k in ("depth", "holdup", "mdot")} for c in sol.candidates],
-               theory=args.theory if args.pf is None else f"p_f={args.pf}",
+               theory=args.theory if args.p_f is None else f"p_f={args.p_f}",
                cells=args.cells, degree=args.degree, wall_time_s=time.perf_counter() - t0)
     if args.profiles:
         prof = chute.model.profiles()

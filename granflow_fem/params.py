@@ -154,4 +154,9 @@ def make_parameters(plane: str = "smooth", theory: str | None = None, units: str
         if name not in known:
             raise ParameterError(f"unknown parameter {name!r}")
         values[name] = float(value) * (_SI_TO_CGS.get(name, 1.0) if units == "si" else 1.0)
-    return Parameters(**values)
+    try:
+        return Parameters(**values)
+    except ParameterError as err:
+        if units == "si":
+            raise ParameterError(f"{err} (cgs value of the SI input)") from None
+        raise
