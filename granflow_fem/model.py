@@ -39,7 +39,6 @@ from . import closures as cl
 from .params import Parameters
 
 BASE, SURFACE = 1, 2
-FIELDS = ("z", "u", "s")
 
 # parameters that are R-space functions (continuable); angles in radians inside the forms
 _SCALAR_PARAMS = ("theta", "e", "e_w", "phi", "delta", "specularity", "p_f", "eps",
@@ -159,11 +158,6 @@ class ChuteModel:
         self.scalars[name].x.array[:] = value
 
     # --- the residual ---------------------------------------------------------------------
-    def primitive(self, w):
-        """(nu, u~, T*) from the transformed state (z, u, s)."""
-        z, u, s = ufl.split(w) if isinstance(w, fem.Function) else (w[0], w[1], w[2])
-        return self.nu0 / (1.0 + ufl.exp(-z)), u, ufl.exp(s)
-
     def _build_forms(self) -> None:
         c = self.scalars
         nu0, p, n, k = (self.fixed[key] for key in ("nu0", "p", "n", "k"))
@@ -205,12 +199,12 @@ class ChuteModel:
         self.constraints = {"nu_s": (nu - nu_s) * ds(SURFACE), "depth": depth - c["depth"] * dx}
         mdot = H * ufl.sqrt(cos_t) * u * dx                      # mdot* = H sqrt(cos) int u~ dxi
         self.functionals = {"depth": depth, "holdup": H * dx, "mdot": mdot}
-        self.point_values = {"nu": nu, "u": u, "T": T}
+        self._compiled = {k: fem.form(f) for k, f in self.functionals.items()}
 
     # --- derived quantities (numpy, on the current state) ---------------------------------
     def evaluate(self) -> dict:
         """Scalar results of the current state (paper's starred quantities)."""
-        vals = {k: fem.assemble_scalar(fem.form(f)) for k, f in self.functionals.items()}
+        vals = {k: fem.assemble_scalar(f) for k, f in self._compiled.items()}
         prof = self.profiles()
         A, H = vals["depth"], vals["holdup"]
         scale = math.sqrt(A * self.params.B)          # u* = u~ / sqrt(A B)

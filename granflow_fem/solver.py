@@ -64,7 +64,6 @@ class BorderedSystem:
         V = w.function_space
         v = ufl.TestFunction(V)
         self.n = w.x.index_map.size_local * w.x.block_size
-        self.k = len(self.columns) + (0 if parameter is None else 0)
         self.m = self.n + len(self.columns)            # total unknowns
 
         self.F = fem.form(F)
@@ -150,10 +149,6 @@ class BorderedSystem:
         self.A.setValuesCSR(self._indptr, self._indices, d)
         self.A.assemble()
         return self.A
-
-    def parameter_derivative(self) -> np.ndarray:
-        """dR/dlam for the parameter column (used by the continuation predictor)."""
-        return np.array(self.A.getValues(range(self.m), [self.m - 1])).ravel()
 
     def _vector(self, form) -> np.ndarray:
         out = np.zeros(self.n)
