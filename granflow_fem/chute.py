@@ -71,34 +71,32 @@ class Chute:
             self._systems[parameter] = (sys_, cont)
         return self._systems[parameter]
 
-    def _gradient(self, sys_: BorderedSystem, functional: ufl.Form) -> Callable:
-        """(value, d functional / dX) of a UFL functional in the layout of ``sys_``."""
+    def _gradient(self, sys_: BorderedSystem, functional: ufl.Form) -> Callable[[], np.ndarray]:
+        """d functional / dX of a UFL functional at the current state, in the layout of sys_."""
         m = self.model
-        value = fem.form(functional)
         dw = fem.form(ufl.derivative(functional, m.w, ufl.TestFunction(m.V)))
         ds = [fem.form(ufl.derivative(functional, s, ufl.as_ufl(1.0))) for s in sys_.columns]
 
-        def evaluate():
+        def gradient() -> np.ndarray:
             g = np.zeros(sys_.m)
             fem.assemble_vector(g[: sys_.n], dw)
             g[sys_.n:] = [fem.assemble_scalar(f) for f in ds]
-            return fem.assemble_scalar(value), g
+            return g
 
-        return evaluate
+        return gradient
 
     # --- cold start -----------------------------------------------------------------------
     def thin_layer(self) -> None:
         """A steady thin layer (H = THIN_HOLDUP) by Newton from a uniform guess."""
-        m = self.model
+        m, H = self.model, THIN_HOLDUP
+        sys_, cont = self.system("H")
+        m.set_scalar("H", H)
         last = None
         for nu_guess, u_guess in ((0.3, 1.0), (0.2, 1.0), (0.4, 0.5)):
-            H = THIN_HOLDUP
-            m.set_scalar("H", H)
             m.set_scalar("nu_s", nu_guess)
             f1 = cl.f1(nu_guess, m.nu0)
             m.set_state(lambda x: 0 * x + nu_guess, lambda x: 0 * x + u_guess,
                         lambda x: (H * (1 - x) + 0.2) / f1)
-            sys_, cont = self.system("H")
             try:
                 cont.solve_at(sys_.get(), H)
                 return
@@ -149,20 +147,18 @@ class Chute:
                 return True
             return p.X[-1] > limit or p.X[-1] < min(target, start.X[-1]) * 0.5
 
-        last = start
         try:
             for item in self.trace(parameter, start, stop, direction):
                 if isinstance(item, Event):
                     continue
                 if item is not start and (prev.X[-1] - target) * (item.X[-1] - target) <= 0:
                     crossings.append(cont.solve_at(prev.X, target))
-                    cont.sys.set(item.X)
-                prev = last = item
+                prev = item
         except ConvergenceError as err:
             if not crossings:
                 raise NoSteadyState(f"no steady state at {parameter} = {target:g}: {err}") from err
         if not crossings:
-            v = last.values
+            v = prev.values
             raise NoSteadyState(
                 f"no steady state at {parameter} = {target:g}: the branch from a thin layer ends "
                 f"at depth {v['depth']:.4g}, holdup {v['holdup']:.4g}, mdot* {v['mdot']:.3g}")
@@ -170,7 +166,7 @@ class Chute:
             [abs(c.values["mdot"] - near_mdot) for c in crossings]))
         chosen = crossings[pick]
         sys_.set(chosen.X)
-        return Solution(dict(self.model.evaluate()), chosen.newton_its, pick,
+        return Solution(self.model.evaluate(), chosen.newton_its, pick,
                         [c.values for c in crossings])
 
     def branch(self, lower: float, upper: float, max_points: int = MAX_POINTS

@@ -98,7 +98,8 @@ def cmd_steady(args: argparse.Namespace) -> int:
         sol = chute.solve("depth" if args.depth is not None else "H", target,
                           near_mdot=args.near_mdot)
     except (NoSteadyState, ConvergenceError) as err:
-        _emit({"converged": False, "reason": str(err)}, args.json) if args.json else None
+        if args.json:
+            _emit({"converged": False, "reason": str(err)}, True)
         print(f"granflow steady: {err}", file=sys.stderr)
         return 1
     out = dict(sol.values, converged=True, newton_iterations=sol.newton_iterations,

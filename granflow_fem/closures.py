@@ -74,19 +74,19 @@ def wall_coefficient(nu, nu0):
     return math.pi * SQRT3 / (6.0 * nu0) * nu * g0(nu, nu0)
 
 
-def f6(nu, nu0):
-    """Wall function f6 = pi sqrt(3) nu g0 / (4 nu0 f3) (Table 2, from eq. 18)."""
-    return math.pi * SQRT3 * nu * g0(nu, nu0) / (4.0 * nu0 * f3(nu, nu0))
+def f6(nu, nu0, conductivity=None):
+    """Wall function f6 = pi sqrt(3) nu g0 / (4 nu0 f3) = (3/2) wall_coefficient / f3 (eq. 18)."""
+    return 1.5 * wall_coefficient(nu, nu0) / (f3(nu, nu0) if conductivity is None else conductivity)
 
 
-def f7(nu, nu0):
-    """Wall function f7 = pi nu g0 / (2 sqrt(3) nu0 f3) (Table 2, from eq. 18)."""
-    return math.pi * nu * g0(nu, nu0) / (2.0 * SQRT3 * nu0 * f3(nu, nu0))
+def f7(nu, nu0, conductivity=None):
+    """Wall function f7 = pi nu g0 / (2 sqrt(3) nu0 f3) = wall_coefficient / f3 (eq. 18)."""
+    return wall_coefficient(nu, nu0) / (f3(nu, nu0) if conductivity is None else conductivity)
 
 
-def f8(nu, nu0):
-    """Wall function f8 = pi nu g0 / (2 sqrt(3) nu0 f2) (Table 2, from eq. 17)."""
-    return math.pi * nu * g0(nu, nu0) / (2.0 * SQRT3 * nu0 * f2(nu, nu0))
+def f8(nu, nu0, viscosity=None):
+    """Wall function f8 = pi nu g0 / (2 sqrt(3) nu0 f2) = wall_coefficient / f2 (eq. 17)."""
+    return wall_coefficient(nu, nu0) / (f2(nu, nu0) if viscosity is None else viscosity)
 
 
 def frictional_normal_stress(nu, nu0, nu_min, Fr_star, p, n, cos_theta, p_f):
@@ -119,7 +119,7 @@ def dense_limit(nu, nu0, e) -> dict:
     g = g0(nu, nu0)
     out = {"f1": F1_DENSE * nu**2 * g, "f2": F2_DENSE * nu**2 * g, "f3": F3_DENSE * nu**2 * g,
            "f5": f5(nu, nu0, e)}
-    out["f6"] = math.pi * SQRT3 * nu * g / (4.0 * nu0 * out["f3"])
-    out["f7"] = math.pi * nu * g / (2.0 * SQRT3 * nu0 * out["f3"])
-    out["f8"] = math.pi * nu * g / (2.0 * SQRT3 * nu0 * out["f2"])
+    out["f6"] = f6(nu, nu0, out["f3"])
+    out["f7"] = f7(nu, nu0, out["f3"])
+    out["f8"] = f8(nu, nu0, out["f2"])
     return out

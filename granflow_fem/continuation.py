@@ -68,7 +68,7 @@ class Continuation:
 
     Args:
         system: a BorderedSystem built with ``parameter=...``.
-        functionals: name -> callable returning (value, gradient dphi/dX) of the current state;
+        functionals: name -> callable returning the gradient dphi/dX at the current state;
             extrema of these are located along the branch.
         evaluate: callable returning a dict of values stored with each point.
     """
@@ -139,7 +139,7 @@ class Continuation:
         if direction < 0:
             start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
         prev = start
-        prev_signs = self._signs(prev)
+        prev_rates = self._rates(prev)
         yield prev
         for _ in range(max_points):
             while True:
@@ -153,10 +153,10 @@ class Continuation:
                         raise ConvergenceError(
                             f"continuation stalled at parameter {prev.X[-1]:.6g} "
                             f"(step below {c.ds_min:g})") from None
-            signs = self._signs(point)
-            for name in signs:
-                if signs[name] * prev_signs[name] < 0:
-                    yield self._refine(prev, point, name)
+            rates = self._rates(point)
+            for name in rates:
+                if rates[name] * prev_rates[name] < 0:
+                    yield self._refine(prev, point, name, prev_rates[name], rates[name])
             yield point
             if stop(point):
                 return
@@ -164,7 +164,7 @@ class Continuation:
                 ds = min(ds * c.grow, c.ds_max)
             elif point.newton_its > c.target_its + 2:
                 ds = max(ds * c.shrink, c.ds_min)
-            prev, prev_signs = point, signs
+            prev, prev_rates = point, rates
 
     def _check_step(self, a: Point, b: Point, ds: float) -> None:
         """Reject a corrector that may have jumped to another branch: it reversed the tangent,
@@ -180,20 +180,20 @@ class Continuation:
         rates = {"fold": float(point.tangent[-1])}
         if self.functionals:
             self.sys.set(point.X)
-            for name, fun in self.functionals.items():
-                _, grad = fun()
-                rates[name] = float(grad @ point.tangent)
+            for name, gradient in self.functionals.items():
+                rates[name] = float(gradient() @ point.tangent)
         return rates
 
-    def _signs(self, point: Point) -> dict[str, float]:
-        return {k: math.copysign(1.0, v) for k, v in self._rates(point).items()}
-
-    def _refine(self, a: Point, b: Point, name: str) -> Event:
-        """Locate the zero of d(name)/ds between a and b (regula falsi, Illinois variant)."""
-        f0 = self._rates(a)[name]
-        sa, fa, sb, fb = 0.0, f0, b.s - a.s, self._rates(b)[name]
+    def _refine(self, a: Point, b: Point, name: str, fa: float, fb: float,
+                max_its: int = 60) -> Event:
+        """Locate the zero of d(name)/ds between a and b, where its values are fa and fb
+        (regula falsi, Illinois variant, on the arclength from a)."""
+        f0 = fa
+        sa, sb = 0.0, b.s - a.s
         best = b
-        while abs(sb - sa) > self.refine_tol * (1.0 + abs(b.s - a.s)):
+        for _ in range(max_its):
+            if abs(sb - sa) <= self.refine_tol * (1.0 + abs(b.s - a.s)):
+                break
             sm = sb - fb * (sb - sa) / (fb - fa)
             best = self._correct(a, sm)
             fm = self._rates(best)[name]

@@ -51,7 +51,7 @@ class Discretization:
 
     Attributes:
         cells: number of cells in xi.
-        degree: Lagrange degree (1 or 2) of every field.
+        degree: Lagrange degree (1, 2 or 3) of every field.
         grading: strength of the geometric grading toward the plane (0 = uniform); cell sizes
             grow like exp(grading * xi).
         surface_grading: the same toward the free surface (0 = none).
@@ -101,7 +101,7 @@ class ChuteModel:
         scalars: R-space Functions by name: "H", "nu_s", "depth" and the physical parameters.
         F: the residual form F(w, w_dot) (tested with the three test functions).
         constraints: UFL functionals by name: "nu_s" (nu(1) - nu_s) and "depth" (A(w) - depth).
-        functionals: UFL functionals of the state: holdup, depth, mdot, nu_mean, ...
+        functionals: UFL functionals of the state: "depth", "holdup", "mdot".
     """
 
     def __init__(self, params: Parameters, disc: Discretization = Discretization(),
@@ -131,6 +131,13 @@ class ChuteModel:
         self.scalars: dict[str, fem.Function] = {}
         for name in ("H", "nu_s", "depth") + _SCALAR_PARAMS:
             self.scalars[name] = fem.Function(self.R, name=name)
+        self._order = []                      # per field: dofs sorted by xi (for the profiles)
+        for i in range(3):
+            Vi, (dofs,) = self.V.sub(i).collapse()
+            xs = Vi.tabulate_dof_coordinates()[:, 0]
+            order = np.argsort(xs)
+            self._order.append(dofs[order])
+        self.xi = xs[order]
         self.nu0 = params.nu0  # fixed: sets the transform and the packing limit
         self.fixed = {"nu0": params.nu0, "p": params.p, "n": params.n, "k": params.k_surface}
         self.set_parameters(params)
@@ -181,9 +188,10 @@ class ChuteModel:
         gamma = nu / H * u.dx(0)                       # du~/dy~
         S_c = cl.f2(nu, nu0) * sqT * gamma             # collisional + kinetic shear stress
         S = S_c + Nf * ufl.sin(c["phi"]) * cl.regularized_sign(gamma, eps)
-        wall = cl.wall_coefficient(nu, nu0) * c["specularity"]
+        collisions = cl.wall_coefficient(nu, nu0)
+        wall = collisions * c["specularity"]
         S_wall = wall * sqT * u + Nf * ufl.tan(c["delta"]) * cl.regularized_sign(u, eps)   # (17)
-        Q_in = wall * sqT * u**2 - 1.5 * cl.wall_coefficient(nu, nu0) * (1.0 - c["e_w"]**2) * T * sqT  # (18)
+        Q_in = (wall * u**2 - 1.5 * collisions * (1.0 - c["e_w"]**2) * T) * sqT             # (18)
         flux = cl.f3(nu, nu0) * sqT * nu / H * T * s.dx(0)     # f3 sqrt(T) dT/dy~
 
         F_normal = (cl.f1(nu, nu0) * T + Nf - H * (1.0 - xi) - W) * q_n * dx
@@ -205,17 +213,17 @@ class ChuteModel:
     def evaluate(self) -> dict:
         """Scalar results of the current state (paper's starred quantities)."""
         vals = {k: fem.assemble_scalar(f) for k, f in self._compiled.items()}
-        prof = self.profiles()
         A, H = vals["depth"], vals["holdup"]
+        z, u, s = (self.w.x.array[dofs[[0, -1]]] for dofs in self._order)   # plane, surface
         scale = math.sqrt(A * self.params.B)          # u* = u~ / sqrt(A B)
-        return dict(depth=A, holdup=H, mdot=vals["mdot"], T_base=prof["T"][0],
-                    u_slip=prof["u"][0] / scale, u_surface=prof["u"][-1] / scale,
-                    nu_mean=H / A, nu_surface=prof["nu"][-1])
+        return dict(depth=A, holdup=H, mdot=vals["mdot"], T_base=math.exp(s[0]),
+                    u_slip=u[0] / scale, u_surface=u[1] / scale, nu_mean=H / A,
+                    nu_surface=self.nu0 / (1.0 + math.exp(-z[1])))
 
     def profiles(self) -> dict:
         """Nodal profiles ordered in xi: xi, y/h, nu, u~, u*, T* and the normal stress parts."""
-        xs, vals = self._nodal()
-        z, u, s = vals
+        xs = self.xi
+        z, u, s = (self.w.x.array[dofs] for dofs in self._order)
         nu = self.nu0 / (1.0 + np.exp(-z))
         T = np.exp(s)
         H = self.scalar("H")
@@ -225,19 +233,9 @@ class ChuteModel:
         p = self.params
         cos_t = math.cos(math.radians(p.theta))
         Nf = cl.frictional_normal_stress(nu, self.nu0, p.nu_min, p.Fr_star, p.p, p.n, cos_t, p.p_f)
-        scale = math.sqrt(y[-1] * p.B)
+        scale = math.sqrt(fem.assemble_scalar(self._compiled["depth"]) * p.B)   # as evaluate()
         return dict(xi=xs, y_over_h=y / y[-1], y=y, nu=nu, u=u, u_star=u / scale, T=T,
                     normal_stress_collisional=cl.f1(nu, self.nu0) * T, normal_stress_frictional=Nf)
-
-    def _nodal(self):
-        """Dof coordinates (sorted) and the nodal values of the three components."""
-        out = []
-        for i in range(3):
-            Vi, (dofs,) = self.V.sub(i).collapse()
-            xs = Vi.tabulate_dof_coordinates()[:, 0]
-            order = np.argsort(xs)
-            out.append(self.w.x.array[dofs][order])
-        return xs[order], out
 
     def set_state(self, nu, u, T) -> None:
         """Interpolate callables nu(xi), u(xi), T(xi) into the transformed state."""

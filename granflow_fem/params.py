@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 THEORIES = {"collisional": 0.0, "frictional-collisional": 1.0}
 
@@ -63,7 +63,6 @@ class Parameters:
     p_f: float = 1.0
     k_surface: float = 2.0 / 3.0
     eps: float = 1e-4
-    units: dict = field(default_factory=lambda: dict(UNITS["cgs"]), compare=False, repr=False)
 
     def __post_init__(self) -> None:
         checks = [
@@ -115,11 +114,6 @@ class Parameters:
         """A copy with some parameters changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
-    def as_dict(self) -> dict:
-        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "units"}
-        out["units"] = dict(self.units, angles="deg")
-        return out
-
 
 PLANES = {
     "smooth": dict(e=0.91, e_w=0.91, phi=28.5, delta=12.3, specularity=0.25),
@@ -147,7 +141,7 @@ def make_parameters(plane: str = "smooth", theory: str | None = None, units: str
         if theory not in THEORIES:
             raise ParameterError(f"theory {theory!r} is not one of {sorted(THEORIES)}")
         values["p_f"] = THEORIES[theory]
-    known = {f.name for f in dataclasses.fields(Parameters)} - {"units"}
+    known = {f.name for f in dataclasses.fields(Parameters)}
     for name, value in overrides.items():
         if value is None:
             continue

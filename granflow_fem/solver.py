@@ -37,9 +37,9 @@ def _compile(form):
     return fem.form(form)
 
 
-def _d(form, f: fem.Function, direction=None):
-    """Derivative of a form with respect to a Function (an R-space scalar: direction 1)."""
-    return ufl.derivative(form, f, ufl.as_ufl(1.0) if direction is None else direction)
+def _d(form, scalar: fem.Function):
+    """Derivative of a form with respect to an R-space scalar (direction 1)."""
+    return ufl.derivative(form, scalar, ufl.as_ufl(1.0))
 
 
 class BorderedSystem:
@@ -167,6 +167,7 @@ class BorderedSystem:
         snes = PETSc.SNES().create(PETSc.COMM_SELF)
         snes.setOptionsPrefix(prefix)
         self._x, self._r = self.A.createVecs()
+        self._rhs, self._sol = self.A.createVecs()
         snes.setFunction(self._snes_F, self._r)
         snes.setJacobian(self._snes_J, self.A)
         snes.setFromOptions()
@@ -197,10 +198,9 @@ class BorderedSystem:
         return its
 
     def solve_linear(self, rhs: np.ndarray) -> np.ndarray:
-        """Solve A y = rhs with the factorization of the last assembled Jacobian."""
+        """Solve A y = rhs with the last assembled Jacobian (LU refactorized when it changed)."""
         ksp = self.snes.getKSP()
-        b, y = self.A.createVecs()
-        b.array[:] = rhs
+        self._rhs.array[:] = rhs
         ksp.setOperators(self.A)
-        ksp.solve(b, y)
-        return y.array_r.copy()
+        ksp.solve(self._rhs, self._sol)
+        return self._sol.array_r.copy()

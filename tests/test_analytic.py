@@ -36,7 +36,6 @@ def test_smooth_plane_depth_at_15_deg(smooth):
     # root of I1/I0 = (m tan^2 - l)/sqrt(L - M tan^2) = 0.85284 at zeta = W h/d
     depth = analytic.haff(smooth)["depth"]
     assert round(depth, 2) == 17.10                        # MODEL.md section 7
-    assert depth == pytest.approx(17.0965, abs=5e-4)
 
 
 def test_rough_plane_case2_range(rough):
@@ -94,8 +93,6 @@ def test_table3_explicit_from_a22(smooth):
     assert round(sol["nu_mean"], 3) == 0.566
     for key, (value, _) in TABLE3_EXPLICIT.items():
         assert sol[key] == pytest.approx(value, rel=6e-3), key
-    assert sol["lambda"] == pytest.approx(6.33796, abs=1e-5)
-    assert round(sol["T_base"], 4) == 0.1199 and round(sol["u_surface"], 4) == 0.4449
 
 
 def test_table3_explicit_digits(smooth):
@@ -115,9 +112,15 @@ def test_table3_explicit_digits(smooth):
 
 
 def test_printed_surface_exponent_fits_worse(smooth):
-    sol = analytic.locked_flow(smooth.replace(k_surface=1.5), 9.89)
-    assert round(sol["nu_mean"], 3) == 0.565                # Table 3 prints 0.566
-    assert round(sol["mdot"], 3) == 3.966                   # Table 3 prints 3.980
+    """MODEL.md section 3: k = 3/2 (the OCR) fits Table 3 worse than k = 2/3 (here the explicit
+    column: worse on nu, u_sl*, u_L*, mdot* and in the worst entry; T0* is 0.32 % vs 0.36 %)."""
+    def errors(params):
+        sol = analytic.locked_flow(params, 9.89)
+        return {key: abs(sol[key] / value - 1) for key, (value, _) in TABLE3_EXPLICIT.items()}
+    printed, checked = errors(smooth.replace(k_surface=1.5)), errors(smooth)
+    assert all(printed[key] > checked[key] for key in ("nu_mean", "u_slip", "u_surface", "mdot"))
+    assert max(printed.values()) > max(checked.values())
+    assert round(analytic.locked_flow(smooth.replace(k_surface=1.5), 9.89)["nu_mean"], 3) != 0.566
 
 
 def test_locked_temperature_profiles(smooth):

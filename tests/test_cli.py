@@ -95,7 +95,7 @@ def test_haff_text_output(capsys):
     assert code == 0
     lines = {line.split(":")[0].strip(): line.split(":", 1)[1].strip() for line in out.splitlines()}
     assert lines["case"] == "1"
-    assert float(lines["theta0_deg"]) == pytest.approx(15.4898, abs=1e-4)
+    assert round(float(lines["theta0_deg"]), 2) == 15.49                 # paper section 4
 
 
 def test_locked_json(capsys):

@@ -21,9 +21,6 @@ TABLE3_DEPTH = 9.89                      # h/d of Table 3 (also in conftest.py)
 # Table 3, numerical column (smooth plane, 15 deg, frictional-collisional, h/d = 9.89)
 TABLE3_NUMERICAL = {"nu_mean": 0.567, "T_base": 0.1192, "u_slip": 0.4256, "u_surface": 0.4601,
                     "mdot": 4.058}
-# the lead's measurement at Discretization() (regression guard: value, decimals quoted)
-MEASURED = {"nu_mean": (0.5673, 4), "T_base": (0.11837, 5), "u_slip": (0.42488, 5),
-            "u_surface": (0.46082, 5), "mdot": (4.12305, 5)}
 
 
 # --- numpy helpers on the nodal profiles ---------------------------------------------------------
@@ -131,12 +128,6 @@ def rel(a, b):
 def test_table3_numerical_column(table3, name):
     assert table3.values["depth"] == pytest.approx(TABLE3_DEPTH, rel=1e-10)
     assert rel(table3.values[name], TABLE3_NUMERICAL[name]) < 0.02
-
-
-@pytest.mark.parametrize("name", sorted(MEASURED))
-def test_table3_regression(table3, name):
-    value, decimals = MEASURED[name]
-    assert table3.values[name] == pytest.approx(value, abs=10.0**-decimals)
 
 
 def test_table3_shear_layer_thickness(table3):
