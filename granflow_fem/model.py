@@ -129,8 +129,9 @@ class ChuteModel:
         self.w = fem.Function(self.V, name="state")
         self.w_dot = fem.Function(self.V, name="rate")
         self.scalars: dict[str, fem.Function] = {}
-        for name in ("H", "nu_s", "depth") + _SCALAR_PARAMS:
+        for name in ("H", "nu_s", "depth", "feed", "relax") + _SCALAR_PARAMS:
             self.scalars[name] = fem.Function(self.R, name=name)
+        self.H_dot = fem.Function(self.R, name="H_dot")     # rate of H on a fed chute (5c)
         self._order = []                      # per field: dofs sorted by xi (for the profiles)
         for i in range(3):
             Vi, (dofs,) = self.V.sub(i).collapse()
@@ -204,10 +205,17 @@ class ChuteModel:
         self.F_steady = ufl.replace(self.F, {self.w_dot: ufl.as_vector([0.0, 0.0, 0.0])})
 
         depth = H / nu * dx                                      # A = H int dxi / nu
-        self.constraints = {"nu_s": (nu - nu_s) * ds(SURFACE), "depth": depth - c["depth"] * dx}
         mdot = H * ufl.sqrt(cos_t) * u * dx                      # mdot* = H sqrt(cos) int u~ dxi
-        self.functionals = {"depth": depth, "holdup": H * dx, "mdot": mdot}
-        self._compiled = {k: fem.form(f) for k, f in self.functionals.items()}
+        # fed chute (5c): dH/dt~ = (mdot_feed - mdot*) / L~, with feed and L~ = relax scalars
+        feed = (self.H_dot - (c["feed"] - H * ufl.sqrt(cos_t) * u) / c["relax"]) * dx
+        self.constraints = {"nu_s": (nu - nu_s) * ds(SURFACE), "depth": depth - c["depth"] * dx,
+                            "feed": feed}
+        self.functionals = {"depth": depth, "holdup": H * dx, "mdot": mdot,
+                            "mass": nu * (H / nu) * dx,              # int nu dy~ (= H)
+                            "kinetic": 0.5 * H * u**2 * dx,          # int nu u~^2/2 dy~
+                            "thermal": 1.5 * H * T * dx}             # int (3/2) nu T* dy~
+        self._compiled = {k: fem.form(self.functionals[k]) for k in ("depth", "holdup", "mdot")}
+        self._budget: dict | None = None
 
     # --- derived quantities (numpy, on the current state) ---------------------------------
     def evaluate(self) -> dict:
@@ -219,6 +227,13 @@ class ChuteModel:
         return dict(depth=A, holdup=H, mdot=vals["mdot"], T_base=math.exp(s[0]),
                     u_slip=u[0] / scale, u_surface=u[1] / scale, nu_mean=H / A,
                     nu_surface=self.nu0 / (1.0 + math.exp(-z[1])))
+
+    def budget(self) -> dict:
+        """Mass int nu dy~ (= H exactly in the mass coordinate), kinetic and pseudo-thermal
+        energy per unit area of the current state (units rho_p d, rho_p d^2 g cos theta)."""
+        if self._budget is None:
+            self._budget = {k: fem.form(self.functionals[k]) for k in ("mass", "kinetic", "thermal")}
+        return {k: fem.assemble_scalar(f) for k, f in self._budget.items()}
 
     def profiles(self) -> dict:
         """Nodal profiles ordered in xi: xi, y/h, nu, u~, u*, T* and the normal stress parts."""

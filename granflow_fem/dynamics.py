@@ -1,0 +1,154 @@
+"""Time-dependent chute flow and the linear stability of its steady states.
+
+A closed chute keeps its hold-up H (MODEL.md 5a: H is fixed, the surface volume fraction nu_s is
+the algebraic unknown of the surface condition).  A fed chute (MODEL.md 5c) has H as an unknown
+with the lumped balance
+
+    dH/dt~ = (mdot_feed - mdot*) / L~,
+
+where L~ (``relax``) is a relaxation length in particle diameters.  Both integrate the one
+residual ``ChuteModel.F`` with :class:`granflow_fem.timestep.Integrator`, and the stability of a
+steady state is the rightmost eigenvalue of the same residual's pencil (J, M).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from . import closures as cl
+from .model import ChuteModel
+from .stability import rightmost
+from .timestep import Integrator, Record, RunResult, StepPolicy
+
+T_REST = 1e-3        # T* of the "rest" initial state (a still, barely agitated layer)
+RUNAWAY_DEPTH = 1e4  # h/d beyond which a run is reported as running away
+
+
+class ChuteFlow:
+    """Transient flow of one ChuteModel, closed (fixed H) or fed (H obeys 5c).
+
+    Args:
+        model: the chute model (its state w, scalars and residual F are used in place).
+        fed: flow-rate control of MODEL.md 5c instead of a fixed hold-up.
+        feed: mdot_feed as a function of t~ (fed chute; default: constant, set by ``set_feed``).
+    """
+
+    def __init__(self, model: ChuteModel, fed: bool = False,
+                 feed: Callable[[float], float] | None = None) -> None:
+        self.model, self.fed, self.feed = model, fed, feed
+        S, G = model.scalars, model.constraints
+        scalars, constraints, rates = [S["nu_s"]], [G["nu_s"]], {}
+        if fed:
+            scalars.append(S["H"])
+            constraints.append(G["feed"])
+            rates[S["H"]] = model.H_dot
+            if model.scalar("relax") <= 0:
+                model.set_scalar("relax", 10.0)
+        at_time = (lambda t: model.set_scalar("feed", feed(t))) if feed else None
+        self.integrator = Integrator(model.F, model.w, model.w_dot, scalars, constraints, rates,
+                                     at_time=at_time, prefix="granflow_fed_" if fed else
+                                     "granflow_closed_")
+        self.H0 = model.scalar("H")
+
+    # --- initial states -------------------------------------------------------------------
+    def rest(self, H: float) -> None:
+        """A layer at rest: u~ = 0, T* = T_REST, nu from the normal balance with T* = T_REST."""
+        m, p = self.model, self.model.params
+        m.set_scalar("H", H)
+        cos_t = math.cos(math.radians(p.theta))
+        nu = np.linspace(1e-3, m.nu0 * (1 - 1e-6), 4000)   # invert f1 T + N_f (monotone in nu)
+        load = cl.f1(nu, m.nu0) * T_REST + cl.frictional_normal_stress(
+            nu, m.nu0, p.nu_min, p.Fr_star, p.p, p.n, cos_t, p.p_f)
+        nu_s = 0.5 * m.nu0
+        for _ in range(30):                                  # W(nu_s) at the surface
+            W = cl.surface_load(nu_s, m.nu0, p.k_surface)
+            nu_s = float(np.interp(W, load, nu))
+        m.set_scalar("nu_s", nu_s)
+        m.set_state(lambda x: np.interp(H * (1 - x) + W, load, nu), lambda x: 0 * x,
+                    lambda x: 0 * x + T_REST)
+
+    def set_feed(self, mdot_feed: float, relax: float | None = None) -> None:
+        """Constant feed rate (fed chute) and optionally the relaxation length L~."""
+        self.model.set_scalar("feed", mdot_feed)
+        if relax is not None:
+            if not relax > 0:
+                raise ValueError(f"relax = {relax} must be positive")
+            self.model.set_scalar("relax", relax)
+
+    # --- running --------------------------------------------------------------------------
+    def observe(self) -> dict:
+        """depth, holdup, mdot and the energies of the current state, and the mass drift."""
+        m = self.model
+        v = m.evaluate()
+        b = m.budget()
+        H = m.scalar("H")
+        return dict(depth=v["depth"], holdup=v["holdup"], mdot=v["mdot"], T_base=v["T_base"],
+                    u_surface=v["u_surface"], kinetic=b["kinetic"], thermal=b["thermal"],
+                    mass_error=abs(b["mass"] - H) / H)
+
+    def run(self, scheme: str = "bdf2", t_final: float = math.inf, until_steady: bool = True,
+            steady_tol: float = 1e-9, policy: StepPolicy | None = None,
+            on_step: Callable[[Record], None] | None = None, max_steps: int = 100000
+            ) -> RunResult:
+        """Integrate from the current state (see Integrator.run); a layer that deepens beyond
+        RUNAWAY_DEPTH or whose velocity grows without bound ends the run as "runaway"."""
+        integ = self.integrator
+        if not integ.history:
+            integ.initialize(0.0)
+            self.H0 = self.model.scalar("H")
+
+        def stop() -> str | None:
+            v = self.model.evaluate()
+            if not math.isfinite(v["mdot"]) or v["depth"] > RUNAWAY_DEPTH:
+                return f"runaway: depth {v['depth']:.4g}, mdot* {v['mdot']:.4g} at t~ = {integ.t:.6g}"
+            return None
+
+        return integ.run(scheme, t_final, until_steady, steady_tol, policy, max_steps,
+                         on_step, stop)
+
+    def steady_residual(self) -> float:
+        """Max-norm of the steady residual at the current state (as the steady solver sees)."""
+        return self.integrator.steady_residual()
+
+    # --- stability ------------------------------------------------------------------------
+    def growth_rates(self, nev: int = 6, target: float = 0.05) -> np.ndarray:
+        """Rightmost eigenvalues of the current (steady) state; for a fed chute the feed is
+        set to the state's own mdot*, so that the state is steady under flow-rate control."""
+        if self.fed:
+            self.model.set_scalar("feed", self.model.evaluate()["mdot"])
+        J, M = self.integrator.linearization()
+        try:
+            return rightmost(J, M, nev=nev, target=target)
+        finally:
+            J.destroy()
+            M.destroy()
+
+    # --- checkpoints ----------------------------------------------------------------------
+    def save(self, path: Path | str) -> None:
+        """Write the run's history (enough to continue exactly) to an .npz file."""
+        ck = self.integrator.checkpoint()
+        tmp = Path(str(path) + ".tmp.npz")
+        m = self.model
+        np.savez(tmp, **ck, fed=self.fed, H0=self.H0, H=m.scalar("H"), feed=m.scalar("feed"),
+                 relax=m.scalar("relax"),
+                 cells=self.model.disc.cells, degree=self.model.disc.degree)
+        tmp.replace(path)
+
+    def load(self, path: Path | str) -> None:
+        """Continue from a checkpoint written by ``save`` (same discretization)."""
+        data = np.load(path)
+        if (int(data["cells"]), int(data["degree"])) != (self.model.disc.cells,
+                                                          self.model.disc.degree):
+            raise ValueError(f"{path}: checkpoint of {int(data['cells'])} P{int(data['degree'])} "
+                             f"cells, this run has {self.model.disc.cells} "
+                             f"P{self.model.disc.degree}")
+        if bool(data["fed"]) != self.fed:
+            raise ValueError(f"{path}: checkpoint of a {'fed' if data['fed'] else 'closed'} chute")
+        for name in ("H", "feed", "relax"):
+            self.model.set_scalar(name, float(data[name]))
+        self.integrator.restore(data["times"], data["states"])
+        self.H0 = float(data["H0"])

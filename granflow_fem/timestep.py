@@ -1,0 +1,367 @@
+"""Implicit time integration of a residual F(w, w_dot) = 0 on DOLFINx forms (physics-free).
+
+The residual is written once with its rates as Functions (``w_dot`` for the finite-element state,
+one R-space rate per scalar with an ODE).  Every implicit scheme here sees the same forms through
+one substitution,
+
+    w_dot -> a w + b,        s_dot -> a s + b_s,
+
+with ``a`` a Constant and ``b`` a history Function.  Backward Euler is a = 1/dt, b = -w_n/dt;
+variable-step BDF2 (step ratio r = dt_n/dt_{n-1}) is
+
+    a = (1 + 2r) / ((1 + r) dt),   b = [-(1 + r) w_n + r^2/(1 + r) w_{n-1}] / dt;
+
+PETSc TS, which asks for F(t, x, x_dot) and dF/dx + shift dF/dx_dot, gets a = 0, b = x_dot and
+a = shift, b = x_dot - shift x.  The Jacobian of the substituted form is therefore exactly
+dF/dw + a dF/dw_dot, and with a = 0, b = 0 the forms are the steady problem.
+
+Step-size control (``be``, ``bdf2``): the local error is estimated from the difference between the
+corrector and an explicit extrapolation of the last states (Milne's device), measured in the
+weighted RMS norm |e / (atol + rtol |X|)|; a step with error above 1 or a failed Newton solve is
+rejected and retried with a smaller step.  The run is steady when the RMS rate |X_dot| of the
+finite-element unknowns falls below ``steady_tol``.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import ufl
+from petsc4py import PETSc
+
+from dolfinx import fem
+
+from .solver import BorderedSystem, ConvergenceError
+
+SCHEMES = ("be", "bdf2", "ts-bdf", "ts-arkimex", "ts-pseudo")
+
+
+@dataclass
+class StepPolicy:
+    """Adaptive time-step policy.
+
+    Attributes:
+        dt: first step; dt_min, dt_max: bounds; rtol, atol: local error tolerances;
+        safety, grow, shrink: step-update factors; max_newton: a step whose Newton solve needs
+        more iterations than this is repeated with a smaller step.
+    """
+
+    dt: float = 1e-3
+    dt_min: float = 1e-10
+    dt_max: float = 1e6
+    rtol: float = 1e-4
+    atol: float = 1e-4
+    safety: float = 0.9
+    grow: float = 4.0
+    shrink: float = 0.25
+    max_newton: int = 12
+
+
+@dataclass
+class Record:
+    """One accepted step: its time, step size, Newton iterations and the rate norm."""
+
+    t: float
+    dt: float
+    newton_its: int
+    rate: float
+
+
+@dataclass
+class RunResult:
+    """What a run did: final time, accepted and rejected steps, why it stopped."""
+
+    t_final: float
+    steps: int
+    rejected_steps: int
+    steady: bool
+    reason: str
+    wall_time_s: float
+    history: list[Record] = field(default_factory=list)
+
+
+class Integrator:
+    """Implicit integration of [F(w, w_dot); G(w, s, s_dot)] = 0 in X = [w dofs, s].
+
+    Args:
+        F: residual form in the test function of w's space, containing ``w_dot``.
+        w, w_dot: the state and its rate (Functions on the same space).
+        scalars: R-space unknowns s_j, closed by ``constraints`` (one scalar form each).
+        rates: scalar -> its rate Function, for the scalars that obey an ODE (the others are
+            algebraic).
+        at_time: called with the new time before each solve (to set Constants or scalars of
+            forms that depend on t explicitly: sources, a ramped feed rate).
+        options: PETSc options of the Newton solver of each step.
+    """
+
+    def __init__(self, F: ufl.Form, w: fem.Function, w_dot: fem.Function,
+                 scalars: Sequence[fem.Function] = (), constraints: Sequence[ufl.Form] = (),
+                 rates: dict[fem.Function, fem.Function] | None = None,
+                 at_time: Callable[[float], None] | None = None, options: dict | None = None,
+                 prefix: str = "granflow_step_") -> None:
+        rates = rates or {}
+        self.w, self.scalars, self.at_time = w, list(scalars), at_time
+        self.a = fem.Constant(w.function_space.mesh, 0.0)
+        self.b_w = fem.Function(w.function_space)
+        self.b_s = {s: fem.Function(s.function_space) for s in rates}
+        sub = {w_dot: self.a * w + self.b_w}
+        sub.update({rates[s]: self.a * s + self.b_s[s] for s in rates})
+        Ft = ufl.replace(F, sub)
+        Gt = [ufl.replace(g, sub) for g in constraints]
+        self.sys = BorderedSystem(Ft, w, scalars, Gt, options=options, prefix=prefix)
+        n = self.sys.n
+        # which entries of X have a rate: every FE dof and the ODE scalars
+        self.dynamic = np.zeros(self.sys.m, dtype=bool)
+        self.dynamic[:n] = True
+        for j, s in enumerate(self.scalars):
+            self.dynamic[n + j] = s in rates
+        self.t = 0.0
+        self.history: list[tuple[float, np.ndarray]] = []   # (t, X), newest last, at most 3
+        self.rejected = 0
+
+    # --- the substitution ---------------------------------------------------------------
+    def set_rates(self, a: float, B: np.ndarray) -> None:
+        """Set w_dot = a w + B[:n] and s_dot = a s + B[n+j] for the ODE scalars."""
+        n = self.sys.n
+        self.a.value = a
+        self.b_w.x.array[:n] = B[:n]
+        for j, s in enumerate(self.scalars):
+            if s in self.b_s:
+                self.b_s[s].x.array[:] = B[n + j]
+
+    def steady_residual(self) -> float:
+        """Max-norm of the steady residual F(w, 0) = 0 at the current state."""
+        self.set_rates(0.0, np.zeros(self.sys.m))
+        return float(np.max(np.abs(self.sys.residual())))
+
+    def linearization(self) -> tuple[PETSc.Mat, PETSc.Mat]:
+        """(J, M) = (dR/dX, dR/dX_dot) at the current state with X_dot = 0: the pencil of the
+        linear stability problem J x + sigma M x = 0 (R linear in the rates, so
+        M = [dR/dX at a = 1, b = -X] - [dR/dX at a = 0])."""
+        X = self.sys.get()
+        B = np.where(self.dynamic, -X, 0.0)
+        self.set_rates(1.0, B)
+        M = self.sys.jacobian(X).copy()
+        self.set_rates(0.0, np.zeros(self.sys.m))
+        J = self.sys.jacobian(X).copy()
+        M.axpy(-1.0, J)
+        return J, M
+
+    # --- state ---------------------------------------------------------------------------
+    def initialize(self, t: float = 0.0) -> None:
+        """Start from the current state of w and the scalars at time t."""
+        self.t = t
+        self.history = [(t, self.sys.get())]
+
+    def restore(self, times: Sequence[float], states: Sequence[np.ndarray]) -> None:
+        """Restart exactly from saved history (oldest first), as written by ``checkpoint``."""
+        self.history = [(float(t), np.array(X)) for t, X in zip(times, states)]
+        self.t = self.history[-1][0]
+        self.sys.set(self.history[-1][1])
+
+    def checkpoint(self) -> dict:
+        """The history needed to continue the run exactly (times and states, oldest first)."""
+        return {"times": np.array([t for t, _ in self.history]),
+                "states": np.array([X for _, X in self.history])}
+
+    def rate(self) -> float:
+        """RMS norm of dX/dt of the finite-element unknowns over the last step."""
+        if len(self.history) < 2:
+            return math.inf
+        (t0, X0), (t1, X1) = self.history[-2:]
+        n = self.sys.n
+        return float(np.sqrt(np.mean(((X1[:n] - X0[:n]) / (t1 - t0)) ** 2)))
+
+    # --- one step ------------------------------------------------------------------------
+    def _coefficients(self, dt: float, order: int) -> tuple[float, np.ndarray]:
+        (tn, Xn) = self.history[-1]
+        if order == 1:
+            return 1.0 / dt, -Xn / dt
+        (tp, Xp) = self.history[-2]
+        r = dt / (tn - tp)
+        return (1 + 2 * r) / ((1 + r) * dt), (-(1 + r) * Xn + r * r / (1 + r) * Xp) / dt
+
+    def _predict(self, dt: float, order: int) -> np.ndarray:
+        """Explicit extrapolation of the last order + 1 states to t + dt."""
+        pts = self.history[-(order + 1):]
+        t_new = self.history[-1][0] + dt
+        X = np.zeros_like(pts[-1][1])
+        for i, (ti, Xi) in enumerate(pts):       # Lagrange interpolation through the points
+            li = 1.0
+            for j, (tj, _) in enumerate(pts):
+                if j != i:
+                    li *= (t_new - tj) / (ti - tj)
+            X += li * Xi
+        return X
+
+    def step(self, dt: float, order: int, policy: StepPolicy) -> tuple[int, float]:
+        """Try one step; returns (Newton iterations, error norm).  The state advances only on
+        success (error norm <= 1); a failed or too hard Newton solve gives an infinite error."""
+        order = min(order, len(self.history))
+        a, B = self._coefficients(dt, order)
+        self.set_rates(a, B)
+        if self.at_time is not None:
+            self.at_time(self.t + dt)
+        Xn = self.history[-1][1]
+        guess = self._predict(dt, order) if len(self.history) > order else Xn
+        guess[~self.dynamic] = Xn[~self.dynamic]
+        try:
+            its = self.sys.solve(guess)
+        except ConvergenceError:
+            return policy.max_newton + 1, math.inf       # solve() restored the guess
+        if its > policy.max_newton:
+            self.sys.set(Xn)
+            return its, math.inf
+        X = self.sys.get()
+        if len(self.history) > order:
+            pred = self._predict(dt, order)
+            h = [t for t, _ in self.history[-(order + 1):]] + [self.t + dt]
+            if order == 1:       # BE: LTE = dt^2/2 X'' ; X - pred = X''/2 dt (dt + dt_prev)
+                c = dt / (h[-1] - h[-3])
+            else:                # BDF2: C = 2/9 against the quadratic extrapolation's 1
+                c = 2.0 / 11.0
+            e = c * (X - pred)
+            scale = policy.atol + policy.rtol * np.maximum(np.abs(X), np.abs(Xn))
+            err = float(np.sqrt(np.mean((e[self.dynamic] / scale[self.dynamic]) ** 2)))
+        else:
+            err = 0.0
+        if not err <= 1.0:
+            self.sys.set(Xn)
+            return its, err
+        self.t += dt
+        self.history = (self.history + [(self.t, X)])[-3:]
+        return its, err
+
+    # --- runs ---------------------------------------------------------------------------
+    def run(self, scheme: str = "bdf2", t_final: float = math.inf, until_steady: bool = True,
+            steady_tol: float = 1e-9, policy: StepPolicy | None = None, max_steps: int = 100000,
+            on_step: Callable[[Record], None] | None = None,
+            stop: Callable[[], str | None] | None = None) -> RunResult:
+        """Integrate until t_final, or until steady (RMS rate < steady_tol) if asked.
+
+        ``on_step`` is called after every accepted step (output, progress, checkpoints);
+        ``stop`` may return a reason to end the run early (e.g. a runaway state).
+        """
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme {scheme!r} is not one of {SCHEMES}")
+        if not self.history:
+            self.initialize(self.t)
+        if scheme.startswith("ts-"):
+            return self._run_ts(scheme[3:], t_final, until_steady, steady_tol,
+                                policy or StepPolicy(), max_steps, on_step, stop)
+        p = policy or StepPolicy()
+        order_max = 1 if scheme == "be" else 2
+        dt, steps, rejected = p.dt, 0, 0
+        records: list[Record] = []
+        start = _time.perf_counter()
+        reason, steady = "max_steps", False
+        while steps < max_steps:
+            if self.t >= t_final * (1 - 1e-14):
+                reason = "t_final"
+                break
+            dt = min(dt, p.dt_max, t_final - self.t)
+            order = min(order_max, len(self.history))
+            its, err = self.step(dt, order, p)
+            if not err <= 1.0:
+                rejected += 1
+                dt *= p.shrink if not math.isfinite(err) else \
+                    max(p.shrink, p.safety * err ** (-1.0 / (order + 1)))
+                if dt < p.dt_min:
+                    reason = f"step size below {p.dt_min:g} at t = {self.t:.6g}"
+                    break
+                continue
+            steps += 1
+            rec = Record(self.t, dt, its, self.rate())
+            records.append(rec)
+            if on_step:
+                on_step(rec)
+            if until_steady and rec.rate < steady_tol:
+                reason, steady = "steady", True
+                break
+            if stop and (why := stop()):
+                reason = why
+                break
+            factor = p.grow if err == 0.0 else min(p.grow, p.safety * err ** (-1.0 / (order + 1)))
+            dt *= max(factor, p.shrink)
+        return RunResult(self.t, steps, rejected, steady, reason,
+                         _time.perf_counter() - start, records)
+
+    def _run_ts(self, kind: str, t_final: float, until_steady: bool, steady_tol: float,
+                p: StepPolicy, max_steps: int, on_step, stop) -> RunResult:
+        """The same forms integrated by PETSc TS (bdf, arkimex fully implicit, pseudo)."""
+        sys_, n = self.sys, self.sys.n
+        ts = PETSc.TS().create(PETSc.COMM_SELF)
+        ts.setType({"bdf": PETSc.TS.Type.BDF, "arkimex": PETSc.TS.Type.ARKIMEX,
+                    "pseudo": PETSc.TS.Type.PSEUDO}[kind])
+        if kind == "arkimex":
+            ts.setARKIMEXFullyImplicit(True)
+        x = sys_.A.createVecRight()
+        r = sys_.A.createVecLeft()
+        mask = self.dynamic
+
+        def ifunction(ts_, t, X, Xdot, R):
+            B = Xdot.array_r.copy()
+            B[~mask] = 0.0
+            self.set_rates(0.0, B)
+            if self.at_time is not None:
+                self.at_time(t)
+            R.array[:] = np.nan_to_num(sys_.residual(X.array_r.copy()), nan=1e100,
+                                       posinf=1e100, neginf=-1e100)
+
+        def ijacobian(ts_, t, X, Xdot, shift, A, P):
+            Xa = X.array_r.copy()
+            B = Xdot.array_r.copy() - shift * Xa
+            B[~mask] = 0.0
+            self.set_rates(shift, B)
+            if self.at_time is not None:
+                self.at_time(t)
+            sys_.jacobian(Xa)
+            return True
+
+        ts.setIFunction(ifunction, r)
+        ts.setIJacobian(ijacobian, sys_.A)
+        ts.setTime(self.t)
+        ts.setTimeStep(p.dt)
+        ts.setMaxTime(t_final if math.isfinite(t_final) else 1e12)
+        ts.setMaxSteps(max_steps)
+        ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
+        ts.setTolerances(rtol=p.rtol, atol=p.atol)
+        ts.setMaxSNESFailures(-1)
+        ts.setMaxStepRejections(-1)
+        snes = ts.getSNES()
+        snes.getKSP().setType("preonly")
+        snes.getKSP().getPC().setType("lu")
+        snes.setTolerances(rtol=1e-10, atol=1e-10, max_it=p.max_newton)
+        ts.setFromOptions()
+        records: list[Record] = []
+        state = {"reason": None}
+        start = _time.perf_counter()
+
+        def monitor(ts_, k, t, X):
+            if k == 0:
+                return
+            Xa = X.array_r.copy()
+            t_prev, X_prev = self.history[-1]
+            self.t = t
+            self.history = (self.history + [(t, Xa)])[-3:]
+            sys_.set(Xa)
+            rate = float(np.sqrt(np.mean(((Xa[:n] - X_prev[:n]) / (t - t_prev)) ** 2)))
+            rec = Record(t, t - t_prev, snes.getIterationNumber(), rate)
+            records.append(rec)
+            if on_step:
+                on_step(rec)
+            why = "steady" if until_steady and rate < steady_tol else (stop() if stop else None)
+            if why:
+                state["reason"] = why
+                ts_.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
+
+        ts.setMonitor(monitor)
+        x.array[:] = self.history[-1][1]
+        ts.solve(x)
+        reason = state["reason"] or str(ts.getConvergedReason())
+        return RunResult(self.t, len(records), ts.getStepRejections(), reason == "steady",
+                         reason, _time.perf_counter() - start, records)
