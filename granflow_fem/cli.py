@@ -7,6 +7,7 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -121,50 +122,127 @@ BRANCH_COLUMNS = ("depth", "holdup", "mdot", "T_base", "u_slip", "u_surface", "n
                   "nu_surface")
 
 
+def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
+    """Check the branch arguments; the keyword arguments of Chute.branch and the run's
+    defining arguments (those a resumed run must repeat)."""
+    depth_like = args.parameter in ("depth", "holdup")
+    if depth_like:
+        if args.depth is not None or args.holdup is not None:
+            raise ParameterError(f"--depth/--holdup fix the depth or hold-up of a parameter "
+                                 f"branch; a {args.parameter} branch takes --from/--to only")
+        args.lower = 1.0 if args.lower is None else args.lower
+        args.upper = 30.0 if args.upper is None else args.upper
+    else:
+        if (args.depth is None) == (args.holdup is None):
+            raise ParameterError(f"a {args.parameter} branch needs exactly one of --depth and "
+                                 "--holdup (held fixed)")
+        if args.lower is None or args.upper is None:
+            raise ParameterError(f"a {args.parameter} branch needs --from and --to")
+    if args.max_points is not None and args.max_points < 1:
+        raise ParameterError(f"max-points = {args.max_points} must be at least 1")
+    kw = dict(parameter=args.parameter)
+    if not depth_like:
+        kw.update(hold="depth" if args.depth is not None else "H",
+                  at=args.depth if args.depth is not None else args.holdup)
+    run = {k: v for k, v in vars(args).items()
+           if k not in ("func", "command", "out", "json", "resume", "max_points")}
+    return kw, run
+
+
 def cmd_branch(args: argparse.Namespace) -> int:
     from .chute import Chute
-    from .continuation import Event, progress
+    from .continuation import Event, load_checkpoint, progress, save_checkpoint
     from .model import Discretization
     from .solver import ConvergenceError
 
+    kw, run = _branch_setup(args)
     params = _params(args)
-    chute = Chute(params, Discretization(cells=args.cells, degree=args.degree))
-    folds, extrema, count = [], [], 0
-    status, reason = 0, None
-    t0 = time.perf_counter()
-    with open(args.out, "w") as csv:  # each point is written and flushed as it is found
-        csv.write(",".join(BRANCH_COLUMNS) + ",newton_iterations\n")
+    label = args.parameter
+    columns = tuple(dict.fromkeys((label,) + BRANCH_COLUMNS))
+    fold_keys = tuple(dict.fromkeys((label, "depth", "mdot", "holdup")))
+    where_keys = tuple(dict.fromkeys((label, "depth")))
+    state = args.out + ".state.npz"        # checkpoint: the last point, for --resume
+    meta = {"args": run, "points": 0, "folds": [], "mdot_extrema": [], "summary": None}
+    resume = None
+    if args.resume:
         try:
-            for item in chute.branch(args.lower, args.upper):
+            resume, meta = load_checkpoint(state)
+        except FileNotFoundError:
+            raise ParameterError(f"--resume: no checkpoint {state} (from an earlier run with "
+                                 f"--out {args.out})") from None
+        old = json.loads(json.dumps(run))
+        if meta["args"] != old:
+            diff = ", ".join(f"{k} {meta['args'].get(k)!r} -> {old.get(k)!r}"
+                             for k in sorted(set(meta["args"]) | set(old))
+                             if meta["args"].get(k) != old.get(k))
+            raise ParameterError(f"--resume with other arguments than the run in {state}: {diff}")
+        if meta["summary"] is not None:        # that run had finished: nothing to add
+            _emit(dict(meta["summary"], wall_time_s=0.0), args.json)
+            return 0 if meta["summary"]["completed"] else 1
+        with open(args.out) as f:              # rows past the checkpoint are redone
+            lines = f.readlines()[: meta["points"] + 1]
+        if len(lines) != meta["points"] + 1:
+            raise ParameterError(f"--resume: {args.out} has fewer rows than its checkpoint")
+        with open(args.out, "w") as f:
+            f.writelines(lines)
+    chute = Chute(params, Discretization(cells=args.cells, degree=args.degree))
+    items = chute.branch(args.lower, args.upper, resume=resume, **kw)   # validates first
+    folds, extrema, count = meta["folds"], meta["mdot_extrema"], meta["points"]
+    status, reason, completed, asymptote, last = 0, None, True, None, None
+    t0 = time.perf_counter()
+    with open(args.out, "a" if resume is not None else "w") as csv:  # written and flushed per point
+        if resume is None:
+            csv.write(",".join(columns) + ",newton_iterations\n")
+        try:
+            for item in items:
                 if isinstance(item, Event):
                     v = item.point.values
                     if item.kind == "fold":
-                        folds.append({k: v[k] for k in ("depth", "mdot", "holdup")})
+                        folds.append({k: v[k] for k in fold_keys})
                     elif item.name == "mdot":
-                        extrema.append({"kind": item.kind, "depth": v["depth"], "mdot": v["mdot"]})
+                        extrema.append({"kind": item.kind, **{k: v[k] for k in where_keys},
+                                        "mdot": v["mdot"]})
+                    elif item.kind in ("asymptote", "end"):
+                        reason = item.message
+                        if item.kind == "asymptote":
+                            asymptote = {k: item.values[k] for k in where_keys + ("holdup",)}
                     continue
                 v = item.values
-                csv.write(",".join(f"{float(v[k]):.12g}" for k in BRANCH_COLUMNS)
+                csv.write(",".join(f"{float(v[k]):.12g}" for k in columns)
                           + f",{item.newton_its}\n")
                 csv.flush()
-                count += 1
-                progress(f"branch: {count} points, h/d = {v['depth']:.4f}, mdot* = {v['mdot']:.4f}, "
-                         f"folds {len(folds)}, {time.perf_counter() - t0:.1f} s")
+                count, last = count + 1, item
+                save_checkpoint(state, item, dict(meta, points=count, folds=folds,
+                                                  mdot_extrema=extrema))
+                progress(f"branch: {count} points, {label} = {v[label]:.6g}, h/d = "
+                         f"{v['depth']:.4f}, mdot* = {v['mdot']:.4f}, folds {len(folds)}, "
+                         f"{time.perf_counter() - t0:.1f} s")
+                if args.max_points is not None and count >= args.max_points:
+                    completed, reason = False, (f"stopped after {count} points (--max-points); "
+                                                "--resume continues")
+                    break
         except (ConvergenceError, KeyboardInterrupt) as err:
-            status, reason = 1, str(err) or "interrupted"
-            print(f"\ngranflow branch: stopped early: {reason}; {count} points kept in {args.out}",
-                  file=sys.stderr)
+            status, reason, completed = 1, str(err) or "interrupted", False
+            print(f"\ngranflow branch: stopped early: {reason}; {count} points kept in {args.out}"
+                  f" (--resume continues from {state})", file=sys.stderr)
     progress("")
     summary = {"points": count, "folds": folds, "mdot_extrema": extrema, "out": args.out,
-               "completed": status == 0, "wall_time_s": time.perf_counter() - t0}
+               "parameter": label, "completed": completed,
+               "wall_time_s": time.perf_counter() - t0}
+    if asymptote:
+        summary["asymptote"] = asymptote
     if reason:
         summary["reason"] = reason
+    if completed and last is not None:         # a --resume of a finished run only reports
+        save_checkpoint(state, last, dict(meta, points=count, folds=folds, mdot_extrema=extrema,
+                                          summary=_clean(summary)))
     if args.json:
         _emit(summary, True)
     else:
-        print(f"{count} points written to {args.out}; folds at h/d = "
-              f"{[round(f['depth'], 6) for f in folds]}; mdot* extrema "
-              f"{[(e['kind'], round(e['mdot'], 6)) for e in extrema]}")
+        print(f"{count} points written to {args.out}; folds at {label} = "
+              f"{[round(f[label], 6) for f in folds]}; mdot* extrema "
+              f"{[(e['kind'], round(e['mdot'], 6)) for e in extrema]}"
+              + (f"; {reason}" if reason else ""))
     return status
 
 
@@ -179,6 +257,171 @@ def cmd_locked(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.depth) and args.depth > 0):
         raise ParameterError(f"depth = {args.depth} must be positive")
     _emit(locked_flow(_params(args), args.depth), args.json)
+    return 0
+
+
+SERIES_COLUMNS = ("t", "dt", "depth", "holdup", "mdot", "T_base", "kinetic", "thermal",
+                  "mass_error", "rate", "newton_iterations")
+
+
+def _initial_state(args: argparse.Namespace, flow) -> str:
+    """Load the initial state named by --from into the flow; returns its description."""
+    from .chute import Chute
+
+    source = args.start
+    if source.endswith(".npz"):
+        flow.load(source)
+        return f"checkpoint {source} at t~ = {flow.integrator.t:g}"
+    if args.holdup is None:
+        raise ParameterError("--holdup is needed unless --from is a checkpoint (.npz)")
+    if not (math.isfinite(args.holdup) and args.holdup > 0):
+        raise ParameterError(f"holdup = {args.holdup} must be positive")
+    m = flow.model
+    if source == "rest":
+        flow.rest(args.holdup)
+    elif source == "steady":
+        chute = Chute(m.params, m.disc)
+        chute.solve("H", args.holdup, near_mdot=args.near_mdot)
+        m.w.x.array[:] = chute.model.w.x.array
+        for name in ("H", "nu_s"):
+            m.set_scalar(name, chute.model.scalar(name))
+    elif source.endswith(".csv"):
+        data = np.genfromtxt(source, delimiter=",", names=True)
+        missing = {"xi", "nu", "u", "T"} - set(data.dtype.names or ())
+        if missing:
+            raise ParameterError(f"{source}: needs columns xi,nu,u,T (missing {sorted(missing)})")
+        if np.any(data["nu"] <= 0) or np.any(data["nu"] >= m.nu0) or np.any(data["T"] <= 0):
+            raise ParameterError(f"{source}: needs 0 < nu < nu0 = {m.nu0} and T > 0")
+        m.set_scalar("H", args.holdup)
+        m.set_scalar("nu_s", float(data["nu"][-1]))
+        m.set_state(*(lambda x, c=c: np.interp(x, data["xi"], data[c]) for c in ("nu", "u", "T")))
+    else:
+        raise ParameterError(f"--from {source!r}: use rest, steady, a checkpoint .npz or a "
+                             "profile .csv (columns xi,nu,u,T)")
+    if args.perturb:
+        rng = np.random.default_rng(args.seed)
+        n = flow.integrator.sys.n
+        m.w.x.array[:n] += args.perturb * rng.standard_normal(n)
+    flow.reset()
+    return source
+
+
+def cmd_transient(args: argparse.Namespace) -> int:
+    from .continuation import progress
+    from .dynamics import ChuteFlow
+    from .io import ProfileSeries
+    from .model import ChuteModel, Discretization
+    from .timestep import StepPolicy
+
+    if not args.until_steady and args.t_final is None:
+        raise ParameterError("give --until-steady and/or --t-final")
+    for name in ("t_final", "dt", "rtol", "steady_tol"):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ParameterError(f"{name.replace('_', '-')} = {value} must be positive")
+    if args.every < 1:
+        raise ParameterError(f"every = {args.every} must be at least 1")
+    model = ChuteModel(_params(args), Discretization(cells=args.cells, degree=args.degree))
+    fed = args.feed is not None
+    flow = ChuteFlow(model, fed=fed)
+    start = _initial_state(args, flow)
+    if fed:
+        flow.set_feed(args.feed, args.relax)
+    policy = StepPolicy(dt=args.dt, rtol=args.rtol, atol=args.rtol)
+    series = ProfileSeries(args.xdmf) if args.xdmf else None
+    for path in (args.csv, args.checkpoint):
+        if path:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+    csv = open(args.csv, "w") if args.csv else None
+    if csv:
+        csv.write(",".join(SERIES_COLUMNS) + "\n")
+    t0 = time.perf_counter()
+    steps = 0
+
+    def write_profiles(t: float) -> None:
+        if series:
+            series.write(t, model.profiles())
+
+    def on_step(rec) -> None:
+        nonlocal steps
+        steps += 1
+        obs = flow.observe()
+        if csv:
+            row = dict(obs, t=rec.t, dt=rec.dt, rate=rec.rate, newton_iterations=rec.newton_its)
+            csv.write(",".join(f"{float(row[k]):.12g}" for k in SERIES_COLUMNS) + "\n")
+            csv.flush()
+        if steps % args.every == 0:
+            write_profiles(rec.t)
+        if args.checkpoint and steps % args.checkpoint_every == 0:
+            flow.save(args.checkpoint)
+        progress(f"transient: step {steps}, t~ = {rec.t:.4g}, dt = {rec.dt:.3g}, "
+                 f"h/d = {obs['depth']:.4f}, mdot* = {obs['mdot']:.4f}, rate {rec.rate:.2e}")
+
+    write_profiles(flow.integrator.t)
+    try:
+        res = flow.run(args.scheme, t_final=args.t_final or math.inf,
+                       until_steady=args.until_steady, steady_tol=args.steady_tol,
+                       policy=policy, on_step=on_step)
+        reason, status = res.reason, 0
+    except KeyboardInterrupt:
+        res, reason, status = None, "interrupted", 1
+    progress("")
+    if args.checkpoint:
+        flow.save(args.checkpoint)
+    if series and (res is None or steps % args.every):
+        write_profiles(flow.integrator.t)
+    if csv:
+        csv.close()
+    obs = flow.observe()
+    out = dict(t_final=flow.integrator.t, steps=res.steps if res else steps,
+               rejected_steps=res.rejected_steps if res else None, depth=obs["depth"],
+               holdup=obs["holdup"], mdot=obs["mdot"], T_base=obs["T_base"],
+               steady=bool(res and res.steady), mass_error=obs["mass_error"],
+               steady_residual=flow.steady_residual(), reason=reason, scheme=args.scheme,
+               start=start, fed=fed, wall_time_s=time.perf_counter() - t0,
+               xdmf=str(series.path) if series else None, csv=args.csv,
+               checkpoint=args.checkpoint)
+    if series:
+        series.close()
+    if args.until_steady and not out["steady"]:
+        status = 1
+        print(f"granflow transient: not steady: {reason}", file=sys.stderr)
+    _emit(out, args.json)
+    return status
+
+
+def cmd_stability(args: argparse.Namespace) -> int:
+    from .chute import Chute, NoSteadyState
+    from .dynamics import ChuteFlow
+    from .model import Discretization
+    from .solver import ConvergenceError
+
+    if (args.depth is None) == (args.holdup is None):
+        raise ParameterError("give exactly one of --depth and --holdup")
+    target = args.depth if args.depth is not None else args.holdup
+    if not (math.isfinite(target) and target > 0):
+        raise ParameterError(f"{'depth' if args.depth is not None else 'holdup'} = {target} "
+                             "must be positive")
+    if args.nev < 1:
+        raise ParameterError(f"nev = {args.nev} must be at least 1")
+    chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree))
+    try:
+        sol = chute.solve("depth" if args.depth is not None else "H", target,
+                          near_mdot=args.near_mdot)
+    except (NoSteadyState, ConvergenceError) as err:
+        print(f"granflow stability: {err}", file=sys.stderr)
+        return 1
+    fed = args.relax is not None
+    flow = ChuteFlow(chute.model, fed=fed)
+    if fed:
+        flow.set_feed(sol.values["mdot"], args.relax)
+    sigma = flow.growth_rates(nev=args.nev)
+    v = sol.values
+    out = dict(growth_rate=float(sigma[0].real), stable=bool(sigma[0].real < 0),
+               eigenvalues=[{"real": float(s.real), "imag": float(s.imag)} for s in sigma],
+               depth=v["depth"], holdup=v["holdup"], mdot=v["mdot"],
+               chute="fed" if fed else "closed", relax=args.relax)
+    _emit(out, args.json)
     return 0
 
 
@@ -216,13 +459,30 @@ def build_parser() -> argparse.ArgumentParser:
                    "the branch from a thin layer)")
     p.add_argument("--profiles", action="store_true", help="include the profiles in the output")
 
-    p = _subcommand(sub, cmd_branch, "branch", "steady branch mdot* vs depth by arclength "
-                    "continuation", "The steady branch from h/d = FROM upward, through its "
-                    "folds, until h/d leaves [FROM, TO]; each point is written to the CSV as it "
-                    "is found (an interrupted run keeps them).", mesh=True)
-    p.add_argument("--from", dest="lower", type=float, default=1.0, help="first depth h/d (default 1)")
-    p.add_argument("--to", dest="upper", type=float, default=30.0, help="last depth h/d (default 30)")
+    p = _subcommand(sub, cmd_branch, "branch", "steady branch by arclength continuation in "
+                    "depth or a parameter", "The steady branch from --from to --to through its "
+                    "folds, in depth h/d (default: from h/d = FROM upward until h/d leaves "
+                    "[FROM, TO]), hold-up or a physical parameter at fixed depth or hold-up; each "
+                    "point is written to the CSV as it is found and checkpointed in OUT.state.npz "
+                    "(an interrupted run keeps them, and --resume continues it).", mesh=True)
+    p.add_argument("--parameter", default="depth",
+                   choices=["depth", "holdup", "theta", "pf", "e", "e_w", "specularity", "phi",
+                            "delta"],
+                   help="continuation parameter (default depth); theta, phi, delta in degrees; "
+                   "a physical parameter overrides its option (e.g. --theta) along the branch")
+    p.add_argument("--from", dest="lower", type=float, default=None,
+                   help="first value of the parameter (depth: default 1)")
+    p.add_argument("--to", dest="upper", type=float, default=None,
+                   help="last value of the parameter (depth: default 30); below --from the "
+                   "branch is traced downward")
+    grp = p.add_argument_group("held fixed on a parameter branch (exactly one)")
+    grp.add_argument("--depth", type=float, help="layer depth h/d")
+    grp.add_argument("--holdup", type=float, help="hold-up H")
     p.add_argument("--out", default="branch.csv", help="CSV file (default branch.csv)")
+    p.add_argument("--resume", action="store_true", help="continue the interrupted run of the "
+                   "same arguments from the checkpoint OUT.state.npz")
+    p.add_argument("--max-points", type=int, default=None,
+                   help="stop after this many points in the CSV (--resume continues)")
 
     _subcommand(sub, cmd_haff, "haff", "Haff's high-density theory (paper section 3)",
                 "Case, limiting inclination theta0 (eq. 32), depth (eq. 30) and the constants "
@@ -231,6 +491,49 @@ def build_parser() -> argparse.ArgumentParser:
                     "The paper's explicit solution for dense 'locked' flow with the Table-2 "
                     "(g0 >> 1) functions.", theory=False)
     p.add_argument("--depth", type=float, required=True, help="layer depth h/d")
+
+    p = _subcommand(sub, cmd_transient, "transient", "time stepping of the transient equations",
+                    "Integrate the transient equations (MODEL.md 5a) in time from an initial "
+                    "state, implicitly (adaptive BE/BDF2 or PETSc TS), to a final time or until "
+                    "steady (RMS of dX/dt~ below --steady-tol). Time t~ in units "
+                    "sqrt(d/(g cos theta)).", mesh=True)
+    p.add_argument("--holdup", type=float, help="hold-up H (closed chute: fixed; fed: initial)")
+    p.add_argument("--from", dest="start", default="rest", help="initial state: rest, steady "
+                   "(the steady state at --holdup), a checkpoint .npz, or a profile .csv with "
+                   "columns xi,nu,u,T (default rest)")
+    p.add_argument("--near-mdot", type=float, help="with --from steady: the state nearest this mdot*")
+    p.add_argument("--perturb", type=float, default=0.0, help="add this amplitude of random "
+                   "noise to the transformed initial state (z, u~, ln T*)")
+    p.add_argument("--seed", type=int, default=0, help="seed of --perturb")
+    p.add_argument("--scheme", choices=["be", "bdf2", "ts-bdf", "ts-arkimex", "ts-pseudo"],
+                   default="bdf2", help="time scheme (default bdf2)")
+    p.add_argument("--until-steady", action="store_true", help="stop when steady")
+    p.add_argument("--t-final", type=float, help="final time t~ (a cap with --until-steady)")
+    p.add_argument("--dt", type=float, default=1e-3, help="first time step (default 1e-3)")
+    p.add_argument("--rtol", type=float, default=1e-4, help="local error tolerance (default 1e-4)")
+    p.add_argument("--steady-tol", type=float, default=1e-9, help="steady when RMS |dX/dt~| "
+                   "is below this (default 1e-9)")
+    p.add_argument("--feed", type=float, help="fed chute (MODEL.md 5c) with this mdot_feed*")
+    p.add_argument("--relax", type=float, default=10.0, help="relaxation length L~ of the fed "
+                   "chute (default 10)")
+    p.add_argument("--xdmf", help="XDMF time series of the profiles (nu, u, T on y~)")
+    p.add_argument("--every", type=int, default=10, help="write profiles every k steps (10)")
+    p.add_argument("--csv", help="CSV time series (%s)" % ",".join(SERIES_COLUMNS))
+    p.add_argument("--checkpoint", help="checkpoint .npz, written every --checkpoint-every "
+                   "steps and at the end; continue with --from FILE.npz")
+    p.add_argument("--checkpoint-every", type=int, default=50, help="(default 50)")
+
+    p = _subcommand(sub, cmd_stability, "stability", "linear stability of a steady state",
+                    "Rightmost eigenvalues sigma of J x = -sigma M x (J = dF/dw, M = dF/dw_dot "
+                    "of the same residual) at the steady state, by SLEPc shift-invert; growth "
+                    "rates in units sqrt(g cos theta/d). Closed chute (fixed H) by default, "
+                    "the fed chute of MODEL.md 5c with --relax.", mesh=True)
+    grp = p.add_argument_group("target (exactly one)")
+    grp.add_argument("--depth", type=float, help="layer depth h/d")
+    grp.add_argument("--holdup", type=float, help="hold-up H")
+    p.add_argument("--near-mdot", type=float, help="the steady state nearest this mdot*")
+    p.add_argument("--relax", type=float, help="fed chute with relaxation length L~")
+    p.add_argument("--nev", type=int, default=6, help="eigenvalues to report (default 6)")
     return parser
 
 

@@ -55,6 +55,11 @@ class ChuteFlow:
         self.H0 = model.scalar("H")
 
     # --- initial states -------------------------------------------------------------------
+    def reset(self, t: float = 0.0) -> None:
+        """Start a new run at time t from the current state (forgets the step history)."""
+        self.integrator.initialize(t)
+        self.H0 = self.model.scalar("H")
+
     def rest(self, H: float) -> None:
         """A layer at rest: u~ = 0, T* = T_REST, nu from the normal balance with T* = T_REST."""
         m, p = self.model, self.model.params
@@ -70,6 +75,7 @@ class ChuteFlow:
         m.set_scalar("nu_s", nu_s)
         m.set_state(lambda x: np.interp(H * (1 - x) + W, load, nu), lambda x: 0 * x,
                     lambda x: 0 * x + T_REST)
+        self.reset()
 
     def set_feed(self, mdot_feed: float, relax: float | None = None) -> None:
         """Constant feed rate (fed chute) and optionally the relaxation length L~."""
@@ -98,8 +104,7 @@ class ChuteFlow:
         RUNAWAY_DEPTH or whose velocity grows without bound ends the run as "runaway"."""
         integ = self.integrator
         if not integ.history:
-            integ.initialize(0.0)
-            self.H0 = self.model.scalar("H")
+            self.reset()
 
         def stop() -> str | None:
             v = self.model.evaluate()
@@ -150,5 +155,5 @@ class ChuteFlow:
             raise ValueError(f"{path}: checkpoint of a {'fed' if data['fed'] else 'closed'} chute")
         for name in ("H", "feed", "relax"):
             self.model.set_scalar(name, float(data[name]))
-        self.integrator.restore(data["times"], data["states"])
+        self.integrator.restore(data["times"], data["states"], float(data["dt_next"]))
         self.H0 = float(data["H0"])

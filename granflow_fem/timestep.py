@@ -121,7 +121,7 @@ class Integrator:
             self.dynamic[n + j] = s in rates
         self.t = 0.0
         self.history: list[tuple[float, np.ndarray]] = []   # (t, X), newest last, at most 3
-        self.rejected = 0
+        self.dt_next: float | None = None    # the step the controller chose last
 
     # --- the substitution ---------------------------------------------------------------
     def set_rates(self, a: float, B: np.ndarray) -> None:
@@ -157,16 +157,21 @@ class Integrator:
         self.t = t
         self.history = [(t, self.sys.get())]
 
-    def restore(self, times: Sequence[float], states: Sequence[np.ndarray]) -> None:
-        """Restart exactly from saved history (oldest first), as written by ``checkpoint``."""
+    def restore(self, times: Sequence[float], states: Sequence[np.ndarray],
+                dt_next: float | None = None) -> None:
+        """Restart exactly from saved history (oldest first) and next step, as written by
+        ``checkpoint``."""
         self.history = [(float(t), np.array(X)) for t, X in zip(times, states)]
+        self.dt_next = float(dt_next) if dt_next else None
         self.t = self.history[-1][0]
         self.sys.set(self.history[-1][1])
 
     def checkpoint(self) -> dict:
-        """The history needed to continue the run exactly (times and states, oldest first)."""
+        """What is needed to continue the run exactly: times and states (oldest first) and the
+        next step size."""
         return {"times": np.array([t for t, _ in self.history]),
-                "states": np.array([X for _, X in self.history])}
+                "states": np.array([X for _, X in self.history]),
+                "dt_next": self.dt_next or 0.0}
 
     def rate(self) -> float:
         """RMS norm of dX/dt of the finite-element unknowns over the last step."""
@@ -255,7 +260,7 @@ class Integrator:
                                 policy or StepPolicy(), max_steps, on_step, stop)
         p = policy or StepPolicy()
         order_max = 1 if scheme == "be" else 2
-        dt, steps, rejected = p.dt, 0, 0
+        dt, steps, rejected = self.dt_next or p.dt, 0, 0
         records: list[Record] = []
         start = _time.perf_counter()
         reason, steady = "max_steps", False
@@ -263,19 +268,20 @@ class Integrator:
             if self.t >= t_final * (1 - 1e-14):
                 reason = "t_final"
                 break
-            dt = min(dt, p.dt_max, t_final - self.t)
+            dt = min(dt, p.dt_max)
+            h = min(dt, t_final - self.t)
             order = min(order_max, len(self.history))
-            its, err = self.step(dt, order, p)
+            its, err = self.step(h, order, p)
             if not err <= 1.0:
                 rejected += 1
-                dt *= p.shrink if not math.isfinite(err) else \
-                    max(p.shrink, p.safety * err ** (-1.0 / (order + 1)))
+                dt = h * (p.shrink if not math.isfinite(err) else
+                          max(p.shrink, p.safety * err ** (-1.0 / (order + 1))))
                 if dt < p.dt_min:
                     reason = f"step size below {p.dt_min:g} at t = {self.t:.6g}"
                     break
                 continue
             steps += 1
-            rec = Record(self.t, dt, its, self.rate())
+            rec = Record(self.t, h, its, self.rate())
             records.append(rec)
             if on_step:
                 on_step(rec)
@@ -286,7 +292,9 @@ class Integrator:
                 reason = why
                 break
             factor = p.grow if err == 0.0 else min(p.grow, p.safety * err ** (-1.0 / (order + 1)))
-            dt *= max(factor, p.shrink)
+            if h == dt:          # a step cut short to land on t_final does not set the size
+                dt *= max(factor, p.shrink)
+            self.dt_next = dt
         return RunResult(self.t, steps, rejected, steady, reason,
                          _time.perf_counter() - start, records)
 
