@@ -315,7 +315,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
 
     if not args.until_steady and args.t_final is None:
         raise ParameterError("give --until-steady and/or --t-final")
-    for name in ("t_final", "dt", "rtol", "steady_tol"):
+    for name in ("t_final", "dt", "dt_max", "rtol", "steady_tol"):
         value = getattr(args, name)
         if value is not None and not (math.isfinite(value) and value > 0):
             raise ParameterError(f"{name.replace('_', '-')} = {value} must be positive")
@@ -327,7 +327,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
     start = _initial_state(args, flow)
     if fed:
         flow.set_feed(args.feed, args.relax)
-    policy = StepPolicy(dt=args.dt, rtol=args.rtol, atol=args.rtol)
+    policy = StepPolicy(dt=args.dt, dt_max=args.dt_max, rtol=args.rtol, atol=args.rtol)
     series = ProfileSeries(args.xdmf) if args.xdmf else None
     for path in (args.csv, args.checkpoint):
         if path:
@@ -510,6 +510,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--until-steady", action="store_true", help="stop when steady")
     p.add_argument("--t-final", type=float, help="final time t~ (a cap with --until-steady)")
     p.add_argument("--dt", type=float, default=1e-3, help="first time step (default 1e-3)")
+    p.add_argument("--dt-max", type=float, default=1e6, help="largest time step (default 1e6); "
+                   "keep it below 1/growth rate to see an instability grow: implicit steps much "
+                   "longer than that damp a growing mode (backward Euler: 1/(1 - sigma dt))")
     p.add_argument("--rtol", type=float, default=1e-4, help="local error tolerance (default 1e-4)")
     p.add_argument("--steady-tol", type=float, default=1e-9, help="steady when RMS |dX/dt~| "
                    "is below this (default 1e-9)")

@@ -157,3 +157,14 @@ class ChuteFlow:
             self.model.set_scalar(name, float(data[name]))
         self.integrator.restore(data["times"], data["states"], float(data["dt_next"]))
         self.H0 = float(data["H0"])
+
+
+def branch_stability(flow: ChuteFlow, set_state: Callable[[np.ndarray], None],
+                     states: list[np.ndarray], nev: int = 4) -> list[np.ndarray]:
+    """Rightmost eigenvalues at each state of a branch: ``set_state(X)`` loads a branch point
+    (e.g. a continuation system's ``set``) into ``flow.model``."""
+    out = []
+    for X in states:
+        set_state(X)
+        out.append(flow.growth_rates(nev=nev))
+    return out
