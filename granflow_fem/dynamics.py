@@ -41,7 +41,9 @@ class ChuteFlow:
                  feed: Callable[[float], float] | None = None) -> None:
         self.model, self.fed, self.feed = model, fed, feed
         S, G = model.scalars, model.constraints
-        scalars, constraints, rates = [S["nu_s"]], [G["nu_s"]], {}
+        scalars = [S[name] for name, _ in model.closure]
+        constraints = [G[name] for _, name in model.closure]
+        rates = {}
         if fed:
             scalars.append(S["H"])
             constraints.append(G["feed"])
@@ -73,6 +75,7 @@ class ChuteFlow:
             W = cl.surface_load(nu_s, m.nu0, p.k_surface)
             nu_s = float(np.interp(W, load, nu))
         m.set_scalar("nu_s", nu_s)
+        m.set_scalar("reaction", H + W)       # normal stress at the plane (normal inertia)
         m.set_state(lambda x: np.interp(H * (1 - x) + W, load, nu), lambda x: 0 * x,
                     lambda x: 0 * x + T_REST)
         self.reset()

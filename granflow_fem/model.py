@@ -105,8 +105,9 @@ class ChuteModel:
     """
 
     def __init__(self, params: Parameters, disc: Discretization = Discretization(),
-                 comm: MPI.Comm = MPI.COMM_SELF) -> None:
+                 comm: MPI.Comm = MPI.COMM_SELF, normal_inertia: bool = False) -> None:
         self.disc = disc
+        self.normal_inertia = normal_inertia
         x = graded_points(disc)
         cells = np.stack([np.arange(disc.cells), np.arange(1, disc.cells + 1)], axis=1)
         coord = basix.ufl.element("Lagrange", "interval", 1, shape=(1,))
@@ -124,16 +125,21 @@ class ChuteModel:
         self.ds, self.dx = ds, dx
 
         el = basix.ufl.element("Lagrange", "interval", disc.degree)
-        self.V = fem.functionspace(self.mesh, basix.ufl.mixed_element([el] * 3))
+        fields = 4 if normal_inertia else 3                  # (z, u, s) or (z, u, s, v)
+        # with normal inertia z is discontinuous of one degree less: the kinematic equation
+        # d(1/nu)/dt = v'/H then pairs v' with its own space (equal-order continuous z leaves
+        # a spurious neutral checkerboard mode of 1/nu)
+        z_el = basix.ufl.element("DG", "interval", disc.degree - 1) if normal_inertia else el
+        self.V = fem.functionspace(self.mesh, basix.ufl.mixed_element([z_el] + [el] * (fields - 1)))
         self.R = fem.functionspace(self.mesh, basix.ufl.real_element("interval", ()))
         self.w = fem.Function(self.V, name="state")
         self.w_dot = fem.Function(self.V, name="rate")
         self.scalars: dict[str, fem.Function] = {}
-        for name in ("H", "nu_s", "depth", "feed", "relax") + _SCALAR_PARAMS:
+        for name in ("H", "nu_s", "depth", "feed", "relax", "reaction") + _SCALAR_PARAMS:
             self.scalars[name] = fem.Function(self.R, name=name)
         self.H_dot = fem.Function(self.R, name="H_dot")     # rate of H on a fed chute (5c)
         self._order = []                      # per field: dofs sorted by xi (for the profiles)
-        for i in range(3):
+        for i in range(fields):
             Vi, (dofs,) = self.V.sub(i).collapse()
             xs = Vi.tabulate_dof_coordinates()[:, 0]
             order = np.argsort(xs)
@@ -175,9 +181,9 @@ class ChuteModel:
         xi = ufl.SpatialCoordinate(self.mesh)[0]
         dx, ds = self.dx, self.ds
 
-        z, u, s = ufl.split(self.w)
-        zd, ud, sd = ufl.split(self.w_dot)
-        q_n, q_u, q_T = ufl.TestFunctions(self.V)
+        z, u, s, *v = ufl.split(self.w)
+        zd, ud, sd, *vd = ufl.split(self.w_dot)
+        q_n, q_u, q_T, *q_v = ufl.TestFunctions(self.V)
         nu = nu0 / (1.0 + ufl.exp(-z))
         T = ufl.exp(s)
         sqT = ufl.exp(0.5 * s)
@@ -195,14 +201,26 @@ class ChuteModel:
         Q_in = (wall * u**2 - 1.5 * collisions * (1.0 - c["e_w"]**2) * T) * sqT             # (18)
         flux = cl.f3(nu, nu0) * sqT * nu / H * T * s.dx(0)     # f3 sqrt(T) dT/dy~
 
-        F_normal = (cl.f1(nu, nu0) * T + Nf - H * (1.0 - xi) - W) * q_n * dx
+        if self.normal_inertia:   # 5b: kinematics d(1/nu)/dt~ = v~'/H, normal momentum for v~
+            (v,), (vd,), (q_v,) = v, vd, q_v
+            sigma_v = (4.0 / 3.0 * cl.f2(nu, nu0) + cl.bulk_viscosity(nu, nu0)) * sqT * nu / H \
+                * v.dx(0)                                          # viscous normal stress
+            Sigma = cl.f1(nu, nu0) * T + Nf - sigma_v
+            F_normal = (-H * nu_dot / nu**2 - v.dx(0)) * q_n * dx \
+                + (H * vd * q_v + H * q_v - Sigma * q_v.dx(0)) * dx \
+                + W * q_v * ds(SURFACE) - c["reaction"] * q_v * ds(BASE)
+            work = (cl.f1(nu, nu0) * T - sigma_v) * v.dx(0)        # -p dv/dy + viscous work
+        else:                     # 5a: quasi-static normal balance
+            F_normal = (cl.f1(nu, nu0) * T + Nf - H * (1.0 - xi) - W) * q_n * dx
+            work = -H * cl.f1(nu, nu0) * T / nu**2 * nu_dot       # pressure work, -p dv/dy
         F_momentum = (H * ud * q_u + S * q_u.dx(0) - H * B * q_u) * dx \
             + S_wall * q_u * ds(BASE) - B * W * q_u * ds(SURFACE)
         F_energy = (1.5 * H * T_dot * q_T + flux * q_T.dx(0) - S_c * u.dx(0) * q_T
-                    + H * cl.f5(nu, nu0, c["e"]) * T * sqT / nu * q_T
-                    - H * cl.f1(nu, nu0) * T / nu**2 * nu_dot * q_T) * dx - Q_in * q_T * ds(BASE)
+                    + H * cl.f5(nu, nu0, c["e"]) * T * sqT / nu * q_T + work * q_T) * dx \
+            - Q_in * q_T * ds(BASE)
         self.F = F_normal + F_momentum + F_energy
-        self.F_steady = ufl.replace(self.F, {self.w_dot: ufl.as_vector([0.0, 0.0, 0.0])})
+        zero = ufl.as_vector([0.0] * self.V.num_sub_spaces)
+        self.F_steady = ufl.replace(self.F, {self.w_dot: zero})
 
         depth = H / nu * dx                                      # A = H int dxi / nu
         mdot = H * ufl.sqrt(cos_t) * u * dx                      # mdot* = H sqrt(cos) int u~ dxi
@@ -210,6 +228,11 @@ class ChuteModel:
         feed = (self.H_dot - (c["feed"] - H * ufl.sqrt(cos_t) * u) / c["relax"]) * dx
         self.constraints = {"nu_s": (nu - nu_s) * ds(SURFACE), "depth": depth - c["depth"] * dx,
                             "feed": feed}
+        # algebraic scalars of the transient problem and the constraints that close them
+        self.closure = [("nu_s", "nu_s")]
+        if self.normal_inertia:   # v~(0) = 0, with the base normal stress as its multiplier
+            self.constraints["v_base"] = v * ds(BASE)
+            self.closure.append(("reaction", "v_base"))
         self.functionals = {"depth": depth, "holdup": H * dx, "mdot": mdot,
                             "mass": nu * (H / nu) * dx,              # int nu dy~ (= H)
                             "kinetic": 0.5 * H * u**2 * dx,          # int nu u~^2/2 dy~
@@ -222,7 +245,7 @@ class ChuteModel:
         """Scalar results of the current state (paper's starred quantities)."""
         vals = {k: fem.assemble_scalar(f) for k, f in self._compiled.items()}
         A, H = vals["depth"], vals["holdup"]
-        z, u, s = (self.w.x.array[dofs[[0, -1]]] for dofs in self._order)   # plane, surface
+        z, u, s = (self.w.x.array[dofs[[0, -1]]] for dofs in self._order[:3])   # plane, surface
         scale = math.sqrt(A * self.params.B)          # u* = u~ / sqrt(A B)
         return dict(depth=A, holdup=H, mdot=vals["mdot"], T_base=math.exp(s[0]),
                     u_slip=u[0] / scale, u_surface=u[1] / scale, nu_mean=H / A,
@@ -236,9 +259,12 @@ class ChuteModel:
         return {k: fem.assemble_scalar(f) for k, f in self._budget.items()}
 
     def profiles(self) -> dict:
-        """Nodal profiles ordered in xi: xi, y/h, nu, u~, u*, T* and the normal stress parts."""
+        """Nodal profiles ordered in xi: xi, y/h, nu, u~, u*, T* and the normal stress parts
+        (and the normal velocity v~ with normal inertia)."""
         xs = self.xi
-        z, u, s = (self.w.x.array[dofs] for dofs in self._order)
+        z, u, s, *v = (self.w.x.array[dofs] for dofs in self._order)
+        if self.normal_inertia:          # z is discontinuous: nu at the nodes of u, T, v
+            z = self._nodal_z()
         nu = self.nu0 / (1.0 + np.exp(-z))
         T = np.exp(s)
         H = self.scalar("H")
@@ -249,12 +275,26 @@ class ChuteModel:
         cos_t = math.cos(math.radians(p.theta))
         Nf = cl.frictional_normal_stress(nu, self.nu0, p.nu_min, p.Fr_star, p.p, p.n, cos_t, p.p_f)
         scale = math.sqrt(fem.assemble_scalar(self._compiled["depth"]) * p.B)   # as evaluate()
-        return dict(xi=xs, y_over_h=y / y[-1], y=y, nu=nu, u=u, u_star=u / scale, T=T,
-                    normal_stress_collisional=cl.f1(nu, self.nu0) * T, normal_stress_frictional=Nf)
+        out = dict(xi=xs, y_over_h=y / y[-1], y=y, nu=nu, u=u, u_star=u / scale, T=T,
+                   normal_stress_collisional=cl.f1(nu, self.nu0) * T, normal_stress_frictional=Nf)
+        if v:
+            out["v"] = v[0]
+        return out
+
+    def _nodal_z(self) -> np.ndarray:
+        """z at the (continuous) nodes of u, by interpolation of the discontinuous field."""
+        if not hasattr(self, "_z_nodal"):
+            Vu, _ = self.V.sub(1).collapse()
+            self._z_nodal = fem.Function(Vu)
+            self._z_expr = fem.Expression(self.w.sub(0), Vu.element.interpolation_points)
+            _, self._u_order = np.unique(Vu.tabulate_dof_coordinates()[:, 0], return_index=True)
+        self._z_nodal.interpolate(self._z_expr)
+        return self._z_nodal.x.array[self._u_order]
 
     def set_state(self, nu, u, T) -> None:
-        """Interpolate callables nu(xi), u(xi), T(xi) into the transformed state."""
+        """Interpolate callables nu(xi), u(xi), T(xi) into the transformed state (v~ = 0)."""
         funcs = (lambda x: np.log(nu(x) / (self.nu0 - nu(x))), u, lambda x: np.log(T(x)))
+        funcs += (lambda x: 0.0 * x,) * (self.V.num_sub_spaces - 3)
         for i, f in enumerate(funcs):
             self.w.sub(i).interpolate(lambda x, f=f: f(x[0]) + 0.0 * x[0])
         self.w.x.scatter_forward()
