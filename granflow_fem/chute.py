@@ -9,6 +9,7 @@ ever needed from the user.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -25,6 +26,15 @@ from .solver import BorderedSystem, ConvergenceError
 
 THIN_HOLDUP = 0.5          # hold-up of the cold-start layer (about two particle diameters deep)
 MAX_POINTS = 4000
+LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
+DEG = math.pi / 180.0
+
+# continuation parameters: branch name (CLI, CSV, JSON) -> (model scalar, model units per unit)
+PARAMETERS = {
+    "depth": ("depth", 1.0), "holdup": ("H", 1.0),
+    "theta": ("theta", DEG), "pf": ("p_f", 1.0), "e": ("e", 1.0), "e_w": ("e_w", 1.0),
+    "specularity": ("specularity", 1.0), "phi": ("phi", DEG), "delta": ("delta", DEG),
+}
 
 
 class NoSteadyState(RuntimeError):
@@ -50,26 +60,56 @@ class Chute:
         self._systems: dict[str, tuple[BorderedSystem, Continuation]] = {}
 
     # --- systems --------------------------------------------------------------------------
-    def system(self, parameter: str) -> tuple[BorderedSystem, Continuation]:
-        """The bordered system and its continuation with "H" or "depth" as the parameter."""
-        if parameter not in self._systems:
+    def system(self, parameter: str, hold: str = "depth") -> tuple[BorderedSystem, Continuation]:
+        """The bordered system and its continuation in the model scalar ``parameter``.
+
+        Args:
+            parameter: "H", "depth" or a physical parameter held in an R-space scalar of the
+                model ("theta", "p_f", "e", "e_w", "specularity", "phi", "delta", ...; angles in
+                radians there).
+            hold: for a physical parameter, which of "depth" and "H" stays fixed.
+
+        The unknown scalars are the surface volume fraction nu_s (closed by nu(1) = nu_s) and,
+        unless the hold-up is the parameter or held, the hold-up H (closed by the depth).
+        """
+        if parameter in ("H", "depth"):
+            hold = None
+        elif parameter not in self.model.scalars or parameter == "nu_s":
+            raise ValueError(f"unknown continuation parameter {parameter!r}")
+        elif hold not in ("depth", "H"):
+            raise ValueError(f"hold must be 'depth' or 'H', got {hold!r}")
+        key = (parameter, hold)
+        if key not in self._systems:
             m, S = self.model, self.model.scalars
-            if parameter == "H":
-                unknowns, constraints = [S["nu_s"]], [m.constraints["nu_s"]]
-            elif parameter == "depth":
-                unknowns = [S["nu_s"], S["H"]]
-                constraints = [m.constraints["nu_s"], m.constraints["depth"]]
-            else:
-                raise ValueError(f"unknown continuation parameter {parameter!r}")
+            free_H = "H" not in (parameter, hold)
+            unknowns = [S["nu_s"]] + ([S["H"]] if free_H else [])
+            constraints = [m.constraints["nu_s"]] + ([m.constraints["depth"]] if free_H else [])
             sys_ = BorderedSystem(m.F_steady, m.w, unknowns, constraints, parameter=S[parameter],
-                                  prefix=f"granflow_{parameter}_")
+                                  prefix=f"granflow_{parameter}_{hold or 'free'}_")
             funcs = {"mdot": self._gradient(sys_, m.functionals["mdot"])}
-            if parameter == "H":
+            if not free_H:
                 funcs["depth"] = self._gradient(sys_, m.functionals["depth"])
-            cont = Continuation(sys_, funcs, evaluate=m.evaluate,
+            cont = Continuation(sys_, funcs, evaluate=self._evaluator(parameter),
                                 control=StepControl(ds=0.05, ds_max=1.0))
-            self._systems[parameter] = (sys_, cont)
-        return self._systems[parameter]
+            self._systems[key] = (sys_, cont)
+        return self._systems[key]
+
+    def _evaluator(self, parameter: str) -> Callable[[], dict]:
+        """model.evaluate() plus the parameter's value under its branch name, in user units."""
+        m = self.model
+        label = next((k for k, (name, _) in PARAMETERS.items() if name == parameter), parameter)
+        scale = PARAMETERS.get(label, (parameter, 1.0))[1]
+
+        def evaluate() -> dict:
+            values = m.evaluate()
+            if parameter == "theta":   # evaluate() scales u* with tan(theta) of model.params
+                r = math.sqrt(m.params.B / math.tan(m.scalar("theta")))
+                values["u_slip"] *= r
+                values["u_surface"] *= r
+            values.setdefault(label, m.scalar(parameter) / scale)
+            return values
+
+        return evaluate
 
     def _gradient(self, sys_: BorderedSystem, functional: ufl.Form) -> Callable[[], np.ndarray]:
         """d functional / dX of a UFL functional at the current state, in the layout of sys_."""
@@ -114,14 +154,63 @@ class Chute:
 
     # --- branches -------------------------------------------------------------------------
     def trace(self, parameter: str, start: Point, stop: Callable[[Point], bool],
-              direction: float = 1.0, max_points: int = MAX_POINTS) -> Iterator[Point | Event]:
-        """Points and events of the branch from ``start`` until ``stop`` (or a dead end)."""
-        _, cont = self.system(parameter)
+              direction: float = 1.0, max_points: int = MAX_POINTS, hold: str = "depth",
+              ds: float | None = None, include_start: bool = True) -> Iterator[Point | Event]:
+        """Points and events of the branch from ``start`` until ``stop`` or its physical end.
 
-        def stop_or_dead(p: Point) -> bool:
-            v = p.values
-            return stop(p) or v["T_base"] < 1e-12 or v["mdot"] < 1e-10
-        yield from cont.march(start, stop_or_dead, max_points=max_points, direction=direction)
+        The branch ends by itself where the layer locks (1 - nu_mean/nu0 < LOCKED: nu -> nu0,
+        T* -> 0, mdot* -> 0, the collisional theory's dense limit) or where T* or mdot* vanish;
+        a last Event of kind "asymptote" or "end" then says so (``message``; for an asymptote
+        ``values`` holds the depth, hold-up and parameter extrapolated to mdot* = 0).
+        ``ds`` and ``include_start`` resume a march (see Continuation.march).
+        """
+        _, cont = self.system(parameter, hold)
+        recent: deque[Point] = deque(maxlen=3)
+        ended: list[str] = []
+
+        def stop_or_end(p: Point) -> bool:
+            if stop(p):
+                return True
+            kind = self._end(p)
+            if kind:
+                ended.append(kind)
+            return bool(kind)
+
+        for item in cont.march(start, stop_or_end, max_points=max_points, direction=direction,
+                               ds=ds, include_start=include_start):
+            if isinstance(item, Point):
+                recent.append(item)
+            yield item
+        if ended:
+            yield self._end_event(ended[0], parameter, list(recent))
+
+    def _end(self, p: Point) -> str | None:
+        """"asymptote" if the layer has locked, "end" if T* or mdot* vanished, else None."""
+        v = p.values
+        if 1.0 - v["nu_mean"] / self.model.nu0 < LOCKED:
+            return "asymptote"
+        if v["T_base"] < 1e-12 or v["mdot"] < 1e-10:
+            return "end"
+        return None
+
+    def _end_event(self, kind: str, parameter: str, recent: list[Point]) -> Event:
+        last = recent[-1]
+        label = next((k for k, (name, _) in PARAMETERS.items() if name == parameter), parameter)
+        where = {"depth": "h/d", "holdup": "H"}.get(label, label)
+        if kind == "end":
+            what = "T* at the plane" if last.values["T_base"] < 1e-12 else "mdot*"
+            return Event("end", label, last, f"{what} -> 0 at {where} = "
+                         f"{last.values[label]:.6g}: the branch ends")
+        # quadratic in mdot* through the last points, evaluated at mdot* = 0
+        m = np.array([p.values["mdot"] for p in recent])
+        values = {"mdot": 0.0}
+        for key in dict.fromkeys([label, "depth", "holdup"]):
+            y = np.array([p.values[key] for p in recent])
+            values[key] = float(np.polyval(np.polyfit(m, y, len(m) - 1), 0.0)) \
+                if len(m) > 1 and np.ptp(m) > 0 else float(y[-1])
+        return Event("asymptote", label, last,
+                     f"mdot* -> 0 at {where} = {values[label]:.6g} (nu -> nu0, T* -> 0): "
+                     "vertical asymptote", values)
 
     def solve(self, parameter: str, target: float, near_mdot: float | None = None,
               search_to: float | None = None) -> Solution:
@@ -169,21 +258,65 @@ class Chute:
         return Solution(self.model.evaluate(), chosen.newton_its, pick,
                         [c.values for c in crossings])
 
-    def branch(self, lower: float, upper: float, max_points: int = MAX_POINTS
-               ) -> Iterator[Point | Event]:
-        """The steady branch in depth from h/d = lower until it leaves [lower, upper].
+    def branch(self, lower: float, upper: float, max_points: int = MAX_POINTS, *,
+               parameter: str = "depth", hold: str | None = None, at: float | None = None,
+               resume: Point | None = None) -> Iterator[Point | Event]:
+        """The steady branch in ``parameter`` from ``lower`` until it leaves [lower, upper].
 
-        Starts from a thin layer, moves to h/d = lower, then continues upward through every fold;
-        yields points (in branch order) and located folds/extrema as they are found.
+        Args:
+            lower, upper: the bounds, in the units of the branch name (angles in degrees);
+                lower is the first point, and upper < lower traces downward.
+            parameter: a name of PARAMETERS ("depth", "holdup", "theta", "pf", "e", "e_w",
+                "specularity", "phi", "delta") or of a model scalar ("H", "p_f").
+            hold, at: for a physical parameter, "depth" or "H" and the value it is held at.
+            resume: a point of an earlier run of this branch with its ``step`` (a checkpoint):
+                the march continues after it as that run would have.
+
+        A depth or hold-up branch starts from a thin layer and moves to ``lower``; a parameter
+        branch solves at hold = at with the parameter at ``lower`` (the first state met from a
+        thin layer).  Yields points (in branch order) and located folds/extrema as they are
+        found, and last an "asymptote"/"end" Event if the branch ends before leaving the range.
+        Each point's values include the parameter under its branch name.  Invalid arguments
+        raise ValueError at the call, before anything is computed.
         """
-        if not (0 < lower < upper):
-            raise ValueError(f"need 0 < from < to, got from = {lower}, to = {upper}")
-        _, cont = self.system("depth")
-        point = self.start("depth")
-        if point.X[-1] > lower:
-            for item in self.trace("depth", point, lambda p: p.X[-1] < lower, direction=-1.0):
-                if isinstance(item, Point):
-                    point = item
-        point = cont.solve_at(point.X, lower)
-        yield from self.trace("depth", point, lambda p: not (lower <= p.X[-1] <= upper),
-                              max_points=max_points)
+        label = parameter if parameter in PARAMETERS else next(
+            (k for k, (name, _) in PARAMETERS.items() if name == parameter), None)
+        if label is None:
+            raise ValueError(f"unknown continuation parameter {parameter!r}; one of "
+                             f"{sorted(PARAMETERS)}")
+        name = PARAMETERS[label][0]
+        if not (math.isfinite(lower) and math.isfinite(upper) and lower != upper):
+            raise ValueError(f"need finite from != to, got from = {lower}, to = {upper}")
+        if name in ("depth", "H"):
+            if hold is not None or at is not None:
+                raise ValueError(f"a {label} branch holds neither depth nor hold-up fixed")
+            if not (lower > 0 and upper > 0):
+                raise ValueError(f"need 0 < from, to for {label}, got from = {lower}, to = {upper}")
+        else:
+            if hold not in ("depth", "H") or at is None or not (math.isfinite(at) and at > 0):
+                raise ValueError(f"a {label} branch needs a positive fixed depth or hold-up")
+            for bound in (lower, upper):           # validated by the parameter set's own checks
+                self.params.replace(**{name: bound})
+        return self._branch(label, lower, upper, max_points, hold, at, resume)
+
+    def _branch(self, label: str, lower: float, upper: float, max_points: int, hold: str | None,
+                at: float | None, resume: Point | None) -> Iterator[Point | Event]:
+        name, scale = PARAMETERS[label]
+        sys_, cont = self.system(name, hold or "depth")
+        try:
+            if name not in ("depth", "H"):
+                self.model.set_parameters(self.params.replace(**{name: lower}))
+            if resume is not None:
+                if hold is not None:
+                    self.model.set_scalar(hold, at)
+                point, ds = resume, resume.step
+            else:
+                self.solve(name if hold is None else hold, lower if hold is None else at)
+                point, ds = cont.solve_at(sys_.get(), lower * scale), None
+            lo, hi = sorted((lower * scale, upper * scale))
+            yield from self.trace(name, point, lambda p: not (lo <= p.X[-1] <= hi),
+                                  direction=1.0 if upper > lower or resume is not None else -1.0,
+                                  max_points=max_points, hold=hold or "depth", ds=ds,
+                                  include_start=resume is None)
+        finally:
+            self.model.set_parameters(self.params)

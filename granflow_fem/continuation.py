@@ -11,17 +11,26 @@ shrinks when it needs many, and a failed corrector halves the step and retries.
 
 Folds (sign changes of dlam/ds) and extrema of monitored functionals (sign changes of
 dphi/ds = grad(phi) . t) are bracketed between accepted points and refined by the secant-
-Illinois method on the arclength until the quantity is located to ``refine_tol``.
+Illinois method on the arclength until the quantity is located to ``refine_tol``.  A fold can
+also be solved for directly (:meth:`Continuation.fold_newton`): Newton on the minimally extended
+system [R(X) = 0; g(X) = 0], where g is the parameter component of the tangent t(X) defined by
+[dR/dX; l] t = e_last, which vanishes exactly at a turning point.
+
+A march can be checkpointed (:func:`save_checkpoint`, :func:`load_checkpoint`): an accepted point
+with its tangent and the next step size is all it needs to continue exactly as it would have.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
+from petsc4py import PETSc
 
 from .solver import BorderedSystem, ConvergenceError
 
@@ -45,22 +54,36 @@ class StepControl:
 
 @dataclass
 class Point:
-    """An accepted point of the branch: the unknowns, the tangent and the arclength."""
+    """An accepted point of the branch: the unknowns, the tangent and the arclength.
+
+    Attributes:
+        step: the arclength step the march takes next from this point (None off a march).
+    """
 
     X: np.ndarray
     tangent: np.ndarray
     s: float
     newton_its: int
     values: dict = field(default_factory=dict)
+    step: float | None = None
 
 
 @dataclass
 class Event:
-    """A located fold (kind "fold") or extremum of a functional (kind "max"/"min")."""
+    """A located fold (kind "fold"), extremum of a functional (kind "max"/"min") or an end.
+
+    Attributes:
+        kind, name: what was found ("fold"/"parameter", "max"/"mdot", ...).
+        point: the located (or, for an end, the last) point of the branch.
+        message: for an end, why the branch ends there.
+        values: for an end, values extrapolated beyond the last point (e.g. an asymptote).
+    """
 
     kind: str
     name: str
     point: Point
+    message: str = ""
+    values: dict = field(default_factory=dict)
 
 
 class Continuation:
@@ -83,6 +106,7 @@ class Continuation:
         self.evaluate = evaluate or (lambda: {})
         self.control = control or StepControl()
         self.refine_tol = refine_tol
+        self._ksp: PETSc.KSP | None = None
         n = system.n
         self.weight = np.ones(system.m)
         self.weight[:n] = 1.0 / n
@@ -104,7 +128,7 @@ class Continuation:
         s.jacobian(X)
         rhs = np.zeros(s.m)
         rhs[-1] = 1.0
-        t = s.solve_linear(rhs)
+        t = self._solve(rhs)
         return t / self.norm(t)
 
     def solve_at(self, X0: np.ndarray, value: float) -> Point:
@@ -129,18 +153,29 @@ class Continuation:
 
     # --- the march ---------------------------------------------------------------------
     def march(self, start: Point, stop: Callable[[Point], bool], max_points: int = 2000,
-              direction: float = 1.0) -> Iterator[Point | Event]:
+              direction: float = 1.0, ds: float | None = None, include_start: bool = True
+              ) -> Iterator[Point | Event]:
         """Yield accepted points and located events until ``stop(point)`` or max_points.
 
+        Args:
+            start: the first point; its tangent (times ``direction``) gives the way to go.
+            stop: called on each new point after it is yielded; True ends the march.
+            ds: the first step (default ``control.ds``); a resumed march passes ``start.step``.
+            include_start: yield ``start`` first (a resumed march has yielded it already).
+
+        Every yielded point carries in ``step`` the step the march takes next, so that a march
+        restarted from it (``ds=point.step, include_start=False``) repeats this one exactly.
         Raises ConvergenceError if the step falls below ds_min.
         """
         c = self.control
-        ds = c.ds
+        ds = c.ds if ds is None else ds
         if direction < 0:
             start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
         prev = start
+        prev.step = ds
         prev_rates = self._rates(prev)
-        yield prev
+        if include_start:
+            yield prev
         for _ in range(max_points):
             while True:
                 try:
@@ -157,13 +192,14 @@ class Continuation:
             for name in rates:
                 if rates[name] * prev_rates[name] < 0:
                     yield self._refine(prev, point, name, prev_rates[name], rates[name])
-            yield point
-            if stop(point):
-                return
             if point.newton_its <= c.target_its:
                 ds = min(ds * c.grow, c.ds_max)
             elif point.newton_its > c.target_its + 2:
                 ds = max(ds * c.shrink, c.ds_min)
+            point.step = ds
+            yield point
+            if stop(point):
+                return
             prev, prev_rates = point, rates
 
     def _check_step(self, a: Point, b: Point, ds: float) -> None:
@@ -207,6 +243,111 @@ class Continuation:
         if name == "fold":
             return Event("fold", "parameter", best)
         return Event("max" if f0 > 0 else "min", name, best)
+
+
+    # --- direct fold solve -----------------------------------------------------------------
+    def fold_newton(self, guess: Point, tol: float = 1e-11, max_its: int = 20,
+                    fd_step: float = 1e-6) -> Point:
+        """Solve for the fold near ``guess`` directly (Newton on the minimally extended system).
+
+        Unknowns X (state, scalars and the parameter), equations R(X) = 0 and g(X) = 0 with
+        g = t_lam, the parameter component of t solving [dR/dX; l] t = e_last (l = W t_guess
+        fixed): t is the kernel direction of dR/dX, and at a turning point it has no parameter
+        component.  The derivative of g is -psi^T d(dR/dX t)/dX with [dR/dX; l]^T psi = e_last;
+        its second derivative of R along t is a central difference of two Jacobians, so the
+        Newton matrix is approximate but g itself, hence the located fold, is exact.
+
+        Returns the fold point (its tangent from the converged state).  Raises ConvergenceError
+        if Newton does not converge to ``tol`` in the weighted norm.
+        """
+        s = self.sys
+        X = guess.X.copy()
+        row = self.weight * guess.tangent
+        e = np.zeros(s.m)
+        e[-1] = 1.0
+        for its in range(1, max_its + 1):
+            s.arclength[:] = row
+            s.jacobian(X)
+            t = self._solve(e)
+            psi = self._solve(e, transpose=True)
+            psi[-1] = 0.0                                 # only the rows of R
+            eps = fd_step / max(self.norm(t), 1e-300)
+            s.jacobian(X + eps * t)
+            hp = self._mult_transpose(psi)
+            s.jacobian(X - eps * t)
+            hm = self._mult_transpose(psi)
+            s.arclength[:] = -(hp - hm) / (2.0 * eps)    # dg/dX as the last row
+            R = s.residual(X)[:-1]
+            s.jacobian(X)
+            dX = self._solve(-np.concatenate([R, [t[-1]]]))
+            X = X + dX
+            if not np.all(np.isfinite(X)):
+                break
+            if self.norm(dX) <= tol * (1.0 + self.norm(X)):
+                s.set(X)
+                return Point(X, self.tangent(X, guess.tangent), guess.s, its, self.evaluate())
+        s.set(guess.X)
+        raise ConvergenceError(f"fold Newton did not converge in {its} iterations "
+                               f"(last correction {self.norm(dX):.3e})")
+
+    def _solve(self, rhs: np.ndarray, transpose: bool = False, refine: int = 1) -> np.ndarray:
+        """Solve A y = rhs (or A^T y = rhs) with the last assembled Jacobian A of the system.
+
+        LU in the natural ordering, so that the dense border rows and columns are eliminated
+        last: a fill-reducing ordering may pivot on the parameter column's diagonal, which
+        vanishes at a fold (zero pivot, or residuals of 1e-6 in the tangent there).  One step
+        of iterative refinement follows.
+        """
+        A = self.sys.A
+        if self._ksp is None:
+            self._ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+            self._ksp.setType("preonly")
+            pc = self._ksp.getPC()
+            pc.setType("lu")
+            pc.setFactorSolverType("petsc")
+            pc.setFactorOrdering(ord_type="natural")
+        self._ksp.setOperators(A)
+        b, y = A.createVecs()
+        r, dy = A.createVecs()
+        apply = self._ksp.solveTranspose if transpose else self._ksp.solve
+        mult = A.multTranspose if transpose else A.mult
+        b.array[:] = rhs
+        apply(b, y)
+        for _ in range(refine):
+            mult(y, r)
+            r.aypx(-1.0, b)                                # r = b - A y
+            apply(r, dy)
+            y.axpy(1.0, dy)
+        return y.array_r.copy()
+
+    def _mult_transpose(self, v: np.ndarray) -> np.ndarray:
+        """A^T v with the last assembled Jacobian A."""
+        A = self.sys.A
+        x, y = A.createVecs()
+        x.array[:] = v
+        A.multTranspose(x, y)
+        return y.array_r.copy()
+
+
+def save_checkpoint(path: str, point: Point, meta: dict) -> None:
+    """Write the state a march needs to continue from ``point`` (X, tangent, s, step) and
+    ``meta`` (JSON-serializable) to ``path`` atomically (a crash leaves the previous file)."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "wb") as f:
+        np.savez(f, X=point.X, tangent=point.tangent, s=point.s, newton_its=point.newton_its,
+                 step=np.nan if point.step is None else point.step, meta=json.dumps(meta))
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str) -> tuple[Point, dict]:
+    """The point and ``meta`` written by :func:`save_checkpoint`."""
+    with np.load(path) as data:
+        step = float(data["step"])
+        point = Point(data["X"].copy(), data["tangent"].copy(), float(data["s"]),
+                      int(data["newton_its"]), step=None if math.isnan(step) else step)
+        return point, json.loads(str(data["meta"]))
 
 
 def progress(message: str, stream=sys.stderr) -> None:
