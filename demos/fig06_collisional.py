@@ -52,17 +52,19 @@ haff_depth = haff(params)["depth"]
 d, m = branch.depth, branch.mdot
 (peak,) = branch.events_of("max")
 last = {k: v[-1] for k, v in branch.values.items()}
+zero = branch.end_depth                         # where mdot* reaches 0 (on the asymptote)
 print(f"Figure 6: collisional theory, smooth plane, {THETA} deg "
       f"({len(branch)} points, {chute.model.disc.cells} P{chute.model.disc.degree} cells, "
       f"{elapsed:.1f} s)")
 print(f"  branch end: {branch.end}")
 print(f"  maximum mdot* = {peak['mdot']:.4f} at h/d = {peak['depth']:.3f}")
+print(f"  mdot* -> 0 at h/d = {zero:.4f}")
 print(f"  last point: h/d = {last['depth']:.4f}, mdot* = {last['mdot']:.4g}, "
       f"mean nu = {last['nu_mean']:.5f}, T0* = {last['T_base']:.3g}")
 print(f"  Haff's dense limit (eq. 30): h/d = {haff_depth:.3f}; paper: zero flow 'just less than "
       f"18' (figure reading)")
 rise = d[m >= 0.5 * peak["mdot"]][0] - d[0]            # from h/d = 1 up to half the maximum
-fall = d[-1] - d[(d > peak["depth"]) & (m < 0.5 * peak["mdot"])][0]   # half the maximum to 0
+fall = zero - d[(d > peak["depth"]) & (m < 0.5 * peak["mdot"])][0]   # half the maximum to 0
 print(f"  mdot* falls from max/2 to 0 within {fall:.3f} in h/d (it rose from h/d = 1 to max/2 "
       f"over {rise:.3f}): a near-vertical asymptote")
 for mk in branch.marks:
@@ -88,7 +90,7 @@ print(f"wrote {png}, fig06_branch.csv, fig06_points.csv, fig06_points.xdmf in {O
 assert len(branch.events_of("max")) == 1 and not branch.events_of("fold"), branch.events
 assert abs(peak["mdot"] - 9.854) < 0.01 and abs(peak["depth"] - 11.40) < 0.05
 assert m[-1] < 0.02 * peak["mdot"], "mdot* does not fall to zero"
-assert 16.0 < d[-1] < haff_depth, "the zero-flow depth is not just below Haff's dense limit"
+assert 16.0 < zero < haff_depth, "the zero-flow depth is not just below Haff's dense limit"
 assert fall < 0.15 * rise, "the fall to zero flow is not steep"
 end = branch.marks[-1].profiles
 assert end["nu"].min() > 0.99 * params.nu0 and end["T"].max() < 1e-3, "last layer not dense, cold"

@@ -33,6 +33,8 @@ from matplotlib.figure import Figure
 
 from .io import ProfileSeries
 
+ENDS = ("asymptote", "end")       # events by which a branch ends inside its range
+
 BRANCH_COLUMNS = ("depth", "holdup", "mdot", "T_base", "u_slip", "u_surface", "nu_mean",
                   "nu_surface")
 
@@ -70,8 +72,8 @@ class Branch:
         events: located folds and extrema: dicts with kind ("fold", "max", "min", ...), name,
             index (the point after which it lies), and the evaluate() values there.
         marks: the numbered points, in branch order, numbered from 1.
-        end: why the trace ended: "left the range" or the solver's message (the collisional
-            branch ends on its dense-limit asymptote, nu -> nu0, where the step size collapses).
+        end: why the trace ended: "left the range", the message of an end event, or the
+            solver's message (the collisional branch ends on its dense-limit asymptote).
         wall_time: seconds.
     """
 
@@ -96,6 +98,15 @@ class Branch:
     def events_of(self, kind: str) -> list[dict]:
         return [e for e in self.events if e["kind"] == kind]
 
+    @property
+    def end_depth(self) -> float:
+        """h/d where the branch ends: the chute's extrapolation to mdot* = 0 on an asymptote,
+        else the last point's depth."""
+        for e in self.events:
+            if e["kind"] == "asymptote" and "depth" in e.get("extrapolated", {}):
+                return float(e["extrapolated"]["depth"])
+        return float(self.depth[-1])
+
 
 def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
                  max_points: int | None = None, ds_max: float | None = None) -> Branch:
@@ -114,8 +125,10 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
         max_points: passed to Chute.branch.
         ds_max: largest arclength step (default: the chute's); smaller gives a smoother curve.
 
-    A ConvergenceError of the continuation ends the trace (reason in ``Branch.end``) and keeps
-    the points found: the collisional branch stops so as it reaches its dense-limit asymptote.
+    The trace ends when the branch leaves the range, at an "asymptote"/"end" event of the
+    chute (the collisional branch's dense limit, nu -> nu0, T* -> 0), or at a ConvergenceError
+    of the continuation (older chutes stall there): ``Branch.end`` says which, and the points
+    found are kept either way.
     """
     from .continuation import Event
     from .solver import ConvergenceError
@@ -146,11 +159,17 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
         for item in chute.branch(lower, upper, **kw):
             if isinstance(item, Event):
                 v = {k: float(x) for k, x in item.point.values.items()}
-                events.append(dict(kind=item.kind, name=item.name, index=len(rows) - 1, **v))
+                event = dict(kind=item.kind, name=item.name, index=len(rows) - 1, **v)
+                message = getattr(item, "message", "")
+                if item.kind in ENDS:           # the branch ends by itself (newer Chute.trace)
+                    end = message or item.kind
+                    event.update(message=message, extrapolated=dict(getattr(item, "values", {})))
+                events.append(event)
                 if item.kind == "fold":
                     folds += 1
                 if item.kind in pending:
-                    take(item.kind, v, item.point.X, len(rows) - 0.5)
+                    take(item.kind, v, item.point.X,
+                         len(rows) - (1.0 if item.kind in ENDS else 0.5))
                 continue
             v = {k: float(x) for k, x in item.values.items()}
             if prev is not None:
@@ -281,33 +300,38 @@ def plot_branch(ax: Axes, depth: np.ndarray, mdot: np.ndarray,
                         textcoords="offset points", xytext=(4, 4), fontsize=8)
     ax.set_xlabel(LABELS["depth"])
     ax.set_ylabel(LABELS["mdot"])
+    ax.autoscale(enable=True)           # fit every curve drawn so far, from the origin
+    ax.relim()
+    ax.autoscale_view()
     ax.set_xlim(left=0.0)
     ax.set_ylim(bottom=0.0)
     ax.grid(True, alpha=0.3)
 
 
 def plot_profiles(ax: Axes, marks: Sequence[Mark], quantity: str, label_each: bool = True,
-                  legend: bool = False, **style) -> None:
+                  legend: bool = False, label_y: float = 1.0, **style) -> None:
     """One profile of ``quantity`` (a key of ChuteModel.profiles()) against y/h per mark.
 
-    y/h is the vertical axis (plane at the bottom, free surface at the top); each curve is
-    labelled with its point number at the free surface end.
+    y/h is the vertical axis (plane at the bottom, free surface at the top).  With
+    ``label_each`` each curve carries its point number at y/h = ``label_y`` (1: above the free
+    surface end; numbers that would overlap are stacked).
     """
     ends = []
     for m in marks:
         p = m.profiles
         (line,) = ax.plot(p[quantity], p["y_over_h"], label=f"{m.number}: h/d = "
                           f"{m.values['depth']:.3g}", **style)
-        ends.append((float(p[quantity][-1]), str(m.number), line.get_color()))
+        ends.append((float(np.interp(label_y, p["y_over_h"], p[quantity])), str(m.number),
+                     line.get_color()))
     if label_each and ends:
-        # number each curve at its free-surface end, stacking numbers that would overlap
         lo, hi = ax.get_xlim()
         last_x, level = -np.inf, 0
         for x, text, color in sorted(ends):
             level = level + 1 if x - last_x < 0.03 * (hi - lo) else 0
             last_x = x if level == 0 else last_x
-            ax.annotate(text, (x, 1.0), textcoords="offset points", xytext=(0, 2 + 8 * level),
-                        ha="center", fontsize=7, color=color)
+            ax.annotate(text, (x, label_y), textcoords="offset points",
+                        xytext=(3 if label_y < 1 else 0, 2 + 8 * level),
+                        ha="left" if label_y < 1 else "center", fontsize=7, color=color)
     ax.set_xlabel(LABELS.get(quantity, quantity))
     ax.set_ylabel(LABELS["y_over_h"])
     ax.set_ylim(0.0, 1.12)
