@@ -1,9 +1,10 @@
 """Steady states of a chute: cold start, solves at given hold-up or depth, branches.
 
 This is where the physics model meets the generic solvers: it builds the bordered systems of
-:mod:`granflow_fem.model` (hold-up H or depth A = h/d as the parameter) and drives the
-continuation of :mod:`granflow_fem.continuation` from a thin layer, so that no initial guess is
-ever needed from the user.
+:mod:`granflow_fem.model` (hold-up H, depth A = h/d or a physical parameter at fixed depth or
+hold-up as the parameter) and drives the continuation of :mod:`granflow_fem.continuation` from
+a thin layer, so that no initial guess is ever needed from the user.  It also knows how a branch
+ends physically: the dense-limit asymptote where the layer locks.
 """
 
 from __future__ import annotations
@@ -35,6 +36,11 @@ PARAMETERS = {
     "theta": ("theta", DEG), "pf": ("p_f", 1.0), "e": ("e", 1.0), "e_w": ("e_w", 1.0),
     "specularity": ("specularity", 1.0), "phi": ("phi", DEG), "delta": ("delta", DEG),
 }
+
+
+def branch_name(scalar: str) -> str:
+    """The branch name of a model scalar ("H" -> "holdup", "p_f" -> "pf"); itself if none."""
+    return next((k for k, (name, _) in PARAMETERS.items() if name == scalar), scalar)
 
 
 class NoSteadyState(RuntimeError):
@@ -97,7 +103,7 @@ class Chute:
     def _evaluator(self, parameter: str) -> Callable[[], dict]:
         """model.evaluate() plus the parameter's value under its branch name, in user units."""
         m = self.model
-        label = next((k for k, (name, _) in PARAMETERS.items() if name == parameter), parameter)
+        label = branch_name(parameter)
         scale = PARAMETERS.get(label, (parameter, 1.0))[1]
 
         def evaluate() -> dict:
@@ -195,7 +201,7 @@ class Chute:
 
     def _end_event(self, kind: str, parameter: str, recent: list[Point]) -> Event:
         last = recent[-1]
-        label = next((k for k, (name, _) in PARAMETERS.items() if name == parameter), parameter)
+        label = branch_name(parameter)
         where = {"depth": "h/d", "holdup": "H"}.get(label, label)
         if kind == "end":
             what = "T* at the plane" if last.values["T_base"] < 1e-12 else "mdot*"
@@ -279,9 +285,8 @@ class Chute:
         Each point's values include the parameter under its branch name.  Invalid arguments
         raise ValueError at the call, before anything is computed.
         """
-        label = parameter if parameter in PARAMETERS else next(
-            (k for k, (name, _) in PARAMETERS.items() if name == parameter), None)
-        if label is None:
+        label = parameter if parameter in PARAMETERS else branch_name(parameter)
+        if label not in PARAMETERS:
             raise ValueError(f"unknown continuation parameter {parameter!r}; one of "
                              f"{sorted(PARAMETERS)}")
         name = PARAMETERS[label][0]

@@ -179,8 +179,11 @@ def cmd_branch(args: argparse.Namespace) -> int:
         if meta["summary"] is not None:        # that run had finished: nothing to add
             _emit(dict(meta["summary"], wall_time_s=0.0), args.json)
             return 0 if meta["summary"]["completed"] else 1
-        with open(args.out) as f:              # rows past the checkpoint are redone
-            lines = f.readlines()[: meta["points"] + 1]
+        try:
+            with open(args.out) as f:          # rows past the checkpoint are redone
+                lines = f.readlines()[: meta["points"] + 1]
+        except FileNotFoundError:
+            lines = []
         if len(lines) != meta["points"] + 1:
             raise ParameterError(f"--resume: {args.out} has fewer rows than its checkpoint")
         with open(args.out, "w") as f:

@@ -244,7 +244,6 @@ class Continuation:
             return Event("fold", "parameter", best)
         return Event("max" if f0 > 0 else "min", name, best)
 
-
     # --- direct fold solve -----------------------------------------------------------------
     def fold_newton(self, guess: Point, tol: float = 1e-11, max_its: int = 20,
                     fd_step: float = 1e-6) -> Point:
@@ -254,8 +253,9 @@ class Continuation:
         g = t_lam, the parameter component of t solving [dR/dX; l] t = e_last (l = W t_guess
         fixed): t is the kernel direction of dR/dX, and at a turning point it has no parameter
         component.  The derivative of g is -psi^T d(dR/dX t)/dX with [dR/dX; l]^T psi = e_last;
-        its second derivative of R along t is a central difference of two Jacobians, so the
-        Newton matrix is approximate but g itself, hence the located fold, is exact.
+        that second derivative of R is taken as a central difference of (dR/dX)^T psi at
+        X -+ eps t, so the Newton matrix is approximate but g itself, hence the located fold, is
+        exact (to the Newton tolerance).
 
         Returns the fold point (its tangent from the converged state).  Raises ConvergenceError
         if Newton does not converge to ``tol`` in the weighted norm.

@@ -62,8 +62,10 @@ def p2():
 
 
 def test_bratu_fold_at_the_exact_value(p2) -> None:
+    """The fold of 64 P2 cells is the exact one to 1e-6 (measured 6e-9: the error is O(h^4))."""
     lam_c, u_c = bratu_fold()
-    assert lam_c == pytest.approx(3.513830719, abs=1e-9) and u_c == pytest.approx(1.186842, abs=1e-6)
+    assert lam_c == pytest.approx(3.513830719, abs=1e-9)
+    assert u_c == pytest.approx(1.186842, abs=1e-6)
     cont, points, events = p2
     folds = [e for e in events if e.kind == "fold"]
     assert len(folds) == 1
