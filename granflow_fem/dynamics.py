@@ -51,9 +51,12 @@ class ChuteFlow:
             if model.scalar("relax") <= 0:
                 model.set_scalar("relax", 10.0)
         at_time = (lambda t: model.set_scalar("feed", feed(t))) if feed else None
+        # the steady kinematic rows of 5b have no diagonal: LU with pivoting (MUMPS)
+        options = {"pc_factor_mat_solver_type": "mumps"} if model.normal_inertia else None
         self.integrator = Integrator(model.F, model.w, model.w_dot, scalars, constraints, rates,
-                                     at_time=at_time, prefix="granflow_fed_" if fed else
-                                     "granflow_closed_")
+                                     at_time=at_time, options=options,
+                                     prefix=("granflow_fed_" if fed else "granflow_closed_")
+                                     + ("5b_" if model.normal_inertia else ""))
         self.H0 = model.scalar("H")
 
     # --- initial states -------------------------------------------------------------------
@@ -117,6 +120,14 @@ class ChuteFlow:
 
         return integ.run(scheme, t_final, until_steady, steady_tol, policy, max_steps,
                          on_step, stop)
+
+    def settle(self) -> int:
+        """Newton on the steady problem (rates zero) from the current state, at the current H
+        (closed) or feed (fed); returns the iterations and starts a new run there."""
+        self.integrator.set_rates(0.0, np.zeros(self.integrator.sys.m))
+        its = self.integrator.sys.solve()
+        self.reset(self.integrator.t)
+        return its
 
     def steady_residual(self) -> float:
         """Max-norm of the steady residual at the current state (as the steady solver sees)."""

@@ -40,6 +40,7 @@ def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,
     ksp = st.getKSP()
     ksp.setType("preonly")
     ksp.getPC().setType("lu")
+    ksp.getPC().setFactorSolverType("mumps")      # pivoting: algebraic rows have no diagonal
     eps.setFromOptions()
     eps.solve()
     values = np.array([eps.getEigenvalue(i) for i in range(eps.getConverged())], dtype=complex)
