@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: venv
-	$(BIN)/python demos/table3.py
+	$(BIN)/python demos/fig7_hysteresis.py
 
 demos: venv
 	for d in demos/*.py; do $(BIN)/python $$d || exit 1; done
