@@ -1,0 +1,91 @@
+"""Figure 10 of Anderson & Jackson (1992): frictional-collisional theory, rough plane, 19.5 deg.
+
+What this shows
+---------------
+The frictional-collisional theory (p_f = 1, as in figure 7) on the rough plane of Table 1
+(e_w = 0.80, phi' = 0.85: diffuse, inelastic wall collisions; phi = 12.3, delta = 28.5 deg) at
+19.5 degrees.  The wall laws (17)-(18) now make the plane a sink of pseudo-thermal energy:
+-q = (pi sqrt(3)/(6 nu0)) phi' nu g0 sqrt(T) u_sl^2 - (pi sqrt(3)/(4 nu0)) (1 - e_w^2) nu g0 T^(3/2)
+is negative when the slip is small.  Panel (a): mdot* against h/d; (b)-(d): nu, u*, T* at the
+numbered points.
+
+Checked (section 4, no numbers in the paper): mdot* rises monotonically with h/d, with no
+multiplicity; compared with the smooth plane (figure 7, here at h/d = 10) the flow is looser
+(lower nu), much faster (u*), shears through the layer with little slip, and is hotter, with
+the hottest material at the free surface (T* increases upward) instead of at the plane.
+Also printed: the hold-up H levels off and is not monotone in h/d (MODEL.md 5b), the layer
+dilutes as it deepens.
+
+Outputs: fig10.png, fig10_branch.csv, fig10_points.csv, fig10_points.xdmf/.h5.
+On CI the branch stops at h/d = 21.
+"""
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from granflow_fem import figures
+from granflow_fem.chute import Chute
+from granflow_fem.params import make_parameters
+
+OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
+CI = bool(os.environ.get("CI"))
+THETA, UPPER = 19.5, (21.0 if CI else 30.0)
+MARKS = [1.5, 3.0, 5.0, 10.0, 20.0] + ([] if CI else [30.0])
+
+# %% the rough-plane branch, and the smooth-plane state at h/d = 10 for comparison
+t0 = time.perf_counter()
+params = make_parameters("rough", "frictional-collisional", theta=THETA)
+chute = Chute(params)
+branch = figures.trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.5)
+smooth_chute = Chute(make_parameters("smooth", "frictional-collisional", theta=15.0))
+smooth = smooth_chute.solve("depth", 10.0).values
+smooth_prof = smooth_chute.model.profiles()
+elapsed = time.perf_counter() - t0
+
+H = branch.values["holdup"]
+print(f"Figure 10: frictional-collisional theory, rough plane, {THETA} deg, h/d 1..{UPPER:g} "
+      f"({len(branch)} points, {elapsed:.1f} s with the smooth-plane comparison)")
+print(f"  events on the branch: {[e['kind'] for e in branch.events] or 'none'}; "
+      f"mdot* monotone in h/d: {bool(np.all(np.diff(branch.mdot) > 0))}")
+i_max = int(np.argmax(H))
+print(f"  hold-up H: largest {H[i_max]:.3f} at h/d = {branch.depth[i_max]:.2f}, then "
+      f"{H[i_max:].min():.3f} (smallest beyond) and {H[-1]:.3f} at h/d = {branch.depth[-1]:.2f}")
+rows = []
+for mk in branch.marks:
+    p, v = mk.profiles, mk.values
+    hot = p["T"][-1] / p["T"].max()
+    rows.append((v["depth"], p["nu"].mean(), v["u_surface"], v["u_slip"] / v["u_surface"],
+                 p["T"][0], p["T"][-1], hot))
+    print(f"  point {mk.number}: h/d = {v['depth']:5.1f}  mdot* = {v['mdot']:7.3f}  nu "
+          f"{p['nu'].min():.3f}-{p['nu'].max():.3f}  u_L* = {v['u_surface']:.3f}  u_sl*/u_L* = "
+          f"{v['u_slip'] / v['u_surface']:.3f}  T*(plane) = {p['T'][0]:.3f}  T*(surface) = "
+          f"{p['T'][-1]:.3f} ({hot:.4f} of the largest)")
+ten = next(mk for mk in branch.marks if mk.spec == 10.0)
+print(f"  smooth plane, 15 deg, h/d = 10: nu {smooth_prof['nu'].min():.3f}-"
+      f"{smooth_prof['nu'].max():.3f}  u_L* = {smooth['u_surface']:.3f}  u_sl*/u_L* = "
+      f"{smooth['u_slip'] / smooth['u_surface']:.3f}  T*(plane) = {smooth_prof['T'][0]:.3f}  "
+      f"T*(surface) = {smooth_prof['T'][-1]:.4f}")
+
+# %% outputs
+OUT.mkdir(parents=True, exist_ok=True)
+fig = figures.branch_figure(branch, f"Frictional-collisional theory, rough plane, {THETA:g}"
+                            "$^\\circ$ (Anderson & Jackson 1992, figure 10)")
+png = figures.save(fig, OUT / "fig10.png")
+figures.write_branch_csv(OUT / "fig10_branch.csv", branch)
+figures.write_marks(OUT / "fig10_points", branch)
+print(f"wrote {png}, fig10_branch.csv, fig10_points.csv, fig10_points.xdmf in {OUT}")
+
+# %% checks (section 4)
+assert branch.end == "left the range" and not branch.events_of("fold")
+assert np.all(np.diff(branch.mdot) > 0) and np.all(np.diff(branch.depth) > 0), "not monotone"
+tp = ten.profiles
+assert tp["nu"].max() < smooth_prof["nu"].min(), "rough-plane flow not looser"
+assert ten.values["u_surface"] > 5 * smooth["u_surface"], "rough-plane flow not much faster"
+assert ten.values["u_slip"] / ten.values["u_surface"] < 0.1 < \
+    smooth["u_slip"] / smooth["u_surface"], "slip not small on the rough plane"
+assert tp["T"].min() > smooth_prof["T"].max(), "rough-plane flow not hotter"
+deep = [r for r in rows if r[0] >= 5.0]
+assert all(r[5] > 1.5 * r[4] and r[6] > 0.99 for r in deep), "not hottest at the free surface"
