@@ -1,0 +1,68 @@
+"""granflow_fem.figures: the plotting pieces (no solves; a synthetic S-shaped branch)."""
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from granflow_fem import figures
+from granflow_fem.io import read_profile_series
+
+
+def synthetic_branch() -> figures.Branch:
+    s = np.linspace(0.0, 1.0, 41)
+    depth = 1.0 + 20 * s - 8 * np.sin(2 * np.pi * s) * (s < 0.5)     # folds back and forth
+    values = {k: np.linspace(0.1, 1.0, s.size) for k in figures.BRANCH_COLUMNS}
+    values.update(depth=depth, mdot=10 * s**1.5)
+    xi = np.linspace(0.0, 1.0, 9)
+    marks = []
+    for n, i in enumerate((5, 20, 35), start=1):
+        prof = dict(xi=xi, y_over_h=xi, y=xi * depth[i], nu=0.5 - 0.1 * xi, u_star=1 + xi,
+                    T=0.2 * np.exp(-xi), normal_stress_collisional=1 - xi,
+                    normal_stress_frictional=0.5 * (1 - xi))
+        marks.append(figures.Mark(n, {k: float(v[i]) for k, v in values.items()}, prof))
+    return figures.Branch(values, np.full(s.size, 3), [], marks, "left the range")
+
+
+def test_runs_split_the_stable_mask() -> None:
+    mask = np.array([True, True, False, False, False, True])
+    assert figures._runs(mask) == [(0, 2), (2, 5), (5, 6)]
+    assert figures._runs(np.array([False])) == [(0, 1)]
+
+
+def test_unstable_parts_dashed() -> None:
+    b = synthetic_branch()
+    stable = np.ones(len(b), bool)
+    stable[10:25] = False
+    fig = Figure()
+    ax = fig.subplots()
+    figures.plot_branch(ax, b.depth, b.mdot, stable=stable, marks=b.marks, label="FC")
+    styles = [line.get_linestyle() for line in ax.lines if len(line.get_xdata()) > 1]
+    assert styles == ["-", "--", "-"]
+    labels = [t.get_text() for t in ax.legend().get_texts()]
+    assert labels == ["FC", "FC, unstable"]
+    dashed = next(line for line in ax.lines if line.get_linestyle() == "--")
+    assert len(dashed.get_xdata()) == 16                 # joined to the point before the run
+    assert [t.get_text() for t in ax.texts] == ["1", "2", "3"]
+    assert ax.get_xlim()[0] == 0.0 and ax.get_xlim()[1] >= b.depth.max()
+
+
+def test_branch_figure_and_files(tmp_path: Path) -> None:
+    b = synthetic_branch()
+    fig = figures.branch_figure(b, "synthetic", zoom=(2.0, 8.0, 0.0, 3.0))
+    assert len(fig.axes) >= 4
+    png = figures.save(fig, tmp_path / "b.png")
+    assert png.stat().st_size > 1000
+
+    figures.write_branch_csv(tmp_path / "b.csv", b,
+                             extra={"stable": np.arange(len(b)) % 2 == 0})
+    back = figures.read_branch_csv(tmp_path / "b.csv")
+    np.testing.assert_allclose(back["depth"], b.depth, rtol=1e-11)
+    assert back["stable"].dtype == bool and back["stable"][0] and not back["stable"][1]
+
+    csv_path, xdmf = figures.write_marks(tmp_path / "marks", b)
+    steps = read_profile_series(xdmf)
+    assert [k for k, _ in steps] == [1.0, 2.0, 3.0]
+    np.testing.assert_array_equal(steps[1][1]["T"], b.marks[1].profiles["T"])
+    assert steps[2][1]["depth"] == b.marks[2].values["depth"]
+    assert len(csv_path.read_text().splitlines()) == 4
