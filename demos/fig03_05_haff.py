@@ -72,7 +72,8 @@ a.plot(th_s, h_s, label="Case 1 ($I_0$), eq. (30)")
 a.axvline(theta0, color="gray", ls=":", label=rf"$\theta_0$ = {theta0:.2f}$^\circ$, eq. (32)")
 a.axvline(smooth_low, color="gray", ls="--",
           label=rf"$\tan^2\theta = l/m$: {smooth_low:.2f}$^\circ$")
-a.plot(15.0, hs["depth"], "o", mfc="white", color="C0", label=f"15$^\\circ$: $h/d$ = {hs['depth']:.2f}")
+a.plot(15.0, hs["depth"], "o", mfc="white", color="C0",
+       label=f"15$^\\circ$: $h/d$ = {hs['depth']:.2f}")
 a.set_title("(figure 3) smooth plane", loc="left", fontsize=10)
 b.plot(th_r, h_r, color="C1", label="Case 2 ($J_0$)")
 b.axvline(rough_low, color="gray", ls=":",

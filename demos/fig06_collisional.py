@@ -24,6 +24,7 @@ Checked (paper section 4; the maximum is our own measurement, the paper gives no
 
 Outputs (in $GRANFLOW_OUT, default out/): fig06.png, fig06_branch.csv, fig06_points.csv,
 fig06_points.xdmf/.h5 (the profiles at the numbered points, Time = point number).
+On CI (environment variable CI set) 100 cells instead of 200.
 """
 
 import os
@@ -35,16 +36,19 @@ import numpy as np
 from granflow_fem import figures
 from granflow_fem.analytic import haff
 from granflow_fem.chute import Chute
+from granflow_fem.model import Discretization
 from granflow_fem.params import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
+CI = bool(os.environ.get("CI"))
+DISC = Discretization(cells=100) if CI else Discretization()   # CI: 100 P2 cells
 THETA = 15.0
 MARKS = [1.5, 4.0, 8.0, "max", 14.0, 16.0, "end"]     # the numbered points of panel (a)
 
 # %% the branch from a thin layer to the dense-limit asymptote
 params = make_parameters("smooth", "collisional", theta=THETA)
 t0 = time.perf_counter()
-chute = Chute(params)
+chute = Chute(params, DISC)
 branch = figures.trace_branch(chute, 1.0, 30.0, marks=MARKS, ds_max=0.3)
 elapsed = time.perf_counter() - t0
 haff_depth = haff(params)["depth"]

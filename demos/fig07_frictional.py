@@ -28,7 +28,7 @@ Checked:
   the layer is already dense, nu 0.53-0.56, but still shears over most of its depth.)
 
 Outputs: fig07.png, fig07_branch.csv, fig07_points.csv, fig07_points.xdmf/.h5.
-On CI (environment variable CI set) the branch stops at h/d = 12.
+On CI (environment variable CI set) the branch stops at h/d = 12, on 100 cells.
 """
 
 import os
@@ -39,10 +39,12 @@ import numpy as np
 
 from granflow_fem import figures
 from granflow_fem.chute import Chute
+from granflow_fem.model import Discretization
 from granflow_fem.params import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 CI = bool(os.environ.get("CI"))
+DISC = Discretization(cells=100) if CI else Discretization()   # CI: 100 P2 cells
 THETA, UPPER = 15.0, (12.0 if CI else 30.0)
 # numbered points: (depth, folds passed) picks an arc of the S; "max"/"min" the located extrema
 MARKS = [2.0, 4.0, "max", (5.5, 1), "min", 9.89] + ([] if CI else [20.0, 30.0])
@@ -58,11 +60,11 @@ def shear_layer(profiles: dict) -> float:
 # %% the frictional-collisional branch, and the collisional one below its maximum
 params = make_parameters("smooth", "frictional-collisional", theta=THETA)
 t0 = time.perf_counter()
-chute = Chute(params)
+chute = Chute(params, DISC)
 branch = figures.trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.3)
 PROBE = [2.0, 4.0]                  # numbered points where the two theories are compared
-collisional = figures.trace_branch(Chute(params.replace(p_f=0.0)), 1.0, 7.0, marks=PROBE,
-                                   ds_max=0.3)
+collisional = figures.trace_branch(Chute(params.replace(p_f=0.0), DISC), 1.0, 7.0,
+                                   marks=PROBE, ds_max=0.3)
 elapsed = time.perf_counter() - t0
 
 folds = [e["depth"] for e in branch.events_of("fold")]

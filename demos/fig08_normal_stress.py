@@ -18,7 +18,8 @@ the plane it falls while the collisional part rises (the shear layer).
 
 Outputs: fig08.png, fig08_points.csv (per point: h/d, mdot*, stress at the plane and mid-depth),
 fig08_collisional.xdmf/.h5 and fig08_frictional.xdmf/.h5 (profiles, Time = point number).
-On CI the frictional-collisional branch stops at h/d = 21 (its last numbered point h/d = 20).
+On CI the frictional-collisional branch stops at h/d = 21 (its last numbered point h/d = 20),
+on 100 cells.
 """
 
 import os
@@ -30,11 +31,13 @@ from matplotlib.figure import Figure
 
 from granflow_fem import figures
 from granflow_fem.chute import Chute
+from granflow_fem.model import Discretization
 from granflow_fem.closures import surface_load
 from granflow_fem.params import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 CI = bool(os.environ.get("CI"))
+DISC = Discretization(cells=100) if CI else Discretization()   # CI: 100 P2 cells
 THETA = 15.0
 MARKS_6 = [1.5, 4.0, 8.0, "max", 14.0, 16.0, "end"]                     # as fig06_collisional
 MARKS_7 = [2.0, 4.0, "max", (5.5, 1), "min", 9.89, 20.0] + ([] if CI else [30.0])   # fig07
@@ -42,10 +45,10 @@ UPPER_7 = 21.0 if CI else 30.0
 
 # %% the two branches with their numbered points
 t0 = time.perf_counter()
-coll = figures.trace_branch(Chute(make_parameters("smooth", "collisional", theta=THETA)),
-                            1.0, 30.0, marks=MARKS_6, ds_max=0.3)
+coll_params = make_parameters("smooth", "collisional", theta=THETA)
+coll = figures.trace_branch(Chute(coll_params, DISC), 1.0, 30.0, marks=MARKS_6, ds_max=0.3)
 fric_params = make_parameters("smooth", "frictional-collisional", theta=THETA)
-fric = figures.trace_branch(Chute(fric_params), 1.0, UPPER_7, marks=MARKS_7, ds_max=0.3)
+fric = figures.trace_branch(Chute(fric_params, DISC), 1.0, UPPER_7, marks=MARKS_7, ds_max=0.3)
 elapsed = time.perf_counter() - t0
 nu0 = fric_params.nu0
 

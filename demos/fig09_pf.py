@@ -15,7 +15,7 @@ Checked: the same (the breakaway is taken as the first fold in h/d, where the cu
 all the curves with p_f > 0 fold twice here).  The paper gives no numbers for figure 9.
 
 Outputs: fig09.png, fig09_branches.csv (p_f, the branch columns), fig09_events.csv.
-On CI the curves stop at h/d = 22, on 60 cells, with the default continuation step.
+100 P2 cells (60 on CI, where the curves stop at h/d = 22, with the default step).
 """
 
 import os
@@ -34,8 +34,8 @@ OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 CI = bool(os.environ.get("CI"))
 THETA, UPPER = 15.0, (22.0 if CI else 30.0)
 P_F = [0.0, 1e-15, 1e-6, 1e-2, 1.0]
-DS_MAX = None if CI else 0.3
-DISC = Discretization(cells=60) if CI else Discretization()   # 60 cells: folds within 1e-5
+DS_MAX = None if CI else 0.4
+DISC = Discretization(cells=60 if CI else 100)   # folds within 1e-5 of 200 cells
 
 # %% one branch per p_f; one model each (p_f is an R-space scalar, but the chute keeps its
 # continuation state, so separate chutes keep the runs independent)

@@ -17,7 +17,7 @@ Also printed: the hold-up H levels off and is not monotone in h/d (MODEL.md 5b),
 dilutes as it deepens.
 
 Outputs: fig10.png, fig10_branch.csv, fig10_points.csv, fig10_points.xdmf/.h5.
-On CI the branch stops at h/d = 21.
+On CI the branch stops at h/d = 21, on 100 cells.
 """
 
 import os
@@ -28,19 +28,22 @@ import numpy as np
 
 from granflow_fem import figures
 from granflow_fem.chute import Chute
+from granflow_fem.model import Discretization
 from granflow_fem.params import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 CI = bool(os.environ.get("CI"))
+DISC = Discretization(cells=100) if CI else Discretization()   # CI: 100 P2 cells
 THETA, UPPER = 19.5, (21.0 if CI else 30.0)
 MARKS = [1.5, 3.0, 5.0, 10.0, 20.0] + ([] if CI else [30.0])
 
 # %% the rough-plane branch, and the smooth-plane state at h/d = 10 for comparison
 t0 = time.perf_counter()
 params = make_parameters("rough", "frictional-collisional", theta=THETA)
-chute = Chute(params)
+chute = Chute(params, DISC)
 branch = figures.trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.5)
-smooth_chute = Chute(make_parameters("smooth", "frictional-collisional", theta=15.0))
+smooth_chute = Chute(make_parameters("smooth", "frictional-collisional", theta=15.0),
+                     DISC)
 smooth = smooth_chute.solve("depth", 10.0).values
 smooth_prof = smooth_chute.model.profiles()
 elapsed = time.perf_counter() - t0

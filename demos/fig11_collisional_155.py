@@ -16,7 +16,7 @@ printout: here the layer above a hot basal shear layer keeps densifying toward n
 while nu at the plane levels off near 0.63).
 
 Outputs: fig11.png, fig11_branch.csv, fig11_points.csv, fig11_points.xdmf/.h5.
-On CI the branch stops at h/d = 25.
+On CI the branch stops at h/d = 25, on 100 cells.
 """
 
 import os
@@ -28,17 +28,19 @@ import numpy as np
 from granflow_fem import figures
 from granflow_fem.analytic import haff
 from granflow_fem.chute import Chute
+from granflow_fem.model import Discretization
 from granflow_fem.params import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 CI = bool(os.environ.get("CI"))
+DISC = Discretization(cells=100) if CI else Discretization()   # CI: 100 P2 cells
 THETA, UPPER = 15.5, (25.0 if CI else 40.0)
 MARKS = [2.0, 5.0, 10.0, 15.0, 20.0] + ([] if CI else [30.0, 40.0])
 
 # %% the branch
 params = make_parameters("smooth", "collisional", theta=THETA)
 t0 = time.perf_counter()
-chute = Chute(params)
+chute = Chute(params, DISC)
 branch = figures.trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.5)
 elapsed = time.perf_counter() - t0
 h = haff(params)
@@ -56,7 +58,8 @@ for mk in branch.marks:
     at = np.interp([0.0, 0.25, 0.5, 0.75, 1.0], p["y_over_h"], p["nu"])
     move = "" if prev is None else f"  largest change from point {mk.number - 1}: " \
         f"{np.max(np.abs(at - prev)):.4f}"
-    print(f"    point {mk.number}: h/d = {mk.values['depth']:5.1f}  mdot* = {mk.values['mdot']:7.3f}"
+    print(f"    point {mk.number}: h/d = {mk.values['depth']:5.1f}  "
+          f"mdot* = {mk.values['mdot']:7.3f}"
           f"  nu {' '.join(f'{x:.4f}' for x in at)}  T* {p['T'][0]:.3g} / {p['T'][-1]:.3g}{move}")
     prev = at
 last = branch.marks[-1].profiles

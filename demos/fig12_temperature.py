@@ -20,6 +20,7 @@ the lower two thirds and worse near the surface, where the braces of (A11) matte
 rate of the FE profile in the block within 5 % of 2 lambda/3; T0* within 2 % of Table 3.
 
 Outputs: fig12.png, fig12.csv (y/h, T* FE, (A11), (A13)), fig12_profile.xdmf/.h5.
+On CI 100 cells instead of 200.
 """
 
 import math
@@ -33,17 +34,20 @@ from matplotlib.figure import Figure
 from granflow_fem import figures
 from granflow_fem.analytic import locked_flow, locked_temperature
 from granflow_fem.chute import Chute
+from granflow_fem.model import Discretization
 from granflow_fem.io import ProfileSeries
 from granflow_fem.params import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
+CI = bool(os.environ.get("CI"))
+DISC = Discretization(cells=100) if CI else Discretization()   # CI: 100 P2 cells
 DEPTH = 9.89
 PAPER_T0 = 0.1192                                   # Table 3, numerical solution
 
 # %% the FE steady state and the explicit locked flow
 params = make_parameters("smooth", "frictional-collisional", theta=15.0)
 t0 = time.perf_counter()
-chute = Chute(params)
+chute = Chute(params, DISC)
 values = chute.solve("depth", DEPTH).values
 prof = chute.model.profiles()
 elapsed = time.perf_counter() - t0

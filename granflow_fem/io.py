@@ -94,7 +94,7 @@ class ProfileSeries:
             raise KeyError('profiles needs the depth coordinate "y"')
         y = np.asarray(profiles["y"], dtype=np.float64)
         if y.ndim != 1 or y.size < 2:
-            raise ValueError(f'profiles["y"] must be a 1-D array of at least 2 nodes, got {y.shape}')
+            raise ValueError(f'profiles["y"] must be a 1-D array of 2 or more nodes, not {y.shape}')
         n = y.size
         fields = {}
         scalars = {}
