@@ -17,7 +17,8 @@ frictional part carries most of the load in the block and grows linearly with de
 the plane it falls while the collisional part rises (the shear layer).
 
 Outputs: fig08.png, fig08_points.csv (per point: h/d, mdot*, stress at the plane and mid-depth),
-fig08_collisional.xdmf/.h5 and fig08_frictional.xdmf/.h5 (profiles, Time = point number).
+fig08_collisional.csv/.xdmf/.h5 and fig08_frictional.csv/.xdmf/.h5 (the numbered points and
+their profiles, Time = point number).
 On CI the frictional-collisional branch stops at h/d = 21 (its last numbered point h/d = 20),
 on 100 cells.
 """
