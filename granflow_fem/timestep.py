@@ -153,9 +153,11 @@ class Integrator:
 
     # --- state ---------------------------------------------------------------------------
     def initialize(self, t: float = 0.0) -> None:
-        """Start from the current state of w and the scalars at time t."""
+        """Start from the current state of w and the scalars at time t (a new run: the first
+        step is the policy's dt, not the last run's)."""
         self.t = t
         self.history = [(t, self.sys.get())]
+        self.dt_next = None
 
     def restore(self, times: Sequence[float], states: Sequence[np.ndarray],
                 dt_next: float | None = None) -> None:
