@@ -12,7 +12,8 @@ rightmost eigenvalue sigma > 0, from the pencil (J, M) of the same residual).
 At H = 3 the demo locates the three states, computes their stability, and integrates the
 transient equations (MODEL.md 5a, adaptive BDF2) from four initial states:
 - rest (u~ = 0, T* = 1e-3): the layer starts to slide as a block and ends on the locked state;
-- a hot, agitated layer (T* = 1, nu = 0.3): it collapses onto the fast shearing state;
+- a hot, agitated layer (u~ = 0, T* = 3, nu from the normal balance): it ends on the fast
+  shearing state (at T* = 1 it still ends locked);
 - the unstable state plus or minus a small perturbation: it leaves, one way to each stable state.
 Each run is declared steady when the RMS rate |dX/dt~| < 1e-9; its end is checked against the
 located states (mdot* to 1e-6).  The perturbation runs cap the step at dt~ = 2: implicit steps
@@ -76,10 +77,9 @@ assert fast["stable"] and locked["stable"] and not middle["stable"]
 
 # %% transient runs from four initial states
 def hot() -> None:
-    model.set_scalar("H", H)
-    model.set_scalar("nu_s", 0.3)
-    model.set_state(lambda x: 0 * x + 0.3, lambda x: 0 * x, lambda x: 0 * x + 1.0)
-    flow.reset()
+    # nu must satisfy the (algebraic) normal balance: an inconsistent start such as nu = 0.3
+    # cannot take a first step of 1e-3 (Newton fails down to dt_min)
+    flow.rest(H, T=3.0)
 
 
 def perturbed(sign: float):

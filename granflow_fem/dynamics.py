@@ -65,13 +65,14 @@ class ChuteFlow:
         self.integrator.initialize(t)
         self.H0 = self.model.scalar("H")
 
-    def rest(self, H: float) -> None:
-        """A layer at rest: u~ = 0, T* = T_REST, nu from the normal balance with T* = T_REST."""
+    def rest(self, H: float, T: float = T_REST) -> None:
+        """A layer at rest: u~ = 0, uniform T* = T (default T_REST), nu from the normal balance
+        with that T* (a consistent start: the normal balance is algebraic)."""
         m, p = self.model, self.model.params
         m.set_scalar("H", H)
         cos_t = math.cos(math.radians(p.theta))
         nu = np.linspace(1e-3, m.nu0 * (1 - 1e-6), 4000)   # invert f1 T + N_f (monotone in nu)
-        load = cl.f1(nu, m.nu0) * T_REST + cl.frictional_normal_stress(
+        load = cl.f1(nu, m.nu0) * T + cl.frictional_normal_stress(
             nu, m.nu0, p.nu_min, p.Fr_star, p.p, p.n, cos_t, p.p_f)
         nu_s = 0.5 * m.nu0
         for _ in range(30):                                  # W(nu_s) at the surface
@@ -80,7 +81,7 @@ class ChuteFlow:
         m.set_scalar("nu_s", nu_s)
         m.set_scalar("reaction", H + W)       # normal stress at the plane (normal inertia)
         m.set_state(lambda x: np.interp(H * (1 - x) + W, load, nu), lambda x: 0 * x,
-                    lambda x: 0 * x + T_REST)
+                    lambda x: 0 * x + T)
         self.reset()
 
     def set_feed(self, mdot_feed: float, relax: float | None = None) -> None:
