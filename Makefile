@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-0.11.0.post0
 
-.PHONY: venv demo test demos clean
+.PHONY: venv demo test demos bench clean
 
 venv: $(STAMP)
 
@@ -26,6 +26,11 @@ demos: venv
 
 test: venv
 	$(BIN)/python -m pytest
+
+# work-precision benchmarks against the collocation peer (issue 5): regenerates
+# benchmarks/REPORT.md, benchmarks/results.json and benchmarks/*.png (about 10 minutes)
+bench: venv
+	$(BIN)/python benchmarks/work_precision.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

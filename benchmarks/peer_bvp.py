@@ -1,0 +1,317 @@
+"""An independent peer: the steady equations in the paper's own form, by collocation.
+
+This solver shares nothing with the finite-element package but the closure functions
+(``granflow_fem.closures``) and the parameter set (``granflow_fem.params``): no UFL, no mass
+coordinate, no PETSc, no continuation code.  It solves MODEL.md section 4 (the paper's Appendix
+A1-A6) in Y = y/h in [0, 1] with ``scipy.integrate.solve_bvp`` (4th-order Lobatto IIIA
+collocation with residual control and mesh adaptation).
+
+Unknowns (all functions of Y), chosen so that every collocation iterate is physical:
+
+    L = ln N      N = A int_Y^1 nu dY + W, the normal stress (> 0)
+    s = ln T*     (T* > 0)
+    Q = f3 sqrt(T*) dT*/dY     the conductive flux, in Y units
+    u = u*        u / sqrt(g h sin theta)
+    M = int_0^Y nu u* dY       (for the mass flow rate)
+
+The volume fraction is not a state: it is the root of (A1), f1(nu) T* + N_f*(nu) = N, which
+is unique in (0, nu0) because the left side rises from 0 to infinity; it is found by a
+vectorized Newton iteration on ln(f1 T* + N_f*) - ln N in z = logit(nu/nu0), derivatives by
+complex step through the same closure functions.  The ODEs are
+
+    dL/dY = -A nu / N                                              (definition of N, A1)
+    ds/dY = Q / (f3 sqrt(T*) T*)
+    dQ/dY = -A^2 f2 sqrt(T*) gamma^2 + A^2 f5 T*^(3/2)             (A3)
+    du/dY = sqrt(A/B) gamma                                        (A2)
+    dM/dY = nu u
+
+with gamma = du~/dy~ (u~ = u/sqrt(g d cos theta), y~ = y/d) the root of the shear balance (A2)
+    f2 sqrt(T*) gamma + sin(phi) N_f* gamma/sqrt(gamma^2 + eps^2) = B N,
+the Coulomb law regularized exactly as in the finite-element model (MODEL.md section 2, eps in
+the same units), so that the two solvers solve the same continuous problem.  The root is found
+by a vectorized Newton iteration that is globally convergent here (the left side is increasing
+and concave for gamma > 0, and the iteration is started at the upper bound B N/(f2 sqrt T*)).
+
+Boundary conditions: Y = 1: N = W(nu_s), Q = 0;  Y = 0: (A5) with the regularized wall
+friction, B N = phi' c_w sqrt(T*) u~ + N_f* tan(delta) u~/sqrt(u~^2 + eps^2), u~ = sqrt(A B) u*,
+c_w = pi sqrt(3)/(6 nu0) nu g0 (= f2 f8), and (A6), Q = f3 sqrt(T*) (A C f6 T* - A^2 B D f7 u*^2);
+M(0) = 0.  Outputs: mdot* = A^(3/2) sqrt(sin theta) M(1), hold-up H = N(0) - N(1).
+
+Branches.  The slip velocity u_sl* = u*(0) falls monotonically along the whole steady branch of
+both theories at 15 deg on the smooth plane (the peer checks this on its own branch: every step
+must lower u_sl* and converge).  So the peer continues in u_sl*, with the depth A an unknown
+parameter of the BVP and u*(0) = u_sl* one more boundary condition: the folds of the S-shaped
+curve of Fig 7a are regular points of A(u_sl*) and need no arclength.  They, and the extrema
+of mdot*, are located by Brent's method on A(u_sl*) and mdot*(u_sl*).  The start is a thin
+layer at h/d = 1 from a uniform guess (nothing from the finite-element solver); a given depth
+is then reached by solving with A fixed from the bracketing branch state.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_bvp
+from scipy.optimize import minimize_scalar
+
+from granflow_fem import closures as cl
+from granflow_fem.params import Parameters
+
+
+class PeerError(RuntimeError):
+    """solve_bvp did not converge."""
+
+
+@dataclass
+class PeerState:
+    """One converged collocation solution."""
+
+    x: np.ndarray            # collocation mesh in Y
+    y: np.ndarray            # states (L, s, Q, u*, M) at the mesh
+    A: float                 # depth h/d
+    values: dict = field(default_factory=dict)
+    nodes: int = 0
+    niter: int = 0
+    sol: object = None       # the collocation interpolant (cubic, C1) of the states
+
+
+class PeerBVP:
+    """Collocation solver of A1-A6 at given depth or given slip velocity.
+
+    Args:
+        params: the physical parameters (Table 1 plus theta, p_f, eps, k_surface).
+        tol: solve_bvp ``tol`` (relative collocation residual) and ``bc_tol``.
+        max_nodes: solve_bvp mesh limit.
+    """
+
+    def __init__(self, params: Parameters, tol: float = 1e-8, max_nodes: int = 20000) -> None:
+        self.p = params
+        self.tol, self.max_nodes = tol, max_nodes
+        th = math.radians(params.theta)
+        self.B, self.C, self.D = params.B, params.C, params.D
+        self.cos_t, self.sin_t = math.cos(th), math.sin(th)
+        self.sin_phi = math.sin(math.radians(params.phi))
+        self.tan_delta = math.tan(math.radians(params.delta))
+        self.nu0, self.eps = params.nu0, params.eps
+
+    # --- closures -----------------------------------------------------------------------
+    def _Nf(self, nu):
+        p = self.p
+        return cl.frictional_normal_stress(nu, p.nu0, p.nu_min, p.Fr_star, p.p, p.n,
+                                           self.cos_t, p.p_f)
+
+    def _load(self, nu):
+        return cl.surface_load(nu, self.nu0, self.p.k_surface)
+
+    def volume_fraction(self, N, T):
+        """nu from (A1): f1(nu) T + N_f(nu) = N, vectorized Newton in z = logit(nu/nu0)."""
+        N, T = np.broadcast_arrays(np.asarray(N, float), np.asarray(T, float))
+        lnN = np.log(N)
+        # start: the dilute estimate nu ~ N/T, capped
+        z = np.clip(np.log(np.minimum(N / T, 0.5 * self.nu0) / self.nu0)
+                    - np.log1p(-np.minimum(N / T, 0.5 * self.nu0) / self.nu0), -30.0, 3.0)
+        h = 1e-30
+        for _ in range(60):
+            nu = self.nu0 / (1.0 + np.exp(-z))
+            nuc = nu + 1j * h
+            lhs = cl.f1(nuc, self.nu0) * T + self._Nf(nuc)
+            val, dval = lhs.real, lhs.imag / h                 # value and d/dnu
+            phi = np.log(val) - lnN
+            dz = -phi / (dval / val * nu * (1.0 - nu / self.nu0))
+            dz = np.clip(dz, -2.0, 2.0)
+            z = z + dz
+            if np.all((np.abs(dz) < 1e-12) | (np.abs(phi) < 1e-15)):
+                break
+        else:
+            # near nu0 the closures see nu0 - nu with a relative round-off of ~1e-16/(nu0 - nu):
+            # Newton then stalls at that level, which is accepted (it is far below every tol)
+            if not np.all(np.abs(dz) < 1e-8):
+                raise PeerError("volume fraction iteration did not converge")
+        return self.nu0 / (1.0 + np.exp(-z))
+
+    def shear_rate(self, S, a, b):
+        """gamma >= 0 with a gamma + b gamma/sqrt(gamma^2 + eps^2) = S (S >= 0, a > 0, b >= 0)."""
+        eps = self.eps
+        g = S / a                                              # upper bound of the root
+        lo = np.maximum(S - b, 0.0) / a                        # lower bound of the root
+        for _ in range(200):
+            r = np.sqrt(g * g + eps * eps)
+            f = a * g + b * g / r - S
+            df = a + b * eps * eps / r**3
+            g_new = np.maximum(g - f / df, lo)
+            # converged: a relative step of 1e-12, or a residual at round-off (the iteration
+            # then only flips the last bits)
+            done = (np.abs(g_new - g) <= 1e-12 * (g_new + eps)) | (np.abs(f) <= 1e-15 * (S + b))
+            if np.all(done):
+                return g_new
+            g = g_new
+        raise PeerError("shear-rate iteration did not converge")
+
+    # --- the BVP ------------------------------------------------------------------------
+    def _fields(self, y, A):
+        L, s = y[0], y[1]
+        N, T = np.exp(L), np.exp(s)
+        sqT = np.exp(0.5 * s)
+        nu = self.volume_fraction(N, T)
+        return N, T, sqT, nu
+
+    def rhs(self, Y, y, A):
+        N, T, sqT, nu = self._fields(y, A)
+        f2, f3, f5 = cl.f2(nu, self.nu0), cl.f3(nu, self.nu0), cl.f5(nu, self.nu0, self.p.e)
+        g = self.shear_rate(self.B * N, f2 * sqT, self.sin_phi * self._Nf(nu))
+        return np.vstack([-A * nu / N,
+                          y[2] / (f3 * sqT * T),
+                          A * A * (f5 * T * sqT - f2 * sqT * g * g),
+                          np.sqrt(A / self.B) * g,
+                          nu * y[3]])
+
+    def bc(self, ya, yb, A):
+        B, eps = self.B, self.eps
+        N0, T0, sq0, nu_b = (v[0] for v in self._fields(ya[:, None], A))
+        N1, _, _, nu_s = (v[0] for v in self._fields(yb[:, None], A))
+        ut = np.sqrt(A * B) * ya[3]                          # u~ at the plane
+        wc = cl.wall_coefficient(nu_b, self.nu0)
+        f3 = cl.f3(nu_b, self.nu0)
+        shear = (self.D * wc * sq0 * ut + self._Nf(nu_b) * self.tan_delta * ut
+                 / np.sqrt(ut * ut + eps * eps))             # (A5), regularized as the FE
+        flux = f3 * sq0 * (A * self.C * cl.f6(nu_b, self.nu0) * T0
+                           - A * A * B * self.D * cl.f7(nu_b, self.nu0) * ya[3] ** 2)   # (A6)
+        return np.array([(B * N0 - shear) / N0, ya[2] - flux, ya[4],
+                         yb[0] - np.log(self._load(nu_s)), yb[2]])
+
+    def _solve(self, x, y, A, slip=None) -> PeerState:
+        if slip is None:
+            fun = lambda Y, yy: self.rhs(Y, yy, A)                          # noqa: E731
+            bc = lambda ya, yb: self.bc(ya, yb, A)                          # noqa: E731
+            kw = {}
+        else:
+            fun = lambda Y, yy, p: self.rhs(Y, yy, p[0])                    # noqa: E731
+            bc = lambda ya, yb, p: np.append(self.bc(ya, yb, p[0]), ya[3] - slip)  # noqa: E731
+            kw = {"p": [A]}
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            try:
+                sol = solve_bvp(fun, bc, x, y, tol=self.tol, bc_tol=self.tol,
+                                max_nodes=self.max_nodes, **kw)
+            except (PeerError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as err:
+                raise PeerError(f"solve_bvp failed: {err}") from None
+        if sol.status != 0 or not np.all(np.isfinite(sol.y)):
+            raise PeerError(f"solve_bvp: {sol.message}")
+        A = float(sol.p[0]) if slip is not None else A
+        state = PeerState(sol.x, sol.y, A, nodes=sol.x.size, niter=sol.niter, sol=sol.sol)
+        state.values = self.values(state)
+        return state
+
+    def values(self, st: PeerState) -> dict:
+        A, y = st.A, st.y
+        N, T, _, nu = self._fields(y[:, [0, -1]], A)
+        H = N[0] - N[1]
+        return dict(depth=A, holdup=H, mdot=A**1.5 * math.sqrt(self.sin_t) * y[4, -1],
+                    T_base=T[0], u_slip=y[3, 0], u_surface=y[3, -1], nu_mean=H / A,
+                    nu_surface=nu[1])
+
+    def profiles(self, st: PeerState, Y: np.ndarray | None = None) -> dict:
+        """nu, u*, T* on Y (default the collocation mesh) and the mass coordinate xi(Y)."""
+        Y = st.x if Y is None else Y
+        y = st.y if Y is st.x else _interp(st, Y)
+        N, T, _, nu = self._fields(y, st.A)
+        return dict(Y=Y, xi=(N[0] - N) / (N[0] - N[-1]), nu=nu, u_star=y[3], T=T)
+
+    # --- solves ------------------------------------------------------------------------
+    def thin_layer(self, A: float = 1.0, nodes: int = 41) -> PeerState:
+        """A steady layer at h/d = A from a uniform guess (nu 0.25, T* 0.3, u* 1.2)."""
+        x = np.linspace(0.0, 1.0, nodes)
+        nu, T, u = 0.25, 0.3, 1.2
+        N = A * nu * (1.0 - x) + self._load(nu)
+        y = np.vstack([np.log(N), np.full_like(x, math.log(T)), np.zeros_like(x),
+                       np.full_like(x, u), nu * u * x])
+        return self._solve(x, y, A)
+
+    def at_depth(self, guess: PeerState, A: float) -> PeerState:
+        return self._solve(guess.x, guess.y, A)
+
+    def on_branch_at_depth(self, states: list[PeerState], A: float,
+                           which: int = 0) -> PeerState:
+        """The state at depth A between two consecutive branch states that bracket it (the
+        ``which``-th crossing of A along the branch), from their linear interpolant in A."""
+        cross = [i for i in range(1, len(states))
+                 if (states[i - 1].A - A) * (states[i].A - A) <= 0]
+        if len(cross) <= which:
+            raise PeerError(f"the branch does not reach h/d = {A} ({len(cross)} crossings)")
+        a, b = states[cross[which] - 1], states[cross[which]]
+        w = (A - a.A) / (b.A - a.A)
+        guess = PeerState(b.x, (1 - w) * _interp(a, b.x) + w * b.y, A)
+        return self.at_depth(guess, A)
+
+    def at_slip(self, guess: PeerState, u_sl: float) -> PeerState:
+        return self._solve(guess.x, guess.y, guess.A, slip=u_sl)
+
+    def branch(self, upper: float, lower_slip: float = 0.0, du: float = 0.02,
+               du_max: float = 0.05, start: PeerState | None = None) -> list[PeerState]:
+        """The branch from a thin layer (h/d = 1) by natural continuation in u_sl* (falling),
+        with a secant predictor, until the depth exceeds ``upper`` or u_sl* < lower_slip.
+
+        A stall (the step in u_sl* below 1e-7) ends the branch early; ``self.stalled`` then
+        says where and why (None otherwise)."""
+        self.stalled = None
+        st = start or self.thin_layer(1.0)
+        states = [st]
+        while st.A <= upper and st.values["u_slip"] > lower_slip:
+            target = st.values["u_slip"] - du
+            try:
+                guess = st
+                if len(states) > 1:        # secant predictor in u_sl on the common mesh
+                    a, b = states[-2], states[-1]
+                    w = du / (a.values["u_slip"] - b.values["u_slip"])
+                    yb, ya = b.y, _interp(a, b.x)
+                    guess = PeerState(b.x, yb + w * (yb - ya), b.A + w * (b.A - a.A))
+                new = self.at_slip(guess, target)
+                if abs(new.A - st.A) > max(1.0, 0.25 * st.A):
+                    raise PeerError("step jumped")
+            except PeerError as err:
+                du *= 0.5
+                if du < 1e-7:
+                    self.stalled = (f"peer continuation stalled at u_sl* = "
+                                    f"{st.values['u_slip']:.6g}, h/d = {st.A:.6g}: {err}")
+                    return states
+                continue
+            states.append(new)
+            st = new
+            du = min(du * (1.5 if new.niter <= 3 else 1.0), du_max)
+        return states
+
+    def locate(self, states: list[PeerState], key: str, kind: str,
+               xatol: float = 1e-9) -> PeerState | None:
+        """The extremum (kind "max"/"min") of ``key`` ("depth" or "mdot") along the branch,
+        by Brent's method in u_sl* on the bracket of the branch points around it."""
+        v = np.array([s.values[key] for s in states])
+        sign = -1.0 if kind == "max" else 1.0
+        inner = [i for i in range(1, len(v) - 1)
+                 if sign * (v[i] - v[i - 1]) < 0 and sign * (v[i + 1] - v[i]) > 0]
+        if not inner:
+            return None
+        i = inner[0]
+        lo, mid, hi = states[i + 1], states[i], states[i - 1]
+        cache = {}
+
+        def f(u):
+            guess = mid
+            st = self.at_slip(guess, u)
+            cache[u] = st
+            return sign * st.values[key]
+
+        res = minimize_scalar(f, bracket=(lo.values["u_slip"], mid.values["u_slip"],
+                                          hi.values["u_slip"]),
+                              method="brent", options={"xtol": xatol})
+        return cache.get(res.x) or self.at_slip(mid, res.x)
+
+
+def _interp(st: PeerState, Y: np.ndarray) -> np.ndarray:
+    """States at Y from the collocation interpolant (cubic, C1, as accurate as the solution)."""
+    if st.sol is not None:
+        return st.sol(Y)
+    from scipy.interpolate import CubicSpline
+    return CubicSpline(st.x, st.y, axis=1)(Y)
