@@ -3,8 +3,9 @@
 Exact fields of the mass coordinate xi (and of time t for the time tests), all smooth and not in
 the finite-element space:
 
-    nu_ex = (0.53 + 0.05 sin 2xi) (1 + 0.05 sin t)       in (0.53, 0.61): 0 < nu < nu0 = 0.65 and
-                                                          nu > nu_min = 0.5, so N_f is active
+    nu_ex = (0.53 + 0.05 sin 2xi) (1 + 0.05 sin t)       in [0.53, 0.61) for t in [0, 1]:
+                                                          nu < nu0 = 0.65, nu > nu_min = 0.5
+                                                          (N_f active everywhere)
     u_ex  = (0.4 + 1.5 xi + 0.2 sin 5xi) (1 + 0.2 sin t)  slip u(0) = 0.4 (1 + 0.2 sin t) != 0,
                                                           shear rate > 0 everywhere (>> eps)
     T_ex  = (0.15 + 0.1 e^-xi cos xi) (1 + 0.2 sin t)     > 0

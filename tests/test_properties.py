@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from granflow_fem import closures as cl
@@ -217,3 +217,41 @@ def test_dense_limit_at_table3_nu():
     dense = cl.dense_limit(nu, nu0, 0.91)
     for name, f in {"f1": cl.f1, "f2": cl.f2, "f3": cl.f3}.items():
         assert dense[name] == pytest.approx(f(nu, nu0), rel=0.04), name
+
+
+# --- steady solver smoke (the cheap end of benchmarks/stress.py) ----------------------------
+@settings(max_examples=4, deadline=None, derandomize=True)
+@given(plane=st.sampled_from(["smooth", "rough"]), theta=st.floats(5.0, 30.0),
+       e=st.floats(0.5, 0.99), e_w=st.floats(0.5, 0.99), specularity=st.floats(0.0, 1.0),
+       p_f=st.floats(0.0, 1.0), log_depth=st.floats(math.log(0.5), math.log(10.0)))
+@example(plane="smooth", theta=15.0, e=0.91, e_w=0.91, specularity=0.25, p_f=1.0,
+         log_depth=math.log(3.0))                      # Table 1 values: converges
+@example(plane="rough", theta=19.5, e=0.91, e_w=0.8, specularity=0.85, p_f=0.0,
+         log_depth=math.log(5.0))
+def test_steady_solve_converges_or_fails_cleanly(plane, theta, e, e_w, specularity, p_f,
+                                                  log_depth):
+    """Any parameters in range: a steady state with a small residual and finite outputs, or a
+    one-line NoSteadyState/ConvergenceError -- never another exception or a NaN."""
+    from granflow_fem.chute import Chute, NoSteadyState
+    from granflow_fem.model import Discretization
+    from granflow_fem.solver import ConvergenceError
+
+    params = make_parameters(plane, theta=theta, e=e, e_w=e_w, specularity=specularity,
+                             p_f=p_f)
+    depth = math.exp(log_depth)
+    chute = Chute(params, Discretization(cells=40))
+    try:
+        sol = chute.solve("depth", depth)
+    except (NoSteadyState, ConvergenceError) as err:
+        assert str(err) and "\n" not in str(err)
+        return
+    # the Newton correction of [F; G] with the depth fixed, relative to the state: converged
+    system, _ = chute.system("depth")
+    system.arclength[:] = 0.0
+    system.arclength[-1], system.arclength_rhs = 1.0, depth
+    X = system.get()
+    r = system.residual(X)
+    system.jacobian(X)
+    assert np.max(np.abs(system.solve_linear(r))) < 1e-8 * max(1.0, np.max(np.abs(X)))
+    assert sol.values["depth"] == pytest.approx(depth, rel=1e-9)
+    assert all(math.isfinite(v) for v in sol.values.values() if isinstance(v, float))
