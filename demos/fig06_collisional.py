@@ -49,7 +49,8 @@ MARKS = [1.5, 4.0, 8.0, "max", 14.0, 16.0, "end"]     # the numbered points of p
 params = make_parameters("smooth", "collisional", theta=THETA)
 t0 = time.perf_counter()
 chute = Chute(params, DISC)
-branch = figures.trace_branch(chute, 1.0, 30.0, marks=MARKS, ds_max=0.3)
+branch = figures.trace_branch(chute, 1.0, 30.0, marks=MARKS, ds_max=0.3,
+                              stability=True)
 elapsed = time.perf_counter() - t0
 haff_depth = haff(params)["depth"]
 
@@ -77,6 +78,18 @@ for mk in branch.marks:
           f"  nu(plane, surface) = {p['nu'][0]:.4f}, {p['nu'][-1]:.4f}"
           f"  u*(surface) = {p['u_star'][-1]:.4f}  T*(plane) = {p['T'][0]:.4g}")
 
+# %% linear stability with the hold-up fixed (closed chute): rightmost eigenvalue per point
+changes = branch.stability_changes()
+print(f"  stability (closed chute): {np.count_nonzero(~branch.stable)} of {len(branch)} points "
+      f"unstable; changes between h/d = " + ", ".join(
+          f"{c['depth'][0]:.4f} and {c['depth'][1]:.4f} (H {c['holdup'][0]:.4f}, "
+          f"{c['holdup'][1]:.4f})" for c in changes) if changes else
+      f"  stability (closed chute): all {len(branch)} points stable (rightmost growth rate "
+      f"{branch.values['growth_rate'].max():.3g})")
+# a closed chute changes stability only where the hold-up turns along the branch
+turns = np.flatnonzero(np.diff(np.sign(np.diff(branch.values["holdup"]))))
+assert len(changes) == len(turns), (changes, turns)
+
 # %% outputs
 OUT.mkdir(parents=True, exist_ok=True)
 fig = figures.branch_figure(branch, f"Collisional theory, smooth plane, {THETA:g}$^\\circ$ "
@@ -86,7 +99,9 @@ ax.axvline(haff_depth, color="gray", ls=":", label=f"Haff dense limit, $h/d$ = {
 ax.set_xlim(0.0, haff_depth + 1.0)
 ax.legend(fontsize=8, loc="upper left")
 png = figures.save(fig, OUT / "fig06.png")
-figures.write_branch_csv(OUT / "fig06_branch.csv", branch)
+figures.write_branch_csv(OUT / "fig06_branch.csv", branch,
+                         extra={"growth_rate": branch.values["growth_rate"],
+                                "stable": branch.stable.astype(int)})
 figures.write_marks(OUT / "fig06_points", branch)
 print(f"wrote {png}, fig06_branch.csv, fig06_points.csv, fig06_points.xdmf in {OUT}")
 

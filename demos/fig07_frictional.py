@@ -61,7 +61,8 @@ def shear_layer(profiles: dict) -> float:
 params = make_parameters("smooth", "frictional-collisional", theta=THETA)
 t0 = time.perf_counter()
 chute = Chute(params, DISC)
-branch = figures.trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.3)
+branch = figures.trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.3,
+                              stability=True)
 PROBE = [2.0, 4.0]                  # numbered points where the two theories are compared
 collisional = figures.trace_branch(Chute(params.replace(p_f=0.0), DISC), 1.0, 7.0,
                                    marks=PROBE, ds_max=0.3)
@@ -99,6 +100,18 @@ print("  paper (section 4, figure 7): below the maximum the curve and profiles c
       "a thin shear layer, complete by the minimum; beyond it mdot* grows with the depth of the "
       "block; T* increases exponentially downward from the surface")
 
+# %% linear stability with the hold-up fixed (closed chute): rightmost eigenvalue per point
+changes = branch.stability_changes()
+print(f"  stability (closed chute): {np.count_nonzero(~branch.stable)} of {len(branch)} points "
+      f"unstable; changes between h/d = " + ", ".join(
+          f"{c['depth'][0]:.4f} and {c['depth'][1]:.4f} (H {c['holdup'][0]:.4f}, "
+          f"{c['holdup'][1]:.4f})" for c in changes) if changes else
+      f"  stability (closed chute): all {len(branch)} points stable (rightmost growth rate "
+      f"{branch.values['growth_rate'].max():.3g})")
+# a closed chute changes stability only where the hold-up turns along the branch
+turns = np.flatnonzero(np.diff(np.sign(np.diff(branch.values["holdup"]))))
+assert len(changes) == len(turns), (changes, turns)
+
 # %% outputs
 OUT.mkdir(parents=True, exist_ok=True)
 fig = figures.branch_figure(
@@ -111,7 +124,9 @@ ax = fig.axes[0]
 ax.plot(table3.values["depth"], PAPER_TABLE3_MDOT, "kx", label="paper, Table 3 ($h/d$ = 9.89)")
 ax.legend(fontsize=8, loc="lower right")
 png = figures.save(fig, OUT / "fig07.png")
-figures.write_branch_csv(OUT / "fig07_branch.csv", branch)
+figures.write_branch_csv(OUT / "fig07_branch.csv", branch,
+                         extra={"growth_rate": branch.values["growth_rate"],
+                                "stable": branch.stable.astype(int)})
 figures.write_marks(OUT / "fig07_points", branch)
 print(f"wrote {png}, fig07_branch.csv, fig07_points.csv, fig07_points.xdmf in {OUT}")
 

@@ -41,7 +41,8 @@ MARKS = [1.5, 3.0, 5.0, 10.0, 20.0] + ([] if CI else [30.0])
 t0 = time.perf_counter()
 params = make_parameters("rough", "frictional-collisional", theta=THETA)
 chute = Chute(params, DISC)
-branch = figures.trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.5)
+branch = figures.trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.1,
+                              stability=True)
 smooth_chute = Chute(make_parameters("smooth", "frictional-collisional", theta=15.0),
                      DISC)
 smooth = smooth_chute.solve("depth", 10.0).values
@@ -72,12 +73,26 @@ print(f"  smooth plane, 15 deg, h/d = 10: nu {smooth_prof['nu'].min():.3f}-"
       f"{smooth['u_slip'] / smooth['u_surface']:.3f}  T*(plane) = {smooth_prof['T'][0]:.3f}  "
       f"T*(surface) = {smooth_prof['T'][-1]:.4f}")
 
+# %% linear stability with the hold-up fixed (closed chute): rightmost eigenvalue per point
+changes = branch.stability_changes()
+print(f"  stability (closed chute): {np.count_nonzero(~branch.stable)} of {len(branch)} points "
+      f"unstable; changes between h/d = " + ", ".join(
+          f"{c['depth'][0]:.4f} and {c['depth'][1]:.4f} (H {c['holdup'][0]:.4f}, "
+          f"{c['holdup'][1]:.4f})" for c in changes) if changes else
+      f"  stability (closed chute): all {len(branch)} points stable (rightmost growth rate "
+      f"{branch.values['growth_rate'].max():.3g})")
+# a closed chute changes stability only where the hold-up turns along the branch
+turns = np.flatnonzero(np.diff(np.sign(np.diff(branch.values["holdup"]))))
+assert len(changes) == len(turns), (changes, turns)
+
 # %% outputs
 OUT.mkdir(parents=True, exist_ok=True)
 fig = figures.branch_figure(branch, f"Frictional-collisional theory, rough plane, {THETA:g}"
                             "$^\\circ$ (Anderson & Jackson 1992, figure 10)")
 png = figures.save(fig, OUT / "fig10.png")
-figures.write_branch_csv(OUT / "fig10_branch.csv", branch)
+figures.write_branch_csv(OUT / "fig10_branch.csv", branch,
+                         extra={"growth_rate": branch.values["growth_rate"],
+                                "stable": branch.stable.astype(int)})
 figures.write_marks(OUT / "fig10_points", branch)
 print(f"wrote {png}, fig10_branch.csv, fig10_points.csv, fig10_points.xdmf in {OUT}")
 

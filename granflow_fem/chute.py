@@ -108,10 +108,6 @@ class Chute:
 
         def evaluate() -> dict:
             values = m.evaluate()
-            if parameter == "theta":   # evaluate() scales u* with tan(theta) of model.params
-                r = math.sqrt(m.params.B / math.tan(m.scalar("theta")))
-                values["u_slip"] *= r
-                values["u_surface"] *= r
             values.setdefault(label, m.scalar(parameter) / scale)
             return values
 

@@ -149,6 +149,24 @@ def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
     return kw, run
 
 
+def _branch_stability(args: argparse.Namespace, chute, label: str, hold: str | None):
+    """growth_rate and stable (1/0) of a branch point X: closed chute, or fed with --relax."""
+    from .chute import PARAMETERS
+    from .dynamics import ChuteFlow
+
+    flow = ChuteFlow(chute.model, fed=args.relax is not None)
+    if args.relax is not None:
+        flow.set_feed(0.0, args.relax)
+    system, _ = chute.system(PARAMETERS[label][0], hold or "depth")
+
+    def growth(X: np.ndarray) -> dict:
+        system.set(X)
+        sigma = flow.growth_rates(nev=3)[0].real
+        return {"growth_rate": sigma, "stable": int(sigma < 0)}
+
+    return growth
+
+
 def cmd_branch(args: argparse.Namespace) -> int:
     from .chute import Chute
     from .continuation import Event, load_checkpoint, progress, save_checkpoint
@@ -190,6 +208,11 @@ def cmd_branch(args: argparse.Namespace) -> int:
             f.writelines(lines)
     chute = Chute(params, Discretization(cells=args.cells, degree=args.degree))
     items = chute.branch(args.lower, args.upper, resume=resume, **kw)   # validates first
+    if args.relax is not None and not (math.isfinite(args.relax) and args.relax > 0):
+        raise ParameterError(f"relax = {args.relax} must be positive")
+    growth = _branch_stability(args, chute, label, kw.get("hold")) if args.stability else None
+    if growth:
+        columns += ("growth_rate", "stable")
     folds, extrema, count = meta["folds"], meta["mdot_extrema"], meta["points"]
     status, reason, completed, asymptote, last = 0, None, True, None, None
     t0 = time.perf_counter()
@@ -210,7 +233,7 @@ def cmd_branch(args: argparse.Namespace) -> int:
                         if item.kind == "asymptote":
                             asymptote = {k: item.values[k] for k in where_keys + ("holdup",)}
                     continue
-                v = item.values
+                v = dict(item.values, **growth(item.X)) if growth else item.values
                 csv.write(",".join(f"{float(v[k]):.12g}" for k in columns)
                           + f",{item.newton_its}\n")
                 csv.flush()
@@ -486,6 +509,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "same arguments from the checkpoint OUT.state.npz")
     p.add_argument("--max-points", type=int, default=None,
                    help="stop after this many points in the CSV (--resume continues)")
+    p.add_argument("--stability", action="store_true", help="add columns growth_rate (rightmost "
+                   "eigenvalue, unit sqrt(g cos theta/d)) and stable (1/0) of every point")
+    p.add_argument("--relax", type=float, help="with --stability: the fed chute of MODEL.md 5c "
+                   "with this relaxation length L~ (default: closed chute, H fixed)")
 
     _subcommand(sub, cmd_haff, "haff", "Haff's high-density theory (paper section 3)",
                 "Case, limiting inclination theta0 (eq. 32), depth (eq. 30) and the constants "

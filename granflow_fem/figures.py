@@ -99,6 +99,19 @@ class Branch:
         return [e for e in self.events if e["kind"] == kind]
 
     @property
+    def stable(self) -> np.ndarray | None:
+        """Per point: stable with H fixed (traced with ``stability=True``), else None."""
+        g = self.values.get("growth_rate")
+        return None if g is None else g < 0
+
+    def stability_changes(self) -> list[dict]:
+        """Where the stability changes between consecutive points: both points' values."""
+        if self.stable is None:
+            return []
+        return [{k: (v[i], v[i + 1]) for k, v in self.values.items()}
+                for i in np.flatnonzero(np.diff(self.stable.astype(int)))]
+
+    @property
     def end_depth(self) -> float:
         """h/d where the branch ends: the chute's extrapolation to mdot* = 0 on an asymptote,
         else the last point's depth."""
@@ -108,8 +121,21 @@ class Branch:
         return float(self.depth[-1])
 
 
+def _growth_rate(model, system):
+    """X -> rightmost eigenvalue of the closed chute at the branch point X of ``system``."""
+    from .dynamics import ChuteFlow
+    flow = ChuteFlow(model)
+
+    def growth(X: np.ndarray) -> float:
+        system.set(X)
+        return float(flow.growth_rates(nev=2)[0].real)
+
+    return growth
+
+
 def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
-                 max_points: int | None = None, ds_max: float | None = None) -> Branch:
+                 max_points: int | None = None, ds_max: float | None = None,
+                 stability: bool = False) -> Branch:
     """Trace the depth branch of ``chute`` from h/d = lower up until it leaves [lower, upper].
 
     Args:
@@ -124,6 +150,9 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
             They are numbered 1, 2, ... in branch order.
         max_points: passed to Chute.branch.
         ds_max: largest arclength step (default: the chute's); smaller gives a smoother curve.
+        stability: also compute each point's growth rate (rightmost eigenvalue, closed chute
+            with H fixed: :meth:`granflow_fem.dynamics.ChuteFlow.growth_rates`), stored as the
+            value "growth_rate"; :meth:`Branch.stable` is then growth_rate < 0.
 
     The trace ends when the branch leaves the range, at an "asymptote"/"end" event of the
     chute (the collisional branch's dense limit, nu -> nu0, T* -> 0), or at a ConvergenceError
@@ -153,6 +182,7 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
         found.append((position, Mark(0, dict(values), prof, spec)))
         pending.remove(spec)
 
+    growth = _growth_rate(model, sys_) if stability else None
     kw = {} if max_points is None else {"max_points": max_points}
     end = "left the range"
     try:
@@ -184,6 +214,8 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
                         p = cont.solve_at(prev.X, float(depth))
                         take(spec, {k: float(x) for k, x in p.values.items()}, p.X,
                              len(rows) - 1 + (depth - d0) / (d1 - d0))
+            if growth is not None:
+                v["growth_rate"] = growth(item.X)
             rows.append(v)
             its.append(item.newton_its)
             prev = last = item
@@ -286,7 +318,7 @@ def plot_branch(ax: Axes, depth: np.ndarray, mdot: np.ndarray,
             solid = bool(stable[a])
             lab = None
             if not labelled[solid]:
-                lab = label if solid else (f"{label}, unstable" if label else "unstable")
+                lab = label if solid else (f"{label}, unstable (H fixed)" if label else "unstable (H fixed)")
                 labelled[solid] = True
             sl = slice(max(a - 1, 0), b)          # join each run to the one before
             (line,) = ax.plot(depth[sl], mdot[sl], color=color, label=lab,
@@ -349,12 +381,14 @@ def branch_figure(branch: Branch, title: str, stable: np.ndarray | None = None,
     Args:
         branch: the traced branch with its marks.
         title: the figure title.
-        stable: optional boolean per branch point (unstable parts dashed).
+        stable: boolean per branch point, unstable parts dashed (default: ``branch.stable``,
+            present when traced with ``stability=True``).
         extra_curves: (depth, mdot, plot kwargs) added to panel (a).
         zoom: (h/d min, max, mdot* min, max) of an inset of panel (a), e.g. round the folds.
     """
     fig = Figure(figsize=(10, 8), layout="constrained")
     (a, b), (c, d) = fig.subplots(2, 2)
+    stable = branch.stable if stable is None else stable
     plot_branch(a, branch.depth, branch.mdot, stable=stable, marks=branch.marks, label="granflow")
     for dep, md, kw in extra_curves:
         a.plot(dep, md, **kw)

@@ -246,7 +246,7 @@ class ChuteModel:
         vals = {k: fem.assemble_scalar(f) for k, f in self._compiled.items()}
         A, H = vals["depth"], vals["holdup"]
         z, u, s = (self.w.x.array[dofs[[0, -1]]] for dofs in self._order[:3])   # plane, surface
-        scale = math.sqrt(A * self.params.B)          # u* = u~ / sqrt(A B)
+        scale = math.sqrt(A * math.tan(self.scalar("theta")))    # u* = u~ / sqrt(A B)
         return dict(depth=A, holdup=H, mdot=vals["mdot"], T_base=math.exp(s[0]),
                     u_slip=u[0] / scale, u_surface=u[1] / scale, nu_mean=H / A,
                     nu_surface=self.nu0 / (1.0 + math.exp(-z[1])))
@@ -271,10 +271,10 @@ class ChuteModel:
         # depth coordinate: y~ = H int_0^xi dxi'/nu (trapezoid on the nodal values, exact for
         # the quadratic-in-xi profiles only to O(h^2); y/h is for plotting)
         y = np.concatenate([[0.0], np.cumsum(0.5 * (1 / nu[1:] + 1 / nu[:-1]) * np.diff(xs))]) * H
-        p = self.params
-        cos_t = math.cos(math.radians(p.theta))
-        Nf = cl.frictional_normal_stress(nu, self.nu0, p.nu_min, p.Fr_star, p.p, p.n, cos_t, p.p_f)
-        scale = math.sqrt(fem.assemble_scalar(self._compiled["depth"]) * p.B)   # as evaluate()
+        c = {k: self.scalar(k) for k in ("theta", "nu_min", "Fr_star", "p_f")}   # as loaded now
+        Nf = cl.frictional_normal_stress(nu, self.nu0, c["nu_min"], c["Fr_star"], self.fixed["p"],
+                                         self.fixed["n"], math.cos(c["theta"]), c["p_f"])
+        scale = math.sqrt(fem.assemble_scalar(self._compiled["depth"]) * math.tan(c["theta"]))
         out = dict(xi=xs, y_over_h=y / y[-1], y=y, nu=nu, u=u, u_star=u / scale, T=T,
                    normal_stress_collisional=cl.f1(nu, self.nu0) * T, normal_stress_frictional=Nf)
         if v:

@@ -19,7 +19,11 @@ Step-size control (``be``, ``bdf2``): the local error is estimated from the diff
 corrector and an explicit extrapolation of the last states (Milne's device), measured in the
 weighted RMS norm |e / (atol + rtol |X|)|; a step with error above 1 or a failed Newton solve is
 rejected and retried with a smaller step.  The run is steady when the RMS rate |X_dot| of the
-finite-element unknowns falls below ``steady_tol``.
+finite-element unknowns falls below ``steady_tol`` *and* the state solves the steady problem
+F(w, 0) = 0: its residual (max-norm) is below ``steady_tol`` or its Newton correction -J^-1 F
+(an estimate of the distance to the steady state) has an RMS below ``STEADY_DISTANCE``.  A
+slowly creeping state can have a tiny rate far from steady; the second test is there because
+the residual has a round-off floor that grows as the Coulomb regularization eps shrinks.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from dolfinx import fem
 from .solver import BorderedSystem, ConvergenceError
 
 SCHEMES = ("be", "bdf2", "ts-bdf", "ts-arkimex", "ts-pseudo")
+STEADY_DISTANCE = 1e-9      # RMS distance to the steady state (transformed unknowns) for "steady"
 
 
 @dataclass
@@ -132,6 +137,20 @@ class Integrator:
         for j, s in enumerate(self.scalars):
             if s in self.b_s:
                 self.b_s[s].x.array[:] = B[n + j]
+
+    def is_steady(self, rate: float, tol: float) -> bool:
+        """The steady criterion: RMS rate below tol, and steady residual below tol or distance
+        to the steady state below STEADY_DISTANCE."""
+        return rate < tol and (self.steady_residual() < tol
+                               or self.steady_distance() < STEADY_DISTANCE)
+
+    def steady_distance(self) -> float:
+        """RMS over the finite-element unknowns of one Newton correction of F(w, 0) = 0."""
+        self.set_rates(0.0, np.zeros(self.sys.m))
+        F = self.sys.residual()
+        self.sys.jacobian()
+        n = self.sys.n
+        return float(np.sqrt(np.mean(self.sys.solve_linear(F)[:n] ** 2)))
 
     def steady_residual(self) -> float:
         """Max-norm of the steady residual F(w, 0) = 0 at the current state."""
@@ -287,7 +306,7 @@ class Integrator:
             records.append(rec)
             if on_step:
                 on_step(rec)
-            if until_steady and rec.rate < steady_tol:
+            if until_steady and self.is_steady(rec.rate, steady_tol):
                 reason, steady = "steady", True
                 break
             if stop and (why := stop()):
@@ -364,7 +383,8 @@ class Integrator:
             records.append(rec)
             if on_step:
                 on_step(rec)
-            why = "steady" if until_steady and rate < steady_tol else (stop() if stop else None)
+            why = "steady" if until_steady and self.is_steady(rate, steady_tol) else \
+                (stop() if stop else None)
             if why:
                 state["reason"] = why
                 ts_.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
@@ -372,6 +392,7 @@ class Integrator:
         ts.setMonitor(monitor)
         x.array[:] = self.history[-1][1]
         ts.solve(x)
-        reason = state["reason"] or str(ts.getConvergedReason())
+        names = {v: k for k, v in PETSc.TS.ConvergedReason.__dict__.items() if k.isupper()}
+        reason = state["reason"] or names.get(ts.getConvergedReason(), str(ts.getConvergedReason()))
         return RunResult(self.t, len(records), ts.getStepRejections(), reason == "steady",
                          reason, _time.perf_counter() - start, records)

@@ -199,3 +199,25 @@ def test_stability_json_against_dense_eigenvalues(coarse, capsys) -> None:
     assert np.max(dense.real) == pytest.approx(data["growth_rate"], abs=1e-7)
     for lam in eig:
         assert np.min(np.abs(dense - lam)) < 1e-7 * max(1.0, abs(lam))
+
+
+@pytest.mark.parametrize("relax", [None, 10.0])
+def test_branch_stability_columns_change_sign_at_the_turns(capsys, tmp_path, relax) -> None:
+    """`branch --stability`: growth_rate/stable per point; with H fixed the sign changes where
+    the hold-up turns along the branch, for the fed chute (--relax) where mdot* turns."""
+    out = tmp_path / "b.csv"
+    argv = ["branch", "--from", "3.5", "--to", "8", "--cells", "60", "--stability",
+            "--out", str(out), "--json"] + ([] if relax is None else ["--relax", str(relax)])
+    code, out_text, _ = _main(capsys, argv)
+    summary = json.loads(out_text)
+    assert code == 0 and summary["completed"]
+    with open(out) as f:
+        rows = list(csv.DictReader(f))
+    col = {k: np.array([float(r[k]) for r in rows]) for k in ("holdup", "mdot", "growth_rate",
+                                                                "stable")}
+    assert np.array_equal(col["stable"], (col["growth_rate"] < 0).astype(float))
+    turning = col["holdup" if relax is None else "mdot"]
+    turns = np.flatnonzero(np.diff(np.sign(np.diff(turning)))) + 1      # interior extrema
+    changes = np.flatnonzero(np.diff(col["stable"])) + 0.5             # between two points
+    assert len(turns) == len(changes) == 2
+    assert np.all(np.abs(np.sort(changes) - np.sort(turns)) <= 1.0)

@@ -40,7 +40,7 @@ def test_unstable_parts_dashed() -> None:
     styles = [line.get_linestyle() for line in ax.lines if len(line.get_xdata()) > 1]
     assert styles == ["-", "--", "-"]
     labels = [t.get_text() for t in ax.legend().get_texts()]
-    assert labels == ["FC", "FC, unstable"]
+    assert labels == ["FC", "FC, unstable (H fixed)"]
     dashed = next(line for line in ax.lines if line.get_linestyle() == "--")
     assert len(dashed.get_xdata()) == 16                 # joined to the point before the run
     assert [t.get_text() for t in ax.texts] == ["1", "2", "3"]
