@@ -219,6 +219,12 @@ class ChuteModel:
                     + H * cl.f5(nu, nu0, c["e"]) * T * sqT / nu * q_T + work * q_T) * dx \
             - Q_in * q_T * ds(BASE)
         self.F = F_normal + F_momentum + F_energy
+        # the pseudo-thermal energy budget per unit area: F_energy tested with q_T = 1 reads
+        # d/dt int (3/2) nu T* dy~ = production - dissipation + wall_flux + work
+        self.energy_budget = {
+            "rate": 1.5 * H * T_dot * dx, "production": S_c * u.dx(0) * dx,
+            "dissipation": H * cl.f5(nu, nu0, c["e"]) * T * sqT / nu * dx,
+            "wall_flux": Q_in * ds(BASE), "work": -work * dx}
         zero = ufl.as_vector([0.0] * self.V.num_sub_spaces)
         self.F_steady = ufl.replace(self.F, {self.w_dot: zero})
 

@@ -127,6 +127,7 @@ class Integrator:
         self.t = 0.0
         self.history: list[tuple[float, np.ndarray]] = []   # (t, X), newest last, at most 3
         self.dt_next: float | None = None    # the step the controller chose last
+        self.last_rate: np.ndarray | None = None
 
     # --- the substitution ---------------------------------------------------------------
     def set_rates(self, a: float, B: np.ndarray) -> None:
@@ -260,6 +261,7 @@ class Integrator:
             return its, err
         self.t += dt
         self.history = (self.history + [(self.t, X)])[-3:]
+        self.last_rate = a * X + B          # X_dot of the accepted step, as the scheme saw it
         return its, err
 
     # --- runs ---------------------------------------------------------------------------
