@@ -308,9 +308,7 @@ def _initial_state(args: argparse.Namespace, flow) -> str:
     elif source == "steady":
         chute = Chute(m.params, m.disc)
         chute.solve("H", args.holdup, near_mdot=args.near_mdot)
-        m.w.x.array[:] = chute.model.w.x.array
-        for name in ("H", "nu_s"):
-            m.set_scalar(name, chute.model.scalar(name))
+        m.load_state(chute.model)
     elif source.endswith(".csv"):
         data = np.genfromtxt(source, delimiter=",", names=True)
         missing = {"xi", "nu", "u", "T"} - set(data.dtype.names or ())
@@ -347,7 +345,8 @@ def cmd_transient(args: argparse.Namespace) -> int:
             raise ParameterError(f"{name.replace('_', '-')} = {value} must be positive")
     if args.every < 1:
         raise ParameterError(f"every = {args.every} must be at least 1")
-    model = ChuteModel(_params(args), Discretization(cells=args.cells, degree=args.degree))
+    model = ChuteModel(_params(args), Discretization(cells=args.cells, degree=args.degree),
+                       normal_inertia=args.normal_inertia)
     fed = args.feed is not None
     flow = ChuteFlow(model, fed=fed)
     start = _initial_state(args, flow)
@@ -419,7 +418,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
 def cmd_stability(args: argparse.Namespace) -> int:
     from .chute import Chute, NoSteadyState
     from .dynamics import ChuteFlow
-    from .model import Discretization
+    from .model import ChuteModel, Discretization
     from .solver import ConvergenceError
 
     if (args.depth is None) == (args.holdup is None):
@@ -438,15 +437,22 @@ def cmd_stability(args: argparse.Namespace) -> int:
         print(f"granflow stability: {err}", file=sys.stderr)
         return 1
     fed = args.relax is not None
-    flow = ChuteFlow(chute.model, fed=fed)
+    model = chute.model
+    if args.normal_inertia:          # the same steady state, with the normal momentum (5b)
+        model = ChuteModel(chute.params, chute.model.disc, normal_inertia=True)
+        model.load_state(chute.model)
+    flow = ChuteFlow(model, fed=fed)
     if fed:
         flow.set_feed(sol.values["mdot"], args.relax)
+    if args.normal_inertia:
+        flow.settle()
     sigma = flow.growth_rates(nev=args.nev)
     v = sol.values
     out = dict(growth_rate=float(sigma[0].real), stable=bool(sigma[0].real < 0),
                eigenvalues=[{"real": float(s.real), "imag": float(s.imag)} for s in sigma],
                depth=v["depth"], holdup=v["holdup"], mdot=v["mdot"],
-               chute="fed" if fed else "closed", relax=args.relax)
+               chute="fed" if fed else "closed", relax=args.relax,
+               model="5b" if args.normal_inertia else "5a")
     _emit(out, args.json)
     return 0
 
@@ -555,6 +561,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", help="checkpoint .npz, written every --checkpoint-every "
                    "steps and at the end; continue with --from FILE.npz")
     p.add_argument("--checkpoint-every", type=int, default=50, help="(default 50)")
+    p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
+                   "(MODEL.md 5b, normal velocity v~) instead of the quasi-static balance (5a)")
 
     p = _subcommand(sub, cmd_stability, "stability", "linear stability of a steady state",
                     "Rightmost eigenvalues sigma of J x = -sigma M x (J = dF/dw, M = dF/dw_dot "
@@ -567,6 +575,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--near-mdot", type=float, help="the steady state nearest this mdot*")
     p.add_argument("--relax", type=float, help="fed chute with relaxation length L~")
     p.add_argument("--nev", type=int, default=6, help="eigenvalues to report (default 6)")
+    p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
+                   "(MODEL.md 5b): adds the normal (compaction) modes")
     return parser
 
 

@@ -297,6 +297,21 @@ class ChuteModel:
         self._z_nodal.interpolate(self._z_expr)
         return self._z_nodal.x.array[self._u_order]
 
+    def load_state(self, other: "ChuteModel") -> None:
+        """Take the state of another model of the chute: copied when the spaces match, else
+        (other mesh, 5a <-> 5b) the profiles interpolated in xi, with v~ = 0 and the base
+        normal stress equal to the total load H + W."""
+        for name in ("H", "nu_s", "feed", "relax"):
+            self.set_scalar(name, other.scalar(name))
+        if other.disc == self.disc and other.normal_inertia == self.normal_inertia:
+            self.w.x.array[:] = other.w.x.array
+            self.set_scalar("reaction", other.scalar("reaction"))
+            return
+        prof = other.profiles()
+        self.set_state(*(lambda x, k=k: np.interp(x, prof["xi"], prof[k]) for k in ("nu", "u", "T")))
+        load = cl.surface_load(self.scalar("nu_s"), self.nu0, self.fixed["k"])
+        self.set_scalar("reaction", self.scalar("H") + load)
+
     def set_state(self, nu, u, T) -> None:
         """Interpolate callables nu(xi), u(xi), T(xi) into the transformed state (v~ = 0)."""
         funcs = (lambda x: np.log(nu(x) / (self.nu0 - nu(x))), u, lambda x: np.log(T(x)))
