@@ -144,7 +144,9 @@ class Chute:
                 return
             except ConvergenceError as err:
                 last = err
-        raise ConvergenceError(f"cold start failed: {last}")
+        raise ConvergenceError(f"no steady flowing thin layer (H = {H}) to start from ({last}); "
+                               "at these parameters the layer may not flow steadily at all: "
+                               "`granflow transient --from rest` shows what it does")
 
     def start(self, parameter: str) -> Point:
         """The thin-layer steady state as a point of the branch in ``parameter``."""

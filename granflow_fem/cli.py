@@ -56,6 +56,16 @@ def _params(args: argparse.Namespace):
     return make_parameters(args.plane, getattr(args, "theory", None), args.units, **over)
 
 
+def _where(args: argparse.Namespace) -> str:
+    """The parameters of a run, for failure messages (what was being solved)."""
+    p = _params(args)
+    target = [f"{k} = {getattr(args, k)}" for k in ("depth", "holdup")
+              if getattr(args, k, None) is not None]
+    return (f"[{args.plane} plane, theta = {p.theta:g} deg, p_f = {p.p_f:g}, e = {p.e:g}, "
+            f"e_w = {p.e_w:g}, specularity = {p.specularity:g}" + "".join(", " + t for t in target)
+            + "]")
+
+
 def _clean(obj):
     """JSON-safe: numpy scalars/arrays to Python, non-finite floats to None."""
     if isinstance(obj, dict):
@@ -101,7 +111,7 @@ def cmd_steady(args: argparse.Namespace) -> int:
     except (NoSteadyState, ConvergenceError) as err:
         if args.json:
             _emit({"converged": False, "reason": str(err)}, True)
-        print(f"granflow steady: {err}", file=sys.stderr)
+        print(f"granflow steady: {err} {_where(args)}", file=sys.stderr)
         return 1
     out = dict(sol.values, converged=True, newton_iterations=sol.newton_iterations,
                solution_index=sol.index,
@@ -249,7 +259,8 @@ def cmd_branch(args: argparse.Namespace) -> int:
                     break
         except (ConvergenceError, KeyboardInterrupt) as err:
             status, reason, completed = 1, str(err) or "interrupted", False
-            print(f"\ngranflow branch: stopped early: {reason}; {count} points kept in {args.out}"
+            print(f"\ngranflow branch: stopped early: {reason} {_where(args)}; {count} points kept "
+                  f"in {args.out}"
                   f" (--resume continues from {state})", file=sys.stderr)
     progress("")
     summary = {"points": count, "folds": folds, "mdot_extrema": extrema, "out": args.out,
@@ -410,7 +421,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
         series.close()
     if args.until_steady and not out["steady"]:
         status = 1
-        print(f"granflow transient: not steady: {reason}", file=sys.stderr)
+        print(f"granflow transient: not steady: {reason} {_where(args)}", file=sys.stderr)
     _emit(out, args.json)
     return status
 
@@ -434,7 +445,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
         sol = chute.solve("depth" if args.depth is not None else "H", target,
                           near_mdot=args.near_mdot)
     except (NoSteadyState, ConvergenceError) as err:
-        print(f"granflow stability: {err}", file=sys.stderr)
+        print(f"granflow stability: {err} {_where(args)}", file=sys.stderr)
         return 1
     fed = args.relax is not None
     model = chute.model
@@ -580,8 +591,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _negative_values(argv: list[str]) -> list[str]:
+    """Join "--opt -1e-9" into "--opt=-1e-9": argparse takes a negative number in scientific
+    notation for an option."""
+    out: list[str] = []
+    for tok in argv:
+        if out and out[-1].startswith("--") and "=" not in out[-1] and tok.startswith("-"):
+            try:
+                float(tok)
+            except ValueError:
+                pass
+            else:
+                out[-1] += "=" + tok
+                continue
+        out.append(tok)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser().parse_args(_negative_values(list(argv)))
     try:
         return args.func(args)
     except ParameterError as err:
