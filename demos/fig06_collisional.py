@@ -79,16 +79,7 @@ for mk in branch.marks:
           f"  u*(surface) = {p['u_star'][-1]:.4f}  T*(plane) = {p['T'][0]:.4g}")
 
 # %% linear stability with the hold-up fixed (closed chute): rightmost eigenvalue per point
-changes = branch.stability_changes()
-print(f"  stability (closed chute): {np.count_nonzero(~branch.stable)} of {len(branch)} points "
-      f"unstable; changes between h/d = " + ", ".join(
-          f"{c['depth'][0]:.4f} and {c['depth'][1]:.4f} (H {c['holdup'][0]:.4f}, "
-          f"{c['holdup'][1]:.4f})" for c in changes) if changes else
-      f"  stability (closed chute): all {len(branch)} points stable (rightmost growth rate "
-      f"{branch.values['growth_rate'].max():.3g})")
-# a closed chute changes stability only where the hold-up turns along the branch
-turns = np.flatnonzero(np.diff(np.sign(np.diff(branch.values["holdup"]))))
-assert len(changes) == len(turns), (changes, turns)
+branch.report_stability()        # checks: it changes exactly where the hold-up turns
 
 # %% outputs
 OUT.mkdir(parents=True, exist_ok=True)

@@ -91,7 +91,13 @@ def _emit(result: dict, as_json: bool) -> None:
             print(f"{key:>18}: {val}")
 
 
-def cmd_steady(args: argparse.Namespace) -> int:
+class _NoState(Exception):
+    """A steady state was asked for and not found (reported, exit status 1)."""
+
+
+def _steady_state(args: argparse.Namespace, check: tuple = ()):
+    """The chute and its steady state at --depth or --holdup (exactly one), from a cold start;
+    ``check`` are extra (condition, message) input checks.  Raises _NoState when not found."""
     from .chute import Chute, NoSteadyState
     from .model import Discretization
     from .solver import ConvergenceError
@@ -102,17 +108,23 @@ def cmd_steady(args: argparse.Namespace) -> int:
     if not (math.isfinite(target) and target > 0):
         raise ParameterError(f"{'depth' if args.depth is not None else 'holdup'} = {target} "
                              "must be positive")
-    params = _params(args)
-    t0 = time.perf_counter()
-    chute = Chute(params, Discretization(cells=args.cells, degree=args.degree))
+    for bad, message in check:
+        if bad:
+            raise ParameterError(message)
+    chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree))
     try:
-        sol = chute.solve("depth" if args.depth is not None else "H", target,
-                          near_mdot=args.near_mdot)
+        return chute, chute.solve("depth" if args.depth is not None else "H", target,
+                                  near_mdot=args.near_mdot)
     except (NoSteadyState, ConvergenceError) as err:
         if args.json:
             _emit({"converged": False, "reason": str(err)}, True)
-        print(f"granflow steady: {err} {_where(args)}", file=sys.stderr)
-        return 1
+        print(f"granflow {args.command}: {err} {_where(args)}", file=sys.stderr)
+        raise _NoState from err
+
+
+def cmd_steady(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    chute, sol = _steady_state(args)
     out = dict(sol.values, converged=True, newton_iterations=sol.newton_iterations,
                solution_index=sol.index,
                solutions_found=[{k: c[k] for k in ("depth", "holdup", "mdot")} for c in sol.candidates],
@@ -427,26 +439,12 @@ def cmd_transient(args: argparse.Namespace) -> int:
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
-    from .chute import Chute, NoSteadyState
     from .dynamics import ChuteFlow
-    from .model import ChuteModel, Discretization
-    from .solver import ConvergenceError
+    from .model import ChuteModel
 
-    if (args.depth is None) == (args.holdup is None):
-        raise ParameterError("give exactly one of --depth and --holdup")
-    target = args.depth if args.depth is not None else args.holdup
-    if not (math.isfinite(target) and target > 0):
-        raise ParameterError(f"{'depth' if args.depth is not None else 'holdup'} = {target} "
-                             "must be positive")
-    if args.nev < 1:
-        raise ParameterError(f"nev = {args.nev} must be at least 1")
-    chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree))
-    try:
-        sol = chute.solve("depth" if args.depth is not None else "H", target,
-                          near_mdot=args.near_mdot)
-    except (NoSteadyState, ConvergenceError) as err:
-        print(f"granflow stability: {err} {_where(args)}", file=sys.stderr)
-        return 1
+    chute, sol = _steady_state(args, check=(
+        (args.nev < 1, f"nev = {args.nev} must be at least 1"),
+        (args.relax is not None and not args.relax > 0, f"relax = {args.relax} must be positive")))
     fed = args.relax is not None
     model = chute.model
     if args.normal_inertia:          # the same steady state, with the normal momentum (5b)
@@ -613,6 +611,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(_negative_values(list(argv)))
     try:
         return args.func(args)
+    except _NoState:
+        return 1
     except ParameterError as err:
         print(f"granflow {args.command}: error: {err}", file=sys.stderr)
         return 2

@@ -104,6 +104,23 @@ class Branch:
         g = self.values.get("growth_rate")
         return None if g is None else g < 0
 
+    def report_stability(self) -> list[dict]:
+        """Print where the stability (H fixed) changes along the branch, check that it changes
+        exactly where the hold-up turns (a closed chute can lose stability only at a fold in
+        H), and return the changes."""
+        changes = self.stability_changes()
+        if changes:
+            print(f"  stability (closed chute): {np.count_nonzero(~self.stable)} of {len(self)} "
+                  "points unstable; changes between h/d = " + ", ".join(
+                      f"{c['depth'][0]:.4f} and {c['depth'][1]:.4f} (H {c['holdup'][0]:.4f}, "
+                      f"{c['holdup'][1]:.4f})" for c in changes))
+        else:
+            print(f"  stability (closed chute): all {len(self)} points stable (rightmost growth "
+                  f"rate {self.values['growth_rate'].max():.3g})")
+        turns = np.flatnonzero(np.diff(np.sign(np.diff(self.values["holdup"]))))
+        assert len(changes) == len(turns), (changes, turns)
+        return changes
+
     def stability_changes(self) -> list[dict]:
         """Where the stability changes between consecutive points: both points' values."""
         if self.stable is None:
