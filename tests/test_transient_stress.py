@@ -1,0 +1,486 @@
+"""Stress tests of the time stepping (issue 5, "Stress tests"): energy budgets, far-from-equilibrium
+starts, huge and tiny steps, long runs.  60 P2 cells (30 for the start matrix); numbers measured
+here are in the docstrings and in the README's Verification section.
+
+Energy budgets.  The pseudo-thermal energy E = int (3/2) nu T* dy~ obeys
+dE/dt~ = production - dissipation + wall_flux + work (``ChuteModel.energy_budget``: the energy
+residual tested with 1), and the kinetic energy K = int nu u~^2/2 dy~ obeys
+dK/dt~ = gravity - shear dissipation - wall work + surface work (the momentum residual tested with
+u~; built here from ``ChuteModel.F_steady`` with the test function replaced by (0, u~, 0), split
+by integral type: cells = int S u~' - H B u~, plane = S_wall u~(0), surface = -B W u~(1)).
+Discretely, with the scheme's rate X_dot (``Integrator.last_rate``), each identity is exactly the
+sum of the corresponding Newton residual rows (times u~ for K), so it closes to the Newton
+tolerance; in continuous time (E and K from ``observe()``, sources by the trapezoid rule) it
+closes to the time-stepping error.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+import ufl
+
+from granflow_fem import closures as cl
+from granflow_fem.dynamics import ChuteFlow
+from granflow_fem.model import BASE, SURFACE, ChuteModel, Discretization
+from granflow_fem.params import make_parameters
+from granflow_fem.timestep import StepPolicy
+
+from dolfinx import fem
+
+TABLE3_H = 5.610658761557587       # Table 3 hold-up (smooth plane, 15 deg, h/d 9.89)
+CELLS = 60
+MATRIX_CELLS = 30
+MAX_STEPS = 3000
+WALL_LIMIT_S = 120.0               # per run: a run still going after this is a hang
+
+
+class Hang(RuntimeError):
+    """A run exceeded the wall-clock guard."""
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / abs(b)
+
+
+def _field_dofs(model: ChuteModel, i: int) -> np.ndarray:
+    (dofs,) = model.V.sub(i).collapse()[1:]
+    return np.asarray(dofs).ravel()
+
+
+class Budgets:
+    """Compiled thermal and kinetic budget forms of one model."""
+
+    def __init__(self, model: ChuteModel) -> None:
+        self.model = model
+        self.thermal = {k: fem.form(f) for k, f in model.energy_budget.items()}
+        _, u, _ = ufl.split(model.w)
+        _, u_dot, _ = ufl.split(model.w_dot)
+        (arg,) = model.F_steady.arguments()
+        Fu = ufl.replace(model.F_steady, {arg: ufl.as_vector([0.0, u, 0.0])})
+
+        def part(kind: str, sid=None) -> ufl.Form:
+            return ufl.Form([i for i in Fu.integrals() if i.integral_type() == kind
+                             and (sid is None or i.subdomain_id() == sid)])
+
+        H, B = model.scalars["H"], ufl.tan(model.scalars["theta"])
+        gravity = H * B * u * model.dx
+        self.kinetic = {"rate": fem.form(H * u * u_dot * model.dx),
+                        "gravity": fem.form(gravity),
+                        "dissipation": fem.form(part("cell") + gravity),      # int S u~'
+                        "wall": fem.form(part("exterior_facet", BASE)),       # S_wall u~(0)
+                        "surface": fem.form(-part("exterior_facet", SURFACE))}  # B W u~(1)
+        self.T_dofs, self.u_dofs = _field_dofs(model, 2), _field_dofs(model, 1)
+
+    def evaluate(self, rate: np.ndarray) -> tuple[dict, dict]:
+        """Both budgets at the current state with w_dot = rate (FE part of X_dot)."""
+        n = len(self.model.w.x.array)
+        self.model.w_dot.x.array[:] = rate[:n]
+        th = {k: fem.assemble_scalar(f) for k, f in self.thermal.items()}
+        kin = {k: fem.assemble_scalar(f) for k, f in self.kinetic.items()}
+        return th, kin
+
+    @staticmethod
+    def thermal_source(th: dict) -> float:
+        return th["production"] - th["dissipation"] + th["wall_flux"] + th["work"]
+
+    @staticmethod
+    def kinetic_source(kin: dict) -> float:
+        return kin["gravity"] - kin["dissipation"] - kin["wall"] + kin["surface"]
+
+
+def _polish(flow: ChuteFlow, steps: int = 2) -> float:
+    """Full Newton steps on the steady problem F(w, 0) = 0 from the current state (SNES would
+    stop at once: its atol 1e-9 is the steady tolerance); returns the last correction (RMS)."""
+    integ, sys_ = flow.integrator, flow.integrator.sys
+    integ.set_rates(0.0, np.zeros(sys_.m))
+    for _ in range(steps):
+        F = sys_.residual()
+        sys_.jacobian()
+        dX = sys_.solve_linear(F)
+        sys_.set(sys_.get() - dX)
+    return float(np.sqrt(np.mean(dX[:sys_.n] ** 2)))
+
+
+def _flow(plane: str, theory: str, theta: float, cells: int) -> ChuteFlow:
+    params = make_parameters(plane, theory, theta=theta)
+    return ChuteFlow(ChuteModel(params, Discretization(cells=cells)))
+
+
+def _guarded_run(flow: ChuteFlow, scheme: str = "bdf2", on_step=None, **kw):
+    """flow.run with finite-state, hold-up and wall-clock checks at every accepted step;
+    returns (result, worst mass error)."""
+    start, worst = time.perf_counter(), [0.0]
+    H = flow.model.scalar("H")
+
+    def check(rec) -> None:
+        obs = flow.observe()
+        bad = [k for k, v in obs.items() if not math.isfinite(v)]
+        assert not bad and np.all(np.isfinite(flow.integrator.sys.get())), (rec.t, bad)
+        assert flow.model.scalar("H") == H                 # closed chute: H never moves
+        worst[0] = max(worst[0], obs["mass_error"])
+        if on_step:
+            on_step(rec)
+        if time.perf_counter() - start > WALL_LIMIT_S:
+            raise Hang(f"still running after {WALL_LIMIT_S} s at t~ = {rec.t:.6g}")
+
+    kw.setdefault("max_steps", MAX_STEPS)
+    res = flow.run(scheme, on_step=check, **kw)
+    assert worst[0] < 1e-12, worst[0]
+    return res, worst[0]
+
+
+# --- fixtures ----------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def flow60() -> ChuteFlow:
+    """Smooth plane 15 deg frictional-collisional, 60 P2 cells."""
+    return _flow("smooth", "frictional-collisional", 15.0, CELLS)
+
+
+@pytest.fixture(scope="module")
+def budgets(flow60) -> Budgets:
+    return Budgets(flow60.model)
+
+
+@pytest.fixture(scope="module")
+def coarse(steady):
+    """The Table 3 state of the steady solver on 60 cells (shared with test_transient)."""
+    return steady("frictional-collisional", "depth", 9.89, cells=CELLS)
+
+
+@pytest.fixture(scope="module")
+def default_run(coarse, flow60) -> dict:
+    """Default BDF2 run from rest at the 60-cell Table 3 hold-up (measured: 84 steps, mdot*
+    3e-8 from the steady solver)."""
+    flow60.rest(coarse.values["holdup"])
+    res, _ = _guarded_run(flow60, "bdf2")
+    assert res.steady
+    return dict(res=res, obs=flow60.observe(), X=flow60.integrator.sys.get())
+
+
+def _check_steady_solver_state(flow: ChuteFlow, state, tol: float = 1e-6,
+                               residual: float = 1e-9) -> None:
+    obs = flow.observe()
+    assert _rel(obs["mdot"], state.values["mdot"]) < tol, (obs["mdot"], state.values["mdot"])
+    assert _rel(obs["depth"], state.values["depth"]) < tol
+    assert flow.steady_residual() < residual
+    prof = flow.model.profiles()
+    for key in ("nu", "u", "T"):
+        ref = state.profiles[key]
+        assert np.max(np.abs(prof[key] - ref)) < 1e-5 * np.max(np.abs(ref)), key
+
+
+# --- 1. energy budgets ---------------------------------------------------------------------------
+def test_discrete_budgets_close_at_every_step(flow60, budgets) -> None:
+    """From rest at the Table 3 hold-up (BDF2, 84 steps).  With the default Newton tolerance
+    (atol = rtol = stol = 1e-9) the thermal identity closes to 3.1e-7 of the largest term (worst
+    at t~ 1.8, where the terms are ~2e-3 and Newton stops on its step test) and that gap is the
+    sum of the energy rows of the Newton residual to 1.6e-13; with Newton to 1e-12 both budgets
+    close to 4e-13 at every step.  Production, both dissipations and the wall work are >= 0."""
+    sys_ = flow60.integrator.sys
+    snes = sys_.snes
+    tolerances = snes.getTolerances()
+    rows = []
+
+    def record(rec) -> None:
+        rate = flow60.integrator.last_rate
+        th, kin = budgets.evaluate(rate)
+        R = sys_.residual()                 # rates of the accepted step are still set
+        u = flow60.model.w.x.array[budgets.u_dofs]
+        rows.append(dict(
+            t=rec.t,
+            th_gap=th["rate"] - budgets.thermal_source(th),
+            th_rows=R[budgets.T_dofs].sum(),
+            th_scale=max(abs(v) for v in th.values()),
+            kin_gap=kin["rate"] - budgets.kinetic_source(kin),
+            kin_rows=R[budgets.u_dofs] @ u,
+            kin_scale=max(abs(v) for v in kin.values()),
+            signs=min(th["production"], th["dissipation"], kin["dissipation"], kin["wall"])))
+
+    out = {}
+    for label, tol in (("default", None), ("tight", 1e-12)):
+        rows.clear()
+        try:
+            if tol:
+                snes.setTolerances(rtol=tol, atol=tol, stol=tol)
+            flow60.rest(TABLE3_H)
+            res, _ = _guarded_run(flow60, "bdf2", on_step=record)
+        finally:
+            snes.setTolerances(*tolerances)
+        assert res.steady, res.reason
+        th = max(abs(r["th_gap"]) / r["th_scale"] for r in rows)
+        kin = max(abs(r["kin_gap"]) / r["kin_scale"] for r in rows)
+        th_id = max(abs(r["th_gap"] - r["th_rows"]) / r["th_scale"] for r in rows)
+        kin_id = max(abs(r["kin_gap"] - r["kin_rows"]) / r["kin_scale"] for r in rows)
+        out[label] = (th, kin, th_id, kin_id, len(rows))
+        assert th_id < 1e-11 and kin_id < 1e-11, (label, th_id, kin_id)   # exact identity
+        assert min(r["signs"] for r in rows) >= -1e-14
+        print(f"\n  budgets ({label} Newton, {len(rows)} steps): thermal {th:.1e}, kinetic "
+              f"{kin:.1e}; gap - residual rows {th_id:.1e} / {kin_id:.1e}")
+    assert out["default"][0] < 1e-6 and out["default"][1] < 1e-6, out["default"]
+    assert out["tight"][0] < 1e-9 and out["tight"][1] < 1e-9, out["tight"]
+
+
+def _continuous_budget_error(flow: ChuteFlow, budgets: Budgets, scheme: str,
+                             rtol: float) -> tuple[float, float, int]:
+    """max_k |Y(t_k) - Y(t_1) - int_{t_1}^{t_k} source dt| / max_k |Y(t_k) - Y(t_1)| for
+    Y = E (thermal) and K (kinetic) over a run from rest to t~ = 40, sources by the trapezoid
+    rule over the accepted steps."""
+    t, E, K, SE, SK = [], [], [], [], []
+
+    def record(rec) -> None:
+        th, kin = budgets.evaluate(flow.integrator.last_rate)
+        obs = flow.observe()
+        t.append(rec.t)
+        E.append(obs["thermal"])
+        K.append(obs["kinetic"])
+        SE.append(budgets.thermal_source(th))
+        SK.append(budgets.kinetic_source(kin))
+
+    flow.rest(TABLE3_H)
+    res, _ = _guarded_run(flow, scheme, on_step=record, t_final=40.0, until_steady=False,
+                          policy=StepPolicy(rtol=rtol, atol=rtol))
+    assert res.reason == "t_final"
+    t = np.array(t)
+
+    def error(Y, S) -> float:
+        Y, S = np.array(Y), np.array(S)
+        integral = np.concatenate([[0.0], np.cumsum(0.5 * (S[1:] + S[:-1]) * np.diff(t))])
+        return float(np.max(np.abs(Y - Y[0] - integral)) / np.max(np.abs(Y - Y[0])))
+
+    return error(E, SE), error(K, SK), res.steps
+
+
+@pytest.mark.parametrize("scheme, order", [("bdf2", 2), ("be", 1)])
+def test_continuous_budgets_close_to_the_time_stepping_error(flow60, budgets, scheme,
+                                                             order) -> None:
+    """E(t) and K(t) against the time integral of their sources, rtol = atol = 1e-3, 1e-4, 1e-5
+    (t~ 0-40 from rest).  With error-per-step control the global error goes like
+    rtol^(p/(p+1)) (dt ~ rtol^(1/(p+1))): 2/3 for BDF2, 1/2 for BE.  Measured (thermal /
+    kinetic): BDF2 3.2e-2 / 1.3e-2, 8.4e-3 / 3.6e-3, 1.9e-3 / 9.0e-4 (order 0.61 / 0.58, 36-132
+    steps); BE 7.2e-2 / 4.5e-2, 2.4e-2 / 1.6e-2, 7.8e-3 / 5.2e-3 (order 0.48 / 0.47, 56-499)."""
+    rtols = (1e-3, 1e-4, 1e-5)
+    errs = [_continuous_budget_error(flow60, budgets, scheme, r) for r in rtols]
+    expected = order / (order + 1)
+    for k, name in ((0, "thermal"), (1, "kinetic")):
+        e = [x[k] for x in errs]
+        slope = math.log10(e[0] / e[-1]) / math.log10(rtols[0] / rtols[-1])
+        print(f"\n  {scheme} {name}: " + ", ".join(f"rtol {r:g}: {x:.2e}" for r, x in
+                                                     zip(rtols, e))
+              + f"; order in rtol {slope:.2f} (expected {expected:.2f}); steps "
+              + "/".join(str(x[2]) for x in errs))
+        assert e[0] > e[1] > e[2], e
+        assert e[0] / e[-1] > (8.0 if order == 2 else 5.0), e             # a clear factor
+        assert abs(slope - expected) < 0.2, slope
+        assert e[-1] < (5e-3 if order == 2 else 2e-2), e
+
+
+# --- 2. far-from-equilibrium starts ---------------------------------------------------------------
+CONFIGS = {   # (plane, theory): (theta, H); rough H = 1.2: h/d 2.2-2.3, below the H maximum 1.72
+    ("smooth", "frictional-collisional"): (15.0, TABLE3_H),
+    ("smooth", "collisional"): (15.0, TABLE3_H),
+    ("rough", "frictional-collisional"): (19.5, 1.2),
+    ("rough", "collisional"): (19.5, 1.2),
+}
+DENSE = 0.999          # nu / nu0 of the dense start
+
+
+def _start(flow: ChuteFlow, kind: str, H: float) -> None:
+    """rest: T* = 1e-3; hot: T* = 10; dense: nu = 0.999 nu0 with T* from the normal balance
+    (collisional), or, where friction alone outweighs the load at that packing (frictional-
+    collisional: N_f(0.999 nu0) ~ 1e14), the coldest frictionally packed state (T* = 1e-6,
+    nu from N_f = load: nu 0.550-0.579, the densest consistent state)."""
+    m = flow.model
+    if kind == "rest":
+        flow.rest(H)
+    elif kind == "hot":
+        flow.rest(H, T=10.0)
+    elif m.params.p_f > 0:
+        flow.rest(H, T=1e-6)
+    else:
+        nu = DENSE * m.nu0
+        W, f1 = cl.surface_load(nu, m.nu0, m.params.k_surface), cl.f1(nu, m.nu0)
+        m.set_scalar("H", H)
+        m.set_scalar("nu_s", nu)
+        m.set_state(lambda x: 0 * x + nu, lambda x: 0 * x, lambda x: (H * (1 - x) + W) / f1)
+        flow.reset()
+
+
+@pytest.mark.parametrize("plane, theory", list(CONFIGS), ids=[f"{p}-{t}" for p, t in CONFIGS])
+def test_far_from_equilibrium_starts_end_steady_or_cleanly(plane, theory) -> None:
+    """Rest, hot and dense starts (BDF2, 30 cells).  Each run must reach steady (or stop with a
+    runaway / step-size reason: none does) with finite states, H unchanged and int nu dy~ = H to
+    1e-12 at every step.  A steady end solves F(w, 0): residual < 1e-9, Newton distance < 1e-5,
+    and two full Newton steps on F(w, 0) from there (the polished state) move mdot* by < 1e-5;
+    the three starts reach one state (polished mdot* equal to 1e-9).  Measured: every run
+    steady; steps (rejected) rest / hot / dense: smooth FC 84 (3) / 259 (141) / 305 (80),
+    smooth coll 116 / 120 / 118, rough FC 96 (19) / 129 / 351 (159), rough coll 82 / 132 / 93;
+    mass error <= 1.1e-15; 0.1-2.9 s a run.  Rough
+    collisional from rest is declared steady (residual 4.6e-10) 2.4e-6 (Newton distance) from
+    the steady state: mdot* 1.6e-6 off; every other run 1.6e-8 - 1.8e-7 (mdot* 1e-8 - 1e-7)."""
+    theta, H = CONFIGS[(plane, theory)]
+    flow = _flow(plane, theory, theta, MATRIX_CELLS)
+    settled = {}
+    for kind in ("rest", "hot", "dense"):
+        _start(flow, kind, H)
+        assert np.all(np.isfinite(flow.integrator.sys.get()))
+        res, mass = _guarded_run(flow, "bdf2")
+        msg = (f"{plane} {theory} {kind}: {res.reason} after {res.steps} steps at "
+               f"t~ {res.t_final:.4g}")
+        print(f"\n  {msg} (+{res.rejected_steps} rejected, {res.wall_time_s:.2f} s, "
+              f"mass error {mass:.1e})", end="")
+        if not res.steady:
+            assert res.reason.startswith(("runaway", "step size below")), msg
+            continue
+        assert flow.steady_residual() < 1e-9, msg
+        distance = flow.integrator.steady_distance()
+        assert distance < 1e-5, msg
+        mdot = flow.observe()["mdot"]
+        assert _polish(flow) < 1e-10, msg
+        settled[kind] = flow.observe()["mdot"]
+        print(f"; Newton distance {distance:.1e}, mdot* {_rel(mdot, settled[kind]):.1e} from the "
+              f"polished state", end="")
+        assert _rel(mdot, settled[kind]) < 1e-5, (msg, mdot, settled[kind])
+        assert flow.steady_residual() < 1e-9
+    assert len(settled) == 3           # measured: all three steady
+    ref = settled["rest"]
+    assert all(_rel(v, ref) < 1e-9 for v in settled.values()), settled
+
+
+@pytest.mark.parametrize("plane", ["smooth", "rough"])
+def test_inconsistent_dense_start_is_refused_cleanly(plane) -> None:
+    """nu = 0.999 nu0 with T* = 1e-3 on the frictional-collisional theory violates the algebraic
+    normal balance by ~1e14 (N_f); no step size can repair an algebraic equation, so the run
+    must stop at once with the step-size reason (12 rejections, 0.2 s), the state untouched
+    and finite."""
+    theta, H = CONFIGS[(plane, "frictional-collisional")]
+    flow = _flow(plane, "frictional-collisional", theta, MATRIX_CELLS)
+    m = flow.model
+    m.set_scalar("H", H)
+    m.set_scalar("nu_s", DENSE * m.nu0)
+    m.set_state(lambda x: 0 * x + DENSE * m.nu0, lambda x: 0 * x, lambda x: 0 * x + 1e-3)
+    flow.reset()
+    X0 = flow.integrator.sys.get()
+    res, _ = _guarded_run(flow, "bdf2")
+    assert not res.steady and res.steps == 0
+    assert res.reason.startswith("step size below") and "t = 0" in res.reason, res.reason
+    assert np.array_equal(flow.integrator.sys.get(), X0)
+    assert res.wall_time_s < 20.0
+
+
+# --- 3. huge and tiny time steps ------------------------------------------------------------------
+@pytest.mark.parametrize("scheme", ["bdf2", "be"])
+@pytest.mark.parametrize("policy", [StepPolicy(dt=1e4, dt_max=1e6), StepPolicy(dt=1e-8)],
+                         ids=["dt1e4", "dt1e-8"])
+def test_huge_and_tiny_first_steps_reach_the_same_state(coarse, flow60, default_run, policy,
+                                                        scheme) -> None:
+    """From rest at the 60-cell Table 3 hold-up.  dt = 1e4: the first step is refused 11 times
+    (Newton) and the run starts at 1e4 * 0.25^11 = 2.4e-3 (BDF2 83 steps + 14 rejected, BE 189 +
+    13); dt = 1e-8 grows by 4x a step (BDF2 94 steps, BE 199).  Each ends on the default run's
+    state: mdot* within 7e-8 relative (1e-6 asserted) and on the steady solver's."""
+    flow60.rest(coarse.values["holdup"])
+    res, _ = _guarded_run(flow60, scheme, policy=policy)
+    assert res.steady, res.reason
+    assert res.history[0].dt <= policy.dt
+    if policy.dt < 1e-6:
+        assert res.history[0].dt == policy.dt
+    mdot = flow60.observe()["mdot"]
+    print(f"\n  {scheme} dt {policy.dt:g}: {res.steps} steps + {res.rejected_steps} rejected, "
+          f"first accepted {res.history[0].dt:.3g}, "
+          f"mdot* {_rel(mdot, default_run['obs']['mdot']):.1e} from the default run", end="")
+    assert _rel(mdot, default_run["obs"]["mdot"]) < 1e-6
+    _check_steady_solver_state(flow60, coarse)
+
+
+@pytest.fixture(scope="module")
+def nearby(coarse, flow60, default_run) -> np.ndarray:
+    """The steady state at 0.98 of the hold-up (bdf2 from rest): a start off the algebraic
+    normal balance once H is raised back (the load changes by 2 %)."""
+    flow60.rest(0.98 * coarse.values["holdup"])
+    res, _ = _guarded_run(flow60, "bdf2")
+    assert res.steady
+    return flow60.integrator.sys.get()
+
+
+def _from_nearby(flow: ChuteFlow, X: np.ndarray, H: float) -> np.ndarray:
+    flow.integrator.sys.set(X)
+    flow.model.set_scalar("H", H)
+    flow.reset()
+    return flow.integrator.sys.get()
+
+
+@pytest.mark.parametrize("scheme", ["bdf2", "be"])
+def test_huge_first_step_from_a_nearby_state_is_taken(coarse, flow60, default_run, nearby,
+                                                      scheme) -> None:
+    """From the 0.98 H steady state with H raised: the first step dt = 1e4 is accepted as it
+    stands (one step is nearly a steady Newton solve) and the run is steady after 4 (BDF2, +7
+    rejected after it: 1e4, 4e4, 1.6e3, 1.5e3) or 3 (BE, +3) steps, on the default run's state
+    (mdot* 1.3e-7 / 7.2e-8)."""
+    _from_nearby(flow60, nearby, coarse.values["holdup"])
+    res, _ = _guarded_run(flow60, scheme, policy=StepPolicy(dt=1e4, dt_max=1e6))
+    assert res.steady, res.reason
+    assert res.history[0].dt == 1e4 and res.steps < 20
+    off = _rel(flow60.observe()["mdot"], default_run["obs"]["mdot"])
+    print(f"\n  {scheme} dt 1e4 from 0.98 H: {res.steps} steps + {res.rejected_steps} rejected, "
+          f"steps {[float(f'{r.dt:.3g}') for r in res.history]}, mdot* {off:.1e} from the "
+          "default run", end="")
+    assert off < 1e-6
+    _check_steady_solver_state(flow60, coarse)
+
+
+def test_tiny_first_step_from_a_nearby_state_ends_cleanly(coarse, flow60, nearby) -> None:
+    """The same start with dt = 1e-8 (BDF2).  At such a step the rows of u~ and T* carry 1/dt
+    and the jump of nu demanded by the algebraic normal balance (with the adiabatic jump of T*
+    it drives) stalls Newton's backtracking line search (residual 1.6e-2 -> 1.5e-2 in 40
+    iterations; dt 1e-5 takes 4, 1e-6 18 > max_newton, 1e-7 fails), and shrinking the step
+    cannot help an algebraic equation: the run stops at t~ = 0 after 4 rejections with the
+    step-size reason, the state untouched.  Clean (no NaN, no hang), but see the strict xfail
+    below."""
+    X0 = _from_nearby(flow60, nearby, coarse.values["holdup"])
+    res, _ = _guarded_run(flow60, "bdf2", policy=StepPolicy(dt=1e-8))
+    if res.steady:                     # fixed: then the xfail below fails too
+        _check_steady_solver_state(flow60, coarse)
+        return
+    assert res.reason.startswith("step size below") and res.steps == 0, res.reason
+    assert np.array_equal(flow60.integrator.sys.get(), X0)
+
+
+@pytest.mark.xfail(strict=True, reason="no consistent initialization of the algebraic normal "
+                   "balance: a tiny first step from a state off it fails at t = 0")
+def test_tiny_first_step_from_a_nearby_state_reaches_steady(coarse, flow60, nearby) -> None:
+    _from_nearby(flow60, nearby, coarse.values["holdup"])
+    res, _ = _guarded_run(flow60, "bdf2", policy=StepPolicy(dt=1e-8))
+    assert res.steady, res.reason
+
+
+# --- 4. long runs ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("scheme", ["be", "bdf2"])
+def test_long_run_keeps_the_holdup_and_the_steady_state(coarse, flow60, scheme) -> None:
+    """t~ = 1e4 from rest at fixed H without stopping at steady (BE 193 steps, largest 6.4e3;
+    BDF2 86, largest 4.6e3): the run lands on t~ = 1e4 exactly, H never changes and
+    int nu dy~ = H to 1.1e-15 at every step, and the state stays on the steady solver's: mdot*
+    within 1e-8 after t~ = 3000 (measured BDF2 5.8e-9 at 5365, decaying; BE 1.8e-12) and within
+    1e-9 at t~ = 1e4 (BDF2 1.8e-10, BE 9.9e-11); no drift away from it.  The residual at 1e4 is
+    only bounded by the last step's Newton tolerance (measured BDF2 7.9e-10): 5e-9 asserted."""
+    flow60.rest(coarse.values["holdup"])
+    ref = coarse.values["mdot"]
+    late = []
+
+    def record(rec) -> None:
+        if rec.t > 3000.0:
+            late.append(_rel(flow60.observe()["mdot"], ref))
+
+    res, mass = _guarded_run(flow60, scheme, on_step=record, t_final=1e4, until_steady=False,
+                             max_steps=20000)
+    assert res.reason == "t_final" and res.t_final == 1e4, res.reason
+    assert len(late) >= 2
+    print(f"\n  {scheme} to t~ 1e4: {res.steps} steps, "
+          f"largest {max(r.dt for r in res.history):.3g}, mass error {mass:.1e}, "
+          "mdot* from the steady solver after 3000: "
+          + ", ".join(f"{x:.1e}" for x in late) + f"; residual {flow60.steady_residual():.1e}",
+          end="")
+    assert max(late) < 1e-8 and late[-1] < 1e-9, late
+    _check_steady_solver_state(flow60, coarse, residual=5e-9)
