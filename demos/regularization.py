@@ -21,8 +21,8 @@ The extrapolated eps -> 0 values are the locked steady state of the discretized 
 paper's explicit locked-flow solution (Appendix, with the Table-2 approximations) is printed
 beside them for comparison.
 
-Outputs: regularization.csv, regularization.png.  On CI (environment variable CI set) the mesh
-is coarser and the sweep stops at eps = 1e-6.
+Outputs: regularization.csv, regularization.png.  On CI (environment variable CI set) the sweep
+stops at eps = 1e-6.
 """
 
 import csv
@@ -48,7 +48,7 @@ params = make_parameters("smooth", "frictional-collisional", theta=15.0)
 t_start = time.perf_counter()
 
 # %% the Table 3 state at the default eps, then the closed chute relaxed at each smaller eps
-chute = Chute(params, Discretization(cells=100 if CI else 200))
+chute = Chute(params, Discretization(cells=200))   # at 100 cells eps = 1e-6 stalls the steps
 chute.solve("depth", 9.89)
 model = chute.model
 flow = ChuteFlow(model)

@@ -20,10 +20,10 @@ corrector and an explicit extrapolation of the last states (Milne's device), mea
 weighted RMS norm |e / (atol + rtol |X|)|; a step with error above 1 or a failed Newton solve is
 rejected and retried with a smaller step.  The run is steady when the RMS rate |X_dot| of the
 finite-element unknowns falls below ``steady_tol`` *and* the state solves the steady problem
-F(w, 0) = 0: its residual (max-norm) is below ``steady_tol`` or its Newton correction -J^-1 F
-(an estimate of the distance to the steady state) has an RMS below ``STEADY_DISTANCE``.  A
-slowly creeping state can have a tiny rate far from steady; the second test is there because
-the residual has a round-off floor that grows as the Coulomb regularization eps shrinks.
+F(w, 0) = 0: its Newton correction -J^-1 F (an estimate of the distance to the steady state) has
+an RMS below ``STEADY_DISTANCE``.  A slowly creeping state can have a tiny rate far from steady,
+and a small residual does not mean a small distance along slow (nearly singular) directions;
+the residual itself has a round-off floor that grows as the Coulomb regularization eps shrinks.
 """
 
 from __future__ import annotations
@@ -140,10 +140,9 @@ class Integrator:
                 self.b_s[s].x.array[:] = B[n + j]
 
     def is_steady(self, rate: float, tol: float) -> bool:
-        """The steady criterion: RMS rate below tol, and steady residual below tol or distance
-        to the steady state below STEADY_DISTANCE."""
-        return rate < tol and (self.steady_residual() < tol
-                               or self.steady_distance() < STEADY_DISTANCE)
+        """The steady criterion: RMS rate below tol and distance to the steady state below
+        STEADY_DISTANCE."""
+        return rate < tol and self.steady_distance() < STEADY_DISTANCE
 
     def steady_distance(self) -> float:
         """RMS over the finite-element unknowns of one Newton correction of F(w, 0) = 0."""
@@ -366,7 +365,7 @@ class Integrator:
         snes = ts.getSNES()
         snes.getKSP().setType("preonly")
         snes.getKSP().getPC().setType("lu")
-        snes.setTolerances(rtol=1e-10, atol=1e-10, max_it=p.max_newton)
+        snes.setTolerances(rtol=1e-10, atol=1e-12, max_it=p.max_newton)
         ts.setFromOptions()
         records: list[Record] = []
         state = {"reason": None}
