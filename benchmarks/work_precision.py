@@ -376,10 +376,33 @@ def compare_branch(params, fe_points, tol, min_slip, log) -> dict:
         rows.append({k: (p[k], st.values[k]) for k in keys + ("u_slip",)})
         rows[-1]["matched"] = matched
     diff = {k: max(abs(r[k][1] / r[k][0] - 1) for r in rows) for k in keys + ("u_slip",)}
+    worst = max(rows, key=lambda r: abs(r["mdot"][1] / r["mdot"][0] - 1))
     log(f"  {len(rows)} points compared ({skipped} outside the peer's reach), max relative "
         "differences: " + ", ".join(f"{k} {v:.1e}" for k, v in diff.items()))
     return dict(compared=len(rows), skipped=skipped, max_rel_diff=diff, rows=rows,
+                worst_mdot_at=dict(depth=worst["depth"][0], u_slip=worst["u_slip"][0],
+                                   matched=worst["matched"]),
                 peer_stalled=peer.stalled, peer_points=len(br))
+
+
+def spot_check(params, depth: float, mdot_hint: float, log) -> dict:
+    """Both solvers tightened at one branch point: FE P2 800 cells against the peer at tol 1e-8
+    (the crossing of h/d = depth nearest mdot_hint)."""
+    fe = Chute(params, Discretization(cells=800)).solve("depth", depth, near_mdot=mdot_hint).values
+    peer = PeerBVP(params, tol=1e-8)
+    br = peer.branch(depth * 1.05)
+    best = None
+    for which in range(3):
+        try:
+            st = peer.on_branch_at_depth(br, depth, which)
+        except PeerError:
+            break
+        if best is None or abs(st.values["mdot"] - mdot_hint) < abs(best.values["mdot"] - mdot_hint):
+            best = st
+    diff = abs(best.values["mdot"] / fe["mdot"] - 1)
+    log(f"  spot check h/d = {depth:.4f}: FE 800 cells mdot* {fe['mdot']:.10f}, peer tol 1e-8 "
+        f"{best.values['mdot']:.10f}, relative difference {diff:.1e}")
+    return dict(depth=depth, fe_mdot=fe["mdot"], peer_mdot=best.values["mdot"], rel_diff=diff)
 
 
 # --- 4. profiles --------------------------------------------------------------------------------
@@ -613,9 +636,11 @@ def write_report(R: dict, path: Path) -> None:
       "discretizations of the same equations.\n")
     w("Errors: mdot* relative; profile = max over nu, u*, T* of the max-norm difference on "
       f"{XI_SAMPLES.size} points of the mass coordinate, relative to the reference's max. "
-      f"warm: Newton from the state at h/d = {NEIGHBOUR} (one continuation step) + evaluate(); "
-      "locked: from the explicit locked-flow solution (analytic.locked_flow); cold: "
-      "Chute.solve from a thin layer through the S-curve.\n")
+      f"warm: Newton from the converged state at h/d = {NEIGHBOUR} (a nearby earlier solve; "
+      f"the Newton ball of the regularized Coulomb law is small) + evaluate(); from h/d = "
+      f"{FAR_NEIGHBOUR}: the same from one step of the package's branch trace there; locked: "
+      "from the explicit locked-flow solution (analytic.locked_flow); cold: Chute.solve from a "
+      "thin layer through the S-curve (about 100 continuation points).\n")
     w(f"| solver | cells | grading | unknowns | mdot* error | profile error | warm cpu/wall [ms] "
       f"(its) | from h/d = {FAR_NEIGHBOUR} cpu/wall [ms] (its) | from locked flow cpu/wall [ms] "
       "(its) | cold cpu/wall [s] |")
@@ -656,7 +681,8 @@ def write_report(R: dict, path: Path) -> None:
       "(|d ln(h/d)/d ln u_sl*| <= 1, around the folds), the depth elsewhere (deep layers, where "
       "h/d changes 50x faster than u_sl*). Maximum relative differences over the branch:\n")
     w("| branch | FE mesh | points compared | outside peer's reach | depth | holdup | mdot* | T0* "
-      "| u_sl* | u_L* | nu_s |\n|---|---|---|---|---|---|---|---|---|---|---|")
+      "| u_sl* | u_L* | nu_s | largest mdot* difference at |\n"
+      "|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, key, mesh in (("Fig 6a collisional", "fig6a", "P2 200"),
                             ("Fig 6a collisional", "fig6a_400", "P2 400"),
                             ("Fig 7a frictional-collisional", "fig7a", "P2 200"),
@@ -665,9 +691,16 @@ def write_report(R: dict, path: Path) -> None:
         d = c["max_rel_diff"]
         w(f"| {name} | {mesh} | {c['compared']} | {c['skipped']} | {d['depth']:.1e} | "
           f"{d['holdup']:.1e} | {d['mdot']:.1e} | {d['T_base']:.1e} | {d['u_slip']:.1e} | "
-          f"{d['u_surface']:.1e} | {d['nu_surface']:.1e} |")
-    w("\nThe differences against the 200-cell FE branch are the FE mesh error: they fall with "
-      "the 400-cell branch, and the peer does not change between tol 1e-6 and 1e-8.")
+          f"{d['u_surface']:.1e} | {d['nu_surface']:.1e} | h/d = {c['worst_mdot_at']['depth']:.3f} "
+          f"(matched in {c['worst_mdot_at']['matched']}) |")
+    w("\nWhere the 200- and 400-cell FE branches differ from the peer differently, the difference "
+      "is FE mesh error (deep layers on Fig 7a: the default mesh, graded in the mass coordinate, "
+      "resolves the basal shear layer less well as h/d grows); where they give the same "
+      "difference it is the peer's own error at tol 1e-6. Spot checks with both solvers "
+      "tightened (FE P2 800 cells, peer tol 1e-8) at the largest differences:\n")
+    for c in R["compare"].get("spot", []):
+        w(f"- {c['name']}, h/d = {c['depth']:.4f}: FE {c['fe_mdot']:.10f}, peer "
+          f"{c['peer_mdot']:.10f}, relative difference {c['rel_diff']:.1e}")
     for key in ("fig6a", "fig7a"):
         if R["compare"][key].get("peer_stalled"):
             w(f"\n{key}: {R['compare'][key]['peer_stalled']}")
@@ -693,8 +726,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer configurations (smoke run)")
     ap.add_argument("--out", default=str(HERE), help="directory of REPORT.md and the plots")
+    ap.add_argument("--from-json", action="store_true",
+                    help="only rewrite REPORT.md and the plots from OUT/results.json")
     args = ap.parse_args(argv)
     out = Path(args.out)
+    if args.from_json:
+        R = json.loads((out / "results.json").read_text())
+        plot_work_precision(R["steady_fe"], R["steady_peer"], out / "work_precision.png")
+        plot_branches(R["compare"]["fig6a"], R["compare"]["fig7a"], R["compare"]["fig6a_400"],
+                      R["compare"]["fig7a_400"], out / "branches.png")
+        write_report(R, out / "REPORT.md")
+        return 0
     quick = args.quick
     T0 = time.perf_counter()
     R = dict(date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), load_start=load(),
@@ -777,6 +819,16 @@ def main(argv=None) -> int:
                     "fig7a": compare_branch(fc, fe7_points, 1e-6, 0.0, log),
                     "fig6a_400": compare_branch(co, res6_fine["points"], 1e-6, 0.02, log),
                     "fig7a_400": compare_branch(fc, fe7_fine, 1e-6, 0.0, log)}
+    spots = []
+    for name, key, prm in (("Fig 6a", "fig6a_400", co), ("Fig 7a", "fig7a_400", fc)):
+        rows_ = R["compare"][key]["rows"]
+        worst = max(rows_, key=lambda r: abs(r["mdot"][1] / r["mdot"][0] - 1))
+        try:
+            spots.append(dict(name=name, **spot_check(prm, worst["depth"][0], worst["mdot"][0],
+                                                      log)))
+        except (PeerError, ConvergenceError, NoSteadyState) as err:
+            log(f"  spot check {name} failed: {err}")
+    R["compare"]["spot"] = spots
 
     log("profiles")
     R["profile"] = profile_hot_path(fc, Discretization())
@@ -847,10 +899,7 @@ def main(argv=None) -> int:
     plot_branches(R["compare"]["fig6a"], R["compare"]["fig7a"], R["compare"]["fig6a_400"],
                   R["compare"]["fig7a_400"], out / "branches.png")
     write_report(R, out / "REPORT.md")
-    slim = {k: v for k, v in R.items() if k != "compare"}
-    slim["compare"] = {k: {kk: vv for kk, vv in v.items() if kk != "rows"}
-                       for k, v in R["compare"].items()}
-    (out / "results.json").write_text(json.dumps(slim, indent=1, default=float))
+    (out / "results.json").write_text(json.dumps(R, indent=1, default=float))
     for row in targets:
         log(f"TARGET {row['target']}: {row['measured']} -> {'met' if row['met'] else 'MISSED'}")
     log(f"done in {R['runtime_s']:.0f} s; report {out / 'REPORT.md'}")
