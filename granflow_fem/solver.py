@@ -190,6 +190,15 @@ class BorderedSystem:
         self.snes.solve(None, self._x)
         reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
+        if reason == PETSc.SNES.ConvergedReason.CONVERGED_SNORM_RELATIVE and its == 0:
+            # a line search that finds no acceptable step ends on the step-length test with the
+            # guess unchanged (PETSc checks stol before the line-search failure): converged
+            # only if a full Newton correction from there is negligible
+            X = self._x.array_r.copy()
+            self.jacobian(X)
+            dX = self.solve_linear(self.residual(X))
+            if not np.linalg.norm(dX) <= 1e-6 * max(np.linalg.norm(X), 1.0):
+                reason = PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
         if reason <= 0:
             self.set(X0)
             raise ConvergenceError(f"Newton did not converge ({_REASONS.get(reason, reason)} after "

@@ -456,6 +456,22 @@ def test_tiny_first_step_from_a_nearby_state_reaches_steady(coarse, flow60, near
     assert res.steady, res.reason
 
 
+def test_a_stalled_line_search_is_not_a_step(flow60) -> None:
+    """Regression: from the steady state with H cut to 0.9 of it, BDF2 with a first step of 1
+    extrapolated a predictor (dt 16 at t~ 5) where Newton's backtracking line search found no
+    acceptable step; PETSc then reports CONVERGED_SNORM_RELATIVE after 0 iterations with the
+    guess unchanged (residual 6e3), the step was accepted with a zero error estimate (corrector =
+    predictor), and the run blew up (T* overflow in evaluate() at t~ 341).  BorderedSystem.solve
+    now takes such an ending as a failed solve, and the run is steady (31 steps + 8 rejected)."""
+    flow60.rest(TABLE3_H)
+    assert _guarded_run(flow60, "bdf2")[0].steady
+    flow60.model.set_scalar("H", 0.9 * TABLE3_H)
+    flow60.reset()
+    res, _ = _guarded_run(flow60, "bdf2", policy=StepPolicy(dt=1.0, dt_max=1e6))
+    assert res.steady, res.reason
+    assert flow60.steady_residual() < 1e-9
+
+
 # --- 4. long runs ---------------------------------------------------------------------------------
 @pytest.mark.parametrize("scheme", ["be", "bdf2"])
 def test_long_run_keeps_the_holdup_and_the_steady_state(coarse, flow60, scheme) -> None:
