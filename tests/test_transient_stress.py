@@ -153,8 +153,7 @@ def coarse(steady):
 
 @pytest.fixture(scope="module")
 def default_run(coarse, flow60) -> dict:
-    """Default BDF2 run from rest at the 60-cell Table 3 hold-up (measured: 84 steps, mdot*
-    3e-8 from the steady solver)."""
+    """Default BDF2 run from rest at the 60-cell Table 3 hold-up (measured: 86 steps)."""
     flow60.rest(coarse.values["holdup"])
     res, _ = _guarded_run(flow60, "bdf2")
     assert res.steady
@@ -175,7 +174,7 @@ def _check_steady_solver_state(flow: ChuteFlow, state, tol: float = 1e-6,
 
 # --- 1. energy budgets ---------------------------------------------------------------------------
 def test_discrete_budgets_close_at_every_step(flow60, budgets) -> None:
-    """From rest at the Table 3 hold-up (BDF2, 84 steps).  With the default Newton tolerance
+    """From rest at the Table 3 hold-up (BDF2, 86 steps).  With the default Newton tolerance
     (atol = rtol = stol = 1e-9) the thermal identity closes to 3.1e-7 of the largest term (worst
     at t~ 1.8, where the terms are ~2e-3 and Newton stops on its step test) and that gap is the
     sum of the energy rows of the Newton residual to 1.6e-13; with Newton to 1e-12 both budgets
@@ -313,14 +312,15 @@ def _start(flow: ChuteFlow, kind: str, H: float) -> None:
 def test_far_from_equilibrium_starts_end_steady_or_cleanly(plane, theory) -> None:
     """Rest, hot and dense starts (BDF2, 30 cells).  Each run must reach steady (or stop with a
     runaway / step-size reason: none does) with finite states, H unchanged and int nu dy~ = H to
-    1e-12 at every step.  A steady end solves F(w, 0): residual < 1e-9, Newton distance < 1e-5,
-    and two full Newton steps on F(w, 0) from there (the polished state) move mdot* by < 1e-5;
+    1e-12 at every step.  A steady end solves F(w, 0): residual < 1e-9, Newton distance < 1e-8,
+    and two full Newton steps on F(w, 0) from there (the polished state) move mdot* by < 1e-8;
     the three starts reach one state (polished mdot* equal to 1e-9).  Measured: every run
-    steady; steps (rejected) rest / hot / dense: smooth FC 84 (3) / 259 (141) / 305 (80),
-    smooth coll 116 / 120 / 118, rough FC 96 (19) / 129 / 351 (159), rough coll 82 / 132 / 93;
-    mass error <= 1.1e-15; 0.1-2.9 s a run.  Rough
-    collisional from rest is declared steady (residual 4.6e-10) 2.4e-6 (Newton distance) from
-    the steady state: mdot* 1.6e-6 off; every other run 1.6e-8 - 1.8e-7 (mdot* 1e-8 - 1e-7)."""
+    steady; steps (rejected) rest / hot / dense: smooth FC 86 (3) / 261 (141) / 307 (80),
+    smooth coll 118 / 122 / 121, rough FC 98 (19) / 130 / 353 (159), rough coll 86 / 134 / 95;
+    mass error <= 1.1e-15; 0.1-3.3 s a run; Newton distance 4e-11 - 1e-9, mdot* 1e-11 - 8e-10
+    from the polished state.  (Under the earlier criterion, residual < 1e-9 or distance < 1e-9,
+    rough collisional from rest stopped 2.4e-6 from the steady state, mdot* 1.6e-6 off; the
+    criterion is now the distance alone, 3717b8d.)"""
     theta, H = CONFIGS[(plane, theory)]
     flow = _flow(plane, theory, theta, MATRIX_CELLS)
     settled = {}
@@ -337,13 +337,13 @@ def test_far_from_equilibrium_starts_end_steady_or_cleanly(plane, theory) -> Non
             continue
         assert flow.steady_residual() < 1e-9, msg
         distance = flow.integrator.steady_distance()
-        assert distance < 1e-5, msg
+        assert distance < 1e-8, msg
         mdot = flow.observe()["mdot"]
         assert _polish(flow) < 1e-10, msg
         settled[kind] = flow.observe()["mdot"]
         print(f"; Newton distance {distance:.1e}, mdot* {_rel(mdot, settled[kind]):.1e} from the "
               f"polished state", end="")
-        assert _rel(mdot, settled[kind]) < 1e-5, (msg, mdot, settled[kind])
+        assert _rel(mdot, settled[kind]) < 1e-8, (msg, mdot, settled[kind])
         assert flow.steady_residual() < 1e-9
     assert len(settled) == 3           # measured: all three steady
     ref = settled["rest"]
@@ -378,9 +378,9 @@ def test_inconsistent_dense_start_is_refused_cleanly(plane) -> None:
 def test_huge_and_tiny_first_steps_reach_the_same_state(coarse, flow60, default_run, policy,
                                                         scheme) -> None:
     """From rest at the 60-cell Table 3 hold-up.  dt = 1e4: the first step is refused 11 times
-    (Newton) and the run starts at 1e4 * 0.25^11 = 2.4e-3 (BDF2 83 steps + 14 rejected, BE 189 +
-    13); dt = 1e-8 grows by 4x a step (BDF2 94 steps, BE 199).  Each ends on the default run's
-    state: mdot* within 7e-8 relative (1e-6 asserted) and on the steady solver's."""
+    (Newton) and the run starts at 1e4 * 0.25^11 = 2.4e-3 (BDF2 85 steps + 14 rejected, BE 190 +
+    13); dt = 1e-8 grows by 4x a step (BDF2 95 steps, BE 199).  Each ends on the default run's
+    state: mdot* within 2.3e-10 relative (1e-6 asserted) and on the steady solver's."""
     flow60.rest(coarse.values["holdup"])
     res, _ = _guarded_run(flow60, scheme, policy=policy)
     assert res.steady, res.reason
@@ -416,9 +416,9 @@ def _from_nearby(flow: ChuteFlow, X: np.ndarray, H: float) -> np.ndarray:
 def test_huge_first_step_from_a_nearby_state_is_taken(coarse, flow60, default_run, nearby,
                                                       scheme) -> None:
     """From the 0.98 H steady state with H raised: the first step dt = 1e4 is accepted as it
-    stands (one step is nearly a steady Newton solve) and the run is steady after 4 (BDF2, +7
-    rejected after it: 1e4, 4e4, 1.6e3, 1.5e3) or 3 (BE, +3) steps, on the default run's state
-    (mdot* 1.3e-7 / 7.2e-8)."""
+    stands (one step is nearly a steady Newton solve) and the run is steady after 6 (BDF2, +7
+    rejected: 1e4, 4e4, 1.6e3, 1.5e3, 5.8e3, 1.4e4) or 4 (BE, +3) steps, on the default run's
+    state (mdot* 3.8e-10 / 2.4e-10)."""
     _from_nearby(flow60, nearby, coarse.values["holdup"])
     res, _ = _guarded_run(flow60, scheme, policy=StepPolicy(dt=1e4, dt_max=1e6))
     assert res.steady, res.reason
