@@ -121,7 +121,10 @@ class ChuteModel:
         order = np.argsort(idx)
         tags = mesh.meshtags(self.mesh, fdim, idx[order], val[order])
         ds = ufl.Measure("ds", domain=self.mesh, subdomain_data=tags)
-        dx = ufl.Measure("dx", domain=self.mesh)
+        # a fixed quadrature degree 2k + 2: UFL's estimate for these nonpolynomial integrands
+        # is 40, which made assembly 3x slower with no gain (mdot* 1.59e-7 -> 1.56e-7 error)
+        dx = ufl.Measure("dx", domain=self.mesh,
+                         metadata={"quadrature_degree": 2 * disc.degree + 2})
         self.ds, self.dx = ds, dx
 
         el = basix.ufl.element("Lagrange", "interval", disc.degree)

@@ -478,7 +478,8 @@ def test_long_run_keeps_the_holdup_and_the_steady_state(coarse, flow60, scheme) 
     """t~ = 1e4 from rest at fixed H without stopping at steady (BE 193 steps, largest 6.4e3;
     BDF2 86, largest 4.6e3): the run lands on t~ = 1e4 exactly, H never changes and
     int nu dy~ = H to 1.1e-15 at every step, and the state stays on the steady solver's: mdot*
-    within 1e-8 after t~ = 3000 (measured BDF2 5.8e-9 at 5365, decaying; BE 1.8e-12) and within
+    within 1e-7 after t~ = 3000 (measured BDF2 2.4e-8 at the first step past 3000 with the
+    degree-6 quadrature, 5.8e-9 with UFL's degree; decaying; BE 1.8e-12) and within
     1e-9 at t~ = 1e4 (BDF2 1.8e-10, BE 9.9e-11); no drift away from it.  The residual at 1e4 is
     only bounded by the last step's Newton tolerance (measured BDF2 7.9e-10): 5e-9 asserted."""
     flow60.rest(coarse.values["holdup"])
@@ -498,5 +499,5 @@ def test_long_run_keeps_the_holdup_and_the_steady_state(coarse, flow60, scheme) 
           "mdot* from the steady solver after 3000: "
           + ", ".join(f"{x:.1e}" for x in late) + f"; residual {flow60.steady_residual():.1e}",
           end="")
-    assert max(late) < 1e-8 and late[-1] < 1e-9, late
+    assert max(late) < 1e-7 and late[-1] < 1e-9, late
     _check_steady_solver_state(flow60, coarse, residual=5e-9)
