@@ -52,9 +52,9 @@ RAMP = float(os.environ.get("GRANFLOW_RAMP", 4e-3 if CI else 1e-3))   # d(mdot_f
 FEED_LOW, FEED_HIGH = 0.8, 7.0        # the ramp goes FEED_LOW -> FEED_HIGH -> FEED_LOW
 RELAX = 10.0                          # L~ of the fed chute, particle diameters
 DT_MAX = float(os.environ.get("GRANFLOW_DT_MAX", 25.0))
-# A jump comes after its extremum, by a lag that grows like sqrt(RAMP): measured (200 cells)
-# +0.55/+0.95/+2.2 % past the maximum and -1.9/-4.1/-8.4 % past the minimum for RAMP =
-# 2.5e-4/1e-3/4e-3.  Stated tolerance on |feed at jump / extremum - 1|:
+# A jump comes after its extremum, by a lag that grows like sqrt(RAMP): measured (200 cells;
+# 100 for 4e-3) +0.53/+1.17/+1.56 % past the maximum and -2.0/-4.3/-8.8 % past the minimum for
+# RAMP = 2.5e-4/1e-3/4e-3.  Stated tolerance on |feed at jump / extremum - 1|:
 TOLERANCE = 1.5 * RAMP**0.5           # 4.7 % at 1e-3, 9.5 % at 4e-3
 disc = Discretization(cells=100 if CI else 200)
 params = make_parameters("smooth", "frictional-collisional", theta=15.0)
@@ -84,7 +84,8 @@ print(f"steady branch: {len(points)} points, folds at h/d = {folds[1]:.4f} and {
 # %% 2. the fed chute, feed ramped up and down, starting on the shallow arc at FEED_LOW
 start = next(p for p in points if p.values["mdot"] > FEED_LOW)   # first point past FEED_LOW
 system.set(start.X)
-flow.reset()
+flow.set_feed(FEED_LOW)
+flow.settle()                         # the steady fed state at exactly mdot* = FEED_LOW
 run = []
 series = ProfileSeries(OUT / "fig7_hysteresis.xdmf")
 series.write(0.0, chute.model.profiles())
@@ -114,13 +115,17 @@ jump_up = feed[up][np.argmax(depth[up] > extremum["max"]["depth"])]
 jump_down = feed[down][np.argmax(depth[down] < extremum["min"]["depth"])]
 rel_up = jump_up / extremum["max"]["mdot"] - 1
 rel_down = jump_down / extremum["min"]["mdot"] - 1
+# the steepest part of each jump comes later: the layer crosses the bottleneck left by the
+# vanished steady state slowly before it accelerates
+rate = np.gradient(depth, t)
+steep_up, steep_down = feed[up][np.argmax(rate[up])], feed[down][np.argmin(rate[down])]
 print(f"tolerance for ramp {RAMP:g}: 1.5 sqrt(ramp) = {100 * TOLERANCE:.1f} %")
-print(f"upward jump at mdot_feed = {jump_up:.4f}: local maximum of mdot* "
-      f"{extremum['max']['mdot']:.4f} ({100 * rel_up:+.2f} %); the fold in h/d is at "
-      f"mdot* {fold[1]['mdot']:.4f}")
-print(f"downward jump at mdot_feed = {jump_down:.4f}: local minimum of mdot* "
-      f"{extremum['min']['mdot']:.4f} ({100 * rel_down:+.2f} %); the fold in h/d is at "
-      f"mdot* {fold[0]['mdot']:.4f}")
+print(f"upward jump: leaves the shallow arc at mdot_feed = {jump_up:.4f}, local maximum of "
+      f"mdot* {extremum['max']['mdot']:.4f} ({100 * rel_up:+.2f} %; steepest climb at "
+      f"{steep_up:.4f}); the fold in h/d is at mdot* {fold[1]['mdot']:.4f}")
+print(f"downward jump: leaves the deep arc at mdot_feed = {jump_down:.4f}, local minimum of "
+      f"mdot* {extremum['min']['mdot']:.4f} ({100 * rel_down:+.2f} %; steepest fall at "
+      f"{steep_down:.4f}); the fold in h/d is at mdot* {fold[0]['mdot']:.4f}")
 
 # %% 4. results on disk: the branch with its stability, the run, the figure
 OUT.mkdir(parents=True, exist_ok=True)
@@ -149,10 +154,11 @@ for (kind, v), jump in zip(sorted(extremum.items()), (jump_up, jump_down)):
     ax.plot(v["mdot"], v["depth"], "o", mfc="none", mec="k", ms=8)
     ax.annotate(f"local {kind}imum {v['mdot']:.3f}", (v["mdot"], v["depth"]),
                 textcoords="offset points", xytext=(8, -12 if kind == "max" else 6), fontsize=8)
-ax.annotate("", xy=(jump_up, depth[up].max() * 0.85), xytext=(jump_up, folds[1]),
-            arrowprops=dict(arrowstyle="->", color="tab:red"))
-ax.annotate("", xy=(jump_down, 2.0), xytext=(jump_down, folds[0]),
-            arrowprops=dict(arrowstyle="->", color="tab:blue"))
+for x, y, color, text in ((jump_up, extremum["max"]["depth"], "tab:red", "leaves the arc"),
+                          (jump_down, extremum["min"]["depth"], "tab:blue", "leaves the arc")):
+    ax.plot(x, y, "v" if color == "tab:blue" else "^", color=color, ms=7)
+    ax.annotate(f"{text} at {x:.3f}", (x, y), textcoords="offset points", fontsize=8,
+                xytext=(6, 10) if color == "tab:red" else (-112, -4), color=color)
 ax.set_xlabel(r"mass flow rate $\dot m^*$ (steady) / feed rate $\dot m^*_{feed}$ (fed chute)")
 ax.set_ylabel(r"depth $h/d$")
 ax.set_xlim(0, FEED_HIGH + 0.3)
