@@ -71,7 +71,9 @@ class ChuteFlow:
         m, p = self.model, self.model.params
         m.set_scalar("H", H)
         cos_t = math.cos(math.radians(p.theta))
-        nu = np.linspace(1e-3, m.nu0 * (1 - 1e-6), 4000)   # invert f1 T + N_f (monotone in nu)
+        # invert f1 T + N_f (monotone in nu) on a grid fine at both ends (hot layers are dilute)
+        nu = m.nu0 * np.concatenate([np.geomspace(1e-8, 0.5, 2000, endpoint=False),
+                                     1.0 - np.geomspace(0.5, 1e-6, 2000)])
         load = cl.f1(nu, m.nu0) * T + cl.frictional_normal_stress(
             nu, m.nu0, p.nu_min, p.Fr_star, p.p, p.n, cos_t, p.p_f)
         nu_s = 0.5 * m.nu0
@@ -115,7 +117,8 @@ class ChuteFlow:
 
         def stop() -> str | None:
             v = self.model.evaluate()
-            if not math.isfinite(v["mdot"]) or v["depth"] > RUNAWAY_DEPTH:
+            if not (math.isfinite(v["mdot"]) and math.isfinite(v["T_base"])) \
+                    or v["depth"] > RUNAWAY_DEPTH:
                 return f"runaway: depth {v['depth']:.4g}, mdot* {v['mdot']:.4g} at t~ = {integ.t:.6g}"
             return None
 

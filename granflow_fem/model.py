@@ -256,9 +256,11 @@ class ChuteModel:
         A, H = vals["depth"], vals["holdup"]
         z, u, s = (self.w.x.array[dofs[[0, -1]]] for dofs in self._order[:3])   # plane, surface
         scale = math.sqrt(A * math.tan(self.scalar("theta")))    # u* = u~ / sqrt(A B)
-        return dict(depth=A, holdup=H, mdot=vals["mdot"], T_base=math.exp(s[0]),
+        with np.errstate(over="ignore"):     # a diverging state gives inf, not an exception
+            T_base = float(np.exp(s[0]))
+        return dict(depth=A, holdup=H, mdot=vals["mdot"], T_base=T_base,
                     u_slip=u[0] / scale, u_surface=u[1] / scale, nu_mean=H / A,
-                    nu_surface=self.nu0 / (1.0 + math.exp(-z[1])))
+                    nu_surface=self.nu0 / (1.0 + float(np.exp(-min(z[1], 700.0)))))
 
     def budget(self) -> dict:
         """Mass int nu dy~ (= H exactly in the mass coordinate), kinetic and pseudo-thermal
