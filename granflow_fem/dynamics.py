@@ -26,6 +26,7 @@ from .timestep import Integrator, Record, RunResult, StepPolicy
 
 T_REST = 1e-3        # T* of the "rest" initial state (a still, barely agitated layer)
 RUNAWAY_DEPTH = 1e4  # h/d beyond which a run is reported as running away
+BALANCE_TOL = 1e-6   # a start whose normal balance is off by more is made consistent
 
 
 class ChuteFlow:
@@ -61,9 +62,51 @@ class ChuteFlow:
 
     # --- initial states -------------------------------------------------------------------
     def reset(self, t: float = 0.0) -> None:
-        """Start a new run at time t from the current state (forgets the step history)."""
+        """Start a new run at time t from the current state (forgets the step history).
+
+        The quasi-static normal balance (5a) is algebraic: a state that violates it (a changed
+        hold-up, a user profile) is first made consistent by ``balance``, else a small first
+        step would have to jump the volume fraction and Newton would stall."""
+        if not self.model.normal_inertia and self.normal_balance_error() > BALANCE_TOL:
+            self.balance()
         self.integrator.initialize(t)
         self.H0 = self.model.scalar("H")
+
+    def normal_balance_error(self) -> float:
+        """Max-norm of the normal-balance rows and the surface condition at the current state."""
+        m, sys_ = self.model, self.integrator.sys
+        self.integrator.set_rates(0.0, np.zeros(sys_.m))
+        R = sys_.residual()
+        return float(max(np.max(np.abs(R[m._order[0]])), abs(R[sys_.n])))
+
+    def balance(self) -> None:
+        """Solve the normal balance f1(nu) T* + N_f(nu) = H (1 - xi) + W(nu_s) for nu at every
+        node, T* and H fixed (5a), with nu_s the surface value (bisection: the left side grows
+        monotonically in nu)."""
+        m = self.model
+        c = {k: m.scalar(k) for k in ("theta", "nu_min", "Fr_star", "p_f", "H")}
+        z_dofs, s_dofs = m._order[0], m._order[2]
+        T = np.exp(m.w.x.array[s_dofs])
+
+        def stress(nu: np.ndarray) -> np.ndarray:
+            return cl.f1(nu, m.nu0) * T + cl.frictional_normal_stress(
+                nu, m.nu0, c["nu_min"], c["Fr_star"], m.fixed["p"], m.fixed["n"],
+                math.cos(c["theta"]), c["p_f"])
+
+        nu_s = 0.5 * m.nu0                    # a fixed start: the result depends on T, H only
+        for _ in range(40):                   # the surface load depends on the surface nu
+            load = c["H"] * (1.0 - m.xi) + cl.surface_load(nu_s, m.nu0, m.fixed["k"])
+            lo, hi = np.zeros_like(T), np.full_like(T, m.nu0)
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                low = stress(mid) < load
+                lo, hi = np.where(low, mid, lo), np.where(low, hi, mid)
+            nu = 0.5 * (lo + hi)
+            if abs(nu[-1] - nu_s) < 1e-14:
+                break
+            nu_s = float(nu[-1])
+        m.set_scalar("nu_s", float(nu[-1]))
+        m.w.x.array[z_dofs] = np.log(nu / (m.nu0 - nu))
 
     def rest(self, H: float, T: float = T_REST) -> None:
         """A layer at rest: u~ = 0, uniform T* = T (default T_REST), nu from the normal balance

@@ -351,24 +351,28 @@ def test_far_from_equilibrium_starts_end_steady_or_cleanly(plane, theory) -> Non
 
 
 @pytest.mark.parametrize("plane", ["smooth", "rough"])
-def test_inconsistent_dense_start_is_refused_cleanly(plane) -> None:
+def test_inconsistent_dense_start_is_made_consistent(plane) -> None:
     """nu = 0.999 nu0 with T* = 1e-3 on the frictional-collisional theory violates the algebraic
-    normal balance by ~1e14 (N_f); no step size can repair an algebraic equation, so the run
-    must stop at once with the step-size reason (12 rejections, 0.2 s), the state untouched
-    and finite."""
+    normal balance by ~1e14 (N_f).  No step size can repair an algebraic equation (before
+    ChuteFlow.balance such a run stopped at t = 0 after 12 rejections): reset() now solves the
+    normal balance for nu at the given T*, H first, and the run reaches the steady state of the
+    rest start."""
     theta, H = CONFIGS[(plane, "frictional-collisional")]
     flow = _flow(plane, "frictional-collisional", theta, MATRIX_CELLS)
     m = flow.model
     m.set_scalar("H", H)
     m.set_scalar("nu_s", DENSE * m.nu0)
     m.set_state(lambda x: 0 * x + DENSE * m.nu0, lambda x: 0 * x, lambda x: 0 * x + 1e-3)
+    assert flow.normal_balance_error() > 1e8
     flow.reset()
-    X0 = flow.integrator.sys.get()
-    res, _ = _guarded_run(flow, "bdf2")
-    assert not res.steady and res.steps == 0
-    assert res.reason.startswith("step size below") and "t = 0" in res.reason, res.reason
-    assert np.array_equal(flow.integrator.sys.get(), X0)
-    assert res.wall_time_s < 20.0
+    assert flow.normal_balance_error() < 1e-6
+    res, mass = _guarded_run(flow, "bdf2")
+    assert res.steady, res.reason
+    dense_end = flow.observe()["mdot"]
+    flow.rest(H)
+    assert _guarded_run(flow, "bdf2")[0].steady
+    assert _rel(dense_end, flow.observe()["mdot"]) < 1e-6
+    assert mass < 1e-12
 
 
 # --- 3. huge and tiny time steps ------------------------------------------------------------------
@@ -431,29 +435,15 @@ def test_huge_first_step_from_a_nearby_state_is_taken(coarse, flow60, default_ru
     _check_steady_solver_state(flow60, coarse)
 
 
-def test_tiny_first_step_from_a_nearby_state_ends_cleanly(coarse, flow60, nearby) -> None:
-    """The same start with dt = 1e-8 (BDF2).  At such a step the rows of u~ and T* carry 1/dt
-    and the jump of nu demanded by the algebraic normal balance (with the adiabatic jump of T*
-    it drives) stalls Newton's backtracking line search (residual 1.6e-2 -> 1.5e-2 in 40
-    iterations; dt 1e-5 takes 4, 1e-6 18 > max_newton, 1e-7 fails), and shrinking the step
-    cannot help an algebraic equation: the run stops at t~ = 0 after 4 rejections with the
-    step-size reason, the state untouched.  Clean (no NaN, no hang), but see the strict xfail
-    below."""
-    X0 = _from_nearby(flow60, nearby, coarse.values["holdup"])
-    res, _ = _guarded_run(flow60, "bdf2", policy=StepPolicy(dt=1e-8))
-    if res.steady:                     # fixed: then the xfail below fails too
-        _check_steady_solver_state(flow60, coarse)
-        return
-    assert res.reason.startswith("step size below") and res.steps == 0, res.reason
-    assert np.array_equal(flow60.integrator.sys.get(), X0)
-
-
-@pytest.mark.xfail(strict=True, reason="no consistent initialization of the algebraic normal "
-                   "balance: a tiny first step from a state off it fails at t = 0")
 def test_tiny_first_step_from_a_nearby_state_reaches_steady(coarse, flow60, nearby) -> None:
+    """The same start with dt = 1e-8 (BDF2).  At such a step the rows of u~ and T* carry 1/dt,
+    and a jump of nu demanded by the algebraic normal balance stalled Newton's line search
+    (the run stopped at t~ = 0); reset() now makes the start consistent (ChuteFlow.balance) and
+    the run reaches the steady solver's state."""
     _from_nearby(flow60, nearby, coarse.values["holdup"])
     res, _ = _guarded_run(flow60, "bdf2", policy=StepPolicy(dt=1e-8))
     assert res.steady, res.reason
+    _check_steady_solver_state(flow60, coarse)
 
 
 def test_a_stalled_line_search_is_not_a_step(flow60) -> None:
