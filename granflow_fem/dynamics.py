@@ -80,13 +80,20 @@ class ChuteFlow:
         return float(max(np.max(np.abs(R[m._order[0]])), abs(R[sys_.n])))
 
     def balance(self) -> None:
-        """Solve the normal balance f1(nu) T* + N_f(nu) = H (1 - xi) + W(nu_s) for nu at every
-        node, T* and H fixed (5a), with nu_s the surface value (bisection: the left side grows
-        monotonically in nu)."""
+        """Make the state consistent with the normal balance (5a) at its T* and H: nu at every
+        node from ``_normal_balance``."""
+        m = self.model
+        z_dofs, s_dofs = m._order[0], m._order[2]
+        nu, nu_s = self._normal_balance(np.exp(m.w.x.array[s_dofs]), m.xi)
+        m.set_scalar("nu_s", nu_s)
+        m.w.x.array[z_dofs] = np.log(nu / (m.nu0 - nu))
+
+    def _normal_balance(self, T: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, float]:
+        """nu at the points xi (the last one the surface) from f1(nu) T* + N_f(nu) =
+        H (1 - xi) + W(nu_s), with nu_s the surface value: bisection in nu (the left side grows
+        monotonically in nu) inside a fixed-point iteration for nu_s.  Scalars as loaded now."""
         m = self.model
         c = {k: m.scalar(k) for k in ("theta", "nu_min", "Fr_star", "p_f", "H")}
-        z_dofs, s_dofs = m._order[0], m._order[2]
-        T = np.exp(m.w.x.array[s_dofs])
 
         def stress(nu: np.ndarray) -> np.ndarray:
             return cl.f1(nu, m.nu0) * T + cl.frictional_normal_stress(
@@ -94,39 +101,30 @@ class ChuteFlow:
                 math.cos(c["theta"]), c["p_f"])
 
         nu_s = 0.5 * m.nu0                    # a fixed start: the result depends on T, H only
-        for _ in range(40):                   # the surface load depends on the surface nu
-            load = c["H"] * (1.0 - m.xi) + cl.surface_load(nu_s, m.nu0, m.fixed["k"])
-            lo, hi = np.zeros_like(T), np.full_like(T, m.nu0)
+        for _ in range(40):
+            load = c["H"] * (1.0 - xi) + cl.surface_load(nu_s, m.nu0, m.fixed["k"])
+            lo, hi = np.zeros_like(load), np.full_like(load, m.nu0)
             for _ in range(60):
                 mid = 0.5 * (lo + hi)
                 low = stress(mid) < load
                 lo, hi = np.where(low, mid, lo), np.where(low, hi, mid)
             nu = 0.5 * (lo + hi)
-            if abs(nu[-1] - nu_s) < 1e-14:
-                break
+            converged = abs(nu[-1] - nu_s) < 1e-14
             nu_s = float(nu[-1])
-        m.set_scalar("nu_s", float(nu[-1]))
-        m.w.x.array[z_dofs] = np.log(nu / (m.nu0 - nu))
+            if converged:
+                break
+        return nu, nu_s
 
     def rest(self, H: float, T: float = T_REST) -> None:
         """A layer at rest: u~ = 0, uniform T* = T (default T_REST), nu from the normal balance
         with that T* (a consistent start: the normal balance is algebraic)."""
-        m, p = self.model, self.model.params
+        m = self.model
         m.set_scalar("H", H)
-        cos_t = math.cos(math.radians(p.theta))
-        # invert f1 T + N_f (monotone in nu) on a grid fine at both ends (hot layers are dilute)
-        nu = m.nu0 * np.concatenate([np.geomspace(1e-8, 0.5, 2000, endpoint=False),
-                                     1.0 - np.geomspace(0.5, 1e-6, 2000)])
-        load = cl.f1(nu, m.nu0) * T + cl.frictional_normal_stress(
-            nu, m.nu0, p.nu_min, p.Fr_star, p.p, p.n, cos_t, p.p_f)
-        nu_s = 0.5 * m.nu0
-        for _ in range(30):                                  # W(nu_s) at the surface
-            W = cl.surface_load(nu_s, m.nu0, p.k_surface)
-            nu_s = float(np.interp(W, load, nu))
+        xi = np.linspace(0.0, 1.0, 2001)
+        nu, nu_s = self._normal_balance(np.full_like(xi, T), xi)
         m.set_scalar("nu_s", nu_s)
-        m.set_scalar("reaction", H + W)       # normal stress at the plane (normal inertia)
-        m.set_state(lambda x: np.interp(H * (1 - x) + W, load, nu), lambda x: 0 * x,
-                    lambda x: 0 * x + T)
+        m.set_scalar("reaction", H + cl.surface_load(nu_s, m.nu0, m.fixed["k"]))   # 5b: base
+        m.set_state(lambda x: np.interp(x, xi, nu), lambda x: 0 * x, lambda x: 0 * x + T)
         self.reset()
 
     def set_feed(self, mdot_feed: float, relax: float | None = None) -> None:
