@@ -15,6 +15,12 @@ with gamma = (nu/H) du~/dxi and S_c = f2 sqrt(T*) gamma the collisional + kineti
 (friction does no work on the pseudo-thermal energy, section 2).  Boundary conditions: at the
 free surface xi = 1 zero energy flux and S = B W, at the plane xi = 0 the wall laws (17)-(18).
 
+With ``normal_inertia=True`` the normal balance is the full normal momentum of MODEL.md 5b:
+a normal velocity v~ (v~(0) = 0, its multiplier the base normal stress "reaction"), the
+kinematics d(1/nu)/dt~ = (1/H) dv~/dxi, dv~/dt~ = -1 - (1/H) dSigma/dxi with Sigma = f1 T* + N_f*
+minus the viscous normal stress [(4/3) f2 + bulk viscosity] sqrt(T*) dv~/dy~, Sigma(1) = W, and
+the pressure and viscous normal work in the energy equation.
+
 The unknowns are transformed so that every Newton iterate is physical:
     nu = nu0 / (1 + exp(-z))   (0 < nu < nu0),    T* = exp(s)   (T* > 0),    u~ = u.
 The residual F(w, w_dot) is written once; the steady problem is F(w, 0).  Scalars (the hold-up H,
