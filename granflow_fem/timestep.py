@@ -343,7 +343,7 @@ class Integrator:
                                        posinf=1e100, neginf=-1e100)
 
         def ijacobian(ts_, t, X, Xdot, shift, A, P):
-            Xa = X.array_r.copy()
+            Xa = np.nan_to_num(X.array_r, nan=0.0, posinf=0.0, neginf=0.0)
             B = Xdot.array_r.copy() - shift * Xa
             B[~mask] = 0.0
             self.set_rates(shift, B)
@@ -360,8 +360,8 @@ class Integrator:
         ts.setMaxSteps(max_steps)
         ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
         ts.setTolerances(rtol=p.rtol, atol=p.atol)
-        ts.setMaxSNESFailures(-1)
-        ts.setMaxStepRejections(-1)
+        ts.setMaxSNESFailures(200)           # finite: a diverging run must end, not loop
+        ts.setMaxStepRejections(30)
         snes = ts.getSNES()
         snes.getKSP().setType("preonly")
         snes.getKSP().getPC().setType("lu")
