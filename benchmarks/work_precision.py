@@ -25,7 +25,8 @@ What is measured (smooth plane, 15 deg; Table 3 point h/d = 9.89, frictional-col
 5. Transient benchmarks: see ``transient_section`` (hook for granflow_fem.timestep).
 
 Nothing here changes the package: discretization, step policy (Continuation.control,
-Continuation.refine_tol) and PETSc options are public knobs.
+Continuation.refine_tol) and PETSc options are public knobs.  The cell integrals use the
+package's fixed quadrature degree 2k + 2 (granflow_fem/model.py).
 """
 
 from __future__ import annotations
@@ -46,7 +47,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import ufl
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
@@ -91,18 +91,6 @@ def best_time(fn, repeats: int, warmup: int = 1) -> tuple[float, float]:
 
 
 # --- FE helpers -------------------------------------------------------------------------------
-def make_chute(params, disc: Discretization, quadrature: int | None = None) -> Chute:
-    """A Chute; with ``quadrature``, the PROPOSED change (not in the package): the model's cell
-    integrals at that fixed quadrature degree instead of UFL's estimate (40 for this residual),
-    i.e. ufl.Measure("dx", metadata={"quadrature_degree": q}) in ChuteModel.__init__."""
-    chute = Chute(params, disc)
-    if quadrature is not None:
-        m = chute.model
-        m.dx = ufl.Measure("dx", domain=m.mesh, metadata={"quadrature_degree": quadrature})
-        m._build_forms()
-    return chute
-
-
 def fix_parameter(sys_, value: float) -> None:
     """Close the bordered system by 'parameter = value' (the arclength row)."""
     sys_.arclength[:] = 0.0
@@ -196,11 +184,10 @@ def locked_guess(chute: Chute, params, depth: float) -> np.ndarray:
 # --- 1. steady work-precision -------------------------------------------------------------------
 def steady_fe(params, configs, ref, repeats, log) -> list[dict]:
     rows = []
-    for deg, cells, grading, timed_cold, q in configs:
+    for deg, cells, grading, timed_cold in configs:
         disc = Discretization(cells=cells, degree=deg, grading=grading)
-        row = dict(solver=f"FE P{deg}" + (f" q{q} (proposal)" if q else ""), degree=deg,
-                   cells=cells, grading=grading, quadrature=q)
-        chute = make_chute(params, disc, q)
+        row = dict(solver=f"FE P{deg}", degree=deg, cells=cells, grading=grading)
+        chute = Chute(params, disc)
         t0 = time.perf_counter()
         try:
             sol, X = fe_solve_depth(chute, TABLE3)
@@ -249,7 +236,7 @@ def steady_fe(params, configs, ref, repeats, log) -> list[dict]:
             row["locked_error"] = str(err)
         if timed_cold:
             row["cold_s"], row["cold_cpu_s"] = best_time(
-                lambda: make_chute(params, disc, q).solve("depth", TABLE3), 1, 0)
+                lambda: Chute(params, disc).solve("depth", TABLE3), 1, 0)
         log(f"  {row['solver']} {cells:4d} cells grading {grading:g}: mdot err {row['mdot_err']:.2e}, "
             f"profile err {row['profile_err']:.2e}, warm {1e3 * row['warm_s']:.2f} ms "
             f"(cpu {1e3 * row['warm_cpu_s']:.2f}) "
@@ -284,12 +271,12 @@ def steady_peer(params, tols, ref, repeats, log) -> list[dict]:
 
 
 # --- 2. branches --------------------------------------------------------------------------------
-def fe_branch(params, disc, ds_max=None, refine_tol=None, runs=1, quadrature=None):
+def fe_branch(params, disc, ds_max=None, refine_tol=None, runs=1):
     """Trace 1..30; returns (best time, points, events) after a warm-up of the forms."""
     result = {}
 
     def run():
-        chute = make_chute(params, disc, quadrature)
+        chute = Chute(params, disc)
         _, cont = chute.system("depth")
         if ds_max is not None:
             cont.control.ds_max = ds_max
@@ -307,7 +294,7 @@ def fe_branch(params, disc, ds_max=None, refine_tol=None, runs=1, quadrature=Non
         except ConvergenceError as err:
             result["stop"] = str(err)
         result["points"], result["events"] = pts, events
-    make_chute(params, disc, quadrature).solve("depth", 1.0)   # JIT of these forms
+    Chute(params, disc).solve("depth", 1.0)   # JIT of these forms
     t = best_time(run, runs, 0)
     return t, result
 
@@ -546,17 +533,12 @@ def plot_work_precision(fe_rows, peer_rows, path: Path) -> None:
         for deg, marker in ((1, "s"), (2, "o")):
             for grading, ls in ((0.0, ":"), (4.0, "-"), (8.0, "--")):
                 rows = [r for r in fe_rows if r["degree"] == deg and r["grading"] == grading
-                        and not r.get("quadrature") and "failed" not in r]
+                        and "failed" not in r]
                 if not rows:
                     continue
                 rows.sort(key=lambda r: r["cells"])
                 ax.loglog([max(r[key], 1e-13) for r in rows], [1e3 * r["warm_cpu_s"] for r in rows],
                           marker=marker, ls=ls, label=f"FE P{deg}, grading {grading:g}")
-        rows = sorted([r for r in fe_rows if r.get("quadrature")], key=lambda r: r["cells"])
-        if rows:
-            ax.loglog([max(r[key], 1e-13) for r in rows], [1e3 * r["warm_cpu_s"] for r in rows],
-                      "D-", color="tab:purple", mfc="none",
-                      label=f"FE P2 grading 4, quadrature degree {rows[0]['quadrature']} (proposal)")
         pr = sorted(peer_rows, key=lambda r: -r["tol"])
         ax.loglog([max(r[key], 1e-13) for r in pr], [1e3 * r["warm_cpu_s"] for r in pr], "k^-",
                   label="peer (solve_bvp), tol 1e-3..1e-8")
@@ -760,13 +742,10 @@ def main(argv=None) -> int:
 
     log("steady FE")
     if quick:
-        configs = ([(2, c, 4.0, c == 100, None) for c in (50, 100, 200)]
-                   + [(1, 200, 4.0, False, None), (2, 100, 4.0, True, 6)])
+        configs = [(2, c, 4.0, c == 100) for c in (50, 100, 200)] + [(1, 200, 4.0, False)]
     else:
-        configs = ([(1, c, g, g == 4.0, None) for g in (0.0, 4.0, 8.0) for c in (100, 200, 400, 800)]
-                   + [(2, c, g, g == 4.0, None) for g in (0.0, 4.0, 8.0)
-                      for c in (25, 50, 100, 200, 400)]
-                   + [(2, c, 4.0, True, 6) for c in (50, 100, 200)])
+        configs = ([(1, c, g, g == 4.0) for g in (0.0, 4.0, 8.0) for c in (100, 200, 400, 800)]
+                   + [(2, c, g, g == 4.0) for g in (0.0, 4.0, 8.0) for c in (25, 50, 100, 200, 400)])
     R["steady_fe"] = steady_fe(fc, configs, ref, repeats, log)
 
     log("steady peer")
@@ -782,20 +761,15 @@ def main(argv=None) -> int:
     ref_events, fe7_fine = res["events"], res["points"]
     branch = dict(reference=fold_errors(ref_events, ref_events))
     branch_cfgs = [("package defaults (P2 200 cells, ds_max 1, refine_tol 1e-10)",
-                    Discretization(), None, None, None),
-                   ("P2 100 cells, refine_tol 1e-7", Discretization(cells=100), None, 1e-7, None),
-                   ("P2 75 cells, refine_tol 1e-7", Discretization(cells=75), None, 1e-7, None),
-                   ("P2 100 cells, refine_tol 1e-7, quadrature 6 (proposal)",
-                    Discretization(cells=100), None, 1e-7, 6),
-                   ("P2 75 cells, refine_tol 1e-7, quadrature 6 (proposal)",
-                    Discretization(cells=75), None, 1e-7, 6)]
+                    Discretization(), None, None),
+                   ("P2 100 cells, refine_tol 1e-7", Discretization(cells=100), None, 1e-7),
+                   ("P2 75 cells, refine_tol 1e-7", Discretization(cells=75), None, 1e-7)]
     if quick:
         branch_cfgs = branch_cfgs[:2]
-    for setting, disc, ds_max, rtol, q in branch_cfgs:
-        t, res = fe_branch(fc, disc, ds_max, rtol, runs=1 if quick else 2, quadrature=q)
+    for setting, disc, ds_max, rtol in branch_cfgs:
+        t, res = fe_branch(fc, disc, ds_max, rtol, runs=1 if quick else 2)
         row = dict(solver="FE", setting=setting, time_s=t[0], cpu_s=t[1], points=len(res["points"]),
-                   stop=res["stop"], proposal=q is not None,
-                   **fold_errors(res["events"], ref_events))
+                   stop=res["stop"], **fold_errors(res["events"], ref_events))
         log(f"  FE {setting}: {t[0]:.2f} s (cpu {t[1]:.2f}), {row['points']} points, fold err "
             f"{fmt(row.get('fold_err'))}")
         rows.append(row)
@@ -836,17 +810,12 @@ def main(argv=None) -> int:
     R["transient"] = transient_section(quick, log)
 
     # targets
-    fe_ok = [r for r in R["steady_fe"] if r["mdot_err"] <= 1e-6 and r["warm_mdot_err"] <= 1e-6
-             and not r.get("quadrature")]
+    fe_ok = [r for r in R["steady_fe"] if "failed" not in r and r["mdot_err"] <= 1e-6
+             and r["warm_mdot_err"] <= 1e-6]
     best_fe = min(fe_ok, key=lambda r: r["warm_cpu_s"]) if fe_ok else None
-    prop_ok = [r for r in R["steady_fe"] if r["mdot_err"] <= 1e-6 and r.get("quadrature")]
-    best_prop = min(prop_ok, key=lambda r: r["warm_cpu_s"]) if prop_ok else None
     peer_ok = [r for r in R["steady_peer"] if r["mdot_err"] <= 1e-6]
     best_peer = min(peer_ok, key=lambda r: r["warm_cpu_s"]) if peer_ok else None
-    fe_br = [r for r in rows if r["solver"] == "FE" and r.get("fold_err", 1) <= 1e-6
-             and not r["proposal"]]
-    prop_br = [r for r in rows if r["solver"] == "FE" and r.get("fold_err", 1) <= 1e-6
-               and r["proposal"]]
+    fe_br = [r for r in rows if r["solver"] == "FE" and r.get("fold_err", 1) <= 1e-6]
     pe_br = [r for r in rows if r["solver"] == "peer" and r.get("fold_err", 1) <= 1e-6]
     best_fb = min(fe_br, key=lambda r: r["cpu_s"]) if fe_br else None
     best_pb = min(pe_br, key=lambda r: r["cpu_s"]) if pe_br else None
@@ -864,16 +833,6 @@ def main(argv=None) -> int:
                 target="(same, cold start from a thin layer, Chute.solve)",
                 measured=f"{c['cold_cpu_s']:.2f} s cpu, {c['cold_s']:.2f} wall ({c['solver']}, {c['cells']} cells)",
                 met=c["cold_cpu_s"] < 0.010))
-    if best_prop:
-        targets.append(dict(
-            target="(same, warm, with the proposed quadrature degree 6)",
-            measured=f"{1e3 * best_prop['warm_cpu_s']:.2f} ms cpu, {1e3 * best_prop['warm_s']:.2f} wall ({best_prop['cells']} cells; error "
-                     f"{best_prop['mdot_err']:.1e})", met=best_prop["warm_cpu_s"] < 0.010))
-    if prop_br:
-        b = min(prop_br, key=lambda r: r["cpu_s"])
-        targets.append(dict(target="(Fig 7a branch with the proposed quadrature degree 6)",
-                            measured=f"{b['cpu_s']:.2f} s cpu, {b['time_s']:.2f} wall ({b['setting']}; fold error "
-                                     f"{b['fold_err']:.1e})", met=b["cpu_s"] < 1.0))
     if best_fb:
         targets.append(dict(target="Fig 7a branch 1..30 with folds to 1e-6, < 1 s",
                             measured=f"{best_fb['cpu_s']:.2f} s cpu, {best_fb['time_s']:.2f} wall ({best_fb['setting']}; fold "
