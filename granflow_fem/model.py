@@ -128,7 +128,8 @@ class ChuteModel:
         tags = mesh.meshtags(self.mesh, fdim, idx[order], val[order])
         ds = ufl.Measure("ds", domain=self.mesh, subdomain_data=tags)
         # a fixed quadrature degree 2k + 2: UFL's estimate for these nonpolynomial integrands
-        # is 40, which made assembly 3x slower with no gain (mdot* 1.59e-7 -> 1.56e-7 error)
+        # is 40, which made assembly 3x slower; the mdot* error stays at the discretization
+        # error (Table 3, graded 200 cells 1.59e-7 -> 1.56e-7; 3k + 2 is no better)
         dx = ufl.Measure("dx", domain=self.mesh,
                          metadata={"quadrature_degree": 2 * disc.degree + 2})
         self.ds, self.dx = ds, dx
