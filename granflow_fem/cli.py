@@ -1,4 +1,5 @@
-"""The ``granflow`` command line: steady states, Haff's analytic theory, explicit locked flow."""
+"""The ``granflow`` command line: steady states, branches, time stepping, stability, Haff's
+analytic theory and the explicit locked flow."""
 
 from __future__ import annotations
 
@@ -483,8 +484,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="granflow",
         description="Fully developed granular flow down an inclined plane (Anderson & Jackson "
-                    "1992): finite-element steady states, Haff's analytic theory and the "
-                    "explicit locked-flow solution. Results are dimensionless as in the paper: "
+                    "1992): finite-element steady states and branches, time stepping, linear "
+                    "stability, Haff's analytic theory and the explicit locked-flow solution. Results are dimensionless as in the paper: "
                     "depth h/d, hold-up H = mass per area/(rho_p d), mdot* = mdot/(rho_p "
                     "sqrt(g d^3)), u* = u/sqrt(g h sin theta), T* = T/(g d cos theta).")
     sub = parser.add_subparsers(dest="command", required=True)
