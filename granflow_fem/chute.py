@@ -23,7 +23,7 @@ from . import closures as cl
 from .continuation import Continuation, Event, Point, StepControl
 from .model import ChuteModel, Discretization
 from .params import Parameters
-from .solver import BorderedSystem, ConvergenceError
+from .solver import BorderedSystem, ConvergenceError, _compile, _d
 
 THIN_HOLDUP = 0.5          # hold-up of the cold-start layer (about two particle diameters deep)
 MAX_POINTS = 4000
@@ -116,14 +116,12 @@ class Chute:
     def _gradient(self, sys_: BorderedSystem, functional: ufl.Form) -> Callable[[], np.ndarray]:
         """d functional / dX of a UFL functional at the current state, in the layout of sys_."""
         m = self.model
-        dw = fem.form(ufl.derivative(functional, m.w, ufl.TestFunction(m.V)))
-        ds = [fem.form(ufl.derivative(functional, s, ufl.as_ufl(1.0))) for s in sys_.columns]
+        dw = _compile(ufl.derivative(functional, m.w, ufl.TestFunction(m.V)))
+        ds = [_compile(_d(functional, s)) for s in sys_.columns]
 
         def gradient() -> np.ndarray:
-            g = np.zeros(sys_.m)
-            fem.assemble_vector(g[: sys_.n], dw)
-            g[sys_.n:] = [fem.assemble_scalar(f) for f in ds]
-            return g
+            return np.concatenate([sys_._vector(dw), [fem.assemble_scalar(f) if f is not None
+                                                      else 0.0 for f in ds]])
 
         return gradient
 

@@ -175,7 +175,7 @@ def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
 def _branch_stability(args: argparse.Namespace, chute, label: str, hold: str | None):
     """growth_rate and stable (1/0) of a branch point X: closed chute, or fed with --relax."""
     from .chute import PARAMETERS
-    from .dynamics import ChuteFlow
+    from .dynamics import ChuteFlow, growth_rate
 
     flow = ChuteFlow(chute.model, fed=args.relax is not None)
     if args.relax is not None:
@@ -183,8 +183,7 @@ def _branch_stability(args: argparse.Namespace, chute, label: str, hold: str | N
     system, _ = chute.system(PARAMETERS[label][0], hold or "depth")
 
     def growth(X: np.ndarray) -> dict:
-        system.set(X)
-        sigma = flow.growth_rates(nev=3)[0].real
+        sigma = growth_rate(flow, system.set, X)
         return {"growth_rate": sigma, "stable": int(sigma < 0)}
 
     return growth

@@ -58,7 +58,6 @@ class ChuteFlow:
                                      at_time=at_time, options=options,
                                      prefix=("granflow_fed_" if fed else "granflow_closed_")
                                      + ("5b_" if model.normal_inertia else ""))
-        self.H0 = model.scalar("H")
 
     # --- initial states -------------------------------------------------------------------
     def reset(self, t: float = 0.0) -> None:
@@ -70,14 +69,11 @@ class ChuteFlow:
         if not self.model.normal_inertia and self.normal_balance_error() > BALANCE_TOL:
             self.balance()
         self.integrator.initialize(t)
-        self.H0 = self.model.scalar("H")
 
     def normal_balance_error(self) -> float:
         """Max-norm of the normal-balance rows and the surface condition at the current state."""
-        m, sys_ = self.model, self.integrator.sys
-        self.integrator.set_rates(0.0, np.zeros(sys_.m))
-        R = sys_.residual()
-        return float(max(np.max(np.abs(R[m._order[0]])), abs(R[sys_.n])))
+        R = self.integrator.steady_residual_vector()    # these rows have no rates
+        return float(max(np.max(np.abs(R[self.model._order[0]])), abs(R[self.integrator.sys.n])))
 
     def balance(self) -> None:
         """Make the state consistent with the normal balance (5a) at its T* and H: nu at every
@@ -197,7 +193,7 @@ class ChuteFlow:
         ck = self.integrator.checkpoint()
         tmp = Path(str(path) + ".tmp.npz")
         m = self.model
-        np.savez(tmp, **ck, fed=self.fed, H0=self.H0, H=m.scalar("H"), feed=m.scalar("feed"),
+        np.savez(tmp, **ck, fed=self.fed, H=m.scalar("H"), feed=m.scalar("feed"),
                  relax=m.scalar("relax"),
                  cells=self.model.disc.cells, degree=self.model.disc.degree)
         tmp.replace(path)
@@ -215,7 +211,6 @@ class ChuteFlow:
         for name in ("H", "feed", "relax"):
             self.model.set_scalar(name, float(data[name]))
         self.integrator.restore(data["times"], data["states"], float(data["dt_next"]))
-        self.H0 = float(data["H0"])
 
 
 def branch_stability(flow: ChuteFlow, set_state: Callable[[np.ndarray], None],
@@ -227,3 +222,8 @@ def branch_stability(flow: ChuteFlow, set_state: Callable[[np.ndarray], None],
         set_state(X)
         out.append(flow.growth_rates(nev=nev))
     return out
+
+
+def growth_rate(flow: ChuteFlow, set_state: Callable[[np.ndarray], None], X: np.ndarray) -> float:
+    """The growth rate (rightmost Re sigma) of the branch point X, loaded by ``set_state``."""
+    return float(branch_stability(flow, set_state, [X], nev=3)[0][0].real)

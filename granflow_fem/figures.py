@@ -31,12 +31,10 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from .cli import BRANCH_COLUMNS
 from .io import ProfileSeries
 
 ENDS = ("asymptote", "end")       # events by which a branch ends inside its range
-
-BRANCH_COLUMNS = ("depth", "holdup", "mdot", "T_base", "u_slip", "u_surface", "nu_mean",
-                  "nu_surface")
 
 LABELS = {
     "depth": r"$h/d$",
@@ -138,18 +136,6 @@ class Branch:
         return float(self.depth[-1])
 
 
-def _growth_rate(model, system):
-    """X -> rightmost eigenvalue of the closed chute at the branch point X of ``system``."""
-    from .dynamics import ChuteFlow
-    flow = ChuteFlow(model)
-
-    def growth(X: np.ndarray) -> float:
-        system.set(X)
-        return float(flow.growth_rates(nev=2)[0].real)
-
-    return growth
-
-
 def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
                  max_points: int | None = None, ds_max: float | None = None,
                  stability: bool = False) -> Branch:
@@ -173,8 +159,7 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
 
     The trace ends when the branch leaves the range, at an "asymptote"/"end" event of the
     chute (the collisional branch's dense limit, nu -> nu0, T* -> 0), or at a ConvergenceError
-    of the continuation (older chutes stall there): ``Branch.end`` says which, and the points
-    found are kept either way.
+    of the continuation: ``Branch.end`` says which, and the points found are kept either way.
     """
     from .continuation import Event
     from .solver import ConvergenceError
@@ -189,8 +174,7 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
     found: list[tuple[float, Mark]] = []      # (branch position, mark)
     pending = list(marks)
     folds = 0
-    prev = None
-    last = None
+    last = None                               # the latest point of the branch
     t0 = time.perf_counter()
 
     def take(spec, values: dict, X: np.ndarray, position: float) -> None:
@@ -199,7 +183,9 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
         found.append((position, Mark(0, dict(values), prof, spec)))
         pending.remove(spec)
 
-    growth = _growth_rate(model, sys_) if stability else None
+    if stability:
+        from .dynamics import ChuteFlow, growth_rate
+        flow = ChuteFlow(model)
     kw = {} if max_points is None else {"max_points": max_points}
     end = "left the range"
     try:
@@ -207,10 +193,9 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
             if isinstance(item, Event):
                 v = {k: float(x) for k, x in item.point.values.items()}
                 event = dict(kind=item.kind, name=item.name, index=len(rows) - 1, **v)
-                message = getattr(item, "message", "")
-                if item.kind in ENDS:           # the branch ends by itself (newer Chute.trace)
-                    end = message or item.kind
-                    event.update(message=message, extrapolated=dict(getattr(item, "values", {})))
+                if item.kind in ENDS:           # the branch ends by itself
+                    end = item.message or item.kind
+                    event.update(message=item.message, extrapolated=dict(item.values))
                 events.append(event)
                 if item.kind == "fold":
                     folds += 1
@@ -219,8 +204,8 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
                          len(rows) - (1.0 if item.kind in ENDS else 0.5))
                 continue
             v = {k: float(x) for k, x in item.values.items()}
-            if prev is not None:
-                d0, d1 = prev.values["depth"], v["depth"]
+            if last is not None:
+                d0, d1 = last.values["depth"], v["depth"]
                 for spec in list(pending):
                     if isinstance(spec, str):
                         continue
@@ -228,14 +213,14 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
                     if segment is not None and segment != folds:
                         continue
                     if (d0 - depth) * (d1 - depth) <= 0 and d0 != d1:
-                        p = cont.solve_at(prev.X, float(depth))
+                        p = cont.solve_at(last.X, float(depth))
                         take(spec, {k: float(x) for k, x in p.values.items()}, p.X,
                              len(rows) - 1 + (depth - d0) / (d1 - d0))
-            if growth is not None:
-                v["growth_rate"] = growth(item.X)
+            if stability:
+                v["growth_rate"] = growth_rate(flow, sys_.set, item.X)
             rows.append(v)
             its.append(item.newton_its)
-            prev = last = item
+            last = item
     except ConvergenceError as err:
         end = str(err)
     if "end" in pending and last is not None:

@@ -225,16 +225,16 @@ class ChuteModel:
             work = -H * cl.f1(nu, nu0) * T / nu**2 * nu_dot       # pressure work, -p dv/dy
         F_momentum = (H * ud * q_u + S * q_u.dx(0) - H * B * q_u) * dx \
             + S_wall * q_u * ds(BASE) - B * W * q_u * ds(SURFACE)
-        F_energy = (1.5 * H * T_dot * q_T + flux * q_T.dx(0) - S_c * u.dx(0) * q_T
-                    + H * cl.f5(nu, nu0, c["e"]) * T * sqT / nu * q_T + work * q_T) * dx \
+        # the pseudo-thermal energy terms; F_energy tested with q_T = 1 is the budget
+        # d/dt int (3/2) nu T* dy~ = production - dissipation + wall_flux + work (pressure work)
+        rate, production = 1.5 * H * T_dot, S_c * u.dx(0)
+        dissipation = H * cl.f5(nu, nu0, c["e"]) * T * sqT / nu
+        F_energy = ((rate - production + dissipation + work) * q_T + flux * q_T.dx(0)) * dx \
             - Q_in * q_T * ds(BASE)
         self.F = F_normal + F_momentum + F_energy
-        # the pseudo-thermal energy budget per unit area: F_energy tested with q_T = 1 reads
-        # d/dt int (3/2) nu T* dy~ = production - dissipation + wall_flux + work
-        self.energy_budget = {
-            "rate": 1.5 * H * T_dot * dx, "production": S_c * u.dx(0) * dx,
-            "dissipation": H * cl.f5(nu, nu0, c["e"]) * T * sqT / nu * dx,
-            "wall_flux": Q_in * ds(BASE), "work": -work * dx}
+        self.energy_budget = {"rate": rate * dx, "production": production * dx,
+                              "dissipation": dissipation * dx, "wall_flux": Q_in * ds(BASE),
+                              "work": -work * dx}
         zero = ufl.as_vector([0.0] * self.V.num_sub_spaces)
         self.F_steady = ufl.replace(self.F, {self.w_dot: zero})
 

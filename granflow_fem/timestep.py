@@ -144,18 +144,20 @@ class Integrator:
         STEADY_DISTANCE."""
         return rate < tol and self.steady_distance() < STEADY_DISTANCE
 
+    def steady_residual_vector(self) -> np.ndarray:
+        """The residual of the steady problem F(w, 0) = 0 at the current state."""
+        self.set_rates(0.0, np.zeros(self.sys.m))
+        return self.sys.residual()
+
     def steady_distance(self) -> float:
         """RMS over the finite-element unknowns of one Newton correction of F(w, 0) = 0."""
-        self.set_rates(0.0, np.zeros(self.sys.m))
-        F = self.sys.residual()
+        F = self.steady_residual_vector()
         self.sys.jacobian()
-        n = self.sys.n
-        return float(np.sqrt(np.mean(self.sys.solve_linear(F)[:n] ** 2)))
+        return float(np.sqrt(np.mean(self.sys.solve_linear(F)[: self.sys.n] ** 2)))
 
     def steady_residual(self) -> float:
         """Max-norm of the steady residual F(w, 0) = 0 at the current state."""
-        self.set_rates(0.0, np.zeros(self.sys.m))
-        return float(np.max(np.abs(self.sys.residual())))
+        return float(np.max(np.abs(self.steady_residual_vector())))
 
     def linearization(self) -> tuple[PETSc.Mat, PETSc.Mat]:
         """(J, M) = (dR/dX, dR/dX_dot) at the current state with X_dot = 0: the pencil of the
@@ -167,7 +169,7 @@ class Integrator:
         M = self.sys.jacobian(X).copy()
         self.set_rates(0.0, np.zeros(self.sys.m))
         J = self.sys.jacobian(X).copy()
-        M.axpy(-1.0, J)
+        M.axpy(-1.0, J, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)  # both sys.A
         return J, M
 
     # --- state ---------------------------------------------------------------------------
@@ -233,18 +235,17 @@ class Integrator:
         if self.at_time is not None:
             self.at_time(self.t + dt)
         Xn = self.history[-1][1]
-        guess = self._predict(dt, order) if len(self.history) > order else Xn
-        guess[~self.dynamic] = Xn[~self.dynamic]
+        pred = self._predict(dt, order) if len(self.history) > order else None
+        guess = Xn.copy() if pred is None else np.where(self.dynamic, pred, Xn)
         try:
             its = self.sys.solve(guess)
         except ConvergenceError:
-            return policy.max_newton + 1, math.inf       # solve() restored the guess
+            its = policy.max_newton + 1
         if its > policy.max_newton:
             self.sys.set(Xn)
             return its, math.inf
         X = self.sys.get()
-        if len(self.history) > order:
-            pred = self._predict(dt, order)
+        if pred is not None:
             h = [t for t, _ in self.history[-(order + 1):]] + [self.t + dt]
             if order == 1:       # BE: LTE = dt^2/2 X'' ; X - pred = X''/2 dt (dt + dt_prev)
                 c = dt / (h[-1] - h[-3])
@@ -323,7 +324,7 @@ class Integrator:
     def _run_ts(self, kind: str, t_final: float, until_steady: bool, steady_tol: float,
                 p: StepPolicy, max_steps: int, on_step, stop) -> RunResult:
         """The same forms integrated by PETSc TS (bdf, arkimex fully implicit, pseudo)."""
-        sys_, n = self.sys, self.sys.n
+        sys_ = self.sys
         ts = PETSc.TS().create(PETSc.COMM_SELF)
         ts.setType({"bdf": PETSc.TS.Type.BDF, "arkimex": PETSc.TS.Type.ARKIMEX,
                     "pseudo": PETSc.TS.Type.PSEUDO}[kind])
@@ -375,11 +376,11 @@ class Integrator:
             if k == 0:
                 return
             Xa = X.array_r.copy()
-            t_prev, X_prev = self.history[-1]
+            t_prev = self.history[-1][0]
             self.t = t
             self.history = (self.history + [(t, Xa)])[-3:]
             sys_.set(Xa)
-            rate = float(np.sqrt(np.mean(((Xa[:n] - X_prev[:n]) / (t - t_prev)) ** 2)))
+            rate = self.rate()
             rec = Record(t, t - t_prev, snes.getIterationNumber(), rate)
             records.append(rec)
             if on_step:
