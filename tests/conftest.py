@@ -65,9 +65,60 @@ def table3(steady) -> Steady:
 
 
 @pytest.fixture(scope="session")
+def coarse(steady) -> Steady:
+    """The Table 3 point on 60 cells (the transient, stability and CLI tests' cheap state)."""
+    return steady("frictional-collisional", "depth", TABLE3_DEPTH, cells=60)
+
+
+@pytest.fixture(scope="session")
 def table3_fine(steady) -> Steady:
     """The Table 3 point at twice the default number of cells."""
     from granflow_fem.model import Discretization
 
     return steady("frictional-collisional", "depth", TABLE3_DEPTH,
                   cells=2 * Discretization().cells)
+
+
+@pytest.fixture(scope="session")
+def settled_flow():
+    """settled_flow(state, cells=None, normal_inertia=False): a ChuteFlow at the steady state of
+    a Steady above, its profiles interpolated into a new model (5a or 5b, any mesh) and settled
+    by Newton on the steady problem."""
+    import numpy as np
+
+    from granflow_fem import closures as cl
+    from granflow_fem.dynamics import ChuteFlow
+    from granflow_fem.model import ChuteModel, Discretization
+
+    def make(state: Steady, cells: int | None = None, normal_inertia: bool = False):
+        disc = state.disc if cells is None else Discretization(cells=cells)
+        m = ChuteModel(state.params, disc, normal_inertia=normal_inertia)
+        H, nu_s = state.values["holdup"], state.values["nu_surface"]
+        m.set_scalar("H", H)
+        m.set_scalar("nu_s", nu_s)
+        m.set_scalar("reaction", H + cl.surface_load(nu_s, m.nu0, m.fixed["k"]))
+        prof = state.profiles
+        m.set_state(*(lambda x, k=k: np.interp(x, prof["xi"], prof[k]) for k in ("nu", "u", "T")))
+        flow = ChuteFlow(m)
+        flow.settle()
+        return flow
+
+    return make
+
+
+@pytest.fixture(scope="session")
+def dense_spectrum():
+    """dense_spectrum(J, M): the finite eigenvalues of J x = -sigma M x by dense QZ (scipy), by
+    decreasing real part (M is singular: the algebraic rows give infinite ones, |sigma| > 1e6)."""
+    import numpy as np
+    import scipy.linalg
+    import scipy.sparse
+
+    def spectrum(J, M):
+        Jd, Md = (scipy.sparse.csr_matrix(A.getValuesCSR()[::-1], shape=A.getSize()).toarray()
+                  for A in (J, M))
+        sigma = scipy.linalg.eig(Jd, -Md, right=False)
+        sigma = sigma[np.isfinite(sigma) & (np.abs(sigma) < 1e6)]
+        return sigma[np.argsort(-sigma.real)]
+
+    return spectrum

@@ -13,8 +13,6 @@ import json
 
 import numpy as np
 import pytest
-import scipy.linalg
-import scipy.sparse
 
 import granflow_fem.continuation
 from granflow_fem import cli
@@ -25,11 +23,6 @@ from granflow_fem.timestep import StepPolicy
 
 CELLS = ["--cells", "60"]
 TRANSIENT_KEYS = {"t_final", "steps", "rejected_steps", "depth", "mdot", "steady", "mass_error"}
-
-
-@pytest.fixture(scope="module")
-def coarse(steady):
-    return steady("frictional-collisional", "depth", 9.89, cells=60)
 
 
 def _main(capsys, argv):
@@ -168,7 +161,8 @@ def test_bad_input_exits_2_with_one_line(capsys, argv, words) -> None:
     assert words in err
 
 
-def test_stability_json_against_dense_eigenvalues(coarse, capsys) -> None:
+def test_stability_json_against_dense_eigenvalues(coarse, capsys, settled_flow,
+                                                  dense_spectrum) -> None:
     """granflow stability --depth 9.89: stable (closed chute), growth_rate = the first of the
     eigenvalues sorted by real part; each eigenvalue is one of dense QZ on the same state."""
     code, out, err = _main(capsys, ["stability", "--depth", "9.89", *CELLS, "--json"])
@@ -182,20 +176,11 @@ def test_stability_json_against_dense_eigenvalues(coarse, capsys) -> None:
     assert _rel(data["holdup"], coarse.values["holdup"]) < 1e-9
     assert _rel(data["mdot"], coarse.values["mdot"]) < 1e-9
 
-    m = ChuteModel(coarse.params, coarse.disc)         # the same state, independently
-    m.set_scalar("H", coarse.values["holdup"])
-    m.set_scalar("nu_s", coarse.values["nu_surface"])
-    prof = coarse.profiles
-    m.set_state(*(lambda x, k=k: np.interp(x, prof["xi"], prof[k]) for k in ("nu", "u", "T")))
-    flow = ChuteFlow(m)
-    flow.settle()
+    flow = settled_flow(coarse)                        # the same state, independently
     J, M = flow.integrator.linearization()
-    Jd, Md = (scipy.sparse.csr_matrix(A.getValuesCSR()[::-1], shape=A.getSize()).toarray()
-              for A in (J, M))
+    dense = dense_spectrum(J, M)
     J.destroy()
     M.destroy()
-    dense = scipy.linalg.eig(Jd, -Md, right=False)
-    dense = dense[np.isfinite(dense) & (np.abs(dense) < 1e6)]
     assert np.max(dense.real) == pytest.approx(data["growth_rate"], abs=1e-7)
     for lam in eig:
         assert np.min(np.abs(dense - lam)) < 1e-7 * max(1.0, abs(lam))

@@ -10,34 +10,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granflow_fem import closures as cl
-from granflow_fem.dynamics import ChuteFlow
-from granflow_fem.model import ChuteModel, Discretization
-
-
-def normal_inertia_state(state, cells: int) -> ChuteFlow:
-    """A 5b model at the 5a steady state ``state`` (a conftest Steady), settled by Newton."""
-    p = state.params
-    m = ChuteModel(p, Discretization(cells=cells), normal_inertia=True)
-    H, nu_s = state.values["holdup"], state.values["nu_surface"]
-    m.set_scalar("H", H)
-    m.set_scalar("nu_s", nu_s)
-    m.set_scalar("reaction", H + cl.surface_load(nu_s, p.nu0, p.k_surface))
-    prof = state.profiles
-    m.set_state(*(lambda x, k=k: np.interp(x, prof["xi"], prof[k]) for k in ("nu", "u", "T")))
-    flow = ChuteFlow(m)
-    flow.settle()
-    return flow
-
 
 @pytest.fixture(scope="module")
-def locked(table3):
-    return normal_inertia_state(table3, 200)
+def locked(table3, settled_flow):
+    """The Table 3 state with normal inertia (5b), settled by Newton from the 5a profiles."""
+    return settled_flow(table3, normal_inertia=True)
 
 
-def test_same_steady_state_converging(table3, steady, locked) -> None:
+def test_same_steady_state_converging(table3, steady, locked, settled_flow) -> None:
     """mdot* of 5b approaches the 5a value (mesh converged to 2e-7) at second order."""
-    coarse = normal_inertia_state(steady("frictional-collisional", "depth", 9.89, cells=100), 100)
+    coarse = settled_flow(steady("frictional-collisional", "depth", 9.89, cells=100),
+                          normal_inertia=True)
     exact = table3.values["mdot"]
     err = [abs(f.model.evaluate()["mdot"] / exact - 1) for f in (coarse, locked)]
     assert err[1] < 1e-4
@@ -47,8 +30,8 @@ def test_same_steady_state_converging(table3, steady, locked) -> None:
     assert np.max(np.abs(v)) < 1e-10                 # no normal motion in a steady state
 
 
-def test_spectra_agree_and_5b_adds_compaction_waves(table3, locked) -> None:
-    sigma_a = _growth_5a(table3)
+def test_spectra_agree_and_5b_adds_compaction_waves(table3, locked, settled_flow) -> None:
+    sigma_a = settled_flow(table3).growth_rates(nev=4)
     sigma_b = locked.growth_rates(nev=8)
     assert sigma_a[0].real < 0 and sigma_b[0].real < 0
     assert abs(sigma_b[0].real / sigma_a[0].real - 1) < 0.05
@@ -56,21 +39,9 @@ def test_spectra_agree_and_5b_adds_compaction_waves(table3, locked) -> None:
     assert np.all(np.abs(sigma_a[:3].imag) < 1e-8)
 
 
-def test_unstable_middle_state_in_both(steady) -> None:
+def test_unstable_middle_state_in_both(steady, settled_flow) -> None:
     middle = steady("frictional-collisional", "depth", 5.5, near_mdot=3.5)
-    sigma_a = _growth_5a(middle)
-    sigma_b = normal_inertia_state(middle, 200).growth_rates(nev=4)
+    sigma_a = settled_flow(middle).growth_rates(nev=4)
+    sigma_b = settled_flow(middle, normal_inertia=True).growth_rates(nev=4)
     assert sigma_a[0].real > 0 and sigma_b[0].real > 0
     assert abs(sigma_b[0].real / sigma_a[0].real - 1) < 0.1
-
-
-def _growth_5a(state) -> np.ndarray:
-    """Rightmost eigenvalues of the 5a model at a steady state (loaded from its profiles)."""
-    m = ChuteModel(state.params, state.disc)
-    m.set_scalar("H", state.values["holdup"])
-    m.set_scalar("nu_s", state.values["nu_surface"])
-    prof = state.profiles
-    m.set_state(*(lambda x, k=k: np.interp(x, prof["xi"], prof[k]) for k in ("nu", "u", "T")))
-    flow = ChuteFlow(m)
-    flow.settle()
-    return flow.growth_rates(nev=4)

@@ -244,6 +244,8 @@ def test_steady_solve_converges_or_fails_cleanly(plane, theta, e, e_w, speculari
         sol = chute.solve("depth", depth)
     except (NoSteadyState, ConvergenceError) as err:
         assert str(err) and "\n" not in str(err)
+        table1 = (plane, theta, p_f) == ("smooth", 15.0, 1.0)
+        assert not table1, f"the Table 1 example must converge: {err}"
         return
     # the Newton correction of [F; G] with the depth fixed, relative to the state: converged
     system, _ = chute.system("depth")

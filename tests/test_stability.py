@@ -28,7 +28,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-import scipy.linalg
 
 from granflow_fem.chute import Chute
 from granflow_fem.continuation import Point
@@ -179,19 +178,10 @@ def _rel(a: float, b: float) -> float:
 
 
 # --- SLEPc against dense QZ ---------------------------------------------------------------
-def _dense(A) -> np.ndarray:
-    indptr, indices, data = A.getValuesCSR()
-    m = A.getSize()[0]
-    out = np.zeros((m, m))
-    for i in range(m):
-        out[i, indices[indptr[i]:indptr[i + 1]]] = data[indptr[i]:indptr[i + 1]]
-    return out
-
-
 @pytest.mark.parametrize("case", [("fig7a", 9.89, 2, False), ("fig7a", 5.5, 1, False),
                                   ("fig7a", 5.5, 1, True), ("fig10", 5.6, 0, False)],
                          ids=["table3-closed", "middle-closed", "middle-fed", "rough-closed"])
-def test_slepc_matches_dense_eigenvalues(branches, case) -> None:
+def test_slepc_matches_dense_eigenvalues(branches, case, dense_spectrum) -> None:
     """Every SLEPc eigenvalue is an eigenvalue of dense QZ on the same (J, M) to 1e-7, and no
     finite dense eigenvalue lies to the right of SLEPc's rightmost (M is singular: the algebraic
     rows give infinite eigenvalues, filtered by |sigma| < 1e6)."""
@@ -204,13 +194,10 @@ def test_slepc_matches_dense_eigenvalues(branches, case) -> None:
     J, M = flow.integrator.linearization()
     try:
         slepc = rightmost(J, M, nev=4)
-        Jd, Md = _dense(J), _dense(M)
+        dense = dense_spectrum(J, M)
     finally:
         J.destroy()
         M.destroy()
-    dense = scipy.linalg.eig(Jd, -Md, right=False)
-    dense = dense[np.isfinite(dense) & (np.abs(dense) < 1e6)]
-    dense = dense[np.argsort(-dense.real)]
     assert len(slepc) == 4
     for lam in slepc:
         assert np.min(np.abs(dense - lam)) < 1e-7 * max(1.0, abs(lam)), (lam, dense[:6])

@@ -43,12 +43,6 @@ def _check_reached(flow: ChuteFlow, state, res) -> None:
 
 
 @pytest.fixture(scope="module")
-def coarse(steady):
-    """The Table 3 steady state on 60 cells (the steady solver, as `granflow steady`)."""
-    return steady("frictional-collisional", "depth", 9.89, cells=COARSE)
-
-
-@pytest.fixture(scope="module")
 def coarse_flow(coarse) -> ChuteFlow:
     return _flow(coarse)
 

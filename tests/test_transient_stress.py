@@ -146,12 +146,6 @@ def budgets(flow60) -> Budgets:
 
 
 @pytest.fixture(scope="module")
-def coarse(steady):
-    """The Table 3 state of the steady solver on 60 cells (shared with test_transient)."""
-    return steady("frictional-collisional", "depth", 9.89, cells=CELLS)
-
-
-@pytest.fixture(scope="module")
 def default_run(coarse, flow60) -> dict:
     """Default BDF2 run from rest at the 60-cell Table 3 hold-up (measured: 86 steps)."""
     flow60.rest(coarse.values["holdup"])
@@ -388,9 +382,10 @@ def test_huge_and_tiny_first_steps_reach_the_same_state(coarse, flow60, default_
     flow60.rest(coarse.values["holdup"])
     res, _ = _guarded_run(flow60, scheme, policy=policy)
     assert res.steady, res.reason
-    assert res.history[0].dt <= policy.dt
     if policy.dt < 1e-6:
         assert res.history[0].dt == policy.dt
+    else:                                   # the huge first step is refused and cut
+        assert res.history[0].dt < policy.dt
     mdot = flow60.observe()["mdot"]
     print(f"\n  {scheme} dt {policy.dt:g}: {res.steps} steps + {res.rejected_steps} rejected, "
           f"first accepted {res.history[0].dt:.3g}, "
