@@ -1,18 +1,31 @@
 """The ``granflow`` command line: steady states, branches, time stepping, stability, Haff's
-analytic theory and the explicit locked flow."""
+analytic theory and the explicit locked flow.
+
+Exit status: 0 done; 1 the run failed or there is no steady state (the reason on stderr, and
+in the JSON with --json); 2 bad input (the option or file is named); 130 interrupted by Ctrl-C
+or kill (what was kept is listed); 141 stdout closed by its reader (``| head``), quietly.
+Every output goes through :mod:`granflow_fem.io`; see docs/cli.md."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
+import signal
 import sys
+import tempfile
 import time
+import warnings
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from .params import UNITS, ParameterError, make_parameters
+from .io import (BRANCH_COLUMNS, BranchRecorder, CheckpointExport, CsvSeries, ProfileSeries,
+                 Progress, branch_growth, clean, emit, load_npz, output_path, read_csv_columns)
+from .params import THEORIES, UNITS, ParameterError, make_parameters
 
 # parameter overrides: option name -> (Parameters field, help)
 _OVERRIDES = {
@@ -42,7 +55,7 @@ def _parameter_options(p: argparse.ArgumentParser, theory: bool = True) -> None:
                    help="parameter set of Table 1 (default smooth)")
     if theory:
         g.add_argument("--theory", choices=["collisional", "frictional-collisional"],
-                       default="frictional-collisional", help="p_f = 0 or 1 (default %(default)s)")
+                       help="p_f = 0 or 1 (default frictional-collisional)")
     g.add_argument("--units", choices=sorted(UNITS), default="cgs",
                    help="units of the dimensional overrides rho_p, d, Fr, g (default cgs)")
     for opt, (name, text) in _OVERRIDES.items():
@@ -53,8 +66,12 @@ def _parameter_options(p: argparse.ArgumentParser, theory: bool = True) -> None:
 
 
 def _params(args: argparse.Namespace):
+    theory = getattr(args, "theory", None)
+    if theory is not None and args.p_f is not None and args.p_f != THEORIES[theory]:
+        raise ParameterError(f"--pf {args.p_f:g} contradicts --theory {theory} (p_f = "
+                             f"{THEORIES[theory]:g}); give one of them")
     over = {name: getattr(args, name, None) for _, (name, _) in _OVERRIDES.items()}
-    return make_parameters(args.plane, getattr(args, "theory", None), args.units, **over)
+    return make_parameters(args.plane, theory, args.units, **over)
 
 
 def _where(args: argparse.Namespace) -> str:
@@ -67,60 +84,79 @@ def _where(args: argparse.Namespace) -> str:
             + "]")
 
 
-def _clean(obj):
-    """JSON-safe: numpy scalars/arrays to Python, non-finite floats to None."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
+# --- exit statuses and failures -----------------------------------------------------------------
+EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE = 0, 1, 2, 130, 141
+MAX_CELLS = 20000      # mesh cells accepted (memory and time grow linearly; 20000 P2: ~1 GB)
+MAX_DEPTH = 1e4        # h/d, hold-up and feed bound: the transient calls deeper layers runaway
+_SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
 
 
-def _emit(result: dict, as_json: bool) -> None:
-    result = _clean(result)
-    if as_json:
-        print(json.dumps(result, indent=2))
-        return
-    for key, val in result.items():
-        if key != "profiles":
-            print(f"{key:>18}: {val}")
+class Failed(Exception):
+    """A run that ended without its result (exit status 1): the message says why; ``result``
+    is the summary printed with --json."""
+
+    def __init__(self, message: str, result: dict | None = None) -> None:
+        super().__init__(message)
+        self.result = result
 
 
-class _NoState(Exception):
-    """A steady state was asked for and not found (reported, exit status 1)."""
+def _interrupted(err: BaseException) -> bool:
+    """True for Ctrl-C/kill, also when it reached us wrapped in a PETSc or solver error."""
+    return isinstance(err, KeyboardInterrupt) or bool(_SIGNALS)
 
 
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ParameterError(message)
+
+
+def _positive(option: str, value: float | None, upper: float = math.inf) -> None:
+    """A finite positive option value (None: not given), at most ``upper``."""
+    if value is not None:
+        _check(math.isfinite(value) and value > 0, f"{option} = {value} must be positive")
+        _check(value <= upper, f"{option} = {value:g} is above {upper:g}")
+
+
+def _common_checks(args: argparse.Namespace) -> None:
+    """Options that several subcommands share."""
+    if getattr(args, "cells", None) is not None:
+        _check(args.cells <= MAX_CELLS, f"cells = {args.cells} is above {MAX_CELLS} (memory and "
+               "time grow linearly with the cells; 200-2000 resolve the paper's layers)")
+    for name in ("depth", "holdup"):
+        _positive(name, getattr(args, name, None), MAX_DEPTH)
+    near = getattr(args, "near_mdot", None)
+    _check(near is None or math.isfinite(near), f"near-mdot = {near} must be finite")
+
+
+def _finite(out: dict, keys: Sequence[str], what: str) -> None:
+    """Refuse a result with a non-finite value (NaN/inf is a failure, never a result)."""
+    bad = [k for k in keys if not (isinstance(out.get(k), (int, float)) and
+                                   math.isfinite(out[k]))]
+    if bad:
+        raise Failed(f"{what}: non-finite {', '.join(bad)}", dict(out, converged=False))
+
+
+# --- steady, stability ---------------------------------------------------------------------------
 def _steady_state(args: argparse.Namespace, check: tuple = ()):
     """The chute and its steady state at --depth or --holdup (exactly one), from a cold start;
-    ``check`` are extra (condition, message) input checks.  Raises _NoState when not found."""
+    ``check`` are extra (condition, message) input checks.  Raises Failed when not found."""
     from .chute import Chute, NoSteadyState
     from .model import Discretization
     from .solver import ConvergenceError
 
-    if (args.depth is None) == (args.holdup is None):
-        raise ParameterError("give exactly one of --depth and --holdup")
-    target = args.depth if args.depth is not None else args.holdup
-    if not (math.isfinite(target) and target > 0):
-        raise ParameterError(f"{'depth' if args.depth is not None else 'holdup'} = {target} "
-                             "must be positive")
+    _check((args.depth is None) != (args.holdup is None), "give exactly one of --depth and "
+           "--holdup")
     for bad, message in check:
-        if bad:
-            raise ParameterError(message)
+        _check(not bad, message)
     chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree))
     try:
-        return chute, chute.solve("depth" if args.depth is not None else "H", target,
+        return chute, chute.solve("depth" if args.depth is not None else "H",
+                                  args.depth if args.depth is not None else args.holdup,
                                   near_mdot=args.near_mdot)
     except (NoSteadyState, ConvergenceError) as err:
-        if args.json:
-            _emit({"converged": False, "reason": str(err)}, True)
-        print(f"granflow {args.command}: {err} {_where(args)}", file=sys.stderr)
-        raise _NoState from err
+        if _interrupted(err):
+            raise KeyboardInterrupt from err
+        raise Failed(str(err), {"converged": False, "reason": str(err)}) from err
 
 
 def cmd_steady(args: argparse.Namespace) -> int:
@@ -129,313 +165,18 @@ def cmd_steady(args: argparse.Namespace) -> int:
     out = dict(sol.values, converged=True, newton_iterations=sol.newton_iterations,
                solution_index=sol.index,
                solutions_found=[{k: c[k] for k in ("depth", "holdup", "mdot")} for c in sol.candidates],
-               theory=args.theory if args.p_f is None else f"p_f={args.p_f}",
+               theory=(args.theory or "frictional-collisional") if args.p_f is None
+               else f"p_f={args.p_f}",
                cells=args.cells, degree=args.degree, wall_time_s=time.perf_counter() - t0)
+    _finite(out, BRANCH_COLUMNS, "steady state")
     if args.profiles:
         prof = chute.model.profiles()
         out["profiles"] = {"y_over_h": prof["y_over_h"], "nu": prof["nu"], "u_star": prof["u_star"],
                            "T_star": prof["T"],
                            "normal_stress_collisional": prof["normal_stress_collisional"],
                            "normal_stress_frictional": prof["normal_stress_frictional"]}
-    _emit(out, args.json)
-    return 0
-
-
-BRANCH_COLUMNS = ("depth", "holdup", "mdot", "T_base", "u_slip", "u_surface", "nu_mean",
-                  "nu_surface")
-
-
-def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
-    """Check the branch arguments; the keyword arguments of Chute.branch and the run's
-    defining arguments (those a resumed run must repeat)."""
-    depth_like = args.parameter in ("depth", "holdup")
-    if depth_like:
-        if args.depth is not None or args.holdup is not None:
-            raise ParameterError(f"--depth/--holdup fix the depth or hold-up of a parameter "
-                                 f"branch; a {args.parameter} branch takes --from/--to only")
-        args.lower = 1.0 if args.lower is None else args.lower
-        args.upper = 30.0 if args.upper is None else args.upper
-    else:
-        if (args.depth is None) == (args.holdup is None):
-            raise ParameterError(f"a {args.parameter} branch needs exactly one of --depth and "
-                                 "--holdup (held fixed)")
-        if args.lower is None or args.upper is None:
-            raise ParameterError(f"a {args.parameter} branch needs --from and --to")
-    if args.max_points is not None and args.max_points < 1:
-        raise ParameterError(f"max-points = {args.max_points} must be at least 1")
-    kw = dict(parameter=args.parameter)
-    if not depth_like:
-        kw.update(hold="depth" if args.depth is not None else "H",
-                  at=args.depth if args.depth is not None else args.holdup)
-    run = {k: v for k, v in vars(args).items()
-           if k not in ("func", "command", "out", "json", "resume", "max_points")}
-    return kw, run
-
-
-def _branch_stability(args: argparse.Namespace, chute, label: str, hold: str | None):
-    """growth_rate and stable (1/0) of a branch point X: closed chute, or fed with --relax."""
-    from .chute import PARAMETERS
-    from .dynamics import ChuteFlow, growth_rate
-
-    flow = ChuteFlow(chute.model, fed=args.relax is not None)
-    if args.relax is not None:
-        flow.set_feed(0.0, args.relax)
-    system, _ = chute.system(PARAMETERS[label][0], hold or "depth")
-
-    def growth(X: np.ndarray) -> dict:
-        sigma = growth_rate(flow, system.set, X)
-        return {"growth_rate": sigma, "stable": int(sigma < 0)}
-
-    return growth
-
-
-def cmd_branch(args: argparse.Namespace) -> int:
-    from .chute import Chute
-    from .continuation import Event, load_checkpoint, progress, save_checkpoint
-    from .model import Discretization
-    from .solver import ConvergenceError
-
-    kw, run = _branch_setup(args)
-    params = _params(args)
-    label = args.parameter
-    columns = tuple(dict.fromkeys((label,) + BRANCH_COLUMNS))
-    fold_keys = tuple(dict.fromkeys((label, "depth", "mdot", "holdup")))
-    where_keys = tuple(dict.fromkeys((label, "depth")))
-    state = args.out + ".state.npz"        # checkpoint: the last point, for --resume
-    meta = {"args": run, "points": 0, "folds": [], "mdot_extrema": [], "summary": None}
-    resume = None
-    if args.resume:
-        try:
-            resume, meta = load_checkpoint(state)
-        except FileNotFoundError:
-            raise ParameterError(f"--resume: no checkpoint {state} (from an earlier run with "
-                                 f"--out {args.out})") from None
-        old = json.loads(json.dumps(run))
-        if meta["args"] != old:
-            diff = ", ".join(f"{k} {meta['args'].get(k)!r} -> {old.get(k)!r}"
-                             for k in sorted(set(meta["args"]) | set(old))
-                             if meta["args"].get(k) != old.get(k))
-            raise ParameterError(f"--resume with other arguments than the run in {state}: {diff}")
-        if meta["summary"] is not None:        # that run had finished: nothing to add
-            _emit(dict(meta["summary"], wall_time_s=0.0), args.json)
-            return 0 if meta["summary"]["completed"] else 1
-        try:
-            with open(args.out) as f:          # rows past the checkpoint are redone
-                lines = f.readlines()[: meta["points"] + 1]
-        except FileNotFoundError:
-            lines = []
-        if len(lines) != meta["points"] + 1:
-            raise ParameterError(f"--resume: {args.out} has fewer rows than its checkpoint")
-        with open(args.out, "w") as f:
-            f.writelines(lines)
-    chute = Chute(params, Discretization(cells=args.cells, degree=args.degree))
-    items = chute.branch(args.lower, args.upper, resume=resume, **kw)   # validates first
-    if args.relax is not None and not (math.isfinite(args.relax) and args.relax > 0):
-        raise ParameterError(f"relax = {args.relax} must be positive")
-    growth = _branch_stability(args, chute, label, kw.get("hold")) if args.stability else None
-    if growth:
-        columns += ("growth_rate", "stable")
-    folds, extrema, count = meta["folds"], meta["mdot_extrema"], meta["points"]
-    status, reason, completed, asymptote, last = 0, None, True, None, None
-    t0 = time.perf_counter()
-    with open(args.out, "a" if resume is not None else "w") as csv:  # written and flushed per point
-        if resume is None:
-            csv.write(",".join(columns) + ",newton_iterations\n")
-        try:
-            for item in items:
-                if isinstance(item, Event):
-                    v = item.point.values
-                    if item.kind == "fold":
-                        folds.append({k: v[k] for k in fold_keys})
-                    elif item.name == "mdot":
-                        extrema.append({"kind": item.kind, **{k: v[k] for k in where_keys},
-                                        "mdot": v["mdot"]})
-                    elif item.kind in ("asymptote", "end"):
-                        reason = item.message
-                        if item.kind == "asymptote":
-                            asymptote = {k: item.values[k] for k in where_keys + ("holdup",)}
-                    continue
-                v = dict(item.values, **growth(item.X)) if growth else item.values
-                csv.write(",".join(f"{float(v[k]):.12g}" for k in columns)
-                          + f",{item.newton_its}\n")
-                csv.flush()
-                count, last = count + 1, item
-                save_checkpoint(state, item, dict(meta, points=count, folds=folds,
-                                                  mdot_extrema=extrema))
-                progress(f"branch: {count} points, {label} = {v[label]:.6g}, h/d = "
-                         f"{v['depth']:.4f}, mdot* = {v['mdot']:.4f}, folds {len(folds)}, "
-                         f"{time.perf_counter() - t0:.1f} s")
-                if args.max_points is not None and count >= args.max_points:
-                    completed, reason = False, (f"stopped after {count} points (--max-points); "
-                                                "--resume continues")
-                    break
-        except (ConvergenceError, KeyboardInterrupt) as err:
-            status, reason, completed = 1, str(err) or "interrupted", False
-            print(f"\ngranflow branch: stopped early: {reason} {_where(args)}; {count} points kept "
-                  f"in {args.out}"
-                  f" (--resume continues from {state})", file=sys.stderr)
-    progress("")
-    summary = {"points": count, "folds": folds, "mdot_extrema": extrema, "out": args.out,
-               "parameter": label, "completed": completed,
-               "wall_time_s": time.perf_counter() - t0}
-    if asymptote:
-        summary["asymptote"] = asymptote
-    if reason:
-        summary["reason"] = reason
-    if completed and last is not None:         # a --resume of a finished run only reports
-        save_checkpoint(state, last, dict(meta, points=count, folds=folds, mdot_extrema=extrema,
-                                          summary=_clean(summary)))
-    if args.json:
-        _emit(summary, True)
-    else:
-        print(f"{count} points written to {args.out}; folds at {label} = "
-              f"{[round(f[label], 6) for f in folds]}; mdot* extrema "
-              f"{[(e['kind'], round(e['mdot'], 6)) for e in extrema]}"
-              + (f"; {reason}" if reason else ""))
-    return status
-
-
-def cmd_haff(args: argparse.Namespace) -> int:
-    from .analytic import haff
-    _emit(haff(_params(args)), args.json)
-    return 0
-
-
-def cmd_locked(args: argparse.Namespace) -> int:
-    from .analytic import locked_flow
-    if not (math.isfinite(args.depth) and args.depth > 0):
-        raise ParameterError(f"depth = {args.depth} must be positive")
-    _emit(locked_flow(_params(args), args.depth), args.json)
-    return 0
-
-
-SERIES_COLUMNS = ("t", "dt", "depth", "holdup", "mdot", "T_base", "kinetic", "thermal",
-                  "mass_error", "rate", "newton_iterations")
-
-
-def _initial_state(args: argparse.Namespace, flow) -> str:
-    """Load the initial state named by --from into the flow; returns its description."""
-    from .chute import Chute
-
-    source = args.start
-    if source.endswith(".npz"):
-        flow.load(source)
-        return f"checkpoint {source} at t~ = {flow.integrator.t:g}"
-    if args.holdup is None:
-        raise ParameterError("--holdup is needed unless --from is a checkpoint (.npz)")
-    if not (math.isfinite(args.holdup) and args.holdup > 0):
-        raise ParameterError(f"holdup = {args.holdup} must be positive")
-    m = flow.model
-    if source == "rest":
-        flow.rest(args.holdup)
-    elif source == "steady":
-        chute = Chute(m.params, m.disc)
-        chute.solve("H", args.holdup, near_mdot=args.near_mdot)
-        m.load_state(chute.model)
-    elif source.endswith(".csv"):
-        data = np.genfromtxt(source, delimiter=",", names=True)
-        missing = {"xi", "nu", "u", "T"} - set(data.dtype.names or ())
-        if missing:
-            raise ParameterError(f"{source}: needs columns xi,nu,u,T (missing {sorted(missing)})")
-        if np.any(data["nu"] <= 0) or np.any(data["nu"] >= m.nu0) or np.any(data["T"] <= 0):
-            raise ParameterError(f"{source}: needs 0 < nu < nu0 = {m.nu0} and T > 0")
-        m.set_scalar("H", args.holdup)
-        m.set_scalar("nu_s", float(data["nu"][-1]))
-        m.set_state(*(lambda x, c=c: np.interp(x, data["xi"], data[c]) for c in ("nu", "u", "T")))
-    else:
-        raise ParameterError(f"--from {source!r}: use rest, steady, a checkpoint .npz or a "
-                             "profile .csv (columns xi,nu,u,T)")
-    if args.perturb:
-        rng = np.random.default_rng(args.seed)
-        n = flow.integrator.sys.n
-        m.w.x.array[:n] += args.perturb * rng.standard_normal(n)
-    flow.reset()
-    return source
-
-
-def cmd_transient(args: argparse.Namespace) -> int:
-    from .continuation import progress
-    from .dynamics import ChuteFlow
-    from .io import ProfileSeries
-    from .model import ChuteModel, Discretization
-    from .timestep import StepPolicy
-
-    if not args.until_steady and args.t_final is None:
-        raise ParameterError("give --until-steady and/or --t-final")
-    for name in ("t_final", "dt", "dt_max", "rtol", "steady_tol"):
-        value = getattr(args, name)
-        if value is not None and not (math.isfinite(value) and value > 0):
-            raise ParameterError(f"{name.replace('_', '-')} = {value} must be positive")
-    if args.every < 1:
-        raise ParameterError(f"every = {args.every} must be at least 1")
-    model = ChuteModel(_params(args), Discretization(cells=args.cells, degree=args.degree),
-                       normal_inertia=args.normal_inertia)
-    fed = args.feed is not None
-    flow = ChuteFlow(model, fed=fed)
-    start = _initial_state(args, flow)
-    if fed:
-        flow.set_feed(args.feed, args.relax)
-    policy = StepPolicy(dt=args.dt, dt_max=args.dt_max, rtol=args.rtol, atol=args.rtol)
-    series = ProfileSeries(args.xdmf) if args.xdmf else None
-    for path in (args.csv, args.checkpoint):
-        if path:
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
-    csv = open(args.csv, "w") if args.csv else None
-    if csv:
-        csv.write(",".join(SERIES_COLUMNS) + "\n")
-    t0 = time.perf_counter()
-    steps = 0
-
-    def write_profiles(t: float) -> None:
-        if series:
-            series.write(t, model.profiles())
-
-    def on_step(rec) -> None:
-        nonlocal steps
-        steps += 1
-        obs = flow.observe()
-        if csv:
-            row = dict(obs, t=rec.t, dt=rec.dt, rate=rec.rate, newton_iterations=rec.newton_its)
-            csv.write(",".join(f"{float(row[k]):.12g}" for k in SERIES_COLUMNS) + "\n")
-            csv.flush()
-        if steps % args.every == 0:
-            write_profiles(rec.t)
-        if args.checkpoint and steps % args.checkpoint_every == 0:
-            flow.save(args.checkpoint)
-        progress(f"transient: step {steps}, t~ = {rec.t:.4g}, dt = {rec.dt:.3g}, "
-                 f"h/d = {obs['depth']:.4f}, mdot* = {obs['mdot']:.4f}, rate {rec.rate:.2e}")
-
-    write_profiles(flow.integrator.t)
-    try:
-        res = flow.run(args.scheme, t_final=args.t_final or math.inf,
-                       until_steady=args.until_steady, steady_tol=args.steady_tol,
-                       policy=policy, on_step=on_step)
-        reason, status = res.reason, 0
-    except KeyboardInterrupt:
-        res, reason, status = None, "interrupted", 1
-    progress("")
-    if args.checkpoint:
-        flow.save(args.checkpoint)
-    if series and (res is None or steps % args.every):
-        write_profiles(flow.integrator.t)
-    if csv:
-        csv.close()
-    obs = flow.observe()
-    out = dict(t_final=flow.integrator.t, steps=res.steps if res else steps,
-               rejected_steps=res.rejected_steps if res else None, depth=obs["depth"],
-               holdup=obs["holdup"], mdot=obs["mdot"], T_base=obs["T_base"],
-               steady=bool(res and res.steady), mass_error=obs["mass_error"],
-               steady_residual=flow.steady_residual(), reason=reason, scheme=args.scheme,
-               start=start, fed=fed, wall_time_s=time.perf_counter() - t0,
-               xdmf=str(series.path) if series else None, csv=args.csv,
-               checkpoint=args.checkpoint)
-    if series:
-        series.close()
-    if args.until_steady and not out["steady"]:
-        status = 1
-        print(f"granflow transient: not steady: {reason} {_where(args)}", file=sys.stderr)
-    _emit(out, args.json)
-    return status
+    emit(out, args.json)
+    return EXIT_DONE
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
@@ -444,7 +185,8 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
     chute, sol = _steady_state(args, check=(
         (args.nev < 1, f"nev = {args.nev} must be at least 1"),
-        (args.relax is not None and not args.relax > 0, f"relax = {args.relax} must be positive")))
+        (args.relax is not None and not (math.isfinite(args.relax) and args.relax > 0),
+         f"relax = {args.relax} must be positive and finite")))
     fed = args.relax is not None
     model = chute.model
     if args.normal_inertia:          # the same steady state, with the normal momentum (5b)
@@ -462,20 +204,409 @@ def cmd_stability(args: argparse.Namespace) -> int:
                depth=v["depth"], holdup=v["holdup"], mdot=v["mdot"],
                chute="fed" if fed else "closed", relax=args.relax,
                model="5b" if args.normal_inertia else "5a")
-    _emit(out, args.json)
-    return 0
+    _finite(out, ("growth_rate", "depth", "holdup", "mdot"), "stability")
+    emit(out, args.json)
+    return EXIT_DONE
+
+
+# --- branch --------------------------------------------------------------------------------------
+def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
+    """Check the branch arguments; the keyword arguments of Chute.branch and the run's
+    defining arguments (those a resumed run must repeat)."""
+    depth_like = args.parameter in ("depth", "holdup")
+    if depth_like:
+        _check(args.depth is None and args.holdup is None, "--depth/--holdup fix the depth or "
+               f"hold-up of a parameter branch; a {args.parameter} branch takes --from/--to only")
+        args.lower = 1.0 if args.lower is None else args.lower
+        args.upper = 30.0 if args.upper is None else args.upper
+        for option, value in (("from", args.lower), ("to", args.upper)):
+            _positive(option, value, MAX_DEPTH)
+    else:
+        _check((args.depth is None) != (args.holdup is None), f"a {args.parameter} branch needs "
+               "exactly one of --depth and --holdup (held fixed)")
+        _check(args.lower is not None and args.upper is not None,
+               f"a {args.parameter} branch needs --from and --to")
+    _check(args.max_points is None or args.max_points >= 1,
+           f"max-points = {args.max_points} must be at least 1")
+    _check(args.relax is None or args.stability, "--relax sets the fed chute of --stability; "
+           "give --stability too")
+    _check(args.relax is None or (math.isfinite(args.relax) and args.relax > 0),
+           f"relax = {args.relax} must be positive and finite")
+    kw = dict(parameter=args.parameter)
+    if not depth_like:
+        kw.update(hold="depth" if args.depth is not None else "H",
+                  at=args.depth if args.depth is not None else args.holdup)
+    run = {k: v for k, v in vars(args).items()
+           if k not in ("func", "command", "out", "json", "resume", "max_points")}
+    return kw, run
+
+
+BRANCH_STATE_KEYS = ("X", "tangent", "s", "newton_its", "step", "meta")
+
+
+def _branch_resume(state: str, run: dict):
+    """The checkpoint point and meta of --resume, checked against this run's arguments."""
+    from .continuation import load_checkpoint
+
+    data = load_npz(state, BRANCH_STATE_KEYS, "--resume")
+    _check(np.all(np.isfinite(data["X"])) and np.all(np.isfinite(data["tangent"])),
+           f"--resume {state}: the checkpoint state is not finite")
+    try:
+        resume, meta = load_checkpoint(state)
+        meta["args"], meta["points"], meta["events"]
+    except (ValueError, KeyError, TypeError):
+        raise ParameterError(f"--resume {state}: not a checkpoint of this granflow version"
+                             ) from None
+    old = json.loads(json.dumps(run))
+    if meta["args"] != old:
+        diff = ", ".join(f"{k} {meta['args'].get(k)!r} -> {old.get(k)!r}"
+                         for k in sorted(set(meta["args"]) | set(old))
+                         if meta["args"].get(k) != old.get(k))
+        raise ParameterError(f"--resume with other arguments than the run in {state}: {diff}")
+    return resume, meta
+
+
+def cmd_branch(args: argparse.Namespace) -> int:
+    from .chute import Chute, NoSteadyState
+    from .continuation import save_checkpoint
+    from .model import Discretization
+    from .solver import ConvergenceError
+
+    kw, run = _branch_setup(args)
+    params = _params(args)
+    output_path(args.out, "--out")
+    label = args.parameter
+    columns = tuple(dict.fromkeys((label,) + BRANCH_COLUMNS))
+    fold_keys = tuple(dict.fromkeys((label, "depth", "mdot", "holdup")))
+    where_keys = tuple(dict.fromkeys((label, "depth")))
+    state = args.out + ".state.npz"        # checkpoint: the last point, for --resume
+    meta = {"args": run, "points": 0, "events": [], "summary": None}
+    resume = None
+    if args.resume:
+        resume, meta = _branch_resume(state, run)
+        if meta["summary"] is not None:        # that run had finished: nothing to add
+            emit(dict(meta["summary"], wall_time_s=0.0), args.json)
+            return EXIT_DONE if meta["summary"]["completed"] else EXIT_FAILED
+    chute = Chute(params, Discretization(cells=args.cells, degree=args.degree))
+    items = chute.branch(args.lower, args.upper, resume=resume, **kw)   # validates first
+    growth = branch_growth(chute, label, kw.get("hold"), args.relax) if args.stability else None
+    if growth:
+        columns += ("growth_rate", "stable")
+    record = BranchRecorder(growth, meta["events"], meta["points"])
+    status, reason, completed = EXIT_DONE, None, True
+    progress = Progress()
+    t0 = time.perf_counter()
+    table = CsvSeries(args.out, columns + ("newton_iterations",),
+                      keep=meta["points"] if resume is not None else None, option="--out")
+    try:
+        for item in items:
+            v = record.add(item)
+            if v is None:
+                continue
+            table.write(dict(v, newton_iterations=item.newton_its))
+            save_checkpoint(state, item, dict(meta, points=record.points, events=record.events))
+            progress.update(f"branch: {record.points} points, {label} = {v[label]:.6g}, h/d = "
+                            f"{v['depth']:.4f}, mdot* = {v['mdot']:.4f}, folds "
+                            f"{len(record.of_kind('fold'))}, {time.perf_counter() - t0:.1f} s")
+            if args.max_points is not None and record.points >= args.max_points:
+                completed, reason = False, (f"stopped after {record.points} points "
+                                            "(--max-points); --resume continues")
+                break
+    except BaseException as err:
+        if _interrupted(err):
+            status, reason = EXIT_INTERRUPTED, "interrupted"
+        elif isinstance(err, (ConvergenceError, NoSteadyState)):
+            status, reason = EXIT_FAILED, str(err)
+        else:
+            raise
+        completed = False
+        resumable = f" (--resume continues from {state})" if Path(state).is_file() else ""
+        print(f"\ngranflow branch: stopped early: {reason} {_where(args)}; {record.points} "
+              f"points kept in {args.out}{resumable}", file=sys.stderr)
+    finally:
+        table.close()
+        progress.done()
+    reason = reason or record.end
+    summary = {"points": record.points, "folds": record.folds(fold_keys),
+               "mdot_extrema": record.extrema(where_keys + ("mdot",)), "out": args.out,
+               "parameter": label, "completed": completed,
+               "wall_time_s": time.perf_counter() - t0}
+    for e in record.of_kind("asymptote"):
+        summary["asymptote"] = {k: e["extrapolated"][k] for k in where_keys + ("holdup",)}
+    if reason:
+        summary["reason"] = reason
+    if completed and record.last is not None:   # a --resume of a finished run only reports
+        save_checkpoint(state, record.last, dict(meta, points=record.points,
+                                                 events=record.events, summary=clean(summary)))
+    if args.json:
+        emit(summary, True)
+    else:
+        print(f"{record.points} points written to {args.out}; folds at {label} = "
+              f"{[round(f[label], 6) for f in summary['folds']]}; mdot* extrema "
+              f"{[(e['kind'], round(e['mdot'], 6)) for e in summary['mdot_extrema']]}"
+              + (f"; {reason}" if reason else ""))
+    return status
+
+
+# --- analytic ------------------------------------------------------------------------------------
+def cmd_haff(args: argparse.Namespace) -> int:
+    from .analytic import haff
+
+    p = _params(args)
+    _check(p.specularity > 0, "specularity = 0: Haff's wall condition (eq. 28) divides by the "
+           "specularity; give a positive value")
+    out = haff(p)
+    if out["case"] is None:
+        cases = []
+        if out["theta0_deg"] is not None:
+            low = math.degrees(math.atan(math.sqrt(out["l"] / out["m"])))
+            cases.append(f"Case 1 needs {low:.4g} < theta < theta0 = {out['theta0_deg']:.4g} "
+                         "deg (inequality 31, eq. 32)")
+        if out["case2_range_deg"] is not None:
+            lo, hi = out["case2_range_deg"]
+            cases.append(f"Case 2 needs {lo:.4g} < theta < {hi:.4g} deg (inequality 35)")
+        reason = (f"no solution of Haff's theory at theta = {p.theta:g} deg: "
+                  + ("; ".join(cases) or "neither case has a range"))
+        raise Failed(reason, dict(out, reason=reason))
+    emit(out, args.json)
+    return EXIT_DONE
+
+
+def cmd_locked(args: argparse.Namespace) -> int:
+    from .analytic import locked_flow
+
+    _check(args.depth is not None, "give --depth")
+    try:
+        out = locked_flow(_params(args), args.depth)
+    except ValueError as err:
+        if isinstance(err, ParameterError) or "no locked flow" in str(err):
+            raise
+        raise Failed(f"no locked-flow solution at h/d = {args.depth:g}: {err}") from None
+    _finite(out, ("mdot", "T_base", "u_slip", "u_surface", "nu_mean"), "locked flow")
+    emit(out, args.json)
+    return EXIT_DONE
+
+
+# --- transient -----------------------------------------------------------------------------------
+SERIES_COLUMNS = ("t", "dt", "depth", "holdup", "mdot", "T_base", "kinetic", "thermal",
+                  "mass_error", "rate", "newton_iterations")
+CHECKPOINT_KEYS = ("times", "states", "dt_next", "fed", "H", "feed", "relax", "cells", "degree")
+PROFILE_COLUMNS = ("xi", "nu", "u", "T")
+
+
+def _load_checkpoint(args: argparse.Namespace, flow) -> None:
+    """--from a checkpoint .npz, after checking that it is whole and fits this run."""
+    source = args.start
+    data = load_npz(source, CHECKPOINT_KEYS, "--from")
+    times, states = np.asarray(data["times"], float), np.asarray(data["states"], float)
+    m = flow.integrator.sys.m
+    _check(times.ndim == 1 and 1 <= times.size == len(states) and np.all(np.diff(times) > 0),
+           f"--from {source}: the checkpoint's times are not an increasing series")
+    same_mesh = (int(data["cells"]), int(data["degree"])) == (args.cells, args.degree)
+    _check(not same_mesh or (states.ndim == 2 and states.shape[1] == m),  # else load() says
+           f"--from {source}: checkpoint states of {states.shape[-1]} unknowns, this run has "
+           f"{m} ({'with' if args.normal_inertia else 'without'} --normal-inertia)")
+    dt_next = float(data["dt_next"])
+    _check(np.all(np.isfinite(times)) and np.all(np.isfinite(states)) and
+           math.isfinite(dt_next) and dt_next >= 0,
+           f"--from {source}: the checkpoint holds non-finite values or a negative next step")
+    for name in ("H", "feed", "relax"):
+        _check(math.isfinite(float(data[name])), f"--from {source}: {name} is not finite")
+    flow.load(source)
+
+
+def _initial_state(args: argparse.Namespace, flow) -> str:
+    """Load the initial state named by --from into the flow; returns its description."""
+    from .chute import Chute, NoSteadyState
+
+    source = args.start
+    if source.endswith(".npz"):
+        _check(args.holdup is None, "--holdup: a checkpoint (--from .npz) has its own hold-up")
+        _load_checkpoint(args, flow)
+        return f"checkpoint {source} at t~ = {flow.integrator.t:g}"
+    _check(args.holdup is not None, "--holdup is needed unless --from is a checkpoint (.npz)")
+    m = flow.model
+    if source == "rest":
+        flow.rest(args.holdup)
+    elif source == "steady":
+        chute = Chute(m.params, m.disc)
+        try:
+            chute.solve("H", args.holdup, near_mdot=args.near_mdot)
+        except NoSteadyState as err:
+            raise Failed(f"--from steady: {err}") from err
+        m.load_state(chute.model)
+    elif source.endswith(".csv"):
+        data = read_csv_columns(source, "--from")
+        missing = set(PROFILE_COLUMNS) - set(data)
+        _check(not missing, f"--from {source}: needs columns xi,nu,u,T (missing "
+               f"{sorted(missing)})")
+        _check(all(np.all(np.isfinite(data[c])) for c in PROFILE_COLUMNS),
+               f"--from {source}: holds non-finite values")
+        _check(np.all(np.diff(data["xi"]) > 0) and data["xi"][0] <= 0 and data["xi"][-1] >= 1,
+               f"--from {source}: xi must increase from 0 to 1")
+        _check(np.all(data["nu"] > 0) and np.all(data["nu"] < m.nu0) and np.all(data["T"] > 0),
+               f"--from {source}: needs 0 < nu < nu0 = {m.nu0} and T > 0")
+        m.set_scalar("H", args.holdup)
+        m.set_scalar("nu_s", float(data["nu"][-1]))
+        m.set_state(*(lambda x, c=c: np.interp(x, data["xi"], data[c]) for c in ("nu", "u", "T")))
+    else:
+        raise ParameterError(f"--from {source!r}: use rest, steady, a checkpoint .npz or a "
+                             "profile .csv (columns xi,nu,u,T)")
+    if args.perturb:
+        rng = np.random.default_rng(args.seed)
+        n = flow.integrator.sys.n
+        m.w.x.array[:n] += args.perturb * rng.standard_normal(n)
+    flow.reset()
+    return source
+
+
+def _transient_checks(args: argparse.Namespace) -> None:
+    from .timestep import StepPolicy
+
+    _check(args.until_steady or args.t_final is not None, "give --until-steady and/or --t-final")
+    for name in ("t_final", "dt", "dt_max", "rtol", "steady_tol"):
+        _positive(name.replace("_", "-"), getattr(args, name))
+    dt_min = StepPolicy.dt_min
+    _check(args.dt >= dt_min, f"dt = {args.dt:g} is below the smallest step {dt_min:g}")
+    _check(args.dt <= args.dt_max, f"dt = {args.dt:g} is above dt-max = {args.dt_max:g}")
+    _check(math.isfinite(args.perturb) and args.perturb >= 0,
+           f"perturb = {args.perturb} must be finite and at least 0")
+    _check(args.every >= 1, f"every = {args.every} must be at least 1")
+    _check(args.checkpoint_every >= 1,
+           f"checkpoint-every = {args.checkpoint_every} must be at least 1")
+    _check(args.feed is None or (math.isfinite(args.feed) and 0 <= args.feed <= MAX_DEPTH),
+           f"feed = {args.feed} must be between 0 and {MAX_DEPTH:g}")
+    _check(args.relax is None or args.feed is not None,
+           "--relax is the relaxation length of the fed chute; give --feed too")
+    _positive("relax", args.relax)
+    _check(args.near_mdot is None or args.start == "steady",
+           "--near-mdot picks the state of --from steady")
+    outputs = [(o, p) for o, p in (("--csv", args.csv), ("--checkpoint", args.checkpoint),
+                                   ("--xdmf", args.xdmf)) if p]
+    for option, path in outputs:
+        output_path(path, option)
+        _check(Path(path).resolve() != Path(args.start).resolve() or option == "--checkpoint",
+               f"{option} {path} is the --from file")
+    if args.xdmf:
+        output_path(Path(args.xdmf).with_suffix(".h5"), "--xdmf")
+    paths = [Path(p).resolve() for _, p in outputs]
+    _check(len(set(paths)) == len(paths), "--csv, --checkpoint and --xdmf must be different files")
+
+
+def _transient_ok(args: argparse.Namespace, res, t: float) -> bool:
+    """Done: steady when --until-steady asked for it, else --t-final reached."""
+    if res is None:
+        return False
+    if args.until_steady:
+        return res.steady
+    return t >= args.t_final * (1 - 1e-12)
+
+
+def cmd_transient(args: argparse.Namespace) -> int:
+    from .dynamics import ChuteFlow
+    from .model import ChuteModel, Discretization
+    from .timestep import StepPolicy
+
+    _transient_checks(args)
+    model = ChuteModel(_params(args), Discretization(cells=args.cells, degree=args.degree),
+                       normal_inertia=args.normal_inertia)
+    fed = args.feed is not None
+    flow = ChuteFlow(model, fed=fed)
+    start = _initial_state(args, flow)
+    if fed:
+        flow.set_feed(args.feed, args.relax)
+    restart = flow.integrator.t if args.start.endswith(".npz") else None
+    policy = StepPolicy(dt=args.dt, dt_max=args.dt_max, rtol=args.rtol, atol=args.rtol)
+    upto = float(f"{restart:.12g}") if restart is not None else None
+    table = CsvSeries(args.csv, SERIES_COLUMNS, keep=None if upto is None else
+                      (lambda row: row["t"] <= upto)) if args.csv else None
+    series = ProfileSeries(args.xdmf, keep=restart) if args.xdmf else None
+    checkpoints = CheckpointExport(args.checkpoint, flow.save, args.checkpoint_every) \
+        if args.checkpoint else None
+    progress = Progress()
+    t0 = time.perf_counter()
+    steps = 0
+
+    def write_profiles(t: float) -> None:
+        if series:
+            obs = flow.observe()
+            series.write(t, dict(model.profiles(), t=t, depth=obs["depth"], mdot=obs["mdot"],
+                                 holdup=obs["holdup"]))
+
+    def on_step(rec) -> None:
+        nonlocal steps
+        steps += 1
+        obs = flow.observe()
+        if table:
+            table.write(dict(obs, t=rec.t, dt=rec.dt, rate=rec.rate,
+                             newton_iterations=rec.newton_its))
+        if steps % args.every == 0:
+            write_profiles(rec.t)
+        if checkpoints:
+            checkpoints.step(steps)
+        progress.update(f"transient: step {steps}, t~ = {rec.t:.4g}, dt = {rec.dt:.3g}, "
+                        f"h/d = {obs['depth']:.4f}, mdot* = {obs['mdot']:.4f}, "
+                        f"rate {rec.rate:.2e}")
+
+    res, status = None, EXIT_DONE
+    try:
+        if not (series and series.keys and series.keys[-1] == restart):
+            write_profiles(flow.integrator.t)
+        res = flow.run(args.scheme, t_final=args.t_final or math.inf,
+                       until_steady=args.until_steady, steady_tol=args.steady_tol,
+                       policy=policy, on_step=on_step)
+        reason = res.reason
+    except BaseException as err:
+        if not _interrupted(err):
+            raise
+        reason, status = "interrupted", EXIT_INTERRUPTED
+    finally:
+        progress.done()
+    if checkpoints:
+        checkpoints.close()
+    if series and (res is None or steps % args.every) and steps:
+        write_profiles(flow.integrator.t)
+    for export in (table, series):
+        if export:
+            export.close()
+    obs = flow.observe()
+    out = dict(t_final=flow.integrator.t, steps=res.steps if res else steps,
+               rejected_steps=res.rejected_steps if res else None, depth=obs["depth"],
+               holdup=obs["holdup"], mdot=obs["mdot"], T_base=obs["T_base"],
+               steady=bool(res and res.steady), mass_error=obs["mass_error"],
+               steady_residual=flow.steady_residual(), reason=reason, scheme=args.scheme,
+               start=start, fed=fed, wall_time_s=time.perf_counter() - t0,
+               xdmf=str(series.path) if series else None, csv=args.csv,
+               checkpoint=args.checkpoint)
+    kept = ", ".join(p for p in (args.csv, out["xdmf"], args.checkpoint) if p) or "nothing"
+    if status == EXIT_INTERRUPTED:
+        print(f"\ngranflow transient: interrupted at t~ = {out['t_final']:.6g} after {steps} "
+              f"steps; kept {kept}", file=sys.stderr)
+    elif not all(math.isfinite(obs[k]) for k in ("depth", "mdot", "T_base")):
+        status = EXIT_FAILED
+        print(f"granflow transient: the state is not finite ({reason}) {_where(args)}",
+              file=sys.stderr)
+    elif not _transient_ok(args, res, out["t_final"]):
+        status = EXIT_FAILED
+        what = "not steady" if args.until_steady else \
+            f"stopped at t~ = {out['t_final']:.6g} before --t-final {args.t_final:g}"
+        print(f"granflow transient: {what}: {reason} {_where(args)}", file=sys.stderr)
+    emit(out, args.json)
+    return status
 
 
 def _subcommand(sub, func, name: str, help: str, description: str, theory: bool = True,
                 mesh: bool = False) -> argparse.ArgumentParser:
-    """A subcommand with the parameter options, --json and (if asked) the mesh options."""
+    """A subcommand with the parameter options, --json and (if asked) the mesh options (a
+    finite-element subcommand: it compiles forms)."""
     p = sub.add_parser(name, help=help, description=description)
     _parameter_options(p, theory)
     if mesh:
-        p.add_argument("--cells", type=int, default=200, help="cells in the mass coordinate")
+        p.add_argument("--cells", type=int, default=200, help="cells in the mass coordinate "
+                       f"(default 200, at most {MAX_CELLS})")
         p.add_argument("--degree", type=int, default=2, choices=[1, 2, 3], help="Lagrange degree")
     p.add_argument("--json", action="store_true", help="print JSON")
-    p.set_defaults(func=func)
+    p.set_defaults(func=func, jit=mesh)
     return p
 
 
@@ -562,7 +693,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steady-tol", type=float, default=1e-9, help="steady when RMS |dX/dt~| "
                    "is below this (default 1e-9)")
     p.add_argument("--feed", type=float, help="fed chute (MODEL.md 5c) with this mdot_feed*")
-    p.add_argument("--relax", type=float, default=10.0, help="relaxation length L~ of the fed "
+    p.add_argument("--relax", type=float, help="with --feed: relaxation length L~ of the fed "
                    "chute (default 10)")
     p.add_argument("--xdmf", help="XDMF time series of the profiles (nu, u, T on y~)")
     p.add_argument("--every", type=int, default=10, help="write profiles every k steps (10)")
@@ -606,19 +737,112 @@ def _negative_values(argv: list[str]) -> list[str]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    args = build_parser().parse_args(_negative_values(list(argv)))
+JIT_STALE_S = 300.0   # an FFCx compile lock older than this was left by a killed run
+
+
+def _on_signal(signum: int, frame) -> None:
+    """SIGINT/SIGTERM: end the run as Ctrl-C does, once (a second signal is ignored while the
+    outputs are closed and the summary written)."""
+    _SIGNALS.append(signum)
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
+def _clear_stale_jit_locks() -> None:
+    """Remove FFCx compile locks older than JIT_STALE_S from the JIT cache.
+
+    FFCx marks a compile in progress by an empty <module>.c file and its end by
+    <module>.c.cached; a run killed in between leaves the lock, and every later run that needs
+    the module waits for it and fails with a TimeoutError."""
+    from dolfinx.jit import get_options
+
+    now = time.time()
+    for lock in Path(get_options()["cache_dir"]).glob("*.c"):
+        with contextlib.suppress(OSError):
+            if (not lock.with_suffix(".c.cached").exists()
+                    and now - lock.stat().st_mtime > JIT_STALE_S):
+                lock.unlink()
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The subcommand; a form whose compile lock is held (a compile interrupted less than
+    JIT_STALE_S ago, or still running in another process) is compiled in a private cache."""
+    if not args.jit:
+        return args.func(args)
+    from dolfinx import jit
+
+    _clear_stale_jit_locks()
     try:
         return args.func(args)
-    except _NoState:
-        return 1
-    except ParameterError as err:
-        print(f"granflow {args.command}: error: {err}", file=sys.stderr)
-        return 2
-    except ValueError as err:  # validation in the solvers and the analytic parts
-        print(f"granflow {args.command}: error: {err}", file=sys.stderr)
-        return 2
+    except TimeoutError as err:
+        if "JIT compilation timed out" not in str(err):
+            raise
+    cache = jit.get_options()["cache_dir"]
+    print(f"granflow {args.command}: the JIT cache {cache} holds the lock of an interrupted "
+          "(or running) compile; compiling in a private cache for this run", file=sys.stderr)
+    default = jit.DOLFINX_DEFAULT_JIT_OPTIONS["cache_dir"]
+    with tempfile.TemporaryDirectory(prefix="granflow-jit-") as private:
+        jit.DOLFINX_DEFAULT_JIT_OPTIONS["cache_dir"] = (Path(private), default[1])
+        try:
+            return args.func(args)
+        finally:
+            jit.DOLFINX_DEFAULT_JIT_OPTIONS["cache_dir"] = default
+
+
+def _quiet_broken_pipe() -> int:
+    """stdout was closed by its reader (``| head``): stop without a word."""
+    with contextlib.suppress(OSError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return EXIT_PIPE
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand; the exit status is 0 done, 1 failed (the reason on stderr),
+    2 bad input (the option or file named), 130 interrupted (what was kept on stderr), 141
+    stdout closed by its reader."""
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser().parse_args(_negative_values(list(argv)))
+    from petsc4py import PETSc  # noqa: F401  (imported first: its signal handlers are replaced)
+
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    _SIGNALS.clear()
+    for s in previous:
+        signal.signal(s, _on_signal)
+    signal.signal(signal.SIGPIPE, signal.SIG_IGN)     # a closed pipe: BrokenPipeError
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)   # non-finite results are refused
+            try:
+                _common_checks(args)
+                return _run(args)
+            except BrokenPipeError:
+                return _quiet_broken_pipe()
+            except Failed as err:
+                if args.json and err.result is not None:
+                    emit(err.result, True)
+                print(f"granflow {args.command}: {err} {_where(args)}", file=sys.stderr)
+                return EXIT_FAILED
+            except ValueError as err:  # ParameterError, and validation in solvers/analytic
+                if _SIGNALS:
+                    raise KeyboardInterrupt from err
+                print(f"granflow {args.command}: error: {err}", file=sys.stderr)
+                return EXIT_INPUT
+            except MemoryError:
+                print(f"granflow {args.command}: out of memory; use fewer --cells",
+                      file=sys.stderr)
+                return EXIT_FAILED
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
+    except BaseException as err:
+        if not _interrupted(err):
+            raise
+        print(f"\ngranflow {args.command}: interrupted before a result; nothing was written",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 if __name__ == "__main__":

@@ -24,14 +24,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 from petsc4py import PETSc
 
+from .io import atomic_savez
 from .solver import BorderedSystem, ConvergenceError
 
 
@@ -332,13 +331,8 @@ class Continuation:
 def save_checkpoint(path: str, point: Point, meta: dict) -> None:
     """Write the state a march needs to continue from ``point`` (X, tangent, s, step) and
     ``meta`` (JSON-serializable) to ``path`` atomically (a crash leaves the previous file)."""
-    tmp = f"{path}.tmp"
-    with open(tmp, "wb") as f:
-        np.savez(f, X=point.X, tangent=point.tangent, s=point.s, newton_its=point.newton_its,
+    atomic_savez(path, X=point.X, tangent=point.tangent, s=point.s, newton_its=point.newton_its,
                  step=np.nan if point.step is None else point.step, meta=json.dumps(meta))
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def load_checkpoint(path: str) -> tuple[Point, dict]:
@@ -348,10 +342,3 @@ def load_checkpoint(path: str) -> tuple[Point, dict]:
         point = Point(data["X"].copy(), data["tangent"].copy(), float(data["s"]),
                       int(data["newton_its"]), step=None if math.isnan(step) else step)
         return point, json.loads(str(data["meta"]))
-
-
-def progress(message: str, stream=sys.stderr) -> None:
-    """One updating status line on a terminal (nothing when not a terminal)."""
-    if stream.isatty():
-        stream.write("\r\033[K" + message)
-        stream.flush()

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from . import closures as cl
+from .io import atomic_savez
 from .model import ChuteModel
 from .stability import rightmost
 from .timestep import Integrator, Record, RunResult, StepPolicy
@@ -190,13 +191,10 @@ class ChuteFlow:
     # --- checkpoints ----------------------------------------------------------------------
     def save(self, path: Path | str) -> None:
         """Write the run's history (enough to continue exactly) to an .npz file."""
-        ck = self.integrator.checkpoint()
-        tmp = Path(str(path) + ".tmp.npz")
         m = self.model
-        np.savez(tmp, **ck, fed=self.fed, H=m.scalar("H"), feed=m.scalar("feed"),
-                 relax=m.scalar("relax"),
-                 cells=self.model.disc.cells, degree=self.model.disc.degree)
-        tmp.replace(path)
+        atomic_savez(path, **self.integrator.checkpoint(), fed=self.fed, H=m.scalar("H"),
+                     feed=m.scalar("feed"), relax=m.scalar("relax"), cells=m.disc.cells,
+                     degree=m.disc.degree)
 
     def load(self, path: Path | str) -> None:
         """Continue from a checkpoint written by ``save`` (same discretization)."""

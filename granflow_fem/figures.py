@@ -31,10 +31,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from .cli import BRANCH_COLUMNS
-from .io import ProfileSeries
-
-ENDS = ("asymptote", "end")       # events by which a branch ends inside its range
+from .io import BRANCH_COLUMNS, ENDS, BranchRecorder, ProfileSeries, branch_growth, write_csv
 
 LABELS = {
     "depth": r"$h/d$",
@@ -161,7 +158,6 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
     chute (the collisional branch's dense limit, nu -> nu0, T* -> 0), or at a ConvergenceError
     of the continuation: ``Branch.end`` says which, and the points found are kept either way.
     """
-    from .continuation import Event
     from .solver import ConvergenceError
 
     sys_, cont = chute.system("depth")
@@ -170,11 +166,8 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
     model = chute.model
     rows: list[dict] = []
     its: list[int] = []
-    events: list[dict] = []
     found: list[tuple[float, Mark]] = []      # (branch position, mark)
     pending = list(marks)
-    folds = 0
-    last = None                               # the latest point of the branch
     t0 = time.perf_counter()
 
     def take(spec, values: dict, X: np.ndarray, position: float) -> None:
@@ -183,46 +176,40 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
         found.append((position, Mark(0, dict(values), prof, spec)))
         pending.remove(spec)
 
+    growth = None
     if stability:
-        from .dynamics import ChuteFlow, growth_rate
-        flow = ChuteFlow(model)
+        def growth(X: np.ndarray, closed=branch_growth(chute)) -> dict:
+            return {"growth_rate": closed(X)["growth_rate"]}
+    record = BranchRecorder(growth)
     kw = {} if max_points is None else {"max_points": max_points}
-    end = "left the range"
     try:
         for item in chute.branch(lower, upper, **kw):
-            if isinstance(item, Event):
-                v = {k: float(x) for k, x in item.point.values.items()}
-                event = dict(kind=item.kind, name=item.name, index=len(rows) - 1, **v)
-                if item.kind in ENDS:           # the branch ends by itself
-                    end = item.message or item.kind
-                    event.update(message=item.message, extrapolated=dict(item.values))
-                events.append(event)
-                if item.kind == "fold":
-                    folds += 1
-                if item.kind in pending:
-                    take(item.kind, v, item.point.X,
-                         len(rows) - (1.0 if item.kind in ENDS else 0.5))
+            last = record.last                 # the point before this item
+            v = record.add(item)
+            if v is None:
+                event = record.events[-1]
+                if event["kind"] in pending:
+                    take(event["kind"], {k: event[k] for k in item.point.values},
+                         item.point.X, len(rows) - (1.0 if event["kind"] in ENDS else 0.5))
                 continue
-            v = {k: float(x) for k, x in item.values.items()}
             if last is not None:
                 d0, d1 = last.values["depth"], v["depth"]
                 for spec in list(pending):
                     if isinstance(spec, str):
                         continue
                     depth, segment = (spec, None) if np.isscalar(spec) else spec
-                    if segment is not None and segment != folds:
+                    if segment is not None and segment != len(record.of_kind("fold")):
                         continue
                     if (d0 - depth) * (d1 - depth) <= 0 and d0 != d1:
                         p = cont.solve_at(last.X, float(depth))
                         take(spec, {k: float(x) for k, x in p.values.items()}, p.X,
                              len(rows) - 1 + (depth - d0) / (d1 - d0))
-            if stability:
-                v["growth_rate"] = growth_rate(flow, sys_.set, item.X)
             rows.append(v)
             its.append(item.newton_its)
-            last = item
+        end = record.end or "left the range"
     except ConvergenceError as err:
         end = str(err)
+    last = record.last
     if "end" in pending and last is not None:
         take("end", last.values, last.X, len(rows) - 1)
     if last is not None:                       # leave the chute at the branch's last state
@@ -233,26 +220,18 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
         mark.number = number
         numbered.append(mark)
     values = {k: np.array([r[k] for r in rows]) for k in rows[0]} if rows else {}
-    return Branch(values, np.array(its, dtype=int), events, numbered, end,
+    return Branch(values, np.array(its, dtype=int), record.events, numbered, end,
                   time.perf_counter() - t0)
 
 
 def write_branch_csv(path: Path | str, branch: Branch, extra: dict | None = None) -> None:
     """The branch points as CSV (BRANCH_COLUMNS, newton_iterations, and ``extra`` columns)."""
     extra = extra or {}
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow([*BRANCH_COLUMNS, "newton_iterations", *extra])
-        for i in range(len(branch)):
-            w.writerow([f"{branch.values[k][i]:.12g}" for k in BRANCH_COLUMNS]
-                       + [int(branch.newton_iterations[i])]
-                       + [_fmt(col[i]) for col in extra.values()])
-
-
-def _fmt(x) -> str:
-    if isinstance(x, (bool, np.bool_)):
-        return str(int(x))
-    return f"{float(x):.12g}"
+    columns = (*BRANCH_COLUMNS, "newton_iterations", *extra)
+    rows = [{**{k: branch.values[k][i] for k in BRANCH_COLUMNS},
+             "newton_iterations": int(branch.newton_iterations[i]),
+             **{k: col[i] for k, col in extra.items()}} for i in range(len(branch))]
+    write_csv(path, columns, rows)
 
 
 def read_branch_csv(path: Path | str) -> dict[str, np.ndarray]:
@@ -275,11 +254,8 @@ def write_marks(path: Path | str, branch: Branch) -> tuple[Path, Path]:
     series with Time = point number (``path`` .xdmf + .h5).  Returns (csv, xdmf)."""
     path = Path(path)
     csv_path, xdmf_path = path.with_suffix(".csv"), path.with_suffix(".xdmf")
-    with open(csv_path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["point", *BRANCH_COLUMNS])
-        for m in branch.marks:
-            w.writerow([m.number] + [f"{m.values[k]:.12g}" for k in BRANCH_COLUMNS])
+    write_csv(csv_path, ("point", *BRANCH_COLUMNS),
+              [{"point": m.number, **m.values} for m in branch.marks])
     with ProfileSeries(xdmf_path) as series:
         for m in branch.marks:
             series.write(m.number, {**m.profiles, **{k: m.values[k] for k in BRANCH_COLUMNS}})

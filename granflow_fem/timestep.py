@@ -304,6 +304,10 @@ class Integrator:
                     break
                 continue
             steps += 1
+            factor = p.grow if err == 0.0 else min(p.grow, p.safety * err ** (-1.0 / (order + 1)))
+            if h == dt:          # a step cut short to land on t_final does not set the size
+                dt *= max(factor, p.shrink)
+            self.dt_next = dt    # before on_step: a checkpoint there continues exactly
             rec = Record(self.t, h, its, self.rate())
             records.append(rec)
             if on_step:
@@ -314,10 +318,6 @@ class Integrator:
             if stop and (why := stop()):
                 reason = why
                 break
-            factor = p.grow if err == 0.0 else min(p.grow, p.safety * err ** (-1.0 / (order + 1)))
-            if h == dt:          # a step cut short to land on t_final does not set the size
-                dt *= max(factor, p.shrink)
-            self.dt_next = dt
         return RunResult(self.t, steps, rejected, steady, reason,
                          _time.perf_counter() - start, records)
 

@@ -85,9 +85,10 @@ def test_haff_json(capsys):
 
 
 def test_haff_above_theta0_has_no_solution(capsys):
-    code, out, _ = run_main(capsys, ["haff", "--theta", "15.5", "--json"])
+    code, out, err = run_main(capsys, ["haff", "--theta", "15.5", "--json"])
     data = json.loads(out)
-    assert code == 0 and data["case"] is None and data["depth"] is None
+    assert code == 1 and data["case"] is None and data["depth"] is None
+    assert "theta0 = 15.49" in data["reason"] and "no solution" in err
 
 
 def test_haff_text_output(capsys):

@@ -14,7 +14,7 @@ import json
 import numpy as np
 import pytest
 
-import granflow_fem.continuation
+import granflow_fem.io
 from granflow_fem import cli
 from granflow_fem.dynamics import ChuteFlow
 from granflow_fem.io import read_profile_series
@@ -43,11 +43,10 @@ def test_transient_from_rest_json_xdmf_csv(coarse, capsys, tmp_path, monkeypatch
     xdmf, table = tmp_path / "out" / "run.xdmf", tmp_path / "out" / "run.csv"
     rows_on_disk = []
 
-    def progress(message, stream=None) -> None:     # called after each step's CSV row
-        if message:
-            rows_on_disk.append(len(table.read_text().splitlines()) - 1)
+    def progress(self, message) -> None:     # called after each step's CSV row
+        rows_on_disk.append(len(table.read_text().splitlines()) - 1)
 
-    monkeypatch.setattr(granflow_fem.continuation, "progress", progress)
+    monkeypatch.setattr(granflow_fem.io.Progress, "update", progress)
     code, out, err = _main(capsys, ["transient", "--holdup", repr(H), "--until-steady", *CELLS,
                                     "--xdmf", str(xdmf), "--csv", str(table), "--every", "20",
                                     "--json"])

@@ -3,6 +3,7 @@
 import subprocess
 import sys
 import textwrap
+from xml.etree import ElementTree as ET
 from pathlib import Path
 
 import h5py
@@ -15,8 +16,10 @@ from granflow_fem.io import ProfileSeries, read_profile_series
 KEYS = (0.0, 0.5, 2.25)
 
 
-def fake_profiles(step: int) -> dict:
-    """Profiles shaped like ChuteModel.profiles(), a different node count per step."""
+def fake_profiles(step: int, scalars: bool = False) -> dict:
+    """Profiles shaped like ChuteModel.profiles(), a different node count per step; with
+    ``scalars`` also per-step numbers (meshio's TimeSeriesReader refuses their Center="Grid"
+    attributes, so the meshio checks go without them)."""
     n = 11 + 4 * step
     xi = np.linspace(0.0, 1.0, n) ** 1.5
     nu = 0.3 + 0.2 * xi + 0.01 * step
@@ -24,7 +27,8 @@ def fake_profiles(step: int) -> dict:
     u = 1.0 + np.sqrt(xi) + step
     return dict(xi=xi, y_over_h=y / y[-1], y=y, nu=nu, u=u, u_star=u / 2.0,
                 T=np.exp(-xi) / 7.0, normal_stress_collisional=1.0 - xi,
-                normal_stress_frictional=0.1 * xi, v=np.sin(xi), depth=float(y[-1]))
+                normal_stress_frictional=0.1 * xi, v=np.sin(xi),
+                **({"depth": float(y[-1]), "mdot": 1.5 + step} if scalars else {}))
 
 
 def meshio_steps(path: Path) -> list[tuple[float, dict]]:
@@ -58,7 +62,6 @@ def test_three_steps_round_trip(tmp_path: Path) -> None:
     for (_, data), prof in zip(back, written):
         np.testing.assert_array_equal(data["y"], prof["y"])
         np.testing.assert_array_equal(data["T"], prof["T"])
-        assert data["depth"] == prof["depth"]
     with h5py.File(path.with_suffix(".h5"), "r") as f:
         topo = f["step_2/topology"][()]
         assert topo.shape == (len(written[2]["y"]) - 1, 2)
@@ -93,3 +96,44 @@ def test_partial_series_readable(tmp_path: Path) -> None:
     series.close()
     with pytest.raises(ValueError):
         series.write(8, fake_profiles(0))
+
+
+def test_step_values_are_grid_attributes(tmp_path: Path, monkeypatch) -> None:
+    """Per-step numbers are Center="Grid" attributes with inline values (ParaView's field
+    data) and HDF5 attributes; HDF5 DataItems name the .h5 by its bare name, resolved next to
+    the .xdmf (read from another working directory)."""
+    path = tmp_path / "sub" / "run.xdmf"
+    written = [fake_profiles(i, scalars=True) for i in range(3)]
+    with ProfileSeries(path) as series:
+        for key, prof in zip(KEYS, written):
+            series.write(key, prof)
+    root = ET.parse(path).getroot()
+    grids = [g for g in root.iter("Grid") if g.get("GridType") == "Uniform"]
+    assert len(grids) == 3
+    for grid, prof in zip(grids, written):
+        values = {a.get("Name"): float(a.find("DataItem").text) for a in grid.iter("Attribute")
+                  if a.get("Center") == "Grid"}
+        assert values == {"depth": prof["depth"], "mdot": prof["mdot"]}
+        refs = [d.text for d in grid.iter("DataItem") if d.get("Format") == "HDF"]
+        assert refs and all(r.startswith("run.h5:/" + grid.get("Name") + "/") for r in refs)
+    monkeypatch.chdir(tmp_path)
+    back = read_profile_series(Path("sub") / "run.xdmf")
+    for (_, data), prof in zip(back, written):
+        assert data["depth"] == prof["depth"] and data["mdot"] == prof["mdot"]
+        np.testing.assert_array_equal(data["nu"], prof["nu"])
+
+
+def test_continue_a_series_after_a_restart(tmp_path: Path) -> None:
+    """keep=t continues a series: steps up to t stay, later ones (to be redone) go."""
+    path = tmp_path / "run.xdmf"
+    with ProfileSeries(path) as series:
+        for key in KEYS:
+            series.write(key, fake_profiles(int(key)))
+    with ProfileSeries(path, keep=KEYS[1]) as series:
+        assert series.keys == list(KEYS[:2])
+        series.write(3.0, fake_profiles(2))
+    back = read_profile_series(path)
+    assert [k for k, _ in back] == [*KEYS[:2], 3.0]
+    np.testing.assert_array_equal(back[2][1]["u"], fake_profiles(2)["u"])
+    with h5py.File(path.with_suffix(".h5"), "r") as f:
+        assert sorted(f) == ["step_0", "step_1", "step_2"]
