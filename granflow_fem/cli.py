@@ -248,6 +248,8 @@ def _branch_resume(state: str, run: dict):
     """The checkpoint point and meta of --resume, checked against this run's arguments."""
     from .continuation import load_checkpoint
 
+    _check(Path(state).is_file(), f"--resume: no checkpoint {state} (from an earlier run with "
+           f"--out {state.removesuffix('.state.npz')})")
     data = load_npz(state, BRANCH_STATE_KEYS, "--resume")
     _check(np.all(np.isfinite(data["X"])) and np.all(np.isfinite(data["tangent"])),
            f"--resume {state}: the checkpoint state is not finite")

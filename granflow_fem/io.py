@@ -431,7 +431,7 @@ class Progress:
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty()
         self.period = interval if self.tty else every
-        self._last = time.perf_counter() - (0.0 if self.tty else interval)
+        self._last = -math.inf if self.tty else time.perf_counter()
         self._shown = False
 
     def update(self, message: str) -> None:
