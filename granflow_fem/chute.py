@@ -75,7 +75,8 @@ class Chute:
                 radians there).
             hold: for a physical parameter, which of "depth" and "H" stays fixed.
 
-        The unknown scalars are the surface volume fraction nu_s (closed by nu(1) = nu_s) and,
+        The unknown scalars are the model's algebraic scalars (the surface volume fraction nu_s,
+        closed by nu(1) = nu_s, and with the inverse friction law the wall shear stress) and,
         unless the hold-up is the parameter or held, the hold-up H (closed by the depth).
         """
         if parameter in ("H", "depth"):
@@ -88,10 +89,13 @@ class Chute:
         if key not in self._systems:
             m, S = self.model, self.model.scalars
             free_H = "H" not in (parameter, hold)
-            unknowns = [S["nu_s"]] + ([S["H"]] if free_H else [])
-            constraints = [m.constraints["nu_s"]] + ([m.constraints["depth"]] if free_H else [])
+            unknowns = [S[name] for name, _ in m.closure] + ([S["H"]] if free_H else [])
+            constraints = [m.constraints[name] for _, name in m.closure] \
+                + ([m.constraints["depth"]] if free_H else [])
             sys_ = BorderedSystem(m.F_steady, m.w, unknowns, constraints, parameter=S[parameter],
-                                  prefix=f"granflow_{parameter}_{hold or 'free'}_")
+                                  pivoting=m.pivoting,
+                                  prefix=f"granflow_{parameter}_{hold or 'free'}_"
+                                         f"{m.fixed['friction'][:3]}_")
             funcs = {"mdot": self._gradient(sys_, m.functionals["mdot"])}
             if not free_H:
                 funcs["depth"] = self._gradient(sys_, m.functionals["depth"])

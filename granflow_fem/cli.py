@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import UNITS, ParameterError, make_parameters
+from .params import FRICTION_LAWS, UNITS, ParameterError, make_parameters
 
 # parameter overrides: option name -> (Parameters field, help)
 _OVERRIDES = {
@@ -32,7 +32,8 @@ _OVERRIDES = {
     "g": ("g", "gravity [cm/s^2, or m/s^2 with --units si]"),
     "pf": ("p_f", "scale of the frictional stresses (0 collisional, 1 frictional-collisional)"),
     "k-surface": ("k_surface", "exponent k of the free-surface load (pi/6)(nu_s/nu0)^k"),
-    "eps": ("eps", "regularization of the Coulomb friction law (shear-rate units)"),
+    "eps": ("eps", "width of the Coulomb friction law: relative to the normal stress with "
+                   "--friction inverse (default 1e-6), a shear rate with regularized (1e-4)"),
 }
 
 
@@ -45,6 +46,10 @@ def _parameter_options(p: argparse.ArgumentParser, theory: bool = True) -> None:
                        default="frictional-collisional", help="p_f = 0 or 1 (default %(default)s)")
     g.add_argument("--units", choices=sorted(UNITS), default="cgs",
                    help="units of the dimensional overrides rho_p, d, Fr, g (default cgs)")
+    g.add_argument("--friction", choices=list(FRICTION_LAWS), default="inverse",
+                   help="Coulomb friction law: 'inverse' solves it for the shear rate with the "
+                        "shear stress as an unknown (exact locking, O(eps^2)); 'regularized' is "
+                        "the forward law smoothed at O(eps) (default %(default)s)")
     for opt, (name, text) in _OVERRIDES.items():
         if opt == "pf" and not theory:
             continue
@@ -54,7 +59,8 @@ def _parameter_options(p: argparse.ArgumentParser, theory: bool = True) -> None:
 
 def _params(args: argparse.Namespace):
     over = {name: getattr(args, name, None) for _, (name, _) in _OVERRIDES.items()}
-    return make_parameters(args.plane, getattr(args, "theory", None), args.units, **over)
+    return make_parameters(args.plane, getattr(args, "theory", None), args.units, args.friction,
+                           **over)
 
 
 def _where(args: argparse.Namespace) -> str:
@@ -130,7 +136,7 @@ def cmd_steady(args: argparse.Namespace) -> int:
                solution_index=sol.index,
                solutions_found=[{k: c[k] for k in ("depth", "holdup", "mdot")} for c in sol.candidates],
                theory=args.theory if args.p_f is None else f"p_f={args.p_f}",
-               cells=args.cells, degree=args.degree, wall_time_s=time.perf_counter() - t0)
+               friction=args.friction, cells=args.cells, degree=args.degree, wall_time_s=time.perf_counter() - t0)
     if args.profiles:
         prof = chute.model.profiles()
         out["profiles"] = {"y_over_h": prof["y_over_h"], "nu": prof["nu"], "u_star": prof["u_star"],
@@ -276,7 +282,7 @@ def cmd_branch(args: argparse.Namespace) -> int:
                   f" (--resume continues from {state})", file=sys.stderr)
     progress("")
     summary = {"points": count, "folds": folds, "mdot_extrema": extrema, "out": args.out,
-               "parameter": label, "completed": completed,
+               "parameter": label, "completed": completed, "friction": args.friction,
                "wall_time_s": time.perf_counter() - t0}
     if asymptote:
         summary["asymptote"] = asymptote
@@ -426,7 +432,8 @@ def cmd_transient(args: argparse.Namespace) -> int:
                holdup=obs["holdup"], mdot=obs["mdot"], T_base=obs["T_base"],
                steady=bool(res and res.steady), mass_error=obs["mass_error"],
                steady_residual=flow.steady_residual(), reason=reason, scheme=args.scheme,
-               start=start, fed=fed, wall_time_s=time.perf_counter() - t0,
+               start=start, fed=fed, friction=args.friction,
+               wall_time_s=time.perf_counter() - t0,
                xdmf=str(series.path) if series else None, csv=args.csv,
                checkpoint=args.checkpoint)
     if series:
@@ -461,7 +468,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
                eigenvalues=[{"real": float(s.real), "imag": float(s.imag)} for s in sigma],
                depth=v["depth"], holdup=v["holdup"], mdot=v["mdot"],
                chute="fed" if fed else "closed", relax=args.relax,
-               model="5b" if args.normal_inertia else "5a")
+               model="5b" if args.normal_inertia else "5a", friction=args.friction)
     _emit(out, args.json)
     return 0
 

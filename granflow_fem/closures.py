@@ -21,12 +21,14 @@ class _Numpy:
     sqrt = staticmethod(np.sqrt)
     exp = staticmethod(np.exp)
     max0 = staticmethod(lambda x: np.maximum(x, 0.0))
+    where = staticmethod(np.where)
 
 
 class _UFL:
     sqrt = staticmethod(ufl.sqrt)
     exp = staticmethod(ufl.exp)
     max0 = staticmethod(lambda x: ufl.max_value(x, 0.0))
+    where = staticmethod(lambda c, a, b: ufl.conditional(c, a, b))
 
 
 def backend(*args):
@@ -104,8 +106,33 @@ def surface_load(nu_s, nu0, k):
 
 
 def regularized_sign(x, eps):
-    """x / sqrt(x^2 + eps^2): the smooth Coulomb direction used for friction (MODEL.md 2)."""
+    """x / sqrt(x^2 + eps^2): the smooth Coulomb direction of the regularized friction law."""
     return x / backend(x).sqrt(x**2 + eps**2)
+
+
+def smooth_max(x, delta):
+    """smax(x) = (x + sqrt(x^2 + delta^2))/2, a smooth max(x, 0) within delta/2 of it.
+
+    For x < 0 it is evaluated as delta^2 / (2 (sqrt(x^2 + delta^2) - x)), which has no
+    cancellation: far below zero smax ~ delta^2/(4|x|), so a locked region moves at O(delta^2).
+    """
+    m = backend(x, delta)
+    r = m.sqrt(x**2 + delta**2)
+    with np.errstate(divide="ignore", invalid="ignore"):   # numpy evaluates both branches
+        return m.where(x > 0, 0.5 * (x + r), 0.5 * delta**2 / (r - x))
+
+
+def coulomb_excess(S, Y, delta):
+    """The shear stress in excess of the Coulomb yield stress Y >= 0, with its sign:
+    smax(S - Y) - smax(-S - Y) -> sgn(S) max(|S| - Y, 0) as delta -> 0.
+
+    This is the inverse (stress-controlled) Coulomb law: what drives the collisional shear,
+    f2 sqrt(T*) du~/dy~ = coulomb_excess(S, N_f sin(phi), delta) inside the layer and the
+    collisional wall slip, phi' c sqrt(T*) u~ = coulomb_excess(S, N_f tan(delta_w), delta) at the
+    plane (17); it vanishes where the stress cannot overcome friction (the layer locks, the wall
+    sticks).
+    """
+    return smooth_max(S - Y, delta) - smooth_max(-S - Y, delta)
 
 
 # --- dense-limit (g0 >> 1) forms of Table 2, used by the explicit locked-flow solution -----------

@@ -295,8 +295,9 @@ class Continuation:
 
         LU in the natural ordering, so that the dense border rows and columns are eliminated
         last: a fill-reducing ordering may pivot on the parameter column's diagonal, which
-        vanishes at a fold (zero pivot, or residuals of 1e-6 in the tangent there).  One step
-        of iterative refinement follows.
+        vanishes at a fold (zero pivot, or residuals of 1e-6 in the tangent there); a system
+        that needs pivoting anyway uses its own pivoting LU (MUMPS).  One step of iterative
+        refinement follows.
         """
         A = self.sys.A
         if self._ksp is None:
@@ -304,8 +305,9 @@ class Continuation:
             self._ksp.setType("preonly")
             pc = self._ksp.getPC()
             pc.setType("lu")
-            pc.setFactorSolverType("petsc")
-            pc.setFactorOrdering(ord_type="natural")
+            pc.setFactorSolverType(self.sys.lu)
+            if self.sys.lu == "petsc":
+                pc.setFactorOrdering(ord_type="natural")
         self._ksp.setOperators(A)
         b, y = A.createVecs()
         r, dy = A.createVecs()

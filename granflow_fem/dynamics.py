@@ -52,12 +52,11 @@ class ChuteFlow:
             if model.scalar("relax") <= 0:
                 model.set_scalar("relax", 10.0)
         at_time = (lambda t: model.set_scalar("feed", feed(t))) if feed else None
-        # the steady kinematic rows of 5b have no diagonal: LU with pivoting (MUMPS)
-        options = {"pc_factor_mat_solver_type": "mumps"} if model.normal_inertia else None
         self.integrator = Integrator(model.F, model.w, model.w_dot, scalars, constraints, rates,
-                                     at_time=at_time, options=options,
+                                     at_time=at_time, pivoting=model.pivoting,
                                      prefix=("granflow_fed_" if fed else "granflow_closed_")
-                                     + ("5b_" if model.normal_inertia else ""))
+                                     + ("5b_" if model.normal_inertia else "")
+                                     + model.fixed["friction"][:3] + "_")
 
     # --- initial states -------------------------------------------------------------------
     def reset(self, t: float = 0.0) -> None:

@@ -7,13 +7,26 @@ Scales: length d, velocity sqrt(g d cos theta), time sqrt(d/(g cos theta)), T* =
 stress rho_p g d cos theta.  With d/dy~ = (nu/H) d/dxi the equations (1)-(3) read
 
     normal:      f1 T* + N_f* = H (1 - xi) + W(nu_s)                       (quasi-static, A1)
-    tangential:  du~/dt~ = B + (1/H) dS/dxi,  S = f2 sqrt(T*) gamma + N_f* sin(phi) sgn_eps(gamma)
+    tangential:  du~/dt~ = B + (1/H) dS/dxi                                            (2)
+    friction:    f2 sqrt(T*) gamma = smax(S - N_f* sin(phi)) - smax(-S - N_f* sin(phi))
     energy:      (3/2) dT*/dt~ = (1/H) d/dxi[f3 sqrt(T*) (nu/H) dT*/dxi] + S_c gamma / nu
                                  - f5 T*^(3/2)/nu + (f1 T*/nu^2) dnu/dt~
 
 with gamma = (nu/H) du~/dxi and S_c = f2 sqrt(T*) gamma the collisional + kinetic shear stress
 (friction does no work on the pseudo-thermal energy, section 2).  Boundary conditions: at the
 free surface xi = 1 zero energy flux and S = B W, at the plane xi = 0 the wall laws (17)-(18).
+
+The friction law (``friction="inverse"``, the default) is the Coulomb law solved for the shear
+rate: the shear stress S is a field of its own, discontinuous of degree k - 1 (the space of
+du~/dxi, so that a linear law would give back the primal Galerkin method exactly), and the wall
+shear stress S_w is a scalar unknown closed by the inverse wall law (17),
+
+    phi' c(nu) sqrt(T*) u~(0) = smax(S_w - N_f* tan(delta_w)) - smax(-S_w - N_f* tan(delta_w)),
+
+smax(x) = (x + sqrt(x^2 + delta^2))/2 with delta = eps (f1 T* + N_f*): where the stress is below
+the yield stress the layer locks (the wall sticks) up to O(eps^2).  ``friction="regularized"``
+is the forward law S = S_c + N_f* sin(phi) gamma/sqrt(gamma^2 + eps^2) with S_w from (17) in
+the same form, which biases every result at O(eps).
 
 With ``normal_inertia=True`` the normal balance is the full normal momentum of MODEL.md 5b:
 a normal velocity v~ (v~(0) = 0, its multiplier the base normal stress "reaction"), the
@@ -42,13 +55,14 @@ import basix.ufl
 from dolfinx import fem, mesh
 
 from . import closures as cl
-from .params import Parameters
+from .params import ParameterError, Parameters
 
 BASE, SURFACE = 1, 2
 
 # parameters that are R-space functions (continuable); angles in radians inside the forms
 _SCALAR_PARAMS = ("theta", "e", "e_w", "phi", "delta", "specularity", "p_f", "eps",
                   "Fr_star", "nu_min")
+# the fields of the state, in order: nu (as z), u~, T* (as s), [v~ with normal inertia], [S]
 
 
 @dataclass(frozen=True)
@@ -135,28 +149,40 @@ class ChuteModel:
         self.ds, self.dx = ds, dx
 
         el = basix.ufl.element("Lagrange", "interval", disc.degree)
-        fields = 4 if normal_inertia else 3                  # (z, u, s) or (z, u, s, v)
+        flux_el = basix.ufl.element("DG", "interval", disc.degree - 1)   # the space of u~'
+        self.inverse = params.friction == "inverse"
+        if self.inverse and params.specularity == 0.0:
+            raise ParameterError("specularity = 0 leaves the wall slip undetermined by the inverse "
+                                 "friction law (no collisional wall drag): use --friction "
+                                 "regularized")
+        # the steady momentum rows of the inverse law and the kinematic rows of 5b have no
+        # diagonal: their systems need LU with pivoting
+        self.pivoting = self.inverse or normal_inertia
         # with normal inertia z is discontinuous of one degree less: the kinematic equation
         # d(1/nu)/dt = v'/H then pairs v' with its own space (equal-order continuous z leaves
         # a spurious neutral checkerboard mode of 1/nu)
-        z_el = basix.ufl.element("DG", "interval", disc.degree - 1) if normal_inertia else el
-        self.V = fem.functionspace(self.mesh, basix.ufl.mixed_element([z_el] + [el] * (fields - 1)))
+        elements = [flux_el if normal_inertia else el, el, el] + [el] * normal_inertia \
+            + [flux_el] * self.inverse
+        fields = len(elements)
+        self.V = fem.functionspace(self.mesh, basix.ufl.mixed_element(elements))
         self.R = fem.functionspace(self.mesh, basix.ufl.real_element("interval", ()))
         self.w = fem.Function(self.V, name="state")
         self.w_dot = fem.Function(self.V, name="rate")
         self.scalars: dict[str, fem.Function] = {}
-        for name in ("H", "nu_s", "depth", "feed", "relax", "reaction") + _SCALAR_PARAMS:
+        for name in ("H", "nu_s", "depth", "feed", "relax", "reaction", "S_wall") + _SCALAR_PARAMS:
             self.scalars[name] = fem.Function(self.R, name=name)
         self.H_dot = fem.Function(self.R, name="H_dot")     # rate of H on a fed chute (5c)
         self._order = []                      # per field: dofs sorted by xi (for the profiles)
         for i in range(fields):
             Vi, (dofs,) = self.V.sub(i).collapse()
             xs = Vi.tabulate_dof_coordinates()[:, 0]
-            order = np.argsort(xs)
+            order = np.argsort(xs, kind="stable")
             self._order.append(dofs[order])
-        self.xi = xs[order]
+            if i == 1:
+                self.xi = xs[order]           # the nodes of the continuous fields
         self.nu0 = params.nu0  # fixed: sets the transform and the packing limit
-        self.fixed = {"nu0": params.nu0, "p": params.p, "n": params.n, "k": params.k_surface}
+        self.fixed = {"nu0": params.nu0, "p": params.p, "n": params.n, "k": params.k_surface,
+                      "friction": params.friction}
         self.set_parameters(params)
         self._build_forms()
 
@@ -164,7 +190,8 @@ class ChuteModel:
     def set_parameters(self, params: Parameters) -> None:
         """Load a parameter set into the R-space scalars (forms are not recompiled)."""
         changed = {k: v for k, v in dict(nu0=params.nu0, p=params.p, n=params.n,
-                                          k=params.k_surface).items() if v != self.fixed[k]}
+                                          k=params.k_surface, friction=params.friction).items()
+                   if v != self.fixed[k]}
         if changed:
             raise ValueError(f"{sorted(changed)} change the compiled forms; build a new model")
         self.params = params
@@ -191,9 +218,9 @@ class ChuteModel:
         xi = ufl.SpatialCoordinate(self.mesh)[0]
         dx, ds = self.dx, self.ds
 
-        z, u, s, *v = ufl.split(self.w)
-        zd, ud, sd, *vd = ufl.split(self.w_dot)
-        q_n, q_u, q_T, *q_v = ufl.TestFunctions(self.V)
+        z, u, s, *rest = ufl.split(self.w)
+        zd, ud, sd, *rest_d = ufl.split(self.w_dot)
+        q_n, q_u, q_T, *q_rest = ufl.TestFunctions(self.V)
         nu = nu0 / (1.0 + ufl.exp(-z))
         T = ufl.exp(s)
         sqT = ufl.exp(0.5 * s)
@@ -204,15 +231,24 @@ class ChuteModel:
         W = cl.surface_load(nu_s, nu0, k)
         gamma = nu / H * u.dx(0)                       # du~/dy~
         S_c = cl.f2(nu, nu0) * sqT * gamma             # collisional + kinetic shear stress
-        S = S_c + Nf * ufl.sin(c["phi"]) * cl.regularized_sign(gamma, eps)
         collisions = cl.wall_coefficient(nu, nu0)
         wall = collisions * c["specularity"]
-        S_wall = wall * sqT * u + Nf * ufl.tan(c["delta"]) * cl.regularized_sign(u, eps)   # (17)
+        if self.inverse:          # S and S_w are unknowns; the Coulomb law gives the shear rates
+            S, q_S = rest.pop(), q_rest.pop()
+            rest_d.pop()
+            S_wall = c["S_wall"]
+            width = eps * (cl.f1(nu, nu0) * T + Nf)    # delta, relative to the normal stress
+            F_friction = (S_c - cl.coulomb_excess(S, Nf * ufl.sin(c["phi"]), width)) * q_S * dx
+            wall_law = (wall * sqT * u
+                        - cl.coulomb_excess(S_wall, Nf * ufl.tan(c["delta"]), width)) * ds(BASE)
+        else:
+            S = S_c + Nf * ufl.sin(c["phi"]) * cl.regularized_sign(gamma, eps)
+            S_wall = wall * sqT * u + Nf * ufl.tan(c["delta"]) * cl.regularized_sign(u, eps)  # (17)
         Q_in = (wall * u**2 - 1.5 * collisions * (1.0 - c["e_w"]**2) * T) * sqT             # (18)
         flux = cl.f3(nu, nu0) * sqT * nu / H * T * s.dx(0)     # f3 sqrt(T) dT/dy~
 
         if self.normal_inertia:   # 5b: kinematics d(1/nu)/dt~ = v~'/H, normal momentum for v~
-            (v,), (vd,), (q_v,) = v, vd, q_v
+            (v,), (vd,), (q_v,) = rest, rest_d, q_rest
             sigma_v = (4.0 / 3.0 * cl.f2(nu, nu0) + cl.bulk_viscosity(nu, nu0)) * sqT * nu / H \
                 * v.dx(0)                                          # viscous normal stress
             Sigma = cl.f1(nu, nu0) * T + Nf - sigma_v
@@ -225,6 +261,8 @@ class ChuteModel:
             work = -H * cl.f1(nu, nu0) * T / nu**2 * nu_dot       # pressure work, -p dv/dy
         F_momentum = (H * ud * q_u + S * q_u.dx(0) - H * B * q_u) * dx \
             + S_wall * q_u * ds(BASE) - B * W * q_u * ds(SURFACE)
+        if self.inverse:
+            F_momentum += F_friction
         # the pseudo-thermal energy terms; F_energy tested with q_T = 1 is the budget
         # d/dt int (3/2) nu T* dy~ = production - dissipation + wall_flux + work (pressure work)
         rate, production = 1.5 * H * T_dot, S_c * u.dx(0)
@@ -232,6 +270,7 @@ class ChuteModel:
         F_energy = ((rate - production + dissipation + work) * q_T + flux * q_T.dx(0)) * dx \
             - Q_in * q_T * ds(BASE)
         self.F = F_normal + F_momentum + F_energy
+        self._nodal_exprs = {"z": z, "S": S}
         self.energy_budget = {"rate": rate * dx, "production": production * dx,
                               "dissipation": dissipation * dx, "wall_flux": Q_in * ds(BASE),
                               "work": -work * dx}
@@ -246,6 +285,9 @@ class ChuteModel:
                             "feed": feed}
         # algebraic scalars of the transient problem and the constraints that close them
         self.closure = [("nu_s", "nu_s")]
+        if self.inverse:          # the wall shear stress, closed by the inverse wall law (17)
+            self.constraints["wall"] = wall_law
+            self.closure.append(("S_wall", "wall"))
         if self.normal_inertia:   # v~(0) = 0, with the base normal stress as its multiplier
             self.constraints["v_base"] = v * ds(BASE)
             self.closure.append(("reaction", "v_base"))
@@ -277,12 +319,12 @@ class ChuteModel:
         return {k: fem.assemble_scalar(f) for k, f in self._budget.items()}
 
     def profiles(self) -> dict:
-        """Nodal profiles ordered in xi: xi, y/h, nu, u~, u*, T* and the normal stress parts
-        (and the normal velocity v~ with normal inertia)."""
+        """Nodal profiles ordered in xi: xi, y/h, nu, u~, u*, T*, the shear stress S and the
+        normal stress parts (and the normal velocity v~ with normal inertia)."""
         xs = self.xi
-        z, u, s, *v = (self.w.x.array[dofs] for dofs in self._order)
+        z, u, s = (self.w.x.array[dofs] for dofs in self._order[:3])
         if self.normal_inertia:          # z is discontinuous: nu at the nodes of u, T, v
-            z = self._nodal_z()
+            z = self._nodal("z")
         nu = self.nu0 / (1.0 + np.exp(-z))
         T = np.exp(s)
         H = self.scalar("H")
@@ -294,30 +336,35 @@ class ChuteModel:
                                          self.fixed["n"], math.cos(c["theta"]), c["p_f"])
         scale = math.sqrt(fem.assemble_scalar(self._compiled["depth"]) * math.tan(c["theta"]))
         out = dict(xi=xs, y_over_h=y / y[-1], y=y, nu=nu, u=u, u_star=u / scale, T=T,
+                   shear_stress=self._nodal("S"),
                    normal_stress_collisional=cl.f1(nu, self.nu0) * T, normal_stress_frictional=Nf)
-        if v:
-            out["v"] = v[0]
+        if self.normal_inertia:
+            out["v"] = self.w.x.array[self._order[3]]
         return out
 
-    def _nodal_z(self) -> np.ndarray:
-        """z at the (continuous) nodes of u, by interpolation of the discontinuous field."""
-        if not hasattr(self, "_z_nodal"):
+    def _nodal(self, name: str) -> np.ndarray:
+        """A field or expression of ``self._nodal_exprs`` ("z", "S") at the (continuous) nodes of
+        u~, by interpolation (one cell's value at a node where a discontinuous one jumps)."""
+        if not hasattr(self, "_nodal_out"):
             Vu, _ = self.V.sub(1).collapse()
-            self._z_nodal = fem.Function(Vu)
-            self._z_expr = fem.Expression(self.w.sub(0), Vu.element.interpolation_points)
+            self._nodal_out = fem.Function(Vu)
+            self._nodal_compiled = {k: fem.Expression(e, Vu.element.interpolation_points)
+                                    for k, e in self._nodal_exprs.items()}
             _, self._u_order = np.unique(Vu.tabulate_dof_coordinates()[:, 0], return_index=True)
-        self._z_nodal.interpolate(self._z_expr)
-        return self._z_nodal.x.array[self._u_order]
+        self._nodal_out.interpolate(self._nodal_compiled[name])
+        return self._nodal_out.x.array[self._u_order].copy()
 
     def load_state(self, other: "ChuteModel") -> None:
         """Take the state of another model of the chute: copied when the spaces match, else
-        (other mesh, 5a <-> 5b) the profiles interpolated in xi, with v~ = 0 and the base
-        normal stress equal to the total load H + W."""
+        (other mesh, 5a <-> 5b, another friction law) the profiles interpolated in xi, with
+        v~ = 0, the base normal stress equal to the total load H + W and S from ``set_state``."""
         for name in ("H", "nu_s", "feed", "relax"):
             self.set_scalar(name, other.scalar(name))
-        if other.disc == self.disc and other.normal_inertia == self.normal_inertia:
+        if (other.disc, other.normal_inertia, other.inverse) == \
+                (self.disc, self.normal_inertia, self.inverse):
             self.w.x.array[:] = other.w.x.array
-            self.set_scalar("reaction", other.scalar("reaction"))
+            for name in ("reaction", "S_wall"):
+                self.set_scalar(name, other.scalar(name))
             return
         prof = other.profiles()
         self.set_state(*(lambda x, k=k: np.interp(x, prof["xi"], prof[k]) for k in ("nu", "u", "T")))
@@ -325,9 +372,15 @@ class ChuteModel:
         self.set_scalar("reaction", self.scalar("H") + load)
 
     def set_state(self, nu, u, T) -> None:
-        """Interpolate callables nu(xi), u(xi), T(xi) into the transformed state (v~ = 0)."""
-        funcs = (lambda x: np.log(nu(x) / (self.nu0 - nu(x))), u, lambda x: np.log(T(x)))
-        funcs += (lambda x: 0.0 * x,) * (self.V.num_sub_spaces - 3)
+        """Interpolate callables nu(xi), u(xi), T(xi) into the transformed state (v~ = 0); the
+        shear stress S and the wall stress S_w take their steady values B (W + H (1 - xi)) of
+        the momentum balance (2) at the current H and nu_s."""
+        H, B = self.scalar("H"), math.tan(self.scalar("theta"))
+        load = cl.surface_load(self.scalar("nu_s"), self.nu0, self.fixed["k"])
+        funcs = [lambda x: np.log(nu(x) / (self.nu0 - nu(x))), u, lambda x: np.log(T(x))]
+        funcs += [lambda x: 0.0 * x] * self.normal_inertia
+        funcs += [lambda x: B * (load + H * (1.0 - x))] * self.inverse
         for i, f in enumerate(funcs):
             self.w.sub(i).interpolate(lambda x, f=f: f(x[0]) + 0.0 * x[0])
         self.w.x.scatter_forward()
+        self.set_scalar("S_wall", B * (load + H))

@@ -13,6 +13,11 @@ import math
 from dataclasses import dataclass
 
 THEORIES = {"collisional": 0.0, "frictional-collisional": 1.0}
+FRICTION_LAWS = ("inverse", "regularized")
+# default width eps of each friction law: the inverse law's error is O(eps^2) with a large
+# constant (the plug is cold, so its creep rate eps^2 N^2/(f2 sqrt(T*) ...) is amplified):
+# mdot* at Table 3 moves 6e-6 from eps = 1e-4 to 0, 7e-10 from 1e-6 to 0
+DEFAULT_EPS = {"inverse": 1e-6, "regularized": 1e-4}
 
 # cgs value of one SI unit, for the dimensional inputs
 _SI_TO_CGS = {"rho_p": 1e-3, "d": 1e2, "Fr": 10.0, "g": 1e2}
@@ -42,8 +47,15 @@ class Parameters:
         g: gravity [cm/s^2].
         p_f: scale of every frictional stress (0 collisional, 1 frictional-collisional theory).
         k_surface: exponent of the free-surface load W = (pi/6)(nu_s/nu0)^k (MODEL.md section 3).
-        eps: regularization of the Coulomb law, S_f = N_f sin(phi) gamma/sqrt(gamma^2+eps^2),
-            gamma = du~/dy~ in units of sqrt(g cos(theta)/d) (MODEL.md section 2).
+        friction: form of the Coulomb friction law (docs/model.md, section "Friction"):
+            "inverse" (default) solves the law for the shear rate with the shear stress S as
+            an unknown, f2 sqrt(T*) gamma = smax(S - N_f sin phi) - smax(-S - N_f sin phi) with
+            the smooth max of width delta = eps (f1 T* + N_f): a locked layer moves at
+            O(eps^2); "regularized" is the forward law S = f2 sqrt(T*) gamma
+            + N_f sin(phi) gamma/sqrt(gamma^2 + eps^2), with an O(eps) bias.
+        eps: width of the friction law: relative to the local normal stress (inverse) or a
+            shear rate gamma = du~/dy~ in units of sqrt(g cos(theta)/d) (regularized); None
+            (default) takes the law's DEFAULT_EPS.
     """
 
     theta: float = 15.0
@@ -62,9 +74,14 @@ class Parameters:
     g: float = 981.0
     p_f: float = 1.0
     k_surface: float = 2.0 / 3.0
-    eps: float = 1e-4
+    eps: float | None = None
+    friction: str = "inverse"
 
     def __post_init__(self) -> None:
+        if self.friction not in FRICTION_LAWS:
+            raise ParameterError(f"friction = {self.friction!r} is not one of {list(FRICTION_LAWS)}")
+        if self.eps is None:
+            object.__setattr__(self, "eps", DEFAULT_EPS[self.friction])
         checks = [
             ("e", 0.0 < self.e <= 1.0, "(0, 1]"),
             ("e_w", 0.0 < self.e_w <= 1.0, "(0, 1]"),
@@ -111,7 +128,11 @@ class Parameters:
         return self.Fr / (self.rho_p * self.g * self.d)
 
     def replace(self, **changes: float) -> "Parameters":
-        """A copy with some parameters changed (validated again)."""
+        """A copy with some parameters changed (validated again); a change of the friction law
+        alone also resets eps if it was the old law's default."""
+        if "friction" in changes and "eps" not in changes \
+                and self.eps == DEFAULT_EPS[self.friction]:
+            changes["eps"] = None
         return dataclasses.replace(self, **changes)
 
 
@@ -122,7 +143,7 @@ PLANES = {
 
 
 def make_parameters(plane: str = "smooth", theory: str | None = None, units: str = "cgs",
-                    **overrides: float | None) -> Parameters:
+                    friction: str | None = None, **overrides: float | None) -> Parameters:
     """Parameters of the paper's smooth or rough plane (Table 1) with overrides.
 
     Args:
@@ -130,6 +151,7 @@ def make_parameters(plane: str = "smooth", theory: str | None = None, units: str
         theory: "collisional" (p_f = 0) or "frictional-collisional" (p_f = 1); an explicit
             ``p_f`` override wins.
         units: unit system of the dimensional overrides rho_p, d, Fr, g: "cgs" or "si".
+        friction: "inverse" (default) or "regularized" (see :class:`Parameters`).
         overrides: any field of :class:`Parameters`; ``None`` values are ignored.
     """
     if plane not in PLANES:
@@ -141,7 +163,9 @@ def make_parameters(plane: str = "smooth", theory: str | None = None, units: str
         if theory not in THEORIES:
             raise ParameterError(f"theory {theory!r} is not one of {sorted(THEORIES)}")
         values["p_f"] = THEORIES[theory]
-    known = {f.name for f in dataclasses.fields(Parameters)}
+    if friction is not None:
+        values["friction"] = friction
+    known = {f.name for f in dataclasses.fields(Parameters)} - {"friction"}
     for name, value in overrides.items():
         if value is None:
             continue

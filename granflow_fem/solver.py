@@ -52,14 +52,18 @@ class BorderedSystem:
         constraints: scalar functionals G_j, as many as scalars.
         parameter: an R-space scalar made an unknown, closed by the arclength row.
         options: PETSc options for the SNES (prefix given by ``prefix``).
+        pivoting: the matrix has zero diagonal entries (algebraic rows, saddle points): LU
+            with pivoting (MUMPS) instead of PETSc's own LU.
     """
 
     def __init__(self, F: ufl.Form, w: fem.Function, scalars: Sequence[fem.Function] = (),
                  constraints: Sequence[ufl.Form] = (), parameter: fem.Function | None = None,
-                 options: dict | None = None, prefix: str = "granflow_") -> None:
+                 options: dict | None = None, prefix: str = "granflow_",
+                 pivoting: bool = False) -> None:
         if len(scalars) != len(constraints):
             raise ValueError("one constraint per unknown scalar is needed")
         self.w, self.scalars, self.parameter = w, list(scalars), parameter
+        self.lu = "mumps" if pivoting else "petsc"
         self.columns = self.scalars + ([parameter] if parameter is not None else [])
         V = w.function_space
         v = ufl.TestFunction(V)
@@ -161,7 +165,7 @@ class BorderedSystem:
         opts = PETSc.Options()
         defaults = {"snes_type": "newtonls", "snes_linesearch_type": "bt", "snes_rtol": 1e-9,
                     "snes_atol": 1e-9, "snes_stol": 1e-9, "snes_max_it": 40,
-                    "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc"}
+                    "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": self.lu}
         for key, val in {**defaults, **options}.items():
             opts[prefix + key] = val
         snes = PETSc.SNES().create(PETSc.COMM_SELF)

@@ -101,13 +101,14 @@ class Integrator:
         at_time: called with the new time before each solve (to set Constants or scalars of
             forms that depend on t explicitly: sources, a ramped feed rate).
         options: PETSc options of the Newton solver of each step.
+        pivoting: the system has zero diagonal entries (see BorderedSystem).
     """
 
     def __init__(self, F: ufl.Form, w: fem.Function, w_dot: fem.Function,
                  scalars: Sequence[fem.Function] = (), constraints: Sequence[ufl.Form] = (),
                  rates: dict[fem.Function, fem.Function] | None = None,
                  at_time: Callable[[float], None] | None = None, options: dict | None = None,
-                 prefix: str = "granflow_step_") -> None:
+                 prefix: str = "granflow_step_", pivoting: bool = False) -> None:
         rates = rates or {}
         self.w, self.scalars, self.at_time = w, list(scalars), at_time
         self.a = fem.Constant(w.function_space.mesh, 0.0)
@@ -117,7 +118,8 @@ class Integrator:
         sub.update({rates[s]: self.a * s + self.b_s[s] for s in rates})
         Ft = ufl.replace(F, sub)
         Gt = [ufl.replace(g, sub) for g in constraints]
-        self.sys = BorderedSystem(Ft, w, scalars, Gt, options=options, prefix=prefix)
+        self.sys = BorderedSystem(Ft, w, scalars, Gt, options=options, prefix=prefix,
+                                  pivoting=pivoting)
         n = self.sys.n
         # which entries of X have a rate: every FE dof and the ODE scalars
         self.dynamic = np.zeros(self.sys.m, dtype=bool)
