@@ -25,7 +25,7 @@ import numpy as np
 
 from .io import (BRANCH_COLUMNS, BranchRecorder, CheckpointExport, CsvSeries, ProfileSeries,
                  Progress, branch_growth, clean, emit, load_npz, output_path, read_csv_columns)
-from .params import THEORIES, UNITS, ParameterError, make_parameters
+from .params import FRICTION_LAWS, THEORIES, UNITS, ParameterError, make_parameters
 
 # parameter overrides: option name -> (Parameters field, help)
 _OVERRIDES = {
@@ -45,7 +45,8 @@ _OVERRIDES = {
     "g": ("g", "gravity [cm/s^2, or m/s^2 with --units si]"),
     "pf": ("p_f", "scale of the frictional stresses (0 collisional, 1 frictional-collisional)"),
     "k-surface": ("k_surface", "exponent k of the free-surface load (pi/6)(nu_s/nu0)^k"),
-    "eps": ("eps", "regularization of the Coulomb friction law (shear-rate units)"),
+    "eps": ("eps", "width of the Coulomb friction law: relative to the normal stress with "
+                   "--friction inverse (default 1e-6), a shear rate with regularized (1e-4)"),
 }
 
 
@@ -58,6 +59,10 @@ def _parameter_options(p: argparse.ArgumentParser, theory: bool = True) -> None:
                        help="p_f = 0 or 1 (default frictional-collisional)")
     g.add_argument("--units", choices=sorted(UNITS), default="cgs",
                    help="units of the dimensional overrides rho_p, d, Fr, g (default cgs)")
+    g.add_argument("--friction", choices=list(FRICTION_LAWS), default="inverse",
+                   help="Coulomb friction law: 'inverse' solves it for the shear rate with the "
+                        "shear stress as an unknown (exact locking, O(eps^2)); 'regularized' is "
+                        "the forward law smoothed at O(eps) (default %(default)s)")
     for opt, (name, text) in _OVERRIDES.items():
         if opt == "pf" and not theory:
             continue
@@ -71,7 +76,7 @@ def _params(args: argparse.Namespace):
         raise ParameterError(f"--pf {args.p_f:g} contradicts --theory {theory} (p_f = "
                              f"{THEORIES[theory]:g}); give one of them")
     over = {name: getattr(args, name, None) for _, (name, _) in _OVERRIDES.items()}
-    return make_parameters(args.plane, theory, args.units, **over)
+    return make_parameters(args.plane, theory, args.units, args.friction, **over)
 
 
 def _where(args: argparse.Namespace) -> str:
@@ -167,7 +172,8 @@ def cmd_steady(args: argparse.Namespace) -> int:
                solutions_found=[{k: c[k] for k in ("depth", "holdup", "mdot")} for c in sol.candidates],
                theory=(args.theory or "frictional-collisional") if args.p_f is None
                else f"p_f={args.p_f}",
-               cells=args.cells, degree=args.degree, wall_time_s=time.perf_counter() - t0)
+               friction=args.friction, cells=args.cells, degree=args.degree,
+               wall_time_s=time.perf_counter() - t0)
     _finite(out, BRANCH_COLUMNS, "steady state")
     if args.profiles:
         prof = chute.model.profiles()
@@ -203,7 +209,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
                eigenvalues=[{"real": float(s.real), "imag": float(s.imag)} for s in sigma],
                depth=v["depth"], holdup=v["holdup"], mdot=v["mdot"],
                chute="fed" if fed else "closed", relax=args.relax,
-               model="5b" if args.normal_inertia else "5a")
+               model="5b" if args.normal_inertia else "5a", friction=args.friction)
     _finite(out, ("growth_rate", "depth", "holdup", "mdot"), "stability")
     emit(out, args.json)
     return EXIT_DONE
@@ -331,7 +337,7 @@ def cmd_branch(args: argparse.Namespace) -> int:
     reason = reason or record.end
     summary = {"points": record.points, "folds": record.folds(fold_keys),
                "mdot_extrema": record.extrema(where_keys + ("mdot",)), "out": args.out,
-               "parameter": label, "completed": completed,
+               "parameter": label, "completed": completed, "friction": args.friction,
                "wall_time_s": time.perf_counter() - t0}
     for e in record.of_kind("asymptote"):
         summary["asymptote"] = {k: e["extrapolated"][k] for k in where_keys + ("holdup",)}
@@ -577,7 +583,8 @@ def cmd_transient(args: argparse.Namespace) -> int:
                holdup=obs["holdup"], mdot=obs["mdot"], T_base=obs["T_base"],
                steady=bool(res and res.steady), mass_error=obs["mass_error"],
                steady_residual=flow.steady_residual(), reason=reason, scheme=args.scheme,
-               start=start, fed=fed, wall_time_s=time.perf_counter() - t0,
+               start=start, fed=fed, friction=args.friction,
+               wall_time_s=time.perf_counter() - t0,
                xdmf=str(series.path) if series else None, csv=args.csv,
                checkpoint=args.checkpoint)
     kept = ", ".join(p for p in (args.csv, out["xdmf"], args.checkpoint) if p) or "nothing"
