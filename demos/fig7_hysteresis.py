@@ -30,7 +30,6 @@ and stable), fig7_hysteresis_run.csv (t, feed, depth, holdup, mdot), fig7_hyster
 four times faster and the mesh coarser.
 """
 
-import csv
 import os
 import time
 from pathlib import Path
@@ -39,9 +38,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from granflow_fem.chute import Chute
-from granflow_fem.continuation import Event, Point
-from granflow_fem.dynamics import ChuteFlow, branch_stability
-from granflow_fem.io import ProfileSeries
+from granflow_fem.dynamics import ChuteFlow
+from granflow_fem.figures import plot_branch
+from granflow_fem.io import BranchRecorder, ProfileSeries, branch_growth, write_csv
 from granflow_fem.model import Discretization
 from granflow_fem.params import make_parameters
 from granflow_fem.timestep import StepPolicy
@@ -63,19 +62,21 @@ t_start = time.perf_counter()
 # %% 1. the steady branch, its folds and extrema, and its stability under flow-rate control
 chute = Chute(params, disc)
 system, _ = chute.system("depth")
-points, events = [], []
+record = BranchRecorder(branch_growth(chute, relax=RELAX))      # fed chute stability
+points, rows = [], []
 for item in chute.branch(1.0, 16.0):
-    (points if isinstance(item, Point) else events).append(item)
-extremum = {e.kind: e.point.values for e in events if isinstance(e, Event) and e.name == "mdot"}
-fold = sorted((e.point.values for e in events if e.kind == "fold"), key=lambda v: v["depth"])
+    if (values := record.add(item)) is not None:
+        points.append(item)
+        rows.append(values)
+extremum = {e["kind"]: e for e in record.of_kind("max", "min") if e["name"] == "mdot"}
+fold = sorted(record.of_kind("fold"), key=lambda v: v["depth"])
 folds = [v["depth"] for v in fold]
 T_TURN = (FEED_HIGH - FEED_LOW) / RAMP                       # time of the top of the ramp
 flow = ChuteFlow(chute.model, fed=True,
                  feed=lambda t: FEED_LOW + RAMP * min(t, 2 * T_TURN - t))
 flow.set_feed(0.0, RELAX)
-growth = np.array([s[0].real for s in branch_stability(flow, system.set, [p.X for p in points])])
-branch = {k: np.array([p.values[k] for p in points]) for k in ("depth", "holdup", "mdot")}
-stable = growth < 0
+branch = {k: np.array([r[k] for r in rows]) for k in ("depth", "holdup", "mdot", "growth_rate")}
+stable = branch["growth_rate"] < 0
 print(f"steady branch: {len(points)} points, folds at h/d = {folds[1]:.4f} and {folds[0]:.4f}; "
       f"mdot* max {extremum['max']['mdot']:.4f} (h/d {extremum['max']['depth']:.4f}), "
       f"min {extremum['min']['mdot']:.4f} (h/d {extremum['min']['depth']:.4f}); "
@@ -102,6 +103,7 @@ def record(rec) -> None:
         written[0] = v["depth"]
 
 
+RUN_COLUMNS = ("t", "feed", "depth", "holdup", "mdot")
 result = flow.run("bdf2", t_final=2 * T_TURN, until_steady=False, on_step=record,
                   policy=StepPolicy(dt=1.0, dt_max=DT_MAX, rtol=1e-5, atol=1e-5))
 series.close()
@@ -129,25 +131,15 @@ print(f"downward jump: leaves the deep arc at mdot_feed = {jump_down:.4f}, local
 
 # %% 4. results on disk: the branch with its stability, the run, the figure
 OUT.mkdir(parents=True, exist_ok=True)
-with open(OUT / "fig7_hysteresis_branch.csv", "w", newline="") as f:
-    w = csv.writer(f)
-    w.writerow(["depth", "holdup", "mdot", "growth_rate", "stable"])
-    w.writerows(zip(branch["depth"], branch["holdup"], branch["mdot"], growth, stable.astype(int)))
-with open(OUT / "fig7_hysteresis_run.csv", "w", newline="") as f:
-    w = csv.writer(f)
-    w.writerow(["t", "feed", "depth", "holdup", "mdot"])
-    w.writerows(run)
+write_csv(OUT / "fig7_hysteresis_branch.csv", ("depth", "holdup", "mdot", "growth_rate", "stable"),
+          rows)
+write_csv(OUT / "fig7_hysteresis_run.csv", RUN_COLUMNS, [dict(zip(RUN_COLUMNS, r)) for r in run])
 
 fig = Figure(figsize=(7.5, 5.5), layout="constrained")
 ax = fig.add_subplot()
-edges = np.flatnonzero(np.diff(stable.astype(int))) + 1
-for seg in np.split(np.arange(len(stable)), edges):
-    seg = np.r_[seg, seg[-1] + 1] if seg[-1] + 1 < len(stable) else seg
-    ok = stable[seg[0]]
-    ax.plot(branch["mdot"][seg], branch["depth"][seg], color="k", lw=1.6 if ok else 1.2,
-            ls="-" if ok else "--")
-ax.plot([], [], "k-", label="steady branch, stable under flow-rate control")
-ax.plot([], [], "k--", label="steady branch, unstable")
+plot_branch(ax, branch["depth"], branch["mdot"], stable=stable, color="k", transpose=True,
+            label="steady branch, stable under flow-rate control",
+            unstable_label="steady branch, unstable")
 ax.plot(feed[up], depth[up], color="tab:red", lw=1, label="fed chute, feed rising")
 ax.plot(feed[down], depth[down], color="tab:blue", lw=1, label="fed chute, feed falling")
 for (kind, v), jump in zip(sorted(extremum.items()), (jump_up, jump_down)):

@@ -93,6 +93,7 @@ def _where(args: argparse.Namespace) -> str:
 EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE = 0, 1, 2, 130, 141
 MAX_CELLS = 20000      # mesh cells accepted (memory and time grow linearly; 20000 P2: ~1 GB)
 MAX_DEPTH = 1e4        # h/d, hold-up and feed bound: the transient calls deeper layers runaway
+MAX_STEPS = 100000     # time steps of one transient run
 _SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
 
 
@@ -477,6 +478,9 @@ def _transient_checks(args: argparse.Namespace) -> None:
     dt_min = StepPolicy.dt_min
     _check(args.dt >= dt_min, f"dt = {args.dt:g} is below the smallest step {dt_min:g}")
     _check(args.dt <= args.dt_max, f"dt = {args.dt:g} is above dt-max = {args.dt_max:g}")
+    _check(args.t_final is None or args.t_final <= MAX_STEPS * args.dt_max,
+           f"t-final = {args.t_final:g} needs more than {MAX_STEPS} steps of dt-max = "
+           f"{args.dt_max:g}")
     _check(math.isfinite(args.perturb) and args.perturb >= 0,
            f"perturb = {args.perturb} must be finite and at least 0")
     _check(args.every >= 1, f"every = {args.every} must be at least 1")
@@ -562,7 +566,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
             write_profiles(flow.integrator.t)
         res = flow.run(args.scheme, t_final=args.t_final or math.inf,
                        until_steady=args.until_steady, steady_tol=args.steady_tol,
-                       policy=policy, on_step=on_step)
+                       policy=policy, on_step=on_step, max_steps=MAX_STEPS)
         reason = res.reason
     except BaseException as err:
         if not _interrupted(err):

@@ -273,19 +273,26 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 def plot_branch(ax: Axes, depth: np.ndarray, mdot: np.ndarray,
                 stable: np.ndarray | None = None, marks: Sequence[Mark] = (),
                 label: str | None = None, color: str | None = None, number_marks: bool = True,
-                **style) -> None:
-    """mdot* against h/d on ``ax``.
+                transpose: bool = False, unstable_label: str | None = None, **style) -> None:
+    """mdot* against h/d on ``ax`` (h/d against mdot* with ``transpose``).
 
     Args:
         depth, mdot: the branch in branch order.
         stable: optional boolean per point; unstable runs are drawn dashed (the legend gets
-            one "unstable" entry).  None draws the whole branch solid.
+            one ``unstable_label`` entry, default "<label>, unstable (H fixed)").  None draws
+            the whole branch solid.
         marks: numbered points, drawn as open circles labelled with their numbers.
         label, color, style: passed to ``ax.plot``.
     """
     depth, mdot = np.asarray(depth, float), np.asarray(mdot, float)
+    if unstable_label is None:
+        unstable_label = f"{label}, unstable (H fixed)" if label else "unstable (H fixed)"
+
+    def xy(d, m):
+        return (m, d) if transpose else (d, m)
+
     if stable is None:
-        (line,) = ax.plot(depth, mdot, label=label, color=color, **style)
+        (line,) = ax.plot(*xy(depth, mdot), label=label, color=color, **style)
         color = line.get_color()
     else:
         stable = np.asarray(stable, bool)
@@ -296,20 +303,19 @@ def plot_branch(ax: Axes, depth: np.ndarray, mdot: np.ndarray,
             solid = bool(stable[a])
             lab = None
             if not labelled[solid]:
-                lab = label if solid else (f"{label}, unstable (H fixed)" if label else "unstable (H fixed)")
+                lab = label if solid else unstable_label
                 labelled[solid] = True
             sl = slice(max(a - 1, 0), b)          # join each run to the one before
-            (line,) = ax.plot(depth[sl], mdot[sl], color=color, label=lab,
+            (line,) = ax.plot(*xy(depth[sl], mdot[sl]), color=color, label=lab,
                               linestyle="-" if solid else "--", **style)
             color = line.get_color()
     for m in marks:
-        ax.plot(m.values["depth"], m.values["mdot"], "o", mfc="white", mec=color or "k",
-                ms=5, zorder=3)
+        at = xy(m.values["depth"], m.values["mdot"])
+        ax.plot(*at, "o", mfc="white", mec=color or "k", ms=5, zorder=3)
         if number_marks:
-            ax.annotate(str(m.number), (m.values["depth"], m.values["mdot"]),
-                        textcoords="offset points", xytext=(4, 4), fontsize=8)
-    ax.set_xlabel(LABELS["depth"])
-    ax.set_ylabel(LABELS["mdot"])
+            ax.annotate(str(m.number), at, textcoords="offset points", xytext=(4, 4), fontsize=8)
+    ax.set_xlabel(LABELS["mdot" if transpose else "depth"])
+    ax.set_ylabel(LABELS["depth" if transpose else "mdot"])
     ax.autoscale(enable=True)           # fit every curve drawn so far, from the origin
     ax.relim()
     ax.autoscale_view()
