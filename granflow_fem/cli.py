@@ -21,11 +21,33 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
+_STOP = (signal.SIGINT, signal.SIGTERM)
+_IN_MAIN = False             # main() is running (else: start-up of the command line)
+_SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
+
+
+def _on_signal(signum: int, frame) -> None:
+    """SIGINT/SIGTERM: end the run as Ctrl-C does, once (a second signal is ignored while the
+    outputs are closed and the summary written); during start-up, before anything is computed,
+    exit at once."""
+    if not _IN_MAIN:
+        os.write(2, b"granflow: interrupted during start-up; nothing was written\n")
+        os._exit(130)
+    _SIGNALS.append(signum)
+    for s in _STOP:
+        signal.signal(s, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
+if Path(sys.argv[0]).name in ("granflow", "cli.py"):    # the command line, not a library user:
+    for _s in _STOP:                                     # caught before the heavy imports
+        signal.signal(_s, _on_signal)
+
+import numpy as np  # noqa: E402
 
 from .io import (BRANCH_COLUMNS, BranchRecorder, CheckpointExport, CsvSeries, ProfileSeries,
                  Progress, branch_growth, clean, emit, load_npz, output_path, read_csv_columns)
-from .params import FRICTION_LAWS, THEORIES, UNITS, ParameterError, make_parameters
+from .params import FRICTION_LAWS, THEORIES, UNITS, ParameterError, make_parameters  # noqa: E402
 
 # parameter overrides: option name -> (Parameters field, help)
 _OVERRIDES = {
@@ -94,7 +116,7 @@ EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE = 0, 1, 2, 130, 
 MAX_CELLS = 20000      # mesh cells accepted (memory and time grow linearly; 20000 P2: ~1 GB)
 MAX_DEPTH = 1e4        # h/d, hold-up and feed bound: the transient calls deeper layers runaway
 MAX_STEPS = 100000     # time steps of one transient run
-_SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
+RELAX_RANGE = (1e-3, 1e9)    # relaxation length L~ of the fed chute [particle diameters]
 
 
 class Failed(Exception):
@@ -130,6 +152,10 @@ def _common_checks(args: argparse.Namespace) -> None:
                "time grow linearly with the cells; 200-2000 resolve the paper's layers)")
     for name in ("depth", "holdup"):
         _positive(name, getattr(args, name, None), MAX_DEPTH)
+    relax = getattr(args, "relax", None)
+    _check(relax is None or RELAX_RANGE[0] <= relax <= RELAX_RANGE[1],
+           f"relax = {relax} must be between {RELAX_RANGE[0]:g} and {RELAX_RANGE[1]:g} "
+           "particle diameters")
     near = getattr(args, "near_mdot", None)
     _check(near is None or math.isfinite(near), f"near-mdot = {near} must be finite")
 
@@ -186,14 +212,24 @@ def cmd_steady(args: argparse.Namespace) -> int:
     return EXIT_DONE
 
 
+def _growth_rates(flow, nev: int) -> np.ndarray:
+    """flow.growth_rates, a failure of the eigenvalue solver reported as such."""
+    from petsc4py import PETSc
+
+    try:
+        return flow.growth_rates(nev=nev)
+    except (PETSc.Error, SystemError, ArithmeticError) as err:
+        if _interrupted(err):
+            raise KeyboardInterrupt from err
+        raise Failed(f"the eigenvalue solver (SLEPc) failed at this state: "
+                     f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
+
+
 def cmd_stability(args: argparse.Namespace) -> int:
     from .dynamics import ChuteFlow
     from .model import ChuteModel
 
-    chute, sol = _steady_state(args, check=(
-        (args.nev < 1, f"nev = {args.nev} must be at least 1"),
-        (args.relax is not None and not (math.isfinite(args.relax) and args.relax > 0),
-         f"relax = {args.relax} must be positive and finite")))
+    chute, sol = _steady_state(args, check=((args.nev < 1, f"nev = {args.nev} must be at least 1"),))
     fed = args.relax is not None
     model = chute.model
     if args.normal_inertia:          # the same steady state, with the normal momentum (5b)
@@ -204,7 +240,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
         flow.set_feed(sol.values["mdot"], args.relax)
     if args.normal_inertia:
         flow.settle()
-    sigma = flow.growth_rates(nev=args.nev)
+    sigma = _growth_rates(flow, args.nev)
     v = sol.values
     out = dict(growth_rate=float(sigma[0].real), stable=bool(sigma[0].real < 0),
                eigenvalues=[{"real": float(s.real), "imag": float(s.imag)} for s in sigma],
@@ -237,8 +273,6 @@ def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
            f"max-points = {args.max_points} must be at least 1")
     _check(args.relax is None or args.stability, "--relax sets the fed chute of --stability; "
            "give --stability too")
-    _check(args.relax is None or (math.isfinite(args.relax) and args.relax > 0),
-           f"relax = {args.relax} must be positive and finite")
     kw = dict(parameter=args.parameter)
     if not depth_like:
         kw.update(hold="depth" if args.depth is not None else "H",
@@ -276,6 +310,8 @@ def _branch_resume(state: str, run: dict):
 
 
 def cmd_branch(args: argparse.Namespace) -> int:
+    from petsc4py import PETSc
+
     from .chute import Chute, NoSteadyState
     from .continuation import save_checkpoint
     from .model import Discretization
@@ -307,6 +343,8 @@ def cmd_branch(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     table = CsvSeries(args.out, columns + ("newton_iterations",),
                       keep=meta["points"] if resume is not None else None, option="--out")
+    if resume is None:                     # the checkpoint of the CSV just replaced
+        Path(state).unlink(missing_ok=True)
     try:
         for item in items:
             v = record.add(item)
@@ -326,6 +364,8 @@ def cmd_branch(args: argparse.Namespace) -> int:
             status, reason = EXIT_INTERRUPTED, "interrupted"
         elif isinstance(err, (ConvergenceError, NoSteadyState)):
             status, reason = EXIT_FAILED, str(err)
+        elif isinstance(err, (PETSc.Error, SystemError)):    # the eigenvalue solver
+            status, reason = EXIT_FAILED, f"the PETSc/SLEPc solve failed: {err}"
         else:
             raise
         completed = False
@@ -387,10 +427,11 @@ def cmd_locked(args: argparse.Namespace) -> int:
     _check(args.depth is not None, "give --depth")
     try:
         out = locked_flow(_params(args), args.depth)
-    except ValueError as err:
+    except (ValueError, ArithmeticError) as err:
         if isinstance(err, ParameterError) or "no locked flow" in str(err):
             raise
-        raise Failed(f"no locked-flow solution at h/d = {args.depth:g}: {err}") from None
+        raise Failed(f"no locked-flow solution at h/d = {args.depth:g} (the explicit formulas "
+                     f"break down: {err})") from None
     _finite(out, ("mdot", "T_base", "u_slip", "u_surface", "nu_mean"), "locked flow")
     emit(out, args.json)
     return EXIT_DONE
@@ -479,7 +520,7 @@ def _transient_checks(args: argparse.Namespace) -> None:
     _check(args.dt >= dt_min, f"dt = {args.dt:g} is below the smallest step {dt_min:g}")
     _check(args.dt <= args.dt_max, f"dt = {args.dt:g} is above dt-max = {args.dt_max:g}")
     _check(args.t_final is None or args.t_final <= MAX_STEPS * args.dt_max,
-           f"t-final = {args.t_final:g} needs more than {MAX_STEPS} steps of dt-max = "
+           f"t-final = {args.t_final} needs more than {MAX_STEPS} steps of dt-max = "
            f"{args.dt_max:g}")
     _check(math.isfinite(args.perturb) and args.perturb >= 0,
            f"perturb = {args.perturb} must be finite and at least 0")
@@ -490,7 +531,6 @@ def _transient_checks(args: argparse.Namespace) -> None:
            f"feed = {args.feed} must be between 0 and {MAX_DEPTH:g}")
     _check(args.relax is None or args.feed is not None,
            "--relax is the relaxation length of the fed chute; give --feed too")
-    _positive("relax", args.relax)
     _check(args.near_mdot is None or args.start == "steady",
            "--near-mdot picks the state of --from steady")
     outputs = [(o, p) for o, p in (("--csv", args.csv), ("--checkpoint", args.checkpoint),
@@ -753,13 +793,10 @@ def _negative_values(argv: list[str]) -> list[str]:
 JIT_STALE_S = 300.0   # an FFCx compile lock older than this was left by a killed run
 
 
-def _on_signal(signum: int, frame) -> None:
-    """SIGINT/SIGTERM: end the run as Ctrl-C does, once (a second signal is ignored while the
-    outputs are closed and the summary written)."""
-    _SIGNALS.append(signum)
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, signal.SIG_IGN)
-    raise KeyboardInterrupt
+def _catch_signals() -> None:
+    for s in _STOP:
+        signal.signal(s, _on_signal)
+    signal.signal(signal.SIGPIPE, signal.SIG_IGN)     # a closed pipe: BrokenPipeError
 
 
 def _clear_stale_jit_locks() -> None:
@@ -814,16 +851,16 @@ def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; the exit status is 0 done, 1 failed (the reason on stderr),
     2 bad input (the option or file named), 130 interrupted (what was kept on stderr), 141
     stdout closed by its reader."""
+    global _IN_MAIN
     argv = sys.argv[1:] if argv is None else argv
-    args = build_parser().parse_args(_negative_values(list(argv)))
-    from petsc4py import PETSc  # noqa: F401  (imported first: its signal handlers are replaced)
-
-    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.getsignal(s) for s in _STOP}
     _SIGNALS.clear()
-    for s in previous:
-        signal.signal(s, _on_signal)
-    signal.signal(signal.SIGPIPE, signal.SIG_IGN)     # a closed pipe: BrokenPipeError
+    _IN_MAIN, command = True, argv[0] if argv else ""
+    _catch_signals()
     try:
+        args = build_parser().parse_args(_negative_values(list(argv)))
+        from petsc4py import PETSc  # noqa: F401  (its signal handlers are replaced:)
+        _catch_signals()
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)   # non-finite results are refused
             try:
@@ -850,10 +887,11 @@ def main(argv: list[str] | None = None) -> int:
     except BaseException as err:
         if not _interrupted(err):
             raise
-        print(f"\ngranflow {args.command}: interrupted before a result; nothing was written",
+        print(f"\ngranflow {command}: interrupted before a result; nothing was written",
               file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
+        _IN_MAIN = False
         for s, handler in previous.items():
             signal.signal(s, handler)
 

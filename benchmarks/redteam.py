@@ -1,0 +1,460 @@
+"""Red team of the ``granflow`` command line (issue 10): a few hundred generated cases over
+every subcommand, judged by the failure contract of docs/cli.md.
+
+Cases
+    values   every numeric option of every subcommand, one at a time, set to a bad or extreme
+             value (nan, inf, -1, 0, 1e-300, 1e300, a word) on top of a valid small run;
+    files    missing, empty, truncated, foreign and key-less inputs (--from, --resume), output
+             paths that are directories, under a file or in /proc;
+    kills    SIGINT, SIGTERM or SIGKILL at a random time during branch, transient and their
+             restarts (--resume, --from the checkpoint), repeated until the run completes; the
+             final CSV is compared with an uninterrupted run's, and steady/stability runs are
+             interrupted too;
+    jit      a run killed during its first JIT compile (empty cache), then run again.
+
+Judged
+    traceback      "Traceback" or a PETSc error dump on stderr, or an exception out of main;
+    hang           no exit within the case's time limit;
+    false success  exit 0 with a non-finite or missing result, or exit 0 where the input is bad;
+    lost rows      rows of the uninterrupted run missing from (or changed in) a restarted CSV;
+    bad exit       exit status outside 0/1/2/130 (141 for a closed pipe), an interrupted run
+                   not 130, or a failure without a one-line "granflow <cmd>: ..." reason.
+
+The value and file cases run in-process (``cli.main``, stdout/stderr captured, an alarm for
+hangs); kills and the JIT case run as subprocesses.  Writes benchmarks/REDTEAM.md.  Run:
+``python benchmarks/redteam.py`` (about 5-8 minutes on one core).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from granflow_fem import cli
+
+HERE = Path(__file__).parent
+SEED = 20261215
+CELLS = ["--cells", "20"]
+BAD = ["nan", "inf", "-1", "0", "1e-300", "1e300", "abc"]
+CASE_TIME = 90          # s before an in-process case is called a hang
+EXIT_OK = {0, 1, 2}
+START_UP = 0.5          # s: signals before granflow's handlers are in place (Python and the
+                        # library start-up, ~0.25 s) have their default effect; kills come later
+
+# a valid, small run of each subcommand; one option at a time is then replaced
+BASE = {
+    "steady": ["--depth", "5", *CELLS],
+    "stability": ["--depth", "5", *CELLS, "--nev", "2"],
+    "branch": ["--from", "3", "--to", "3.5", *CELLS, "--max-points", "3"],
+    "transient": ["--holdup", "2", "--t-final", "0.5", *CELLS],
+    "haff": [],
+    "locked": ["--depth", "9.89"],
+}
+# the finite result a successful run must report
+RESULT_KEYS = {
+    "steady": ("depth", "holdup", "mdot", "T_base"),
+    "stability": ("growth_rate", "depth", "mdot"),
+    "branch": ("points",),
+    "transient": ("t_final", "depth", "mdot", "T_base"),
+    "haff": ("depth", "theta0_deg"),
+    "locked": ("mdot", "T_base", "u_slip"),
+}
+# parameter overrides tried on the finite-element subcommands (all of them on haff/locked)
+FE_OVERRIDES = ("theta", "e", "phi", "nu0", "eps", "specularity")
+
+
+@dataclass
+class Outcome:
+    category: str
+    command: str
+    argv: list[str]
+    status: int | None = None
+    problems: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+class Hang(BaseException):
+    """The alarm of an in-process case."""
+
+
+def _alarm(signum, frame) -> None:
+    _alarm.fired = True
+    raise Hang
+
+
+_alarm.fired = False
+
+
+def judge_output(o: Outcome, out: str, err: str, bad_input: bool = False) -> None:
+    """The failure contract for one finished run."""
+    if "Traceback" in err or "PETSC ERROR" in err:
+        o.problems.append("traceback")
+    if o.status not in EXIT_OK:
+        o.problems.append(f"bad exit {o.status}")
+    if o.status == 0:
+        try:
+            data = json.loads(out)
+        except ValueError:
+            o.problems.append("false success: stdout is not JSON")
+            return
+        bad = [k for k in RESULT_KEYS[o.command]
+               if not (isinstance(data.get(k), (int, float)) and math.isfinite(data[k]))]
+        if bad or (o.command == "branch" and not data.get("points")):
+            o.problems.append(f"false success: non-finite {bad or 'points'}")
+        if bad_input:
+            o.problems.append("false success: bad input accepted")
+    elif o.status in (1, 2):
+        lines = err.strip().splitlines()
+        if not lines or not lines[-1].startswith(f"granflow {o.command}"):
+            o.problems.append("failure without a reason")
+    if "Warning" in err:
+        o.problems.append("warning on stderr")
+
+
+def run_inprocess(o: Outcome, bad_input: bool = False) -> Outcome:
+    out, err = io.StringIO(), io.StringIO()
+    t0 = time.perf_counter()
+    previous = signal.signal(signal.SIGALRM, _alarm)
+    _alarm.fired = False
+    signal.alarm(CASE_TIME)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            o.status = cli.main([o.command, *o.argv, "--json"])
+    except SystemExit as exit_:                  # argparse
+        o.status = exit_.code
+    except BaseException as exc:                 # noqa: BLE001 - anything out of main
+        if _alarm.fired:
+            o.problems.append("hang")
+        else:
+            o.problems.append(f"traceback: {type(exc).__name__}: {str(exc)[:120]}")
+        o.status = None
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    o.seconds = time.perf_counter() - t0
+    if o.status is not None:
+        judge_output(o, out.getvalue(), err.getvalue(), bad_input)
+    return o
+
+
+# --- generated cases -------------------------------------------------------------------------
+def numeric_options(command: str) -> list[str]:
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return [a.option_strings[0] for a in sub.choices[command]._actions
+            if a.type in (int, float) and a.option_strings]
+
+
+def with_option(base: list[str], option: str, value: str) -> list[str]:
+    argv, i = list(base), 0
+    while i < len(argv):                      # drop the base's own value of the option
+        if argv[i] == option:
+            del argv[i:i + 2]
+        else:
+            i += 1
+    return argv + [f"{option}={value}"]
+
+
+def value_cases() -> list[Outcome]:
+    cases = []
+    for command, base in BASE.items():
+        for option in numeric_options(command):
+            override = option[2:] in cli._OVERRIDES
+            if override and command not in ("haff", "locked") and option[2:] not in FE_OVERRIDES:
+                continue
+            for value in BAD:
+                argv = with_option(base, option, value)
+                if command == "transient" and option in ("--checkpoint-every", "--every"):
+                    argv += ["--checkpoint", "{tmp}/ck.npz"]
+                if command in ("transient",) and option == "--relax":
+                    argv += ["--feed", "1"]
+                if command == "branch" and option in ("--depth", "--holdup"):
+                    argv += ["--parameter", "theta", "--from", "15", "--to", "15.2"]
+                if command == "branch" and option == "--relax":
+                    argv += ["--stability"]
+                cases.append(Outcome("values", command, argv))
+    return cases
+
+
+def file_cases(tmp: Path) -> list[Outcome]:
+    """Broken input files and unwritable outputs; every one is bad input."""
+    ck = tmp / "good.npz"
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert cli.main(["transient", "--holdup", "2", "--t-final", "0.01", *CELLS,
+                         "--checkpoint", str(ck)]) == 0
+    raw = ck.read_bytes()
+    with np.load(ck) as data:
+        good = dict(data)
+    broken = {
+        "missing.npz": None, "empty.npz": b"", "half.npz": raw[: len(raw) // 2],
+        "tail.npz": raw[: len(raw) - 10], "text.npz": b"not a zip\n" * 5,
+        "pickle.npz": b"\x80\x04\x95" + os.urandom(64),
+    }
+    for name, content in broken.items():
+        if content is not None:
+            (tmp / name).write_bytes(content)
+    variants = {"keyless.npz": {"a": np.ones(2)},
+                "backwards.npz": dict(good, dt_next=-1.0),
+                "nan_dt.npz": dict(good, dt_next=np.nan),
+                "nan_state.npz": dict(good, states=good["states"] * np.nan),
+                "short_state.npz": dict(good, states=good["states"][:, :-3]),
+                "times.npz": dict(good, times=good["times"][::-1] * 0),
+                "nan_H.npz": dict(good, H=np.nan)}
+    for name, arrays in variants.items():
+        np.savez(tmp / name, **arrays)
+    tables = {"binary.csv": os.urandom(500), "empty.csv": b"",
+              "header.csv": b"xi,nu,u,T\n", "short.csv": b"xi,nu,u,T\n0,0.3,0,1\n",
+              "ragged.csv": b"xi,nu,u,T\n0,0.3,0,1\n1,0.3\n",
+              "words.csv": b"xi,nu,u,T\n0,0.3,0,1\n1,a,b,c\n",
+              "nan.csv": b"xi,nu,u,T\n0,0.3,0,1\n1,nan,0,1\n",
+              "columns.csv": b"a,b\n0,1\n1,2\n",
+              "range.csv": b"xi,nu,u,T\n0,0.9,0,1\n1,0.3,0,-1\n",
+              "order.csv": b"xi,nu,u,T\n1,0.3,0,1\n0,0.3,0,1\n"}
+    for name, content in tables.items():
+        (tmp / name).write_bytes(content)
+    (tmp / "plain").write_text("a file\n")
+    (tmp / "adir").mkdir(exist_ok=True)
+    for name in ("torn", "keyless"):
+        (tmp / f"{name}.csv.state.npz").write_bytes(raw[:200] if name == "torn" else b"")
+    cases = []
+    t = ["transient", "--t-final", "0.5", *CELLS]
+    for name in [*broken, *variants]:
+        cases.append(Outcome("files", "transient", t[1:] + ["--from", str(tmp / name)]))
+    cases.append(Outcome("files", "transient", t[1:] + ["--from", str(tmp / "good.npz"),
+                                                        "--normal-inertia"]))
+    cases.append(Outcome("files", "transient", t[1:] + ["--from", str(tmp / "good.npz"),
+                                                        "--cells", "30"]))
+    for name in tables:
+        cases.append(Outcome("files", "transient", t[1:] + ["--holdup", "2", "--from",
+                                                            str(tmp / name)]))
+    for name in ("missing", "torn", "keyless"):
+        cases.append(Outcome("files", "branch", BASE["branch"] + ["--resume", "--out",
+                                                                  str(tmp / f"{name}.csv")]))
+    for option in ("--csv", "--xdmf", "--checkpoint"):
+        for path in (tmp / "adir", tmp / "plain" / "x", Path("/proc/granflow/x"), tmp):
+            cases.append(Outcome("files", "transient", BASE["transient"] + [option, str(path)]))
+    for path in (tmp / "adir", tmp / "plain" / "x.csv", Path("/proc/granflow/x.csv")):
+        cases.append(Outcome("files", "branch", BASE["branch"] + ["--out", str(path)]))
+    return cases
+
+
+# --- kills -----------------------------------------------------------------------------------
+def granflow(argv: list[str], **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "granflow_fem.cli", *argv],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def kill_sequence(rng: random.Random, kind: str, tmp: Path, index: int,
+                  reference: Path) -> Outcome:
+    """Run, kill at a random time, restart (killing again at random) until done; compare the
+    CSV with the uninterrupted run's."""
+    table = tmp / f"{kind}{index}.csv"
+    ck = tmp / f"{kind}{index}.npz"
+    fresh = KILL_RUNS[kind](table, ck)
+    o = Outcome("kills", kind, fresh)
+    t0 = time.perf_counter()
+    for attempt in range(8):
+        if kind == "transient":
+            argv = fresh if not ck.exists() else \
+                ["transient", "--from", str(ck), *fresh[fresh.index("--t-final"):]]
+        else:
+            state = Path(str(table) + ".state.npz")
+            argv = fresh + (["--resume"] if state.exists() else [])
+        proc = granflow(argv)
+        sig = rng.choice([signal.SIGINT, signal.SIGTERM, signal.SIGKILL]) if attempt < 4 else None
+        try:
+            if sig is None:
+                out, err = proc.communicate(timeout=240)
+            else:
+                time.sleep(rng.uniform(START_UP, 4.0))
+                proc.send_signal(sig)
+                out, err = proc.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            o.problems.append("hang")
+            break
+        status = proc.returncode
+        if "Traceback" in err or "PETSC ERROR" in err:
+            o.problems.append(f"traceback after {sig!s}")
+        if status == 0:
+            break
+        if sig in (signal.SIGINT, signal.SIGTERM) and status not in (130, 0):
+            o.problems.append(f"bad exit {status} after {sig.name}")
+        if sig in (signal.SIGINT, signal.SIGTERM) and status == 130 and not (
+                "kept" in err or "nothing was written" in err):
+            o.problems.append("interrupted without saying what was kept")
+        if sig is None:
+            o.problems.append(f"bad exit {status} of the final run: {err.strip()[-200:]}")
+            break
+    o.status = status
+    o.seconds = time.perf_counter() - t0
+    if status == 0:
+        want, got = reference.read_text().splitlines(), table.read_text().splitlines()
+        lost = len(set(want) - set(got))
+        if lost or len(got) != len(want):
+            o.problems.append(f"lost rows: {lost} of {len(want)} missing, {len(got)} written")
+    return o
+
+
+KILL_RUNS = {
+    "transient": lambda table, ck: ["transient", "--holdup", "5", "--t-final", "60",
+                                    "--cells", "40", "--csv", str(table), "--checkpoint",
+                                    str(ck), "--checkpoint-every", "3"],
+    "branch": lambda table, ck: ["branch", "--from", "3.5", "--to", "8", "--cells", "40",
+                                 "--out", str(table)],
+}
+
+
+def interrupt_case(rng: random.Random, argv: list[str]) -> Outcome:
+    o = Outcome("kills", argv[0], argv)
+    proc = granflow(argv)
+    sig = rng.choice([signal.SIGINT, signal.SIGTERM])
+    time.sleep(rng.uniform(START_UP, 3.0))
+    proc.send_signal(sig)
+    try:
+        out, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        o.problems.append("hang")
+        return o
+    o.status = proc.returncode
+    if "Traceback" in err or "PETSC ERROR" in err:
+        o.problems.append("traceback")
+    if o.status not in (0, 130):
+        o.problems.append(f"bad exit {o.status} after {sig.name}")
+    return o
+
+
+def pipe_case() -> Outcome:
+    argv = ["steady", "--depth", "9.89", *CELLS, "--json", "--profiles"]
+    o = Outcome("files", "steady", argv + ["| true"])
+    run = subprocess.run(["bash", "-c", " ".join([sys.executable, "-m", "granflow_fem.cli",
+                                                  *argv]) + " | true; exit ${PIPESTATUS[0]}"],
+                         capture_output=True, text=True, timeout=120)
+    o.status = run.returncode
+    if run.stderr or run.returncode not in (0, 141):
+        o.problems.append(f"closed pipe: exit {run.returncode}, stderr {run.stderr[-200:]!r}")
+    return o
+
+
+def jit_case(tmp: Path) -> Outcome:
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp / "jit"))
+    argv = ["steady", "--depth", "9.89", *CELLS, "--json"]
+    o = Outcome("jit", "steady", argv)
+    proc = subprocess.Popen([sys.executable, "-m", "granflow_fem.cli", *argv], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cache, deadline = tmp / "jit" / "fenics", time.monotonic() + 120
+    while proc.poll() is None and time.monotonic() < deadline and not any(
+            not c.with_suffix(".c.cached").exists() for c in cache.glob("*.c")):
+        time.sleep(0.05)
+    proc.kill()
+    proc.wait()
+    run = subprocess.run([sys.executable, "-m", "granflow_fem.cli", *argv], env=env,
+                         capture_output=True, text=True, timeout=300)
+    o.status = run.returncode
+    judge_output(o, run.stdout, run.stderr)
+    return o
+
+
+# --- report ----------------------------------------------------------------------------------
+def report(outcomes: list[Outcome], seconds: float) -> str:
+    kinds = ("traceback", "hang", "false success", "lost rows")
+
+    def count(rows, kind):
+        return sum(any(p.startswith(kind) for p in o.problems) for o in rows)
+
+    def other(rows):
+        return sum(any(not p.startswith(kinds) for p in o.problems) for o in rows)
+
+    groups = sorted({(o.category, o.command) for o in outcomes})
+    lines = ["# Red team of the granflow command line", "",
+             "Generated by `python benchmarks/redteam.py` (seed "
+             f"{SEED}); {len(outcomes)} cases in {seconds:.0f} s.  The contract is in "
+             "docs/cli.md: exit 0 done, 1 failed with the reason, 2 bad input naming the "
+             "option or file, 130 interrupted with what was kept.", "",
+             "| category | subcommand | cases | tracebacks | hangs | false successes | "
+             "lost rows | other | exit 0/1/2/130 |", "|---|---|---|---|---|---|---|---|---|"]
+    for cat, cmd in groups:
+        rows = [o for o in outcomes if (o.category, o.command) == (cat, cmd)]
+        statuses = "/".join(str(sum(o.status == s for o in rows)) for s in (0, 1, 2, 130))
+        lines.append(f"| {cat} | {cmd} | {len(rows)} | {count(rows, 'traceback')} | "
+                     f"{count(rows, 'hang')} | {count(rows, 'false success')} | "
+                     f"{count(rows, 'lost rows')} | {other(rows)} | {statuses} |")
+    lines.append(f"| **all** | | **{len(outcomes)}** | **{count(outcomes, 'traceback')}** | "
+                 f"**{count(outcomes, 'hang')}** | **{count(outcomes, 'false success')}** | "
+                 f"**{count(outcomes, 'lost rows')}** | **{other(outcomes)}** | |")
+    bad = [o for o in outcomes if o.problems]
+    lines += ["", "Kills: each sequence kills a run (SIGINT, SIGTERM or SIGKILL, at a random "
+              "time) and its restarts up to four times, then lets it finish; its CSV must equal "
+              "the uninterrupted run's line for line.", ""]
+    if bad:
+        lines += ["## Problems", ""]
+        lines += [f"- `{o.command} {' '.join(o.argv)}`: {'; '.join(o.problems)}" for o in bad]
+    else:
+        lines.append("No problems found.")
+    slow = sorted(outcomes, key=lambda o: -o.seconds)[:5]
+    lines += ["", "Slowest cases: " + "; ".join(f"`{o.command} {' '.join(o.argv)}` "
+                                                  f"{o.seconds:.1f} s" for o in slow), ""]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    rng = random.Random(SEED)
+    t0 = time.perf_counter()
+    outcomes: list[Outcome] = []
+    with tempfile.TemporaryDirectory(prefix="granflow-redteam-") as tmpdir:
+        tmp = Path(tmpdir)
+        cases = value_cases()
+        for o in cases:
+            o.argv = [a.replace("{tmp}", str(tmp)) for a in o.argv]
+        cases += file_cases(tmp)
+        for i, o in enumerate(cases):
+            run_inprocess(o, bad_input=o.category == "files")
+            outcomes.append(o)
+            print(f"\r{i + 1}/{len(cases)} in-process cases, {time.perf_counter() - t0:.0f} s",
+                  end="", file=sys.stderr)
+        print(file=sys.stderr)
+        references = {}
+        for kind, make in KILL_RUNS.items():
+            ref = tmp / f"{kind}_ref.csv"
+            run = subprocess.run([sys.executable, "-m", "granflow_fem.cli",
+                                  *make(ref, tmp / f"{kind}_ref.npz")], capture_output=True,
+                                 text=True, timeout=300)
+            assert run.returncode == 0, run.stderr
+            references[kind] = ref
+        for i in range(8):
+            for kind in KILL_RUNS:
+                outcomes.append(kill_sequence(rng, kind, tmp, i, references[kind]))
+                print(f"\rkill sequences: {len(outcomes) - len(cases)}, "
+                      f"{time.perf_counter() - t0:.0f} s", end="", file=sys.stderr)
+        for argv in (["steady", "--depth", "9.89", "--cells", "1500"],
+                     ["stability", "--depth", "9.89", "--cells", "1500"],
+                     ["steady", "--holdup", "3.3", "--near-mdot", "5.9", "--cells", "800"],
+                     ["stability", "--holdup", "5", "--relax", "10", "--cells", "1500"]):
+            outcomes.append(interrupt_case(rng, argv))
+        outcomes.append(pipe_case())
+        outcomes.append(jit_case(tmp))
+        print(file=sys.stderr)
+    seconds = time.perf_counter() - t0
+    text = report(outcomes, seconds)
+    (HERE / "REDTEAM.md").write_text(text)
+    print(text)
+    return 0 if not any(o.problems for o in outcomes) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
