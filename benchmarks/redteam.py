@@ -52,8 +52,8 @@ CELLS = ["--cells", "20"]
 BAD = ["nan", "inf", "-1", "0", "1e-300", "1e300", "abc"]
 CASE_TIME = 90          # s before an in-process case is called a hang
 EXIT_OK = {0, 1, 2}
-START_UP = 0.5          # s: signals before granflow's handlers are in place (Python and the
-                        # library start-up, ~0.25 s) have their default effect; kills come later
+START_UP = 0.2          # s: signals before granflow's handlers are in place (Python start-up,
+                        # ~0.05 s) have their default effect; kills come later
 
 # a valid, small run of each subcommand; one option at a time is then replaced
 BASE = {

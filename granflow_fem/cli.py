@@ -22,29 +22,30 @@ from collections.abc import Sequence
 from pathlib import Path
 
 _STOP = (signal.SIGINT, signal.SIGTERM)
-_IN_MAIN = False             # main() is running (else: start-up of the command line)
 _SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
+_READY = False               # main() has started the subcommand (before: start-up)
 
 
 def _on_signal(signum: int, frame) -> None:
     """SIGINT/SIGTERM: end the run as Ctrl-C does, once (a second signal is ignored while the
-    outputs are closed and the summary written); during start-up, before anything is computed,
-    exit at once."""
-    if not _IN_MAIN:
-        os.write(2, b"granflow: interrupted during start-up; nothing was written\n")
-        os._exit(130)
+    outputs are closed and the summary written).  During start-up (imports of compiled
+    modules, where a KeyboardInterrupt can crash the interpreter at exit) exit at once:
+    nothing has been computed."""
+    if not _READY:
+        _interrupted_at_start_up(signum, frame)
     _SIGNALS.append(signum)
     for s in _STOP:
         signal.signal(s, signal.SIG_IGN)
     raise KeyboardInterrupt
 
 
-if Path(sys.argv[0]).name in ("granflow", "cli.py"):    # the command line, not a library user:
-    for _s in _STOP:                                     # caught before the heavy imports
+if Path(sys.argv[0]).name == "cli.py":     # python -m granflow_fem.cli (see __init__)
+    for _s in _STOP:
         signal.signal(_s, _on_signal)
 
 import numpy as np  # noqa: E402
 
+from . import _interrupted_at_start_up  # noqa: E402
 from .io import (BRANCH_COLUMNS, BranchRecorder, CheckpointExport, CsvSeries, ProfileSeries,
                  Progress, branch_growth, clean, emit, load_npz, output_path, read_csv_columns)
 from .params import FRICTION_LAWS, THEORIES, UNITS, ParameterError, make_parameters  # noqa: E402
@@ -182,9 +183,10 @@ def _steady_state(args: argparse.Namespace, check: tuple = ()):
         _check(not bad, message)
     chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree))
     try:
-        return chute, chute.solve("depth" if args.depth is not None else "H",
-                                  args.depth if args.depth is not None else args.holdup,
-                                  near_mdot=args.near_mdot)
+        with Progress().ticking(f"{args.command}: solving on {args.cells} cells"):
+            return chute, chute.solve("depth" if args.depth is not None else "H",
+                                      args.depth if args.depth is not None else args.holdup,
+                                      near_mdot=args.near_mdot)
     except (NoSteadyState, ConvergenceError) as err:
         if _interrupted(err):
             raise KeyboardInterrupt from err
@@ -217,7 +219,8 @@ def _growth_rates(flow, nev: int) -> np.ndarray:
     from petsc4py import PETSc
 
     try:
-        return flow.growth_rates(nev=nev)
+        with Progress().ticking("stability: eigenvalues"):
+            return flow.growth_rates(nev=nev)
     except (PETSc.Error, SystemError, ArithmeticError) as err:
         if _interrupted(err):
             raise KeyboardInterrupt from err
@@ -793,10 +796,22 @@ def _negative_values(argv: list[str]) -> list[str]:
 JIT_STALE_S = 300.0   # an FFCx compile lock older than this was left by a killed run
 
 
-def _catch_signals() -> None:
+def _start(argv: list[str]) -> argparse.Namespace:
+    """Start-up: parse the arguments, import PETSc (without its own signal handlers) and, for
+    a finite-element subcommand, DOLFINx and the model; then signals end the run cleanly."""
+    global _READY
+    _READY = False
     for s in _STOP:
         signal.signal(s, _on_signal)
     signal.signal(signal.SIGPIPE, signal.SIG_IGN)     # a closed pipe: BrokenPipeError
+    args = build_parser().parse_args(_negative_values(argv))
+    import petsc4py
+    petsc4py.init(["granflow", "-no_signal_handler"])   # no-op once imported
+    from petsc4py import PETSc  # noqa: F401
+    if args.jit:
+        from . import chute, dynamics  # noqa: F401
+    _READY = True
+    return args
 
 
 def _clear_stale_jit_locks() -> None:
@@ -851,16 +866,13 @@ def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; the exit status is 0 done, 1 failed (the reason on stderr),
     2 bad input (the option or file named), 130 interrupted (what was kept on stderr), 141
     stdout closed by its reader."""
-    global _IN_MAIN
+    global _READY
     argv = sys.argv[1:] if argv is None else argv
     previous = {s: signal.getsignal(s) for s in _STOP}
+    command = argv[0] if argv else ""
     _SIGNALS.clear()
-    _IN_MAIN, command = True, argv[0] if argv else ""
-    _catch_signals()
     try:
-        args = build_parser().parse_args(_negative_values(list(argv)))
-        from petsc4py import PETSc  # noqa: F401  (its signal handlers are replaced:)
-        _catch_signals()
+        args = _start(list(argv))
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)   # non-finite results are refused
             try:
@@ -891,7 +903,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
-        _IN_MAIN = False
+        _READY = False
         for s, handler in previous.items():
             signal.signal(s, handler)
 

@@ -45,6 +45,7 @@ import math
 import numbers
 import os
 import sys
+import threading
 import time
 import zipfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -442,6 +443,25 @@ class Progress:
         self.stream.write("\r\033[K" + message if self.tty else message + "\n")
         self.stream.flush()
         self._shown = self.tty
+
+    @contextlib.contextmanager
+    def ticking(self, message: str) -> Iterator[None]:
+        """Show ``message`` and the elapsed time while the block runs (a solve that has no
+        steps of its own to report)."""
+        stop, t0 = threading.Event(), time.perf_counter()
+
+        def tick() -> None:
+            while not stop.wait(1.0):
+                self.update(f"{message}, {time.perf_counter() - t0:.0f} s")
+
+        thread = threading.Thread(target=tick, daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            thread.join()
+            self.done()
 
     def done(self) -> None:
         """Clear the terminal line."""

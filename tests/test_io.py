@@ -1,8 +1,10 @@
 """granflow_fem.io: XDMF/HDF5 profile series round-trip through meshio and h5py."""
 
+import io
 import subprocess
 import sys
 import textwrap
+import time
 from xml.etree import ElementTree as ET
 from pathlib import Path
 
@@ -11,7 +13,7 @@ import meshio
 import numpy as np
 import pytest
 
-from granflow_fem.io import ProfileSeries, read_profile_series
+from granflow_fem.io import ProfileSeries, Progress, read_profile_series
 
 KEYS = (0.0, 0.5, 2.25)
 
@@ -137,3 +139,22 @@ def test_continue_a_series_after_a_restart(tmp_path: Path) -> None:
     np.testing.assert_array_equal(back[2][1]["u"], fake_profiles(2)["u"])
     with h5py.File(path.with_suffix(".h5"), "r") as f:
         assert sorted(f) == ["step_0", "step_1", "step_2"]
+
+
+def test_progress_line() -> None:
+    """On a terminal the line is rewritten in place and cleared; off a terminal full lines;
+    ``ticking`` reports the elapsed time of a block."""
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty = Terminal()
+    progress = Progress(tty, interval=0.0)
+    progress.update("step 1")
+    progress.update("step 2")
+    progress.done()
+    assert tty.getvalue() == "\r\033[Kstep 1\r\033[Kstep 2\r\033[K"
+    log = io.StringIO()
+    with Progress(log, every=0.0).ticking("solving"):
+        time.sleep(1.5)
+    assert log.getvalue() == "solving, 1 s\n"
