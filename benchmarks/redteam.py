@@ -289,7 +289,7 @@ def kill_sequence(rng: random.Random, kind: str, tmp: Path, index: int,
             break
         status = proc.returncode
         if "Traceback" in err or "PETSC ERROR" in err:
-            o.problems.append(f"traceback after {sig!s}")
+            o.problems.append(f"traceback after {sig!s}: {err.strip()[-300:]!r}")
         if status == 0:
             break
         if sig in (signal.SIGINT, signal.SIGTERM) and status not in (130, 0):

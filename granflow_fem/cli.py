@@ -865,9 +865,24 @@ def _quiet_broken_pipe() -> int:
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; the exit status is 0 done, 1 failed (the reason on stderr),
     2 bad input (the option or file named), 130 interrupted (what was kept on stderr), 141
-    stdout closed by its reader."""
+    stdout closed by its reader.
+
+    As the ``granflow`` command (no ``argv``) the process then ends at once: every output is
+    closed and synced, and the interpreter's shutdown (MPI/PETSc finalization, where a signal
+    would kill it or print a traceback) has nothing left to do."""
+    if argv is not None:
+        return _main(argv)
+    status = _main(sys.argv[1:])
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        status = _quiet_broken_pipe()
+    sys.stderr.flush()
+    os._exit(status)
+
+
+def _main(argv: list[str]) -> int:
     global _READY
-    argv = sys.argv[1:] if argv is None else argv
     previous = {s: signal.getsignal(s) for s in _STOP}
     command = argv[0] if argv else ""
     _SIGNALS.clear()

@@ -22,6 +22,7 @@ import pytest
 
 import granflow_fem.io
 from granflow_fem import cli
+from granflow_fem.io import read_profile_series
 
 FAST = ["--cells", "40"]
 
@@ -170,23 +171,36 @@ def _interrupt_after(monkeypatch, cls, name: str, calls: int) -> None:
 def test_interrupted_transient_continues_bit_for_bit(capsys, tmp_path, monkeypatch) -> None:
     """Ctrl-C at step 25: exit 130 naming what was kept; --from its checkpoint with the same
     --csv appends the rest, and the CSV equals an uninterrupted run's byte for byte (the
-    checkpoint has the next step size of the run)."""
+    checkpoint has the next step size of the run); the --xdmf series is continued, its
+    per-step depth and mdot* those of the CSV."""
     common = ["transient", "--holdup", "5", "--t-final", "40", *FAST]
     whole, part, ck = tmp_path / "whole.csv", tmp_path / "part.csv", tmp_path / "ck.npz"
+    xdmf = tmp_path / "part.xdmf"
     assert cli.main(common + ["--csv", str(whole)]) == 0
     capsys.readouterr()
     with monkeypatch.context() as m:
         _interrupt_after(m, granflow_fem.io.Progress, "update", 25)
         code = cli.main(common + ["--csv", str(part), "--checkpoint", str(ck),
-                                  "--checkpoint-every", "10"])
+                                  "--checkpoint-every", "10", "--xdmf", str(xdmf),
+                                  "--every", "4"])
     err = capsys.readouterr().err
     assert code == 130 and "interrupted at t~ = " in err and "after 25 steps" in err
-    assert f"kept {part}, {ck}" in err and "Traceback" not in err
+    assert f"kept {part}, {xdmf}, {ck}" in err and "Traceback" not in err
     assert len(part.read_text().splitlines()) == 1 + 25
     code = cli.main(["transient", "--from", str(ck), "--t-final", "40", *FAST, "--csv",
-                     str(part)])
+                     str(part), "--xdmf", str(xdmf), "--every", "4"])
     assert code == 0, capsys.readouterr().err
     assert part.read_bytes() == whole.read_bytes()
+    rows = {float(r.split(",")[0]): r.split(",") for r in part.read_text().splitlines()[1:]}
+    series = read_profile_series(xdmf)
+    times = [t for t, _ in series]
+    assert times[0] == 0.0 and times[-1] == 40.0 and np.all(np.diff(times) > 0)
+    assert 25 / 4 + 1 < len(series) < len(rows)
+    for t, data in series[1:]:
+        assert data["t"] == t
+        row = rows[min(rows, key=lambda k: abs(k - t))]
+        assert data["depth"] == pytest.approx(float(row[2]), rel=1e-11)
+        assert data["mdot"] == pytest.approx(float(row[4]), rel=1e-11)
 
 
 def test_interrupted_branch_names_its_resume_file_only_when_it_exists(capsys, tmp_path,
