@@ -253,8 +253,11 @@ def file_cases(tmp: Path) -> list[Outcome]:
 
 
 # --- kills -----------------------------------------------------------------------------------
+GRANFLOW = [str(Path(sys.executable).parent / "granflow")]   # the installed command
+
+
 def granflow(argv: list[str], **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "granflow_fem.cli", *argv],
+    return subprocess.Popen([*GRANFLOW, *argv],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
@@ -342,8 +345,8 @@ def interrupt_case(rng: random.Random, argv: list[str]) -> Outcome:
 def pipe_case() -> Outcome:
     argv = ["steady", "--depth", "9.89", *CELLS, "--json", "--profiles"]
     o = Outcome("files", "steady", argv + ["| true"])
-    run = subprocess.run(["bash", "-c", " ".join([sys.executable, "-m", "granflow_fem.cli",
-                                                  *argv]) + " | true; exit ${PIPESTATUS[0]}"],
+    shell = " ".join([*GRANFLOW, *argv]) + " | true; exit ${PIPESTATUS[0]}"
+    run = subprocess.run(["bash", "-c", shell],
                          capture_output=True, text=True, timeout=120)
     o.status = run.returncode
     if run.stderr or run.returncode not in (0, 141):
@@ -355,7 +358,7 @@ def jit_case(tmp: Path) -> Outcome:
     env = dict(os.environ, XDG_CACHE_HOME=str(tmp / "jit"))
     argv = ["steady", "--depth", "9.89", *CELLS, "--json"]
     o = Outcome("jit", "steady", argv)
-    proc = subprocess.Popen([sys.executable, "-m", "granflow_fem.cli", *argv], env=env,
+    proc = subprocess.Popen([*GRANFLOW, *argv], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cache, deadline = tmp / "jit" / "fenics", time.monotonic() + 120
     while proc.poll() is None and time.monotonic() < deadline and not any(
@@ -363,7 +366,7 @@ def jit_case(tmp: Path) -> Outcome:
         time.sleep(0.05)
     proc.kill()
     proc.wait()
-    run = subprocess.run([sys.executable, "-m", "granflow_fem.cli", *argv], env=env,
+    run = subprocess.run([*GRANFLOW, *argv], env=env,
                          capture_output=True, text=True, timeout=300)
     o.status = run.returncode
     judge_output(o, run.stdout, run.stderr)
@@ -431,9 +434,8 @@ def main() -> int:
         references = {}
         for kind, make in KILL_RUNS.items():
             ref = tmp / f"{kind}_ref.csv"
-            run = subprocess.run([sys.executable, "-m", "granflow_fem.cli",
-                                  *make(ref, tmp / f"{kind}_ref.npz")], capture_output=True,
-                                 text=True, timeout=300)
+            run = subprocess.run([*GRANFLOW, *make(ref, tmp / f"{kind}_ref.npz")],
+                                 capture_output=True, text=True, timeout=300)
             assert run.returncode == 0, run.stderr
             references[kind] = ref
         for i in range(8):

@@ -21,6 +21,8 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from . import _interrupted_at_start_up
+
 _STOP = (signal.SIGINT, signal.SIGTERM)
 _SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
 _READY = False               # main() has started the subcommand (before: start-up)
@@ -45,7 +47,6 @@ if Path(sys.argv[0]).name == "cli.py":     # python -m granflow_fem.cli (see __i
 
 import numpy as np  # noqa: E402
 
-from . import _interrupted_at_start_up  # noqa: E402
 from .io import (BRANCH_COLUMNS, BranchRecorder, CheckpointExport, CsvSeries, ProfileSeries,
                  Progress, branch_growth, clean, emit, load_npz, output_path, read_csv_columns)
 from .params import FRICTION_LAWS, THEORIES, UNITS, ParameterError, make_parameters  # noqa: E402
