@@ -1,31 +1,41 @@
-"""How the regularized Coulomb law approaches the locked (rigid-block) steady state.
+"""The two Coulomb friction laws and their approach to exact locking (docs/model.md, Friction).
 
 What this shows
 ---------------
-Coulomb friction S_f = N_f sin(phi) sgn(gamma) is multivalued at gamma = 0, where a dense block
-moves rigidly.  granflow_fem regularizes it (MODEL.md section 2) as
+Coulomb friction is multivalued at zero shear rate: below the yield stress N_f sin(phi) a dense
+block moves rigidly.  granflow_fem offers two smooth forms of the law:
 
-    S_f = N_f sin(phi) gamma / sqrt(gamma^2 + eps^2),
+- ``--friction regularized``, the forward law S = f2 sqrt(T*) gamma + N_f sin(phi) gamma /
+  sqrt(gamma^2 + eps^2) with gamma = du~/dy~: a locked block creeps at a shear rate of order
+  eps, so every steady quantity carries an O(eps) error;
+- ``--friction inverse`` (the default), the law solved for the shear rate with the shear
+  stress S as an unknown field,
 
-gamma = du~/dy~ the shear rate in units sqrt(g cos(theta)/d), the same at the wall with the slip
-velocity.  Inside a block that is locked in the exact theory, the regularized one creeps with a
-shear rate of order eps, so every steady quantity carries an O(eps) error.  The demo takes the
-Table 3 state (smooth plane, 15 deg, hold-up of h/d = 9.89 at eps = 1e-4) and lowers eps
-step by step to 1e-7, each time integrating the closed chute in time to its new steady state
-(the transient path needs no continuation through the stiff regularization), and reports
-mdot*, u_L*, u_sl*, T0* and the largest shear rate in the upper half of the layer (the block).
+      f2 sqrt(T*) gamma = smax(S - N_f sin phi) - smax(-S - N_f sin phi),
+      smax(x) = (x + sqrt(x^2 + delta^2)) / 2,   delta = eps (f1 T* + N_f),
 
-Checked: the change of mdot* per decade of eps falls by a factor of about 10 (first order in eps),
-and the creep rate of the block falls with eps, while the shear layer at the plane keeps shearing.
-The extrapolated eps -> 0 values are the locked steady state of the discretized equations; the
-paper's explicit locked-flow solution (Appendix, with the Table-2 approximations) is printed
-beside them for comparison.
+  where a locked block moves at O(delta^2): the error is O(eps^2).
 
-Outputs: regularization.csv, regularization.png.  On CI (environment variable CI set) the sweep
-stops at eps = 1e-6.
+The demo takes the Table 3 state (smooth plane, 15 deg, h/d = 9.89) and lowers eps:
+the inverse law by Newton at the fixed hold-up from the state at the previous eps (eps = 1e-3
+to 1e-8), the regularized law by integrating the closed chute in time to its new steady state
+(eps = 1e-4 to 1e-6; Newton continuation in this law stalls at small eps).  It reports mdot*,
+u_L*, u_sl*, T0* and the largest shear rate in the locked block.
+
+Checked: the regularized law converges at first order (each decade of eps brings mdot* 5-20 times
+closer to the limit), the inverse law at second order (50-200 times per decade), both to the
+same eps -> 0 limit (within 1e-6), and the inverse law's block shears at less than 1e-6 of the
+rate at the plane at the default eps.
+
+Outputs: regularization.csv, regularization.png.  On CI (environment variable CI set) the
+regularized sweep stops at eps = 1e-5.
 """
 
+# %% [markdown]
+# Setup: the Table 3 hold-up, both laws on the default mesh (200 P2 cells).
+
 import csv
+import math
 import os
 import time
 from pathlib import Path
@@ -33,50 +43,77 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from granflow_fem.analytic import locked_flow
 from granflow_fem.chute import Chute
 from granflow_fem.dynamics import ChuteFlow
-from granflow_fem.model import Discretization
-from granflow_fem.params import make_parameters
+from granflow_fem.params import DEFAULT_EPS, make_parameters
 from granflow_fem.timestep import StepPolicy
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 CI = bool(os.environ.get("CI"))
-EPS = [1e-4, 3e-5, 1e-5, 3e-6, 1e-6] + ([] if CI else [3e-7, 1e-7])
+EPS_INVERSE = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
+EPS_REGULARIZED = [1e-4, 3e-5, 1e-5] + ([] if CI else [3e-6, 1e-6])
 KEYS = ("mdot", "u_surface", "u_slip", "T_base")
-params = make_parameters("smooth", "frictional-collisional", theta=15.0)
 t_start = time.perf_counter()
 
-# %% the Table 3 state at the default eps, then the closed chute relaxed at each smaller eps
-chute = Chute(params, Discretization(cells=200))   # at 100 cells eps = 1e-6 stalls the steps
-chute.solve("depth", 9.89)
-model = chute.model
-flow = ChuteFlow(model)
+
+def observe(chute: Chute, law: str, eps: float, steps: int = 0) -> dict:
+    """The Table 3 quantities and the shear rates of the block (y/h > 0.5) and at the plane."""
+    v = chute.model.evaluate()
+    prof = chute.model.profiles()
+    shear = np.gradient(prof["u"], prof["y"])                 # du~/dy~
+    row = dict(law=law, eps=eps, **{k: v[k] for k in KEYS}, depth=v["depth"],
+               block_shear=np.abs(shear[prof["y_over_h"] > 0.5]).max(),
+               base_shear=abs(shear[0]), steps=steps)
+    print(f"{law:>11} eps = {eps:7.1e}: mdot* = {v['mdot']:.9f}  u_L* = {v['u_surface']:.9f}  "
+          f"u_sl* = {v['u_slip']:.9f}  T0* = {v['T_base']:.9f}  block shear "
+          f"{row['block_shear']:.2e}")
+    return row
+
+
+# %% [markdown]
+# The inverse law: Newton at the fixed depth h/d = 9.89 for each eps, from the previous state.
+
+inverse = Chute(make_parameters(friction="inverse", eps=EPS_INVERSE[0]))
+inverse.solve("depth", 9.89)
+system, continuation = inverse.system("depth")
 rows = []
-for eps in EPS:
-    model.set_scalar("eps", eps)
+for eps in EPS_INVERSE:
+    inverse.model.set_scalar("eps", eps)
+    continuation.solve_at(system.get(), 9.89)
+    rows.append(observe(inverse, "inverse", eps))
+limit = {k: rows[-1][k] for k in KEYS}         # eps = 1e-8: O(eps^2) error ~ 1e-13
+
+# %% [markdown]
+# The regularized law: the closed chute at the Table 3 hold-up relaxed in time at each eps.
+
+regular = Chute(make_parameters(friction="regularized"))
+regular.solve("depth", 9.89)
+flow = ChuteFlow(regular.model)
+for eps in EPS_REGULARIZED:
+    regular.model.set_scalar("eps", eps)
     flow.reset()
     result = flow.run("bdf2", policy=StepPolicy(dt=1e-2), max_steps=2000)
-    assert result.steady, f"eps = {eps:g}: {result.reason}"
-    v = model.evaluate()
-    prof = model.profiles()
-    shear = np.gradient(prof["u"], prof["y"])                 # du~/dy~
-    block = np.abs(shear[prof["y_over_h"] > 0.5]).max()
-    rows.append(dict(eps=eps, **{k: v[k] for k in KEYS}, depth=v["depth"], block_shear=block,
-                     base_shear=abs(shear[0]), steps=result.steps))
-    print(f"eps = {eps:7.1e}: mdot* = {v['mdot']:.7f}  u_L* = {v['u_surface']:.7f}  u_sl* = "
-          f"{v['u_slip']:.7f}  T0* = {v['T_base']:.7f}  block shear {block:.2e}  "
-          f"({result.steps} steps)")
+    assert result.steady, f"regularized eps = {eps:g}: {result.reason}"
+    rows.append(observe(regular, "regularized", eps, result.steps))
 
-# %% first order in eps: Richardson extrapolation of the last two to eps -> 0
-e = np.array([r["eps"] for r in rows])
-limit = {k: rows[-1][k] - (rows[-2][k] - rows[-1][k]) * e[-1] / (e[-2] - e[-1]) for k in KEYS}
-explicit = locked_flow(params, rows[-1]["depth"])
-print("eps -> 0 (extrapolated):  " + "  ".join(f"{k} = {limit[k]:.6f}" for k in KEYS))
-print("explicit locked flow (Appendix, Table-2 closures):  "
-      + "  ".join(f"{k} = {explicit[k]:.6f}" for k in KEYS))
-err = np.array([abs(r["mdot"] / limit["mdot"] - 1) for r in rows])
-print("relative distance of mdot* from the limit: " + ", ".join(f"{x:.1e}" for x in err))
+
+def distance(law: str, key: str = "mdot") -> tuple[np.ndarray, np.ndarray]:
+    """eps and the relative distance of ``key`` from the inverse law's eps -> 0 limit."""
+    sel = [r for r in rows if r["law"] == law]
+    return (np.array([r["eps"] for r in sel]),
+            np.array([abs(r[key] / limit[key] - 1.0) for r in sel]))
+
+
+# %% [markdown]
+# Orders: the regularized law extrapolated to eps -> 0 (first order) meets the inverse limit.
+
+reg = [r for r in rows if r["law"] == "regularized"]
+e = np.array([r["eps"] for r in reg])
+extrapolated = {k: reg[-1][k] - (reg[-2][k] - reg[-1][k]) * e[-1] / (e[-2] - e[-1]) for k in KEYS}
+print("eps -> 0, inverse law at eps = 1e-8:      "
+      + "  ".join(f"{k} = {limit[k]:.9f}" for k in KEYS))
+print("eps -> 0, regularized law (Richardson):   "
+      + "  ".join(f"{k} = {extrapolated[k]:.9f}" for k in KEYS))
 
 # %% results on disk
 OUT.mkdir(parents=True, exist_ok=True)
@@ -86,24 +123,39 @@ with open(OUT / "regularization.csv", "w", newline="") as f:
     w.writerows(rows)
 fig = Figure(figsize=(10, 4.2), layout="constrained")
 a, b = fig.subplots(1, 2)
-for k, label in (("mdot", r"$\dot m^*$"), ("u_surface", r"$u_L^*$"), ("u_slip", r"$u_{sl}^*$")):
-    a.loglog(e[:-1], [abs(r[k] / limit[k] - 1) for r in rows[:-1]], "o-", label=label)
-a.loglog(e, 10 * e, "k:", label=r"slope 1")
-a.set_xlabel(r"regularization $\varepsilon$ (shear rate, units $(g\cos\theta/d)^{1/2}$)")
+for law, marker in (("inverse", "o-"), ("regularized", "s-")):
+    eps, dist = distance(law)
+    keep = dist > 0
+    a.loglog(eps[keep], dist[keep], marker, label=rf"$\dot m^*$, {law}")
+    sel = [r for r in rows if r["law"] == law]
+    b.loglog([r["eps"] for r in sel], [r["block_shear"] for r in sel], marker,
+             label=f"block (y/h > 0.5), {law}")
+grid = np.array([1e-8, 1e-3])
+a.loglog(grid, 30 * grid, "k:", label="slope 1")
+a.loglog(grid, 600 * grid**2, "k--", label="slope 2")
+a.axvline(DEFAULT_EPS["inverse"], color="0.7", lw=0.8)
+a.set_xlabel(r"$\varepsilon$ (inverse: relative to the normal stress; regularized: shear rate)")
 a.set_ylabel(r"relative distance from $\varepsilon \to 0$")
 a.legend(fontsize=8)
-b.loglog(e, [r["block_shear"] for r in rows], "s-", label="largest shear rate, upper half (block)")
-b.loglog(e, [r["base_shear"] for r in rows], "^-", label="shear rate at the plane")
-b.loglog(e, e, "k:", label=r"$\varepsilon$")
+a.text(1.2e-8, 3e-2, "inverse, eps <= 1e-6: changes below\nthe Newton tolerance (O(eps^2) < 1e-9)",
+       fontsize=7, va="top")
+b.axhline(rows[0]["base_shear"], color="0.5", lw=0.8, label="shear rate at the plane")
 b.set_xlabel(r"$\varepsilon$")
-b.set_ylabel(r"$|du^\sim/dy^\sim|$")
+b.set_ylabel(r"largest $|d\tilde u/d\tilde y|$ in the block")
 b.legend(fontsize=8)
-fig.suptitle("Regularized Coulomb friction, smooth plane, 15 deg, Table 3 hold-up", fontsize=10)
+fig.suptitle("Coulomb friction laws, smooth plane, 15 deg, h/d = 9.89 (Table 3)", fontsize=10)
 fig.savefig(OUT / "regularization.png", dpi=130)
 print(f"wrote {OUT / 'regularization.png'} and regularization.csv "
       f"({time.perf_counter() - t_start:.1f} s)")
 
-# first order in eps: each decade of eps brings mdot* 5-20 times closer to the limit
-ratio = err[:-3] / err[2:-1]                 # eps steps of a factor 10 (two table rows)
-assert np.all((ratio > 5) & (ratio < 20)), ratio
-assert rows[-1]["block_shear"] < rows[0]["block_shear"] / 10
+# %% checks
+_, d_reg = distance("regularized")
+_, d_inv = distance("inverse")
+ratio_reg = d_reg[:-2] / d_reg[2:]             # a factor 10 in eps (two rows apart)
+assert np.all((ratio_reg > 5) & (ratio_reg < 20)), ratio_reg
+ratio_inv = d_inv[:2] / d_inv[1:3]             # 1e-3 -> 1e-4 -> 1e-5
+assert np.all((ratio_inv > 50) & (ratio_inv < 200)), ratio_inv
+assert all(abs(extrapolated[k] / limit[k] - 1.0) < 1e-6 for k in KEYS), extrapolated
+default = next(r for r in rows if r["law"] == "inverse" and r["eps"] == DEFAULT_EPS["inverse"])
+assert default["block_shear"] < 1e-6 * default["base_shear"], default
+assert math.isclose(default["mdot"], limit["mdot"], rel_tol=1e-9)

@@ -50,6 +50,7 @@ import ufl
 
 import granflow_fem  # noqa: F401  (first: it loads the wheel's MPI/PETSc libraries for dolfinx)
 from dolfinx import fem
+from granflow_fem import closures as cl
 from granflow_fem.model import ChuteModel, Discretization
 from granflow_fem.params import make_parameters
 from granflow_fem.solver import BorderedSystem
@@ -69,16 +70,50 @@ def exact_fields(xi, t=0.0):
     return nu, u, T
 
 
-def transformed(nu, u, T, nu0):
-    """The model's unknowns (z, u, s) of the fields, as a UFL vector."""
-    return ufl.as_vector([ufl.ln(nu / (nu0 - nu)), u, ufl.ln(T)])
+def exact_shear_stress(model: ChuteModel, nu, u, T, xi):
+    """The shear stress of the exact fields by the forward Coulomb law (they shear everywhere):
+    S = f2 sqrt(T*) (nu/H) du~/dxi + N_f sin(phi) inside, and at the plane the wall stress (17)
+    phi' c sqrt(T*) u~ + N_f tan(delta_w); both smooth, so they serve as the exact S and S_w."""
+    p, c = PARAMS, math.cos(math.radians(PARAMS.theta))
+    Nf = cl.frictional_normal_stress(nu, p.nu0, p.nu_min, p.Fr_star, p.p, p.n, c, p.p_f)
+    S = cl.f2(nu, p.nu0) * ufl.sqrt(T) * nu / HOLDUP * ufl.diff(u, xi) \
+        + Nf * math.sin(math.radians(p.phi))
+    S_wall = cl.wall_coefficient(nu, p.nu0) * p.specularity * ufl.sqrt(T) * u \
+        + Nf * math.tan(math.radians(p.delta))
+    return S, S_wall
 
 
-def make_model(cells: int, degree: int, graded: bool = False) -> ChuteModel:
+def exact_state(model: ChuteModel, xi, t=0.0):
+    """The model's unknowns (z, u, s[, S]) of the exact fields as a UFL vector, and the
+    replacements that put them (and the exact wall stress S_w) into a form."""
+    xv = ufl.variable(xi)
+    nu, u, T = exact_fields(xv, t)
+    fields = [ufl.ln(nu / (model.nu0 - nu)), u, ufl.ln(T)]
+    replace = {}
+    if model.inverse:
+        S, S_wall = exact_shear_stress(model, nu, u, T, xv)
+        fields.append(S)
+        replace[model.scalars["S_wall"]] = S_wall
+    return ufl.as_vector(fields), replace
+
+
+def manufactured(model: ChuteModel, F, w_ex, extra: dict, rates: dict | None = None):
+    """F(w) - F(w_ex) and, with the inverse law, the wall-law rows G(w, S_w) - G(w_ex, S_w_ex)
+    with S_w as the unknown scalar: (form, scalars, constraints)."""
+    sub = {model.w: w_ex, **extra, **(rates or {})}
+    F = F - ufl.replace(F, sub)
+    if not model.inverse:
+        return F, [], []
+    G = model.constraints["wall"]
+    return F, [model.scalars["S_wall"]], [G - ufl.replace(G, sub)]
+
+
+def make_model(cells: int, degree: int, graded: bool = False,
+               friction: str = "inverse") -> ChuteModel:
     """The model on a uniform mesh, or graded as the package default (grading 4, surface 1)."""
     disc = Discretization(cells=cells, degree=degree) if graded else \
         Discretization(cells=cells, degree=degree, grading=0.0, surface_grading=0.0)
-    model = ChuteModel(PARAMS, disc)
+    model = ChuteModel(PARAMS.replace(friction=friction), disc)
     model.set_scalar("H", HOLDUP)
     model.set_scalar("nu_s", float(exact_fields(np.array(1.0))[0]))
     return model
@@ -93,14 +128,16 @@ def interpolate_exact(model: ChuteModel, t: float = 0.0, perturb: float = 0.0) -
 
 
 def l2_errors(model: ChuteModel, t=0.0) -> np.ndarray:
-    """L2(0, 1) errors in xi of nu, u and T* of the current state against the exact fields."""
+    """L2(0, 1) errors in xi of nu, u, T* (and S with the inverse law) of the current state
+    against the exact fields."""
     xi = ufl.SpatialCoordinate(model.mesh)[0]
-    z, u, s = ufl.split(model.w)
-    nu_h, T_h = model.nu0 / (1.0 + ufl.exp(-z)), ufl.exp(s)
-    exact = exact_fields(xi, t)
+    z, u, s, *S = ufl.split(model.w)
+    computed = [model.nu0 / (1.0 + ufl.exp(-z)), u, ufl.exp(s)] + S
+    w_ex, _ = exact_state(model, xi, t)
+    exact = list(exact_fields(xi, t)) + [w_ex[3]] * len(S)
     dxq = ufl.Measure("dx", domain=model.mesh, metadata={"quadrature_degree": 12})
     return np.array([math.sqrt(fem.assemble_scalar(fem.form((a - b) ** 2 * dxq)))
-                     for a, b in zip((nu_h, u, T_h), exact)])
+                     for a, b in zip(computed, exact)])
 
 
 def observed_orders(errors: np.ndarray, sizes) -> tuple[np.ndarray, np.ndarray]:
@@ -113,31 +150,37 @@ def observed_orders(errors: np.ndarray, sizes) -> tuple[np.ndarray, np.ndarray]:
 
 
 # --- space -----------------------------------------------------------------------------------
-def steady_mms_error(cells: int, degree: int, graded: bool = False) -> np.ndarray:
-    model = make_model(cells, degree, graded)
+def steady_mms_error(cells: int, degree: int, graded: bool = False,
+                     friction: str = "inverse") -> np.ndarray:
+    model = make_model(cells, degree, graded, friction)
     xi = ufl.SpatialCoordinate(model.mesh)[0]
-    w_ex = transformed(*exact_fields(xi), model.nu0)
-    F = model.F_steady - ufl.replace(model.F_steady, {model.w: w_ex})
-    system = BorderedSystem(F, model.w, prefix=f"mms_space_{degree}_{cells}_{graded:d}_")
+    w_ex, extra = exact_state(model, xi)
+    F, scalars, rows = manufactured(model, model.F_steady, w_ex, extra)
+    system = BorderedSystem(F, model.w, scalars, rows, pivoting=model.pivoting,
+                            prefix=f"mms_space_{degree}_{cells}_{graded:d}_{friction}_")
     interpolate_exact(model, perturb=1.0)
     system.solve()
     assert np.max(np.abs(system.residual())) < 1e-8
     return l2_errors(model)
 
 
+@pytest.mark.parametrize("friction", ["inverse", "regularized"])
 @pytest.mark.parametrize("degree, order, graded", [(1, 2.0, False), (2, 3.0, False),
                                                    (1, 2.0, True), (2, 3.0, True)])
-def test_spatial_order(degree, order, graded):
+def test_spatial_order(degree, order, graded, friction):
+    """nu, u~, T* at order k + 1; the shear stress S of the inverse law (discontinuous, degree
+    k - 1: the flux of the primal method) at order k."""
     meshes = MESHES_GRADED if graded else MESHES
-    errors = np.array([steady_mms_error(n, degree, graded) for n in meshes])
+    errors = np.array([steady_mms_error(n, degree, graded, friction) for n in meshes])
     slopes, pairs = observed_orders(errors, meshes)
-    print(f"P{degree} {'graded' if graded else 'uniform'} L2 errors (nu, u, T) on {meshes} "
-          f"cells:\n{errors}\n"
+    print(f"P{degree} {'graded' if graded else 'uniform'} {friction} L2 errors (nu, u, T[, S]) "
+          f"on {meshes} cells:\n{errors}\n"
           f"orders {slopes}, pairwise {pairs.tolist()}")
-    assert np.all(np.abs(slopes - order) < 0.2), (slopes, errors)
-    assert np.all(np.abs(pairs[-1] - order) < 0.2), (pairs, errors)   # the finest pair too
+    expected = np.array([order] * 3 + [order - 1.0] * (errors.shape[1] - 3))
+    assert np.all(np.abs(slopes - expected) < 0.2), (slopes, errors)
+    assert np.all(np.abs(pairs[-1] - expected) < 0.2), (pairs, errors)   # the finest pair too
     # and the errors are small in absolute terms (fields are O(0.1-1))
-    assert errors[-1].max() < (3e-4 if degree == 1 else 2e-6)
+    assert errors[-1][:3].max() < (3e-4 if degree == 1 else 2e-6)
 
 
 # --- time ------------------------------------------------------------------------------------
@@ -152,15 +195,15 @@ def transient_mms_error(scheme: str, steps: int) -> np.ndarray:
     xi = ufl.SpatialCoordinate(model.mesh)[0]
     time = fem.Constant(model.mesh, 0.0)
     tv = ufl.variable(time)
-    w_ex = transformed(*exact_fields(xi, tv), model.nu0)
-    w_ex_dot = ufl.diff(w_ex, tv)
-    F = model.F - ufl.replace(model.F, {model.w: w_ex, model.w_dot: w_ex_dot})
+    w_ex, extra = exact_state(model, xi, tv)
+    F, scalars, rows = manufactured(model, model.F, w_ex, extra,
+                                    {model.w_dot: ufl.diff(w_ex, tv)})
 
     def at_time(t: float) -> None:
         time.value = t
 
-    integ = Integrator(F, model.w, model.w_dot, at_time=at_time,
-                       prefix=f"mms_time_{scheme}_{steps}_")
+    integ = Integrator(F, model.w, model.w_dot, scalars, rows, at_time=at_time,
+                       pivoting=model.pivoting, prefix=f"mms_time_{scheme}_{steps}_")
     interpolate_exact(model, 0.0)
     integ.initialize(0.0)
     dt = T_FINAL / steps
@@ -175,7 +218,7 @@ def transient_mms_error(scheme: str, steps: int) -> np.ndarray:
 
 @pytest.mark.parametrize("scheme, order", [("be", 1.0), ("bdf2", 2.0)])
 def test_time_order(scheme, order):
-    errors = np.array([transient_mms_error(scheme, n) for n in STEPS])
+    errors = np.array([transient_mms_error(scheme, n) for n in STEPS])[:, :3]   # nu, u, T
     slopes, pairs = observed_orders(errors, STEPS)
     print(f"{scheme} L2 errors at t = {T_FINAL} (nu, u, T) with {STEPS} steps:\n{errors}\n"
           f"orders {slopes}, pairwise {pairs.tolist()}")

@@ -220,9 +220,24 @@ def test_dense_limit_at_table3_nu():
 
 
 # --- steady solver smoke (the cheap end of benchmarks/stress.py) ----------------------------
+def test_specularity_zero_needs_the_regularized_wall_law():
+    """phi' = 0: no collisional wall drag, so the inverse wall law cannot give the slip; the
+    model refuses it by name; the regularized law takes it."""
+    from granflow_fem.chute import Chute
+    from granflow_fem.model import Discretization
+
+    with pytest.raises(ParameterError, match="specularity = 0.*--friction regularized"):
+        Chute(make_parameters("smooth", specularity=0.0), Discretization(cells=40))
+    chute = Chute(make_parameters("smooth", specularity=0.0, friction="regularized"),
+                  Discretization(cells=40))
+    assert not chute.model.inverse
+
+
+
 @settings(max_examples=4, deadline=None, derandomize=True)
 @given(plane=st.sampled_from(["smooth", "rough"]), theta=st.floats(5.0, 30.0),
-       e=st.floats(0.5, 0.99), e_w=st.floats(0.5, 0.99), specularity=st.floats(0.0, 1.0),
+       e=st.floats(0.5, 0.99), e_w=st.floats(0.5, 0.99),
+       specularity=st.floats(0.0, 1.0, exclude_min=True),    # 0: see the test below
        p_f=st.floats(0.0, 1.0), log_depth=st.floats(math.log(0.5), math.log(10.0)))
 @example(plane="smooth", theta=15.0, e=0.91, e_w=0.91, specularity=0.25, p_f=1.0,
          log_depth=math.log(3.0))                      # Table 1 values: converges

@@ -89,6 +89,7 @@ class Reconstruction:
         self.h = np.diff(self.xi[::2])
         gp, gw = np.polynomial.legendre.leggauss(points)
         self.t, w = 0.5 * (gp + 1), 0.5 * gw
+        self.w = w                                              # Gauss weights on [0, 1]
         z, s = np.log(self.nu / (self.nu0 - self.nu)), np.log(self.T)
         self.s = s
         self.nu_q = self.nu0 / (1 + np.exp(-p2_values(z, self.t)))
@@ -181,13 +182,22 @@ def test_A1_normal_stress_pointwise(rec):
 
 
 def test_A2_coulomb_locking(rec):
-    """f2/sqrt(AB) sqrt(T*) du*/dY = max(0, N - (sin phi/B) N_f) (smooth-max regularized)."""
+    """f2/sqrt(AB) sqrt(T*) du*/dY = max(0, N - (sin phi/B) N_f), the exact locking form.
+
+    The inverse friction law holds it in the weak form of the finite elements (the moments of
+    every cell against its discontinuous P1 functions) to the solver's precision; pointwise it is
+    met to the discretization error in shearing cells (measured 3.2e-6 at worst, in the cell
+    where the yield stress is crossed inside the cell) and to 4e-9 in the locked block."""
     N = rec.H * (1 - rec.xi_q) + rec.W
     lhs = cl.f2(rec.nu_q, rec.nu0) / math.sqrt(rec.A * rec.B) * np.sqrt(rec.T_q) * rec.dus_dY_q
     rhs = np.maximum(0.0, N - math.sin(math.radians(rec.p.phi)) / rec.B * rec.Nf(rec.nu_q))
-    err = np.abs(lhs - rhs) / N
-    assert err.max() < 1e-2 and np.sqrt(np.mean(err**2)) < 2e-3
+    err = (lhs - rhs) / N.max()
+    moments = [np.abs((err * rec.w).sum(axis=1)).max(),
+               np.abs((err * rec.w * (rec.t - 0.5)).sum(axis=1)).max()]
+    assert max(moments) < 1e-8, moments
     locked = rhs == 0.0
+    assert np.abs(err[locked]).max() < 1e-8
+    assert np.abs(err).max() < 1e-5
     assert 0.5 < locked.mean() < 0.95                     # a dense locked block above a shear layer
     assert np.all(rec.xi_q[locked] > 0.05)
 
