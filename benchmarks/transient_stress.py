@@ -19,11 +19,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-import ufl
 
 from granflow_fem import closures as cl
 from granflow_fem.dynamics import ChuteFlow
-from granflow_fem.model import BASE, SURFACE, ChuteModel, Discretization
+from granflow_fem.model import ChuteModel, Discretization
 from granflow_fem.params import make_parameters
 from granflow_fem.timestep import StepPolicy
 
@@ -40,18 +39,7 @@ def flow_of(plane: str, theory: str, theta: float, cells: int) -> ChuteFlow:
 
 def budget_forms(m: ChuteModel) -> tuple[dict, dict]:
     th = {k: fem.form(f) for k, f in m.energy_budget.items()}
-    _, u, _ = ufl.split(m.w)
-    (arg,) = m.F_steady.arguments()
-    Fu = ufl.replace(m.F_steady, {arg: ufl.as_vector([0.0, u, 0.0])})
-
-    def part(kind, sid=None):
-        return ufl.Form([i for i in Fu.integrals() if i.integral_type() == kind
-                         and (sid is None or i.subdomain_id() == sid)])
-
-    grav = m.scalars["H"] * ufl.tan(m.scalars["theta"]) * u * m.dx
-    kin = {"gravity": fem.form(grav), "dissipation": fem.form(part("cell") + grav),
-           "wall": fem.form(part("exterior_facet", BASE)),
-           "surface": fem.form(-part("exterior_facet", SURFACE))}
+    kin = {k: fem.form(f) for k, f in m.kinetic_budget.items() if k != "rate"}
     return th, kin
 
 

@@ -116,8 +116,8 @@ def fe_fields(model, xi: np.ndarray) -> dict:
                 b *= (t - nodes[k]) / (nodes[j] - nodes[k])
         basis.append(b)
     vals = []
-    for dofs in model._order:
-        f = model.w.x.array[dofs]
+    for name in "zus":
+        f = model.w.x.array[model.dofs[name]]
         vals.append(sum(basis[j] * f[deg * cell + j] for j in range(deg + 1)))
     z, u, s = vals
     depth = model.evaluate()["depth"]
@@ -466,7 +466,7 @@ def transient_section(quick: bool, log=print) -> dict | None:
         res = flow.run(scheme, t_final=t_final, until_steady=until_steady,
                        policy=StepPolicy(rtol=tol, atol=tol))
         wall = time.perf_counter() - t0
-        u = model.w.x.array[model._order[1]].copy()
+        u = model.w.x.array[model.dofs["u"]].copy()
         return res, wall, flow.observe(), u
 
     run("bdf2", 1e-3, 1.0, False)                      # JIT

@@ -15,15 +15,12 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
-import ufl
-
-from dolfinx import fem
 
 from . import closures as cl
 from .continuation import Continuation, Event, Point, StepControl
 from .model import ChuteModel, Discretization
 from .params import Parameters
-from .solver import BorderedSystem, ConvergenceError, _compile, _d
+from .solver import BorderedSystem, ConvergenceError
 
 THIN_HOLDUP = 0.5          # hold-up of the cold-start layer (about two particle diameters deep)
 MAX_POINTS = 4000
@@ -96,9 +93,9 @@ class Chute:
                                   pivoting=m.pivoting,
                                   prefix=f"granflow_{parameter}_{hold or 'free'}_"
                                          f"{m.fixed['friction'][:3]}_")
-            funcs = {"mdot": self._gradient(sys_, m.functionals["mdot"])}
+            funcs = {"mdot": sys_.gradient(m.functionals["mdot"])}
             if not free_H:
-                funcs["depth"] = self._gradient(sys_, m.functionals["depth"])
+                funcs["depth"] = sys_.gradient(m.functionals["depth"])
             cont = Continuation(sys_, funcs, evaluate=self._evaluator(parameter),
                                 control=StepControl(ds=0.05, ds_max=1.0))
             self._systems[key] = (sys_, cont)
@@ -116,18 +113,6 @@ class Chute:
             return values
 
         return evaluate
-
-    def _gradient(self, sys_: BorderedSystem, functional: ufl.Form) -> Callable[[], np.ndarray]:
-        """d functional / dX of a UFL functional at the current state, in the layout of sys_."""
-        m = self.model
-        dw = _compile(ufl.derivative(functional, m.w, ufl.TestFunction(m.V)))
-        ds = [_compile(_d(functional, s)) for s in sys_.columns]
-
-        def gradient() -> np.ndarray:
-            return np.concatenate([sys_._vector(dw), [fem.assemble_scalar(f) if f is not None
-                                                      else 0.0 for f in ds]])
-
-        return gradient
 
     # --- cold start -----------------------------------------------------------------------
     def thin_layer(self) -> None:

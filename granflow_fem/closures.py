@@ -22,6 +22,7 @@ class _Numpy:
     exp = staticmethod(np.exp)
     max0 = staticmethod(lambda x: np.maximum(x, 0.0))
     where = staticmethod(np.where)
+    cos = staticmethod(np.cos)
 
 
 class _UFL:
@@ -29,6 +30,7 @@ class _UFL:
     exp = staticmethod(ufl.exp)
     max0 = staticmethod(lambda x: ufl.max_value(x, 0.0))
     where = staticmethod(lambda c, a, b: ufl.conditional(c, a, b))
+    cos = staticmethod(ufl.cos)
 
 
 def backend(*args):

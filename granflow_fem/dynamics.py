@@ -72,43 +72,15 @@ class ChuteFlow:
     def normal_balance_error(self) -> float:
         """Max-norm of the normal-balance rows and the surface condition at the current state."""
         R = self.integrator.steady_residual_vector()    # these rows have no rates
-        return float(max(np.max(np.abs(R[self.model._order[0]])), abs(R[self.integrator.sys.n])))
+        return float(max(np.max(np.abs(R[self.model.dofs["z"]])), abs(R[self.integrator.sys.n])))
 
     def balance(self) -> None:
         """Make the state consistent with the normal balance (5a) at its T* and H: nu at every
-        node from ``_normal_balance``."""
+        node from ``ChuteModel.normal_balance``."""
         m = self.model
-        z_dofs, s_dofs = m._order[0], m._order[2]
-        nu, nu_s = self._normal_balance(np.exp(m.w.x.array[s_dofs]), m.xi)
+        nu, nu_s = m.normal_balance(np.exp(m.w.x.array[m.dofs["s"]]), m.xi)
         m.set_scalar("nu_s", nu_s)
-        m.w.x.array[z_dofs] = np.log(nu / (m.nu0 - nu))
-
-    def _normal_balance(self, T: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, float]:
-        """nu at the points xi (the last one the surface) from f1(nu) T* + N_f(nu) =
-        H (1 - xi) + W(nu_s), with nu_s the surface value: bisection in nu (the left side grows
-        monotonically in nu) inside a fixed-point iteration for nu_s.  Scalars as loaded now."""
-        m = self.model
-        c = {k: m.scalar(k) for k in ("theta", "nu_min", "Fr_star", "p_f", "H")}
-
-        def stress(nu: np.ndarray) -> np.ndarray:
-            return cl.f1(nu, m.nu0) * T + cl.frictional_normal_stress(
-                nu, m.nu0, c["nu_min"], c["Fr_star"], m.fixed["p"], m.fixed["n"],
-                math.cos(c["theta"]), c["p_f"])
-
-        nu_s = 0.5 * m.nu0                    # a fixed start: the result depends on T, H only
-        for _ in range(40):
-            load = c["H"] * (1.0 - xi) + cl.surface_load(nu_s, m.nu0, m.fixed["k"])
-            lo, hi = np.zeros_like(load), np.full_like(load, m.nu0)
-            for _ in range(60):
-                mid = 0.5 * (lo + hi)
-                low = stress(mid) < load
-                lo, hi = np.where(low, mid, lo), np.where(low, hi, mid)
-            nu = 0.5 * (lo + hi)
-            converged = abs(nu[-1] - nu_s) < 1e-14
-            nu_s = float(nu[-1])
-            if converged:
-                break
-        return nu, nu_s
+        m.w.x.array[m.dofs["z"]] = np.log(nu / (m.nu0 - nu))
 
     def rest(self, H: float, T: float = T_REST) -> None:
         """A layer at rest: u~ = 0, uniform T* = T (default T_REST), nu from the normal balance
@@ -116,7 +88,7 @@ class ChuteFlow:
         m = self.model
         m.set_scalar("H", H)
         xi = np.linspace(0.0, 1.0, 2001)
-        nu, nu_s = self._normal_balance(np.full_like(xi, T), xi)
+        nu, nu_s = m.normal_balance(np.full_like(xi, T), xi)
         m.set_scalar("nu_s", nu_s)
         m.set_scalar("reaction", H + cl.surface_load(nu_s, m.nu0, m.fixed["k"]))   # 5b: base
         m.set_state(lambda x: np.interp(x, xi, nu), lambda x: 0 * x, lambda x: 0 * x + T)

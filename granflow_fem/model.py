@@ -101,23 +101,29 @@ def graded_points(disc: Discretization) -> np.ndarray:
         top = x if b == 0 else (np.exp(-b * (1.0 - x)) - np.exp(-b)) / b
         return base + (top if b > 0 else 0.0)
 
-    # invert s = G(xi)/G(1) with bisection (vectorized, monotone G)
-    target = s * density_integral(1.0)
-    lo, hi = np.zeros_like(s), np.ones_like(s)
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        low = density_integral(mid) < target
-        lo, hi = np.where(low, mid, lo), np.where(low, hi, mid)
-    x = 0.5 * (lo + hi)
+    x = invert_increasing(density_integral, s * density_integral(1.0), 0.0, 1.0)  # s = G/G(1)
     x[0], x[-1] = 0.0, 1.0
     return x
+
+
+def invert_increasing(f, target: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """x in [lo, hi] with f(x) = target for an increasing vectorized f: bisection, elementwise,
+    to the last bit (60 halvings)."""
+    a, b = np.full_like(target, lo, dtype=float), np.full_like(target, hi, dtype=float)
+    for _ in range(60):
+        mid = 0.5 * (a + b)
+        low = f(mid) < target
+        a, b = np.where(low, mid, a), np.where(low, b, mid)
+    return 0.5 * (a + b)
 
 
 class ChuteModel:
     """Fields, scalars and the UFL residual of one chute configuration.
 
     Attributes:
-        w, w_dot: the state (z, u, s) and its time derivative (Functions on V).
+        w, w_dot: the state (z, u, s[, v][, S]) and its time derivative (Functions on V).
+        dofs: per field name ("z", "u", "s", "v", "S") its dofs in w, sorted by xi; xi the
+            nodes of the continuous fields.
         scalars: R-space Functions by name: "H", "nu_s", "depth" and the physical parameters.
         F: the residual form F(w, w_dot) (tested with the three test functions).
         constraints: UFL functionals by name: "nu_s" (nu(1) - nu_s) and "depth" (A(w) - depth).
@@ -172,13 +178,15 @@ class ChuteModel:
         for name in ("H", "nu_s", "depth", "feed", "relax", "reaction", "S_wall") + _SCALAR_PARAMS:
             self.scalars[name] = fem.Function(self.R, name=name)
         self.H_dot = fem.Function(self.R, name="H_dot")     # rate of H on a fed chute (5c)
-        self._order = []                      # per field: dofs sorted by xi (for the profiles)
-        for i in range(fields):
+        # per field: its dofs in w sorted by xi ("z", "u", "s", ["v"], ["S"])
+        names = ["z", "u", "s"] + ["v"] * normal_inertia + ["S"] * self.inverse
+        self.dofs: dict[str, np.ndarray] = {}
+        for i, name in enumerate(names):
             Vi, (dofs,) = self.V.sub(i).collapse()
             xs = Vi.tabulate_dof_coordinates()[:, 0]
             order = np.argsort(xs, kind="stable")
-            self._order.append(dofs[order])
-            if i == 1:
+            self.dofs[name] = dofs[order]
+            if name == "u":
                 self.xi = xs[order]           # the nodes of the continuous fields
         self.nu0 = params.nu0  # fixed: sets the transform and the packing limit
         self.fixed = {"nu0": params.nu0, "p": params.p, "n": params.n, "k": params.k_surface,
@@ -227,7 +235,7 @@ class ChuteModel:
         nu_dot = nu * (1.0 - nu / nu0) * zd
         T_dot = T * sd
 
-        Nf = cl.frictional_normal_stress(nu, nu0, c["nu_min"], c["Fr_star"], p, n, cos_t, c["p_f"])
+        P_c, Nf = self._normal_stresses(nu, T, c)
         W = cl.surface_load(nu_s, nu0, k)
         gamma = nu / H * u.dx(0)                       # du~/dy~
         S_c = cl.f2(nu, nu0) * sqT * gamma             # collisional + kinetic shear stress
@@ -237,7 +245,7 @@ class ChuteModel:
             S, q_S = rest.pop(), q_rest.pop()
             rest_d.pop()
             S_wall = c["S_wall"]
-            width = eps * (cl.f1(nu, nu0) * T + Nf)    # delta, relative to the normal stress
+            width = eps * (P_c + Nf)                    # delta, relative to the normal stress
             F_friction = (S_c - cl.coulomb_excess(S, Nf * ufl.sin(c["phi"]), width)) * q_S * dx
             wall_law = (wall * sqT * u
                         - cl.coulomb_excess(S_wall, Nf * ufl.tan(c["delta"]), width)) * ds(BASE)
@@ -251,14 +259,14 @@ class ChuteModel:
             (v,), (vd,), (q_v,) = rest, rest_d, q_rest
             sigma_v = (4.0 / 3.0 * cl.f2(nu, nu0) + cl.bulk_viscosity(nu, nu0)) * sqT * nu / H \
                 * v.dx(0)                                          # viscous normal stress
-            Sigma = cl.f1(nu, nu0) * T + Nf - sigma_v
+            Sigma = P_c + Nf - sigma_v
             F_normal = (-H * nu_dot / nu**2 - v.dx(0)) * q_n * dx \
                 + (H * vd * q_v + H * q_v - Sigma * q_v.dx(0)) * dx \
                 + W * q_v * ds(SURFACE) - c["reaction"] * q_v * ds(BASE)
-            work = (cl.f1(nu, nu0) * T - sigma_v) * v.dx(0)        # -p dv/dy + viscous work
+            work = (P_c - sigma_v) * v.dx(0)                      # -p dv/dy + viscous work
         else:                     # 5a: quasi-static normal balance
-            F_normal = (cl.f1(nu, nu0) * T + Nf - H * (1.0 - xi) - W) * q_n * dx
-            work = -H * cl.f1(nu, nu0) * T / nu**2 * nu_dot       # pressure work, -p dv/dy
+            F_normal = (P_c + Nf - H * (1.0 - xi) - W) * q_n * dx        # (A1)
+            work = -H * P_c / nu**2 * nu_dot                      # pressure work, -p dv/dy
         F_momentum = (H * ud * q_u + S * q_u.dx(0) - H * B * q_u) * dx \
             + S_wall * q_u * ds(BASE) - B * W * q_u * ds(SURFACE)
         if self.inverse:
@@ -274,6 +282,11 @@ class ChuteModel:
         self.energy_budget = {"rate": rate * dx, "production": production * dx,
                               "dissipation": dissipation * dx, "wall_flux": Q_in * ds(BASE),
                               "work": -work * dx}
+        # F_momentum tested with q_u = u~: d/dt int nu u~^2/2 dy~ = gravity - dissipation
+        # - wall + surface (the work of gravity, of the shear stress, at the plane, at the top)
+        self.kinetic_budget = {"rate": H * u * ud * dx, "gravity": H * B * u * dx,
+                               "dissipation": S * u.dx(0) * dx, "wall": S_wall * u * ds(BASE),
+                               "surface": B * W * u * ds(SURFACE)}
         zero = ufl.as_vector([0.0] * self.V.num_sub_spaces)
         self.F_steady = ufl.replace(self.F, {self.w_dot: zero})
 
@@ -298,12 +311,45 @@ class ChuteModel:
         self._compiled = {k: fem.form(self.functionals[k]) for k in ("depth", "holdup", "mdot")}
         self._budget: dict | None = None
 
+    def _normal_stresses(self, nu, T, c):
+        """The collisional-kinetic f1 T* and frictional N_f* parts of the normal stress (A1),
+        eq. (4)-(5) and (14): in UFL with c the R-space scalars, or in numpy with c their
+        current values."""
+        m = cl.backend(nu)
+        Nf = cl.frictional_normal_stress(nu, self.nu0, c["nu_min"], c["Fr_star"], self.fixed["p"],
+                                         self.fixed["n"], m.cos(c["theta"]), c["p_f"])
+        return cl.f1(nu, self.nu0) * T, Nf
+
+    def _values(self) -> dict:
+        """The current values of the scalars, by name."""
+        return {k: self.scalar(k) for k in self.scalars}
+
+    def normal_balance(self, T: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, float]:
+        """nu at the points xi (the last one the surface) from the quasi-static normal balance
+        (A1) f1(nu) T* + N_f(nu) = H (1 - xi) + W(nu_s) at the given T* and the current H:
+        elementwise bisection in nu (the left side grows with nu) inside a fixed-point iteration
+        for the surface value nu_s.  Returns nu and nu_s."""
+        c = self._values()
+
+        def stress(nu: np.ndarray) -> np.ndarray:
+            return sum(self._normal_stresses(nu, T, c))
+
+        nu_s = 0.5 * self.nu0                 # a fixed start: the result depends on T, H only
+        for _ in range(40):
+            load = c["H"] * (1.0 - xi) + cl.surface_load(nu_s, self.nu0, self.fixed["k"])
+            nu = invert_increasing(stress, load, 0.0, self.nu0)
+            converged = abs(nu[-1] - nu_s) < 1e-14
+            nu_s = float(nu[-1])
+            if converged:
+                break
+        return nu, nu_s
+
     # --- derived quantities (numpy, on the current state) ---------------------------------
     def evaluate(self) -> dict:
         """Scalar results of the current state (paper's starred quantities)."""
         vals = {k: fem.assemble_scalar(f) for k, f in self._compiled.items()}
         A, H = vals["depth"], vals["holdup"]
-        z, u, s = (self.w.x.array[dofs[[0, -1]]] for dofs in self._order[:3])   # plane, surface
+        z, u, s = (self.w.x.array[self.dofs[k][[0, -1]]] for k in "zus")   # plane, surface
         scale = math.sqrt(A * math.tan(self.scalar("theta")))    # u* = u~ / sqrt(A B)
         with np.errstate(over="ignore"):     # a diverging state gives inf, not an exception
             T_base = float(np.exp(s[0]))
@@ -322,7 +368,7 @@ class ChuteModel:
         """Nodal profiles ordered in xi: xi, y/h, nu, u~, u*, T*, the shear stress S and the
         normal stress parts (and the normal velocity v~ with normal inertia)."""
         xs = self.xi
-        z, u, s = (self.w.x.array[dofs] for dofs in self._order[:3])
+        z, u, s = (self.w.x.array[self.dofs[k]] for k in "zus")
         if self.normal_inertia:          # z is discontinuous: nu at the nodes of u, T, v
             z = self._nodal("z")
         nu = self.nu0 / (1.0 + np.exp(-z))
@@ -331,15 +377,14 @@ class ChuteModel:
         # depth coordinate: y~ = H int_0^xi dxi'/nu (trapezoid on the nodal values, exact for
         # the quadratic-in-xi profiles only to O(h^2); y/h is for plotting)
         y = np.concatenate([[0.0], np.cumsum(0.5 * (1 / nu[1:] + 1 / nu[:-1]) * np.diff(xs))]) * H
-        c = {k: self.scalar(k) for k in ("theta", "nu_min", "Fr_star", "p_f")}   # as loaded now
-        Nf = cl.frictional_normal_stress(nu, self.nu0, c["nu_min"], c["Fr_star"], self.fixed["p"],
-                                         self.fixed["n"], math.cos(c["theta"]), c["p_f"])
+        c = self._values()                    # the scalars as loaded now
+        P_c, Nf = self._normal_stresses(nu, T, c)
         scale = math.sqrt(fem.assemble_scalar(self._compiled["depth"]) * math.tan(c["theta"]))
         out = dict(xi=xs, y_over_h=y / y[-1], y=y, nu=nu, u=u, u_star=u / scale, T=T,
                    shear_stress=self._nodal("S"),
-                   normal_stress_collisional=cl.f1(nu, self.nu0) * T, normal_stress_frictional=Nf)
+                   normal_stress_collisional=P_c, normal_stress_frictional=Nf)
         if self.normal_inertia:
-            out["v"] = self.w.x.array[self._order[3]]
+            out["v"] = self.w.x.array[self.dofs["v"]]
         return out
 
     def _nodal(self, name: str) -> np.ndarray:

@@ -29,7 +29,7 @@ class ConvergenceError(RuntimeError):
 _REASONS = {v: k for k, v in PETSc.SNES.ConvergedReason.__dict__.items() if not k.startswith("_")}
 
 
-def _compile(form):
+def compile_form(form):
     """fem.form of a UFL form, or None when the form is identically zero."""
     form = ufl.algorithms.expand_derivatives(form)
     if form.empty():
@@ -37,7 +37,7 @@ def _compile(form):
     return fem.form(form)
 
 
-def _d(form, scalar: fem.Function):
+def scalar_derivative(form, scalar: fem.Function):
     """Derivative of a form with respect to an R-space scalar (direction 1)."""
     return ufl.derivative(form, scalar, ufl.as_ufl(1.0))
 
@@ -72,10 +72,10 @@ class BorderedSystem:
 
         self.F = fem.form(F)
         self.J = fem.form(ufl.derivative(F, w, ufl.TrialFunction(V)))
-        self.dF = [_compile(_d(F, s)) for s in self.columns]
+        self.dF = [compile_form(scalar_derivative(F, s)) for s in self.columns]
         self.G = [fem.form(g) for g in constraints]
-        self.dGdw = [_compile(ufl.derivative(g, w, v)) for g in constraints]
-        self.dGds = [[_compile(_d(g, s)) for s in self.columns] for g in constraints]
+        self.dGdw = [compile_form(ufl.derivative(g, w, v)) for g in constraints]
+        self.dGds = [[compile_form(scalar_derivative(g, s)) for s in self.columns] for g in constraints]
         self.arclength = np.zeros(self.m)              # row l of l . X = r
         self.arclength_rhs = 0.0
 
@@ -153,6 +153,17 @@ class BorderedSystem:
         self.A.setValuesCSR(self._indptr, self._indices, d)
         self.A.assemble()
         return self.A
+
+    def gradient(self, functional: ufl.Form):
+        """A callable giving d functional / dX at the current state, in the layout of X."""
+        dw = compile_form(ufl.derivative(functional, self.w, ufl.TestFunction(self.w.function_space)))
+        ds = [compile_form(scalar_derivative(functional, s)) for s in self.columns]
+
+        def gradient() -> np.ndarray:
+            return np.concatenate([self._vector(dw), [fem.assemble_scalar(f) if f is not None
+                                                      else 0.0 for f in ds]])
+
+        return gradient
 
     def _vector(self, form) -> np.ndarray:
         out = np.zeros(self.n)

@@ -121,11 +121,13 @@ class Integrator:
         self.sys = BorderedSystem(Ft, w, scalars, Gt, options=options, prefix=prefix,
                                   pivoting=pivoting)
         n = self.sys.n
-        # which entries of X have a rate: every FE dof and the ODE scalars
+        # which entries of X have a rate: the FE dofs (until initialize() finds those without
+        # one, see _find_algebraic_dofs) and the ODE scalars
         self.dynamic = np.zeros(self.sys.m, dtype=bool)
         self.dynamic[:n] = True
         for j, s in enumerate(self.scalars):
             self.dynamic[n + j] = s in rates
+        self._algebraic_found = False
         self.t = 0.0
         self.history: list[tuple[float, np.ndarray]] = []   # (t, X), newest last, at most 3
         self.dt_next: float | None = None    # the step the controller chose last
@@ -181,6 +183,23 @@ class Integrator:
         self.t = t
         self.history = [(t, self.sys.get())]
         self.dt_next = None
+        self._find_algebraic_dofs()
+
+    def _find_algebraic_dofs(self) -> None:
+        """Mark the FE dofs whose rate appears nowhere in F (zero columns of dF/dw_dot, e.g. a
+        stress field given by an algebraic law) as algebraic: they take no predictor and no part
+        in the local error estimate, which for such (possibly index-2-like) unknowns measures
+        nothing about the accuracy of the differential ones and cuts the steps to nothing."""
+        if self._algebraic_found:
+            return
+        J, M = self.linearization()
+        _, cols, vals = M.getValuesCSR()
+        J.destroy()
+        M.destroy()
+        weight = np.bincount(cols, weights=np.abs(vals), minlength=self.sys.m)
+        n = self.sys.n
+        self.dynamic[:n] = weight[:n] > 0.0
+        self._algebraic_found = True
 
     def restore(self, times: Sequence[float], states: Sequence[np.ndarray],
                 dt_next: float | None = None) -> None:
@@ -190,6 +209,7 @@ class Integrator:
         self.dt_next = float(dt_next) if dt_next else None
         self.t = self.history[-1][0]
         self.sys.set(self.history[-1][1])
+        self._find_algebraic_dofs()
 
     def checkpoint(self) -> dict:
         """What is needed to continue the run exactly: times and states (oldest first) and the
