@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dolfinx import fem
+
 from . import closures as cl
 from .model import ChuteModel
 from .stability import rightmost
@@ -36,22 +38,25 @@ class ChuteFlow:
         model: the chute model (its state w, scalars and residual F are used in place).
         fed: flow-rate control of MODEL.md 5c instead of a fixed hold-up.
         feed: mdot_feed as a function of t~ (fed chute; default: constant, set by ``set_feed``).
+        relax: the relaxation length L~ of the fed chute (this flow's own; see ``set_feed``).
     """
 
     def __init__(self, model: ChuteModel, fed: bool = False,
-                 feed: Callable[[float], float] | None = None) -> None:
+                 feed: Callable[[float], float] | None = None, relax: float = 10.0) -> None:
         self.model, self.fed, self.feed = model, fed, feed
         S, G = model.scalars, model.constraints
         scalars = [S[name] for name, _ in model.closure]
         constraints = [G[name] for _, name in model.closure]
+        # the fed chute's own scalars: mdot_feed, L~ and the rate of H
+        self._feed, self._relax, H_dot = (fem.Function(model.R) for _ in range(3))
+        self.set_feed(0.0, relax)
         rates = {}
-        if fed:
+        if fed:               # 5c: dH/dt~ = (mdot_feed - mdot*) / L~
             scalars.append(S["H"])
-            constraints.append(G["feed"])
-            rates[S["H"]] = model.H_dot
-            if model.scalar("relax") <= 0:
-                model.set_scalar("relax", 10.0)
-        at_time = (lambda t: model.set_scalar("feed", feed(t))) if feed else None
+            constraints.append((H_dot - (self._feed - model.mdot_density) / self._relax)
+                               * model.dx)
+            rates[S["H"]] = H_dot
+        at_time = (lambda t: self._feed.x.array.fill(feed(t))) if feed else None
         self.integrator = Integrator(model.F, model.w, model.w_dot, scalars, constraints, rates,
                                      at_time=at_time, pivoting=model.pivoting,
                                      prefix=("granflow_fed_" if fed else "granflow_closed_")
@@ -96,11 +101,21 @@ class ChuteFlow:
 
     def set_feed(self, mdot_feed: float, relax: float | None = None) -> None:
         """Constant feed rate (fed chute) and optionally the relaxation length L~."""
-        self.model.set_scalar("feed", mdot_feed)
+        self._feed.x.array[:] = mdot_feed
         if relax is not None:
             if not relax > 0:
                 raise ValueError(f"relax = {relax} must be positive")
-            self.model.set_scalar("relax", relax)
+            self._relax.x.array[:] = relax
+
+    @property
+    def feed_rate(self) -> float:
+        """mdot_feed of the fed chute now."""
+        return float(self._feed.x.array[0])
+
+    @property
+    def relax(self) -> float:
+        """The relaxation length L~ of the fed chute."""
+        return float(self._relax.x.array[0])
 
     # --- running --------------------------------------------------------------------------
     def observe(self) -> dict:
@@ -150,7 +165,7 @@ class ChuteFlow:
         """Rightmost eigenvalues of the current (steady) state; for a fed chute the feed is
         set to the state's own mdot*, so that the state is steady under flow-rate control."""
         if self.fed:
-            self.model.set_scalar("feed", self.model.evaluate()["mdot"])
+            self.set_feed(self.model.evaluate()["mdot"])
         J, M = self.integrator.linearization()
         try:
             return rightmost(J, M, nev=nev, target=target)
@@ -164,8 +179,8 @@ class ChuteFlow:
         ck = self.integrator.checkpoint()
         tmp = Path(str(path) + ".tmp.npz")
         m = self.model
-        np.savez(tmp, **ck, fed=self.fed, H=m.scalar("H"), feed=m.scalar("feed"),
-                 relax=m.scalar("relax"),
+        np.savez(tmp, **ck, fed=self.fed, H=m.scalar("H"), feed=self.feed_rate,
+                 relax=self.relax,
                  cells=self.model.disc.cells, degree=self.model.disc.degree)
         tmp.replace(path)
 
@@ -179,8 +194,8 @@ class ChuteFlow:
                              f"P{self.model.disc.degree}")
         if bool(data["fed"]) != self.fed:
             raise ValueError(f"{path}: checkpoint of a {'fed' if data['fed'] else 'closed'} chute")
-        for name in ("H", "feed", "relax"):
-            self.model.set_scalar(name, float(data[name]))
+        self.model.set_scalar("H", float(data["H"]))
+        self.set_feed(float(data["feed"]), float(data["relax"]))
         self.integrator.restore(data["times"], data["states"], float(data["dt_next"]))
 
 

@@ -126,7 +126,9 @@ class ChuteModel:
             nodes of the continuous fields.
         scalars: R-space Functions by name: "H", "nu_s", "depth" and the physical parameters.
         F: the residual form F(w, w_dot) (tested with the three test functions).
-        constraints: UFL functionals by name: "nu_s" (nu(1) - nu_s) and "depth" (A(w) - depth).
+        constraints: UFL functionals by name: "nu_s" (nu(1) - nu_s), "depth" (A(w) - depth) and
+            with the inverse friction law "wall" (the inverse wall law for S_w).
+        mdot_density: H sqrt(cos theta) u~, whose integral over xi is mdot*.
         functionals: UFL functionals of the state: "depth", "holdup", "mdot".
     """
 
@@ -175,9 +177,8 @@ class ChuteModel:
         self.w = fem.Function(self.V, name="state")
         self.w_dot = fem.Function(self.V, name="rate")
         self.scalars: dict[str, fem.Function] = {}
-        for name in ("H", "nu_s", "depth", "feed", "relax", "reaction", "S_wall") + _SCALAR_PARAMS:
+        for name in ("H", "nu_s", "depth", "reaction", "S_wall") + _SCALAR_PARAMS:
             self.scalars[name] = fem.Function(self.R, name=name)
-        self.H_dot = fem.Function(self.R, name="H_dot")     # rate of H on a fed chute (5c)
         # per field: its dofs in w sorted by xi ("z", "u", "s", ["v"], ["S"])
         names = ["z", "u", "s"] + ["v"] * normal_inertia + ["S"] * self.inverse
         self.dofs: dict[str, np.ndarray] = {}
@@ -291,11 +292,9 @@ class ChuteModel:
         self.F_steady = ufl.replace(self.F, {self.w_dot: zero})
 
         depth = H / nu * dx                                      # A = H int dxi / nu
-        mdot = H * ufl.sqrt(cos_t) * u * dx                      # mdot* = H sqrt(cos) int u~ dxi
-        # fed chute (5c): dH/dt~ = (mdot_feed - mdot*) / L~, with feed and L~ = relax scalars
-        feed = (self.H_dot - (c["feed"] - H * ufl.sqrt(cos_t) * u) / c["relax"]) * dx
-        self.constraints = {"nu_s": (nu - nu_s) * ds(SURFACE), "depth": depth - c["depth"] * dx,
-                            "feed": feed}
+        self.mdot_density = H * ufl.sqrt(cos_t) * u              # mdot* = int of it dxi
+        mdot = self.mdot_density * dx
+        self.constraints = {"nu_s": (nu - nu_s) * ds(SURFACE), "depth": depth - c["depth"] * dx}
         # algebraic scalars of the transient problem and the constraints that close them
         self.closure = [("nu_s", "nu_s")]
         if self.inverse:          # the wall shear stress, closed by the inverse wall law (17)
@@ -403,7 +402,7 @@ class ChuteModel:
         """Take the state of another model of the chute: copied when the spaces match, else
         (other mesh, 5a <-> 5b, another friction law) the profiles interpolated in xi, with
         v~ = 0, the base normal stress equal to the total load H + W and S from ``set_state``."""
-        for name in ("H", "nu_s", "feed", "relax"):
+        for name in ("H", "nu_s"):
             self.set_scalar(name, other.scalar(name))
         if (other.disc, other.normal_inertia, other.inverse) == \
                 (self.disc, self.normal_inertia, self.inverse):

@@ -382,12 +382,18 @@ class Integrator:
         ts.setMaxTime(t_final if math.isfinite(t_final) else 1e12)
         ts.setMaxSteps(max_steps)
         ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
-        ts.setTolerances(rtol=p.rtol, atol=p.atol)
+        # the algebraic unknowns take no part in the error control (see _find_algebraic_dofs):
+        # an infinite tolerance removes a component from PETSc's local error norm
+        rtol, atol = x.duplicate(), x.duplicate()
+        rtol.array[:] = np.where(mask, p.rtol, math.inf)
+        atol.array[:] = np.where(mask, p.atol, math.inf)
+        ts.setTolerances(rtol=rtol, atol=atol)
         ts.setMaxSNESFailures(200)           # finite: a diverging run must end, not loop
         ts.setMaxStepRejections(30)
         snes = ts.getSNES()
         snes.getKSP().setType("preonly")
         snes.getKSP().getPC().setType("lu")
+        snes.getKSP().getPC().setFactorSolverType(sys_.lu)
         snes.setTolerances(rtol=1e-10, atol=1e-12, max_it=p.max_newton)
         ts.setFromOptions()
         records: list[Record] = []

@@ -126,9 +126,9 @@ def test_checkpoint_restart_is_bit_for_bit(coarse, tmp_path, scheme, fed) -> Non
     b.load(path)
     assert b.integrator.t == 20.0
     if fed:
-        b.model.set_scalar("feed", -1.0)      # must come from the file
+        b.set_feed(-1.0, relax=1.0)          # must come from the file
         b.load(path)
-        assert b.model.scalar("feed") == 3.0 and b.model.scalar("relax") == 10.0
+        assert b.feed_rate == 3.0 and b.relax == 10.0
     resumed = b.run(scheme, t_final=40.0, until_steady=False)
     assert resumed.steps == second.steps and resumed.rejected_steps == second.rejected_steps
     Xa, Xb = a.integrator.sys.get(), b.integrator.sys.get()
