@@ -62,14 +62,14 @@ t_start = time.perf_counter()
 # %% 1. the steady branch, its folds and extrema, and its stability under flow-rate control
 chute = Chute(params, disc)
 system, _ = chute.system("depth")
-record = BranchRecorder(branch_growth(chute, relax=RELAX))      # fed chute stability
+recorder = BranchRecorder(branch_growth(chute, relax=RELAX))    # fed chute stability
 points, rows = [], []
 for item in chute.branch(1.0, 16.0):
-    if (values := record.add(item)) is not None:
+    if (values := recorder.add(item)) is not None:
         points.append(item)
         rows.append(values)
-extremum = {e["kind"]: e for e in record.of_kind("max", "min") if e["name"] == "mdot"}
-fold = sorted(record.of_kind("fold"), key=lambda v: v["depth"])
+extremum = {e["kind"]: e for e in recorder.of_kind("max", "min") if e["name"] == "mdot"}
+fold = sorted(recorder.of_kind("fold"), key=lambda v: v["depth"])
 folds = [v["depth"] for v in fold]
 T_TURN = (FEED_HIGH - FEED_LOW) / RAMP                       # time of the top of the ramp
 flow = ChuteFlow(chute.model, fed=True,
