@@ -85,6 +85,7 @@ class Outcome:
     status: int | None = None
     problems: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    signals: list[tuple[str, int]] = field(default_factory=list)   # (signal, exit) of kills
 
 
 class Hang(BaseException):
@@ -268,7 +269,7 @@ def kill_sequence(rng: random.Random, kind: str, tmp: Path, index: int,
     table = tmp / f"{kind}{index}.csv"
     ck = tmp / f"{kind}{index}.npz"
     fresh = KILL_RUNS[kind](table, ck)
-    o = Outcome("kills", kind, fresh)
+    o = Outcome("kills", kind, fresh[1:])
     t0 = time.perf_counter()
     for attempt in range(8):
         if kind == "transient":
@@ -291,6 +292,8 @@ def kill_sequence(rng: random.Random, kind: str, tmp: Path, index: int,
             o.problems.append("hang")
             break
         status = proc.returncode
+        if sig is not None:
+            o.signals.append((sig.name, status))
         if "Traceback" in err or "PETSC ERROR" in err:
             o.problems.append(f"traceback after {sig!s}: {err.strip()[-300:]!r}")
         if status == 0:
@@ -323,7 +326,7 @@ KILL_RUNS = {
 
 
 def interrupt_case(rng: random.Random, argv: list[str]) -> Outcome:
-    o = Outcome("kills", argv[0], argv)
+    o = Outcome("kills", argv[0], argv[1:])
     proc = granflow(argv)
     sig = rng.choice([signal.SIGINT, signal.SIGTERM])
     time.sleep(rng.uniform(START_UP, 3.0))
@@ -335,6 +338,7 @@ def interrupt_case(rng: random.Random, argv: list[str]) -> Outcome:
         o.problems.append("hang")
         return o
     o.status = proc.returncode
+    o.signals.append((sig.name, o.status))
     if "Traceback" in err or "PETSC ERROR" in err:
         o.problems.append("traceback")
     if o.status not in (0, 130):
@@ -401,17 +405,26 @@ def report(outcomes: list[Outcome], seconds: float) -> str:
                  f"**{count(outcomes, 'hang')}** | **{count(outcomes, 'false success')}** | "
                  f"**{count(outcomes, 'lost rows')}** | **{other(outcomes)}** | |")
     bad = [o for o in outcomes if o.problems]
+    sent = [sx for o in outcomes for sx in o.signals]
+    tally = {name: [x for n, x in sent if n == name] for name in ("SIGINT", "SIGTERM", "SIGKILL")}
     lines += ["", "Kills: each sequence kills a run (SIGINT, SIGTERM or SIGKILL, at a random "
-              "time) and its restarts up to four times, then lets it finish; its CSV must equal "
-              "the uninterrupted run's line for line.", ""]
+              f"time from {START_UP} s after its start) and its restarts up to four times, then "
+              "lets it finish; its CSV must equal the uninterrupted run's line for line "
+              "(transient: `--from` the checkpoint with the same `--csv`; branch: `--resume`). "
+              f"Signals sent: {len(sent)}; " + ", ".join(
+                  f"{name} {len(x)} ({sum(v == 130 for v in x)} exited 130, "
+                  f"{sum(v == 0 for v in x)} had finished)" for name, x in tally.items()) +
+              ".  A signal in Python's own start-up (the first ~0.05 s, before granflow_fem "
+              "is imported) keeps its default effect.", ""]
     if bad:
         lines += ["## Problems", ""]
         lines += [f"- `{o.command} {' '.join(o.argv)}`: {'; '.join(o.problems)}" for o in bad]
     else:
         lines.append("No problems found.")
     slow = sorted(outcomes, key=lambda o: -o.seconds)[:5]
-    lines += ["", "Slowest cases: " + "; ".join(f"`{o.command} {' '.join(o.argv)}` "
-                                                  f"{o.seconds:.1f} s" for o in slow), ""]
+    lines += ["", "Slowest cases: " + "; ".join(
+        f"`{' '.join(Path(a).name if '/' in a else a for a in o.argv)}` {o.seconds:.1f} s"
+        for o in slow), ""]
     return "\n".join(lines)
 
 

@@ -115,7 +115,7 @@ def _where(args: argparse.Namespace) -> str:
 
 # --- exit statuses and failures -----------------------------------------------------------------
 EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE = 0, 1, 2, 130, 141
-MAX_CELLS = 20000      # mesh cells accepted (memory and time grow linearly; 20000 P2: ~1 GB)
+MAX_CELLS = 20000      # mesh cells accepted (a steady state on 8000 P2 cells: 0.42 GB, 5 min)
 MAX_DEPTH = 1e4        # h/d, hold-up and feed bound: the transient calls deeper layers runaway
 MAX_STEPS = 100000     # time steps of one transient run
 RELAX_RANGE = (1e-3, 1e9)    # relaxation length L~ of the fed chute [particle diameters]
@@ -151,7 +151,7 @@ def _common_checks(args: argparse.Namespace) -> None:
     """Options that several subcommands share."""
     if getattr(args, "cells", None) is not None:
         _check(args.cells <= MAX_CELLS, f"cells = {args.cells} is above {MAX_CELLS} (memory and "
-               "time grow linearly with the cells; 200-2000 resolve the paper's layers)")
+               "time grow with the cells; 200-2000 resolve the paper's layers)")
     for name in ("depth", "holdup"):
         _positive(name, getattr(args, name, None), MAX_DEPTH)
     relax = getattr(args, "relax", None)
