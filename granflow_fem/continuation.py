@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from petsc4py import PETSc
 
-from .solver import BorderedSystem, ConvergenceError
+from .solver import BorderedSystem, ConvergenceError, mumps_workspace
 
 
 @dataclass
@@ -308,6 +308,7 @@ class Continuation:
             pc.setFactorSolverType(self.sys.lu)
             if self.sys.lu == "petsc":
                 pc.setFactorOrdering(ord_type="natural")
+            mumps_workspace(pc, A, self.sys.prefix + "tangent_")
         self._ksp.setOperators(A)
         b, y = A.createVecs()
         r, dy = A.createVecs()

@@ -62,7 +62,6 @@ BASE, SURFACE = 1, 2
 # parameters that are R-space functions (continuable); angles in radians inside the forms
 _SCALAR_PARAMS = ("theta", "e", "e_w", "phi", "delta", "specularity", "p_f", "eps",
                   "Fr_star", "nu_min")
-# the fields of the state, in order: nu (as z), u~, T* (as s), [v~ with normal inertia], [S]
 
 
 @dataclass(frozen=True)
@@ -125,7 +124,7 @@ class ChuteModel:
         dofs: per field name ("z", "u", "s", "v", "S") its dofs in w, sorted by xi; xi the
             nodes of the continuous fields.
         scalars: R-space Functions by name: "H", "nu_s", "depth" and the physical parameters.
-        F: the residual form F(w, w_dot) (tested with the three test functions).
+        F: the residual form F(w, w_dot) (tested with the test functions of every field).
         constraints: UFL functionals by name: "nu_s" (nu(1) - nu_s), "depth" (A(w) - depth) and
             with the inverse friction law "wall" (the inverse wall law for S_w).
         mdot_density: H sqrt(cos theta) u~, whose integral over xi is mdot*.
@@ -171,7 +170,6 @@ class ChuteModel:
         # a spurious neutral checkerboard mode of 1/nu)
         elements = [flux_el if normal_inertia else el, el, el] + [el] * normal_inertia \
             + [flux_el] * self.inverse
-        fields = len(elements)
         self.V = fem.functionspace(self.mesh, basix.ufl.mixed_element(elements))
         self.R = fem.functionspace(self.mesh, basix.ufl.real_element("interval", ()))
         self.w = fem.Function(self.V, name="state")

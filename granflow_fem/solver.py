@@ -13,6 +13,7 @@ PETSc AIJ matrix with dense border rows and columns, factorized by LU.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -24,6 +25,60 @@ from dolfinx import fem
 
 class ConvergenceError(RuntimeError):
     """Newton failed; the message gives the reason in one line."""
+
+
+# MUMPS with numerical pivoting (zero diagonals) may need far more fill than its analysis of
+# the first matrix estimated (FACTOR_OUTMEMORY later along a run): room for 5x the estimate
+MUMPS_WORKSPACE = 400
+
+
+def mumps_workspace(pc: PETSc.PC, A: PETSc.Mat, prefix: str) -> None:
+    """Give an LU-by-MUMPS preconditioner on A the workspace MUMPS_WORKSPACE (percent), unless
+    the PETSc options set it under ``prefix``."""
+    if pc.getType() != "lu" or pc.getFactorSolverType() != "mumps" \
+            or PETSc.Options().hasName(prefix + "mat_mumps_icntl_14"):
+        return
+    pc.setOperators(A)
+    pc.setFactorSetUpSolverType()
+    pc.getFactorMatrix().setMumpsIcntl(14, MUMPS_WORKSPACE)
+
+
+class _ScaledLU:
+    """A PETSc python preconditioner: exact LU of the symmetrically scaled matrix D A D,
+    applied as x = D (D A D)^-1 D r (the same solve, equilibrated for the factorization).
+    ``update(A)`` must follow every change of A (BorderedSystem.jacobian calls it)."""
+
+    def __init__(self, solver: str, prefix: str) -> None:
+        self.d, self.solver, self.prefix = None, solver, prefix
+        self.inner = self.scaled = None
+
+    def update(self, A: PETSc.Mat) -> None:
+        if self.inner is None:           # new, or after a failed factorization (not reusable)
+            self.inner = PETSc.KSP().create(PETSc.COMM_SELF)
+            self.inner.setType("preonly")
+            self.inner.getPC().setType("lu")
+            self.inner.getPC().setFactorSolverType(self.solver)
+            self.scaled = A.copy()
+            mumps_workspace(self.inner.getPC(), self.scaled, self.prefix)
+        else:
+            A.copy(self.scaled, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        self.scaled.diagonalScale(self.d, self.d)
+        self.inner.setOperators(self.scaled)
+
+    def apply(self, pc: PETSc.PC, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        t = x.copy()
+        t.pointwiseMult(t, self.d)
+        try:
+            self.inner.solve(t, y)
+            failed = self.inner.getConvergedReason() < 0
+        except PETSc.Error:                 # a singular factor
+            failed = True
+        if failed:                          # a failed Newton step; refactorize from scratch
+            self.inner.destroy()
+            self.inner = None
+            y.set(math.nan)
+            return
+        y.pointwiseMult(y, self.d)
 
 
 _REASONS = {v: k for k, v in PETSc.SNES.ConvergedReason.__dict__.items() if not k.startswith("_")}
@@ -152,6 +207,8 @@ class BorderedSystem:
             d[start + len(self.G) * m:] = self.arclength
         self.A.setValuesCSR(self._indptr, self._indices, d)
         self.A.assemble()
+        if self._scaled is not None:
+            self._scaled.update(self.A)
         return self.A
 
     def gradient(self, functional: ufl.Form):
@@ -179,6 +236,7 @@ class BorderedSystem:
                     "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": self.lu}
         for key, val in {**defaults, **options}.items():
             opts[prefix + key] = val
+        self.prefix = prefix
         snes = PETSc.SNES().create(PETSc.COMM_SELF)
         snes.setOptionsPrefix(prefix)
         self._x, self._r = self.A.createVecs()
@@ -186,7 +244,22 @@ class BorderedSystem:
         snes.setFunction(self._snes_F, self._r)
         snes.setJacobian(self._snes_J, self.A)
         snes.setFromOptions()
+        mumps_workspace(snes.getKSP().getPC(), self.A, prefix)
         self.snes = snes
+        self._scaled: _ScaledLU | None = None
+
+    def set_scaling(self, d: np.ndarray) -> None:
+        """Solve every Newton system from now on as (D A D) y = D r, x = D y with D = diag(d):
+        the same solution, factorized in equilibrated form (a time step of a system with
+        algebraic unknowns of index-2 type has entries ~1/dt beside ~0, ill-conditioned
+        unscaled as dt -> 0)."""
+        if self._scaled is None:
+            self._scaled = _ScaledLU(self.lu, self.prefix + "scaled_")
+            pc = self.snes.getKSP().getPC()
+            pc.setType("python")
+            pc.setPythonContext(self._scaled)
+            self._scaled.d = self.A.createVecRight()
+        self._scaled.d.array[:] = d
 
     def _snes_F(self, snes, x, r) -> None:
         with x.localForm() as xl:
@@ -202,18 +275,28 @@ class BorderedSystem:
         """Newton from X0 (default: the current state); returns the iteration count."""
         X0 = self.get() if X0 is None else X0
         self._x.array[:] = X0
-        self.snes.solve(None, self._x)
+        try:
+            self.snes.solve(None, self._x)
+        except PETSc.Error as err:          # the linear solver failed inside Newton
+            self.set(X0)
+            raise ConvergenceError(f"Newton did not converge (linear solver error {err.ierr})") \
+                from None
         reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
-        if reason == PETSc.SNES.ConvergedReason.CONVERGED_SNORM_RELATIVE and its == 0:
-            # a line search that finds no acceptable step ends on the step-length test with the
-            # guess unchanged (PETSc checks stol before the line-search failure): converged
-            # only if a full Newton correction from there is negligible
+        stalled = (reason == PETSc.SNES.ConvergedReason.CONVERGED_SNORM_RELATIVE and its == 0) \
+            or reason == PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
+        if stalled:
+            # a line search that finds no acceptable step: at the guess PETSc ends on the step
+            # test with the guess unchanged (it checks stol first), later on DIVERGED_LINE_SEARCH
+            # -- also when the residual has reached its round-off floor (rows carrying 1/dt in
+            # a tiny time step put it above atol).  Converged only if a full Newton correction
+            # from there is negligible, and then not otherwise.
             X = self._x.array_r.copy()
             self.jacobian(X)
             dX = self.solve_linear(self.residual(X))
-            if not np.linalg.norm(dX) <= 1e-6 * max(np.linalg.norm(X), 1.0):
-                reason = PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
+            small = np.linalg.norm(dX) <= self.snes.getTolerances()[2] * max(np.linalg.norm(X), 1.0)
+            reason = PETSc.SNES.ConvergedReason.CONVERGED_SNORM_RELATIVE if small \
+                else PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
         if reason <= 0:
             self.set(X0)
             raise ConvergenceError(f"Newton did not converge ({_REASONS.get(reason, reason)} after "

@@ -16,6 +16,8 @@ import numpy as np
 from petsc4py import PETSc
 from slepc4py import SLEPc
 
+from .solver import MUMPS_WORKSPACE
+
 
 def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,
               tol: float = 1e-10) -> np.ndarray:
@@ -28,6 +30,7 @@ def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,
     B = M.copy()
     B.scale(-1.0)
     eps = SLEPc.EPS().create(PETSc.COMM_SELF)
+    eps.setOptionsPrefix("granflow_stability_")
     eps.setOperators(J, B)
     eps.setProblemType(SLEPc.EPS.ProblemType.GNHEP)
     eps.setDimensions(nev=nev)
@@ -41,6 +44,9 @@ def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,
     ksp.setType("preonly")
     ksp.getPC().setType("lu")
     ksp.getPC().setFactorSolverType("mumps")      # pivoting: algebraic rows have no diagonal
+    opts = PETSc.Options()
+    if not opts.hasName("granflow_stability_st_mat_mumps_icntl_14"):
+        opts["granflow_stability_st_mat_mumps_icntl_14"] = MUMPS_WORKSPACE
     eps.setFromOptions()
     eps.solve()
     values = np.array([eps.getEigenvalue(i) for i in range(eps.getConverged())], dtype=complex)

@@ -63,7 +63,7 @@ class StepPolicy:
     safety: float = 0.9
     grow: float = 4.0
     shrink: float = 0.25
-    max_newton: int = 12
+    max_newton: int = 16
 
 
 @dataclass
@@ -138,6 +138,13 @@ class Integrator:
         """Set w_dot = a w + B[:n] and s_dot = a s + B[n+j] for the ODE scalars."""
         n = self.sys.n
         self.a.value = a
+        if self._algebraic_found and not self.dynamic[:n].all():
+            # equilibrate the Newton systems: the differential unknowns' rows and columns carry
+            # a ~ 1/dt, the algebraic ones' (index-2-like: a locked plug's stress) ~ dt
+            d = np.ones(self.sys.m)
+            if a > 0:
+                d[:n] = np.where(self.dynamic[:n], a**-0.5, a**0.5)
+            self.sys.set_scaling(d)
         self.b_w.x.array[:n] = B[:n]
         for j, s in enumerate(self.scalars):
             if s in self.b_s:

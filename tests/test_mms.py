@@ -134,7 +134,7 @@ def l2_errors(model: ChuteModel, t=0.0) -> np.ndarray:
     z, u, s, *S = ufl.split(model.w)
     computed = [model.nu0 / (1.0 + ufl.exp(-z)), u, ufl.exp(s)] + S
     w_ex, _ = exact_state(model, xi, t)
-    exact = list(exact_fields(xi, t)) + [w_ex[3]] * len(S)
+    exact = list(exact_fields(xi, t)) + ([w_ex[3]] if S else [])
     dxq = ufl.Measure("dx", domain=model.mesh, metadata={"quadrature_degree": 12})
     return np.array([math.sqrt(fem.assemble_scalar(fem.form((a - b) ** 2 * dxq)))
                      for a, b in zip(computed, exact)])
