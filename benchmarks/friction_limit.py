@@ -11,8 +11,9 @@ Run ``.venv/bin/python benchmarks/friction_limit.py`` (about 3 minutes); writes
    a Richardson extrapolation of the regularized law (first order); the limit mesh -> 0 is the
    Richardson extrapolation of the 800/1600 pair with the order observed on 400/800/1600.
    Reported: the exact values, and at the defaults the discretization error (default mesh
-   vs mesh -> 0, both at eps -> 0) and the regularization error (default eps vs eps -> 0 on
-   the default mesh), and how far halving eps moves the default answer.
+   vs mesh -> 0, both at eps -> 0) and the regularization error C eps^2 of the default eps,
+   with C from the eps = 1e-4 / 5e-5 pair (the differences below eps = 1e-6 are under the
+   Newton tolerance), and how far halving eps moves the default answer.
 2. Fig 7a (h/d 1 -> 30): folds in h/d and mdot* extrema, the number of continuation points and
    the wall time (best of two runs) for the inverse law at every eps from 1e-3 to 1e-8 and the
    regularized law at its default, on 200 cells; the eps -> 0 values at 400 and 800 cells for
@@ -38,7 +39,7 @@ HERE = Path(__file__).parent
 DEPTH = 9.89
 KEYS = ("mdot", "u_surface", "u_slip", "T_base")
 MESHES = (200, 400, 800, 1600)
-EPS_INVERSE = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
+EPS_INVERSE = (1e-3, 1e-4, 5e-5, 1e-5, 1e-6, 1e-7, 1e-8)
 EPS_REG = (1e-4, 5e-5, 2.5e-5)
 DEFAULT_CELLS = Discretization().cells
 
@@ -66,7 +67,12 @@ def observed_order(a: float, b: float, c: float, ratio: float = 2.0) -> float:
     return math.log(abs(a - b) / abs(b - c)) / math.log(ratio)
 
 
-def fig7a(friction: str, eps: float, cells: int = DEFAULT_CELLS, repeats: int = 2) -> dict:
+def second_order(by_eps: dict, key: str) -> float:
+    """C of f(eps) = f(0) + C eps^2 from the eps = 1e-4 and 5e-5 values."""
+    return (by_eps[1e-4][key] - by_eps[5e-5][key]) / (1e-4**2 - 5e-5**2)
+
+
+def fig7a(friction: str, eps: float, cells: int = DEFAULT_CELLS, repeats: int = 3) -> dict:
     best = None
     for _ in range(repeats):
         chute = Chute(make_parameters(friction=friction, eps=eps), Discretization(cells=cells))
@@ -110,7 +116,8 @@ def main() -> None:
         "default": default,
         "error_total": {k: rel(default[k], exact[k]) for k in KEYS},
         "error_discretization": {k: rel(limit_eps[DEFAULT_CELLS][k], exact[k]) for k in KEYS},
-        "error_regularization": {k: rel(default[k], limit_eps[DEFAULT_CELLS][k]) for k in KEYS},
+        "error_regularization": {k: abs(second_order(inv[DEFAULT_CELLS], k))
+                                 * DEFAULT_EPS["inverse"] ** 2 / abs(exact[k]) for k in KEYS},
         "halving_eps_moves": {k: rel(half[DEFAULT_EPS["inverse"] / 2][k], default[k]) for k in KEYS},
         "regularized_default_error": {k: rel(reg[EPS_REG[0]][k], exact[k]) for k in KEYS},
         "inverse_by_eps": {str(e): inv[DEFAULT_CELLS][e] for e in EPS_INVERSE},
@@ -119,7 +126,7 @@ def main() -> None:
     results["table3"] = table3
 
     # --- 2. Fig 7a ---------------------------------------------------------------------------
-    branches = {f"inverse {e:g}": fig7a("inverse", e) for e in EPS_INVERSE}
+    branches = {f"inverse {e:g}": fig7a("inverse", e) for e in EPS_INVERSE if e != 5e-5}
     branches["regularized 0.0001"] = fig7a("regularized", DEFAULT_EPS["regularized"])
     fine = {n: fig7a("inverse", EPS_INVERSE[-1], n, repeats=1) for n in (400, 800)}
     seq = [branches[f"inverse {EPS_INVERSE[-1]:g}"], fine[400], fine[800]]
@@ -157,7 +164,8 @@ def write_report(r: dict) -> None:
         "(Richardson on 800/1600 cells with the observed order).  Errors are relative.",
         "",
         "| quantity | exact | mesh order | default (200 cells, eps 1e-6) | total error | "
-        "discretization | regularization | halving eps moves | regularized law (eps 1e-4) error |",
+        "discretization | regularization (C eps^2) | halving eps moves | regularized law "
+        "(eps 1e-4) error |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for k, label in names.items():
@@ -180,13 +188,16 @@ def write_report(r: dict) -> None:
     for e, v in t3["inverse_by_eps"].items():
         lines.append(f"| {float(e):g} | {v['mdot']:.10f} | {v['mdot'] - ref:.2e} |")
     lines += ["", "## Fig 7a (h/d 1 -> 30, 200 cells)", "",
-              "| law, eps | points | time [s] | upper fold h/d | lower fold h/d | mdot* max | "
-              "mdot* min |", "|---|---|---|---|---|---|---|"]
+              "| law, eps | points | time [s] | points, time / eps 1e-4 | upper fold h/d | "
+              "lower fold h/d | mdot* max | mdot* min |", "|---|---|---|---|---|---|---|---|"]
+    ref = f7["branches"]["inverse 0.0001"]
     for name, b in f7["branches"].items():
-        lines.append(f"| {name} | {b['points']} | {b['time_s']:.2f} | {b['folds'][0]:.9f} | "
-                     f"{b['folds'][1]:.9f} | {b['mdot_max']:.9f} | {b['mdot_min']:.9f} |")
+        lines.append(f"| {name} | {b['points']} | {b['time_s']:.2f} | "
+                     f"{b['points'] / ref['points']:.2f}, {b['time_s'] / ref['time_s']:.2f} | "
+                     f"{b['folds'][0]:.9f} | {b['folds'][1]:.9f} | {b['mdot_max']:.9f} | "
+                     f"{b['mdot_min']:.9f} |")
     ex = f7["exact"]
-    lines.append(f"| exact (eps -> 0, mesh -> 0) | | | {ex['fold_upper']:.9f} | "
+    lines.append(f"| exact (eps -> 0, mesh -> 0) | | | | {ex['fold_upper']:.9f} | "
                  f"{ex['fold_lower']:.9f} | {ex['mdot_max']:.9f} | {ex['mdot_min']:.9f} |")
     lines += ["", "| relative error | upper fold | lower fold | mdot* max | mdot* min |",
               "|---|---|---|---|---|"]
