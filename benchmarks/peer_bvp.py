@@ -2,7 +2,7 @@
 
 This solver shares nothing with the finite-element package but the closure functions
 (``granflow_fem.closures``) and the parameter set (``granflow_fem.params``): no UFL, no mass
-coordinate, no PETSc, no continuation code.  It solves MODEL.md section 4 (the paper's Appendix
+coordinate, no PETSc, no continuation code.  It solves docs/model.md §7 (the paper's Appendix
 A1-A6) in Y = y/h in [0, 1] with ``scipy.integrate.solve_bvp`` (4th-order Lobatto IIIA
 collocation with residual control and mesh adaptation).
 
@@ -27,7 +27,7 @@ complex step through the same closure functions.  The ODEs are
 
 with gamma = du~/dy~ (u~ = u/sqrt(g d cos theta), y~ = y/d) the root of the shear balance (A2)
     f2 sqrt(T*) gamma + sin(phi) N_f* gamma/sqrt(gamma^2 + eps^2) = B N,
-the Coulomb law regularized exactly as in the finite-element model (MODEL.md section 2, eps in
+the Coulomb law regularized exactly as in the finite-element model (docs/model.md §3, eps in
 the same units), so that the two solvers solve the same continuous problem.  The root is found
 by a vectorized Newton iteration that is globally convergent here (the left side is increasing
 and concave for gamma > 0, and the iteration is started at the upper bound B N/(f2 sqrt T*)).

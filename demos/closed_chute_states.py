@@ -4,13 +4,13 @@ What this shows
 ---------------
 On the smooth plane at 15 degrees the frictional-collisional branch of Fig 7a is not monotone in
 the hold-up H (mass per unit area / rho_p d): H rises to 3.48 near h/d = 6.8, falls to 2.31
-near h/d = 4.19 and rises again (MODEL.md 5b-5c).  A closed chute keeps H fixed, so for
+near h/d = 4.19 and rises again (docs/model.md §6).  A closed chute keeps H fixed, so for
 2.31 < H < 3.48 it has three steady states: a fast, dilute, shearing flow; a slow, dense
 "locked" flow sliding on a thin shear layer; and between them a state that is unstable (its
 rightmost eigenvalue sigma > 0, from the pencil (J, M) of the same residual).
 
 At H = 3 the demo locates the three states, computes their stability, and integrates the
-transient equations (MODEL.md 5a, adaptive BDF2) from four initial states:
+transient equations (docs/model.md §5a, adaptive BDF2) from four initial states:
 - rest (u~ = 0, T* = 1e-3): the layer starts to slide as a block and ends on the locked state;
 - a hot, agitated layer (u~ = 0, T* = 3, nu from the normal balance): it ends on the fast
   shearing state (at T* = 1 it still ends locked);

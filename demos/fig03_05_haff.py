@@ -16,7 +16,7 @@ fix the depth h of the layer from the inclination alone (not from the flow rate)
   tan^2 theta -> L/M from above (figure 5).
 
 Parameters of Table 1 (smooth and rough plane).  The figures in the paper are sketches without
-numbers; the numbers checked are those of MODEL.md section 7: theta0 = 15.49 deg on the smooth
+numbers; the numbers checked are those of docs/model.md §9: theta0 = 15.49 deg on the smooth
 plane (so 15 deg is Case 1, h/d = 17.10, and 15.5 deg has no solution) and Case 2 between 18.39
 and 19.98 deg on the rough plane (19.5 deg inside).
 
@@ -97,7 +97,7 @@ with open(OUT / "fig03_05.csv", "w") as f:
     f.writelines(f"rough,{t:.10g},{h:.10g}\n" for t, h in zip(th_r, h_r))
 print(f"wrote {png} and {OUT / 'fig03_05.csv'}")
 
-# %% checks (MODEL.md section 7 and the shapes of figures 3 and 5)
+# %% checks (docs/model.md §9 and the shapes of figures 3 and 5)
 assert round(theta0, 2) == 15.49 and round(hs["depth"], 2) == 17.10 and hs["case"] == 1
 assert haff(smooth.replace(theta=15.5))["case"] is None
 assert (round(rough_low, 2), round(rough_high, 2)) == (18.39, 19.98) and hr["case"] == 2

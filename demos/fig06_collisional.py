@@ -4,7 +4,7 @@ What this shows
 ---------------
 The collisional theory (Lun et al. closures, no frictional stress: p_f = 0) on the smooth plane
 of Table 1 inclined at 15 degrees.  Fully developed steady states are traced in depth by
-pseudo-arclength continuation from a thin layer (MODEL.md section 5a):
+pseudo-arclength continuation from a thin layer (docs/model.md §5a):
 
     f1 T* = H (1 - xi) + W,   0 = B + (1/H) dS/dxi,   S = f2 sqrt(T*) du~/dy~,
     0 = (1/H) d/dxi[f3 sqrt(T*) (nu/H) dT*/dxi] + S du~/dy~ / nu - f5 T*^(3/2)/nu,

@@ -7,7 +7,7 @@ y/h, at the numbered points of figures 6(a) and 7(a) (the same points as fig06_c
 and fig07_frictional.py):
 
 (a) the collisional theory: the kinetic + collisional stress f1(nu) T* is the whole normal
-    stress and balances the overburden, f1 T* = H (1 - xi) + W (MODEL.md 5a; xi = m/M), i.e.
+    stress and balances the overburden, f1 T* = H (1 - xi) + W (docs/model.md §5a; xi = m/M), i.e.
     A int_Y^1 nu dY + W (A1): nearly linear in y/h, bent only by the density variation;
 (b) the frictional-collisional theory, kinetic + collisional part f1(nu) T*;
 (c) the frictional-collisional theory, frictional part N_f*(nu) of (14).

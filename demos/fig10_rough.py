@@ -13,7 +13,7 @@ Checked (section 4, no numbers in the paper): mdot* rises monotonically with h/d
 multiplicity; compared with the smooth plane (figure 7, here at h/d = 10) the flow is looser
 (lower nu), much faster (u*), shears through the layer with little slip, and is hotter, with
 the hottest material at the free surface (T* increases upward) instead of at the plane.
-Also printed: the hold-up H levels off and is not monotone in h/d (MODEL.md 5b), the layer
+Also printed: the hold-up H levels off and is not monotone in h/d (docs/model.md §6), the layer
 dilutes as it deepens.
 
 Outputs: fig10.png, fig10_branch.csv, fig10_points.csv, fig10_points.xdmf/.h5.

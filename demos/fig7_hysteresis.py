@@ -5,7 +5,7 @@ What this shows
 The frictional-collisional theory on the smooth plane at 15 degrees has an S-shaped steady
 branch (Fig 7a): between the local maximum of the mass flow rate, mdot* = 5.95, and its local
 minimum, 1.46, three steady states share each flow rate.  A chute fed at a controlled rate
-(MODEL.md 5c) obeys
+(docs/model.md §5c) obeys
 
     dH/dt~ = (mdot_feed - mdot*(t~)) / L~,
 

@@ -3,7 +3,7 @@
 What this shows
 ---------------
 Coulomb friction S_f = N_f sin(phi) sgn(gamma) is multivalued at gamma = 0, where a dense block
-moves rigidly.  granflow_fem regularizes it (MODEL.md section 2) as
+moves rigidly.  granflow_fem regularizes it (docs/model.md §3) as
 
     S_f = N_f sin(phi) gamma / sqrt(gamma^2 + eps^2),
 

@@ -36,7 +36,7 @@ fem_values = chute.solve("depth", DEPTH).values
 elapsed = time.perf_counter() - t0
 explicit = locked_flow(params, DEPTH)
 
-# %% Y_L of the FE solution: where u* has made 90 % of its rise from the plane (MODEL.md 7)
+# %% Y_L of the FE solution: where u* has made 90 % of its rise from the plane (docs/model.md §9)
 prof = chute.model.profiles()
 rise = prof["u_star"] - prof["u_star"][0]
 fem_values["Y_L"] = float(prof["y_over_h"][(rise >= 0.9 * rise[-1]).argmax()])

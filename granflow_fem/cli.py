@@ -526,7 +526,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after this many points in the CSV (--resume continues)")
     p.add_argument("--stability", action="store_true", help="add columns growth_rate (rightmost "
                    "eigenvalue, unit sqrt(g cos theta/d)) and stable (1/0) of every point")
-    p.add_argument("--relax", type=float, help="with --stability: the fed chute of MODEL.md 5c "
+    p.add_argument("--relax", type=float, help="with --stability: fed chute (docs/model.md §5c) "
                    "with this relaxation length L~ (default: closed chute, H fixed)")
 
     _subcommand(sub, cmd_haff, "haff", "Haff's high-density theory (paper section 3)",
@@ -538,7 +538,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth", type=float, required=True, help="layer depth h/d")
 
     p = _subcommand(sub, cmd_transient, "transient", "time stepping of the transient equations",
-                    "Integrate the transient equations (MODEL.md 5a) in time from an initial "
+                    "Integrate the equations of docs/model.md §5a in time from an initial "
                     "state, implicitly (adaptive BE/BDF2 or PETSc TS), to a final time or until "
                     "steady (RMS of dX/dt~ below --steady-tol). Time t~ in units "
                     "sqrt(d/(g cos theta)).", mesh=True)
@@ -561,7 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rtol", type=float, default=1e-4, help="local error tolerance (default 1e-4)")
     p.add_argument("--steady-tol", type=float, default=1e-9, help="steady when RMS |dX/dt~| "
                    "is below this (default 1e-9)")
-    p.add_argument("--feed", type=float, help="fed chute (MODEL.md 5c) with this mdot_feed*")
+    p.add_argument("--feed", type=float, help="fed chute (docs/model.md §5c) with this mdot_feed*")
     p.add_argument("--relax", type=float, default=10.0, help="relaxation length L~ of the fed "
                    "chute (default 10)")
     p.add_argument("--xdmf", help="XDMF time series of the profiles (nu, u, T on y~)")
@@ -571,13 +571,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "steps and at the end; continue with --from FILE.npz")
     p.add_argument("--checkpoint-every", type=int, default=50, help="(default 50)")
     p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
-                   "(MODEL.md 5b, normal velocity v~) instead of the quasi-static balance (5a)")
+                   "(docs/model.md §5b, normal velocity v~) instead of the quasi-static 5a")
 
     p = _subcommand(sub, cmd_stability, "stability", "linear stability of a steady state",
                     "Rightmost eigenvalues sigma of J x = -sigma M x (J = dF/dw, M = dF/dw_dot "
                     "of the same residual) at the steady state, by SLEPc shift-invert; growth "
                     "rates in units sqrt(g cos theta/d). Closed chute (fixed H) by default, "
-                    "the fed chute of MODEL.md 5c with --relax.", mesh=True)
+                    "the fed chute of docs/model.md §5c with --relax.", mesh=True)
     grp = p.add_argument_group("target (exactly one)")
     grp.add_argument("--depth", type=float, help="layer depth h/d")
     grp.add_argument("--holdup", type=float, help="hold-up H")
@@ -585,7 +585,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--relax", type=float, help="fed chute with relaxation length L~")
     p.add_argument("--nev", type=int, default=6, help="eigenvalues to report (default 6)")
     p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
-                   "(MODEL.md 5b): adds the normal (compaction) modes")
+                   "(docs/model.md §5b): adds the normal (compaction) modes")
     return parser
 
 

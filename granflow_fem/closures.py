@@ -104,7 +104,7 @@ def surface_load(nu_s, nu0, k):
 
 
 def regularized_sign(x, eps):
-    """x / sqrt(x^2 + eps^2): the smooth Coulomb direction used for friction (MODEL.md 2)."""
+    """x / sqrt(x^2 + eps^2): the smooth Coulomb direction used for friction (docs/model.md §3)."""
     return x / backend(x).sqrt(x**2 + eps**2)
 
 

@@ -1,7 +1,7 @@
 """Time-dependent chute flow and the linear stability of its steady states.
 
-A closed chute keeps its hold-up H (MODEL.md 5a: H is fixed, the surface volume fraction nu_s is
-the algebraic unknown of the surface condition).  A fed chute (MODEL.md 5c) has H as an unknown
+A closed chute keeps its hold-up H (docs/model.md §5a: H fixed, the surface volume fraction nu_s is
+the algebraic unknown of the surface condition).  A fed chute (docs/model.md §5c) has H an unknown
 with the lumped balance
 
     dH/dt~ = (mdot_feed - mdot*) / L~,
@@ -34,7 +34,7 @@ class ChuteFlow:
 
     Args:
         model: the chute model (its state w, scalars and residual F are used in place).
-        fed: flow-rate control of MODEL.md 5c instead of a fixed hold-up.
+        fed: flow-rate control of docs/model.md §5c instead of a fixed hold-up.
         feed: mdot_feed as a function of t~ (fed chute; default: constant, set by ``set_feed``).
     """
 

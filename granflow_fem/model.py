@@ -1,4 +1,4 @@
-"""The transient chute-flow model of MODEL.md section 5a, written once in UFL.
+"""The transient chute-flow model of docs/model.md §5a, written once in UFL.
 
 Fully developed flow down a plane: fields depend on the distance y from the plane and time t.
 The mass coordinate xi = m/M in [0, 1] (m the mass per unit area below y) makes continuity (1)
@@ -15,7 +15,7 @@ with gamma = (nu/H) du~/dxi and S_c = f2 sqrt(T*) gamma the collisional + kineti
 (friction does no work on the pseudo-thermal energy, section 2).  Boundary conditions: at the
 free surface xi = 1 zero energy flux and S = B W, at the plane xi = 0 the wall laws (17)-(18).
 
-With ``normal_inertia=True`` the normal balance is the full normal momentum of MODEL.md 5b:
+With ``normal_inertia=True`` the normal balance is the full normal momentum of docs/model.md §5b:
 a normal velocity v~ (v~(0) = 0, its multiplier the base normal stress "reaction"), the
 kinematics d(1/nu)/dt~ = (1/H) dv~/dxi, dv~/dt~ = -1 - (1/H) dSigma/dxi with Sigma = f1 T* + N_f*
 minus the viscous normal stress [(4/3) f2 + bulk viscosity] sqrt(T*) dv~/dy~, Sigma(1) = W, and

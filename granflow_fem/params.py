@@ -1,7 +1,7 @@
 """Physical parameters of a chute flow, their validation and the dimensionless groups.
 
 Dimensional inputs follow the paper's Table 1 (cgs).  SI input is converted once, here, at the
-boundary of the code; everything downstream is dimensionless (MODEL.md section 1):
+boundary of the code; everything downstream is dimensionless (docs/model.md §1):
 
     A = h/d,  B = tan(theta),  C = 1 - e_w^2,  D = phi',  Fr* = Fr / (rho_p g d)     (A8, A21b)
 """
@@ -41,9 +41,9 @@ class Parameters:
         Fr: frictional stress coefficient of eq. (14) [g/(cm s^2)]; p, n: its exponents.
         g: gravity [cm/s^2].
         p_f: scale of every frictional stress (0 collisional, 1 frictional-collisional theory).
-        k_surface: exponent of the free-surface load W = (pi/6)(nu_s/nu0)^k (MODEL.md section 3).
+        k_surface: exponent of the free-surface load W = (pi/6)(nu_s/nu0)^k (docs/model.md §4).
         eps: regularization of the Coulomb law, S_f = N_f sin(phi) gamma/sqrt(gamma^2+eps^2),
-            gamma = du~/dy~ in units of sqrt(g cos(theta)/d) (MODEL.md section 2).
+            gamma = du~/dy~ in units of sqrt(g cos(theta)/d) (docs/model.md §3).
     """
 
     theta: float = 15.0

@@ -1,4 +1,4 @@
-"""Checks of granflow_fem.analytic against the paper's numbers (MODEL.md section 7)."""
+"""Checks of granflow_fem.analytic against the paper's numbers (docs/model.md §9)."""
 
 import math
 
@@ -35,7 +35,7 @@ def test_smooth_plane_theta0_and_cases(smooth):
 def test_smooth_plane_depth_at_15_deg(smooth):
     # root of I1/I0 = (m tan^2 - l)/sqrt(L - M tan^2) = 0.85284 at zeta = W h/d
     depth = analytic.haff(smooth)["depth"]
-    assert round(depth, 2) == 17.10                        # MODEL.md section 7
+    assert round(depth, 2) == 17.10                        # docs/model.md §9
 
 
 def test_rough_plane_case2_range(rough):
@@ -112,7 +112,7 @@ def test_table3_explicit_digits(smooth):
 
 
 def test_printed_surface_exponent_fits_worse(smooth):
-    """MODEL.md section 3: k = 3/2 (the OCR) fits Table 3 worse than k = 2/3 (here the explicit
+    """docs/model.md §4: k = 3/2 (the OCR) fits Table 3 worse than k = 2/3 (here the explicit
     column: worse on nu, u_sl*, u_L*, mdot* and in the worst entry; T0* is 0.32 % vs 0.36 %)."""
     def errors(params):
         sol = analytic.locked_flow(params, 9.89)

@@ -127,8 +127,8 @@ def test_resume_continues_an_interrupted_branch(tmp_path, capsys) -> None:
 
 
 def test_collisional_branch_ends_on_its_asymptote(tmp_path, capsys) -> None:
-    """Fig 6a: mdot* peaks and falls to 0 at a finite depth below Haff's dense limit (MODEL.md
-    7: "a little below 17.10"), as nu -> nu0; the hold-up grows monotonically along the branch.
+    """Fig 6a: mdot* peaks and falls to 0 at a finite depth below Haff's dense limit (docs/model.md
+    §9: "a little below 17.10"), as nu -> nu0; the hold-up grows monotonically along the branch.
     Peak (9.854 at h/d 11.40) and asymptote (16.296) are mesh converged: 2N cells agree to 1e-5."""
     def run(cells: int, out) -> dict:
         assert main(["branch", "--theory", "collisional", "--from", "1", "--to", "30",

@@ -1,4 +1,4 @@
-"""Method of manufactured solutions for the residual F(w, w_dot) of MODEL.md §5a (model.py).
+"""Method of manufactured solutions for the residual F(w, w_dot) of docs/model.md §5a (model.py).
 
 Exact fields of the mass coordinate xi (and of time t for the time tests), all smooth and not in
 the finite-element space:

@@ -1,4 +1,4 @@
-"""The full normal momentum (MODEL.md 5b) against the quasi-static normal balance (5a).
+"""The full normal momentum (docs/model.md §5b) against the quasi-static normal balance (5a).
 
 Both have the same steady states (normal velocity v = 0, the normal balance integrated), so the
 5b steady state found by Newton from the 5a one must converge to it under mesh refinement, and

@@ -1,4 +1,4 @@
-"""Parameters, Table 1, unit conversion and validation (MODEL.md section 1)."""
+"""Parameters, Table 1, unit conversion and validation (docs/model.md §1)."""
 
 import math
 
@@ -6,7 +6,7 @@ import pytest
 
 from granflow_fem.params import Parameters, ParameterError, make_parameters
 
-# paper Table 1 (cgs, angles in degrees); nu_min = 0.5 from JNJ90 / MFIX (MODEL.md section 1)
+# paper Table 1 (cgs, angles in degrees); nu_min = 0.5 from JNJ90 / MFIX (docs/model.md §1)
 TABLE1 = {
     "smooth": dict(e=0.91, e_w=0.91, phi=28.5, delta=12.3, specularity=0.25),
     "rough": dict(e=0.91, e_w=0.80, phi=12.3, delta=28.5, specularity=0.85),

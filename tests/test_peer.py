@@ -1,6 +1,6 @@
 """The finite-element solver against the independent collocation peer (benchmarks/peer_bvp.py).
 
-The peer solves the paper's own steady form (MODEL.md section 4, A1-A6 in Y = y/h) with
+The peer solves the paper's own steady form (docs/model.md §7, A1-A6 in Y = y/h) with
 scipy's solve_bvp from its own thin-layer start, sharing only the closure functions with the
 package.  Both discretize the same continuous problem (the same regularized Coulomb law), so
 at a tight peer tolerance their difference is the FE discretization error: measured 1.6e-7 in

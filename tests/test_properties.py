@@ -1,4 +1,4 @@
-"""Property-based tests (hypothesis): parameter validation and the closures of MODEL.md §2.
+"""Property-based tests (hypothesis): parameter validation and the closures of docs/model.md §2.
 
 - Validation: every field of :class:`Parameters` accepts values inside its documented range and
   rejects values outside it (and non-finite ones) with a ParameterError naming the field;

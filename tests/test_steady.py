@@ -1,5 +1,5 @@
 """Steady states against the paper: Table 3, mesh convergence, conservation and an independent
-numpy check of the steady equations (A1)-(A6) on the returned profiles (MODEL.md sections 3-4, 7).
+numpy check of the steady equations (A1)-(A6) on the profiles (docs/model.md §4, §7, §9).
 
 The profiles are nodal values, on sorted dof coordinates in the mass coordinate xi, of the P2
 state (z, u~, s) with nu = nu0/(1 + exp(-z)) and T* = exp(s).  Each cell therefore contributes
@@ -131,7 +131,7 @@ def test_table3_numerical_column(table3, name):
 
 
 def test_table3_shear_layer_thickness(table3):
-    # Y_L ~ 0.07: where u* has made 90 % of its rise from u_sl* to u_L* (MODEL.md 7)
+    # Y_L ~ 0.07: where u* has made 90 % of its rise from u_sl* to u_L* (docs/model.md §9)
     prof = table3.profiles
     us, Y = prof["u_star"], prof["y_over_h"]
     assert np.all(np.diff(us) >= 0.0)                         # u* rises monotonically

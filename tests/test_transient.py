@@ -1,4 +1,4 @@
-"""Time stepping of the transient equations (MODEL.md 5a) to the steady states of the steady
+"""Time stepping of the transient equations (docs/model.md §5a) to the steady states of the steady
 solver, by every scheme, and exact restarts from checkpoints.
 
 A layer at rest holding the Table 3 hold-up (smooth plane, 15 deg, frictional-collisional,
