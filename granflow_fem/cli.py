@@ -358,6 +358,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
     from .dynamics import ChuteFlow
     from .io import ProfileSeries
     from .model import ChuteModel, Discretization
+    from .spacetime import write_spacetime
     from .timestep import StepPolicy
 
     if not args.until_steady and args.t_final is None:
@@ -377,6 +378,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
         flow.set_feed(args.feed, args.relax)
     policy = StepPolicy(dt=args.dt, dt_max=args.dt_max, rtol=args.rtol, atol=args.rtol)
     series = ProfileSeries(args.xdmf) if args.xdmf else None
+    frames = _spacetime_frames(args.spacetime)
     for path in (args.csv, args.checkpoint):
         if path:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -389,6 +391,8 @@ def cmd_transient(args: argparse.Namespace) -> int:
     def write_profiles(t: float) -> None:
         if series:
             series.write(t, model.profiles())
+        if frames is not None:
+            frames.append((t, model.profiles()))
 
     def on_step(rec) -> None:
         nonlocal steps
@@ -416,8 +420,10 @@ def cmd_transient(args: argparse.Namespace) -> int:
     progress("")
     if args.checkpoint:
         flow.save(args.checkpoint)
-    if series and (res is None or steps % args.every):
+    if (series or frames is not None) and (res is None or steps % args.every):
         write_profiles(flow.integrator.t)
+    if frames is not None:
+        write_spacetime(args.spacetime, frames)
     if csv:
         csv.close()
     obs = flow.observe()
@@ -428,7 +434,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
                steady_residual=flow.steady_residual(), reason=reason, scheme=args.scheme,
                start=start, fed=fed, wall_time_s=time.perf_counter() - t0,
                xdmf=str(series.path) if series else None, csv=args.csv,
-               checkpoint=args.checkpoint)
+               checkpoint=args.checkpoint, spacetime=args.spacetime)
     if series:
         series.close()
     if args.until_steady and not out["steady"]:
@@ -436,6 +442,19 @@ def cmd_transient(args: argparse.Namespace) -> int:
         print(f"granflow transient: not steady: {reason} {_where(args)}", file=sys.stderr)
     _emit(out, args.json)
     return status
+
+
+def _spacetime_frames(path: str | None) -> list | None:
+    """The list that collects (t~, profiles) for --spacetime, after checking the format."""
+    from .spacetime import check_format
+
+    if path is None:
+        return None
+    try:
+        check_format(path)
+    except ValueError as err:
+        raise ParameterError(f"--spacetime: {err}") from None
+    return []
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
@@ -566,6 +585,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "chute (default 10)")
     p.add_argument("--xdmf", help="XDMF time series of the profiles (nu, u, T on y~)")
     p.add_argument("--every", type=int, default=10, help="write profiles every k steps (10)")
+    p.add_argument("--spacetime", metavar="FILE", help="the profiles of every --every steps as "
+                   "one mesh over (t~, y~), written by meshio (format from the extension: "
+                   ".vtu, .xdmf, .vtk, ...)")
     p.add_argument("--csv", help="CSV time series (%s)" % ",".join(SERIES_COLUMNS))
     p.add_argument("--checkpoint", help="checkpoint .npz, written every --checkpoint-every "
                    "steps and at the end; continue with --from FILE.npz")
