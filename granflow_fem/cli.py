@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import __version__
 from .params import UNITS, ParameterError, make_parameters
 
 # parameter overrides: option name -> (Parameters field, help)
@@ -506,6 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "stability, Haff's analytic theory and the explicit locked-flow solution. Results are dimensionless as in the paper: "
                     "depth h/d, hold-up H = mass per area/(rho_p d), mdot* = mdot/(rho_p "
                     "sqrt(g d^3)), u* = u/sqrt(g h sin theta), T* = T/(g d cos theta).")
+    parser.add_argument("--version", action="version", version=f"granflow {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = _subcommand(sub, cmd_steady, "steady", "steady state at a given depth or hold-up",
@@ -628,9 +630,73 @@ def _negative_values(argv: list[str]) -> list[str]:
     return out
 
 
+def _petsc_options(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Split the solvers' PETSc options ("-granflow_closed_snes_max_it 2": one dash, a solver
+    prefix granflow_...) with their values from the other arguments.  A value is the next token unless that starts with a
+    dash (a negative number is a value).  Global options (-log_view) go in PETSC_OPTIONS."""
+    def is_value(tok: str) -> bool:
+        try:
+            return float(tok) is not None
+        except ValueError:
+            return not tok.startswith("-")
+
+    rest, petsc, i = [], [], 0
+    while i < len(argv):
+        if argv[i].startswith("-granflow_"):
+            takes_value = i + 1 < len(argv) and is_value(argv[i + 1])
+            petsc += argv[i:i + 1 + takes_value]
+            i += 1 + takes_value
+        else:
+            rest.append(argv[i])
+            i += 1
+    return rest, petsc
+
+
+# subcommands that use all MPI ranks; every other one is a single serial run
+PARALLEL_COMMANDS = ("atlas",)
+
+
+def _serial_run(args: argparse.Namespace, petsc: list[str]) -> int:
+    """Run the subcommand with the PETSc options petsc added to PETSc's database (where they
+    win over the code's defaults).  Under mpiexec a single-run subcommand runs on rank 0 only
+    (one JSON document, one writer of each file); the other ranks wait, without spinning, for
+    its exit status."""
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    serial = comm.size > 1 and args.command not in PARALLEL_COMMANDS
+    if serial and comm.rank > 0:
+        request = comm.irecv(source=0)
+        while not (reply := request.test())[0]:
+            time.sleep(0.05)
+        return reply[1]
+    if serial:   # PETSc's world is rank 0 alone: none of its collectives waits for the others
+        import petsc4py
+
+        petsc4py.init(comm=MPI.COMM_SELF)
+    from petsc4py import PETSc
+
+    if petsc:
+        PETSc.Options().insertString(" ".join(petsc))
+    if not serial:
+        return _run(args)
+    print(f"granflow {args.command}: a single run is serial: rank 0 of {comm.size} runs it and "
+          "the other ranks wait (a parallel sweep: granflow atlas)", file=sys.stderr)
+    status = 1
+    try:
+        status = _run(args)
+    finally:                              # the waiting ranks exit with rank 0's status
+        for rank in range(1, comm.size):
+            comm.send(status, dest=rank)
+    return status
+
+
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    args = build_parser().parse_args(_negative_values(list(argv)))
+    argv, petsc = _petsc_options(list(sys.argv[1:] if argv is None else argv))
+    return _serial_run(build_parser().parse_args(_negative_values(argv)), petsc)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return args.func(args)
     except _NoState:

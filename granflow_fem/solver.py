@@ -162,8 +162,12 @@ class BorderedSystem:
         defaults = {"snes_type": "newtonls", "snes_linesearch_type": "bt", "snes_rtol": 1e-9,
                     "snes_atol": 1e-9, "snes_stol": 1e-9, "snes_max_it": 40,
                     "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc"}
-        for key, val in {**defaults, **options}.items():
-            opts[prefix + key] = val
+        # the user's options (PETSC_OPTIONS, the command line) win: ours only fill the gaps, and
+        # only for this SNES (removed from the database once it has read them)
+        ours = {prefix + key: val for key, val in {**defaults, **options}.items()
+                if not opts.hasName(prefix + key)}
+        for name, val in ours.items():
+            opts[name] = val
         snes = PETSc.SNES().create(PETSc.COMM_SELF)
         snes.setOptionsPrefix(prefix)
         self._x, self._r = self.A.createVecs()
@@ -171,6 +175,8 @@ class BorderedSystem:
         snes.setFunction(self._snes_F, self._r)
         snes.setJacobian(self._snes_J, self.A)
         snes.setFromOptions()
+        for name in ours:
+            opts.delValue(name)
         self.snes = snes
 
     def _snes_F(self, snes, x, r) -> None:
