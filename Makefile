@@ -1,21 +1,21 @@
 # granflow_fem: every set-up step lives here, so that a fresh machine, CI and the Dockerfile run
 # the same commands.  `make demo` runs the main demo, `make test` the test suite; both create
-# (or reuse) the virtual environment .venv first.
+# (or reuse) the virtual environment .venv first, with the exact versions of constraints.txt.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed-0.11.0.post0
+STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test demos bench clean
+.PHONY: venv demo test demos bench constraints clean
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 12) else "granflow_fem needs Python >= 3.12 (found " + sys.version.split()[0] + "); with pyenv, .python-version selects 3.12")'
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet dolfinx-solver-real==0.11.0.post0
-	$(BIN)/python -m pip install --quiet -e ".[test,viz]"
+	$(BIN)/python -m pip install --quiet -c constraints.txt --upgrade pip
+	$(BIN)/python -m pip install --quiet -c constraints.txt dolfinx-solver-real
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[test,viz]"
 	touch $(STAMP)
 
 demo: venv
@@ -31,6 +31,11 @@ test: venv
 # benchmarks/REPORT.md, benchmarks/results.json and benchmarks/*.png (about 10 minutes)
 bench: venv
 	$(BIN)/python benchmarks/work_precision.py
+
+# pin what the working .venv has (every package but this one) for make venv and the Dockerfile
+constraints: venv
+	{ sed -n '1,2p' constraints.txt; $(BIN)/python -m pip freeze --all --exclude-editable; } > constraints.new
+	mv constraints.new constraints.txt
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
