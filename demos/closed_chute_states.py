@@ -1,29 +1,30 @@
-"""A closed chute with three steady states: where a flow ends depends on how it starts.
+# # A closed chute with three steady states: where a flow ends depends on how it starts
+#
+# ## What this demo shows
+# On the smooth plane at 15 degrees the frictional-collisional branch of Fig 7a is not monotone in
+# the hold-up H (mass per unit area / rho_p d): H rises to 3.48 near h/d = 6.8, falls to 2.31
+# near h/d = 4.19 and rises again (docs/model.md §6).  A closed chute keeps H fixed, so for
+# 2.31 < H < 3.48 it has three steady states: a fast, dilute, shearing flow; a slow, dense
+# "locked" flow sliding on a thin shear layer; and between them a state that is unstable (its
+# rightmost eigenvalue sigma > 0, from the pencil (J, M) of the same residual).
+#
+# At H = 3 the demo locates the three states, computes their stability, and integrates the
+# transient equations (docs/model.md §5a, adaptive BDF2) from four initial states:
+# - rest (u~ = 0, T* = 1e-3): the layer starts to slide as a block and ends on the locked state;
+# - a hot, agitated layer (u~ = 0, T* = 3, nu from the normal balance): it ends on the fast
+#   shearing state (at T* = 1 it still ends locked);
+# - the unstable state plus or minus a small perturbation: it leaves, one way to each stable state.
+# Each run is declared steady when the RMS rate |dX/dt~| < 1e-9; its end is checked against the
+# located states (mdot* to 1e-6).  The perturbation runs cap the step at dt~ = 2: implicit steps
+# much longer than 1/sigma would damp the growing mode and hide the instability.
+#
+# Outputs: closed_chute_states.png (trajectories in the (h/d, mdot*) plane over the steady branch,
+# unstable part dashed), closed_chute_states.csv (the runs), closed_chute_states.json (states,
+# growth rates, where each run ended).  On CI (environment variable CI set) the mesh is coarser.
+#
+# ## Implementation
 
-What this shows
----------------
-On the smooth plane at 15 degrees the frictional-collisional branch of Fig 7a is not monotone in
-the hold-up H (mass per unit area / rho_p d): H rises to 3.48 near h/d = 6.8, falls to 2.31
-near h/d = 4.19 and rises again (docs/model.md §6).  A closed chute keeps H fixed, so for
-2.31 < H < 3.48 it has three steady states: a fast, dilute, shearing flow; a slow, dense
-"locked" flow sliding on a thin shear layer; and between them a state that is unstable (its
-rightmost eigenvalue sigma > 0, from the pencil (J, M) of the same residual).
-
-At H = 3 the demo locates the three states, computes their stability, and integrates the
-transient equations (docs/model.md §5a, adaptive BDF2) from four initial states:
-- rest (u~ = 0, T* = 1e-3): the layer starts to slide as a block and ends on the locked state;
-- a hot, agitated layer (u~ = 0, T* = 3, nu from the normal balance): it ends on the fast
-  shearing state (at T* = 1 it still ends locked);
-- the unstable state plus or minus a small perturbation: it leaves, one way to each stable state.
-Each run is declared steady when the RMS rate |dX/dt~| < 1e-9; its end is checked against the
-located states (mdot* to 1e-6).  The perturbation runs cap the step at dt~ = 2: implicit steps
-much longer than 1/sigma would damp the growing mode and hide the instability.
-
-Outputs: closed_chute_states.png (trajectories in the (h/d, mdot*) plane over the steady branch,
-unstable part dashed), closed_chute_states.csv (the runs), closed_chute_states.json (states,
-growth rates, where each run ended).  On CI (environment variable CI set) the mesh is coarser.
-"""
-
+# +
 import json
 import os
 import time
@@ -47,7 +48,11 @@ disc = Discretization(cells=100 if CI else 200)
 params = make_parameters("smooth", "frictional-collisional", theta=15.0)
 t_start = time.perf_counter()
 
-# %% the steady branch and its stability with H fixed
+# -
+
+# ## The steady branch and its stability with H fixed
+
+# +
 chute = Chute(params, disc)
 model = chute.model
 depth_system, _ = chute.system("depth")
@@ -57,7 +62,11 @@ growth = np.array([s[0].real for s in branch_stability(flow, depth_system.set,
                                                        [p.X for p in points], nev=2)])
 branch = {k: np.array([p.values[k] for p in points]) for k in ("depth", "holdup", "mdot")}
 
-# %% the three steady states at H: Newton at fixed H from the branch points around each crossing
+# -
+
+# ## The three steady states at H: Newton at fixed H from the branch points around each crossing
+
+# +
 h_system, h_continuation = chute.system("H")
 states = []
 for i in np.flatnonzero(np.diff(np.sign(branch["holdup"] - H))):
@@ -75,7 +84,11 @@ fast, middle, locked = sorted(states, key=lambda s: -s["mdot"])
 assert fast["stable"] and locked["stable"] and not middle["stable"]
 
 
-# %% transient runs from four initial states
+# -
+
+# ## Transient runs from four initial states
+
+# +
 def hot() -> None:
     # nu must satisfy the (algebraic) normal balance: an inconsistent start such as nu = 0.3
     # cannot take a first step of 1e-3 (Newton fails down to dt_min)
@@ -112,7 +125,11 @@ for name, (start, dt_max) in runs.items():
           f"ends on the {which} state (mdot* {end['mdot']:.6f}, off by "
           f"{ends[name]['mdot_error']:.1e})")
 
-# %% results on disk
+# -
+
+# ## Results on disk
+
+# +
 OUT.mkdir(parents=True, exist_ok=True)
 with open(OUT / "closed_chute_states.csv", "w") as f:
     f.write("run,t,depth,mdot\n")
@@ -152,3 +169,4 @@ print(f"wrote {OUT / 'closed_chute_states.png'}, closed_chute_states.csv/.json "
 assert ends["rest"]["end_state"] == "locked" and ends["hot"]["end_state"] == "fast"
 assert {ends[k]["end_state"] for k in runs if "perturbation" in k} == {"fast", "locked"}
 assert all(e["steady"] and e["mdot_error"] < 1e-6 for e in ends.values())
+# -

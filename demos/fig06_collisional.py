@@ -1,32 +1,33 @@
-"""Figure 6 of Anderson & Jackson (1992): the full collisional theory, smooth plane, 15 degrees.
+# # Figure 6 of Anderson & Jackson (1992): the full collisional theory, smooth plane, 15 degrees
+#
+# ## What this demo shows
+# The collisional theory (Lun et al. closures, no frictional stress: p_f = 0) on the smooth plane
+# of Table 1 inclined at 15 degrees.  Fully developed steady states are traced in depth by
+# pseudo-arclength continuation from a thin layer (docs/model.md §5a):
+#
+#     f1 T* = H (1 - xi) + W,   0 = B + (1/H) dS/dxi,   S = f2 sqrt(T*) du~/dy~,
+#     0 = (1/H) d/dxi[f3 sqrt(T*) (nu/H) dT*/dxi] + S du~/dy~ / nu - f5 T*^(3/2)/nu,
+#
+# with the wall laws (17)-(18) and the one-layer surface load W.  Panel (a): the mass flow rate
+# mdot* = mdot/(rho_p (g d^3)^(1/2)) against h/d rises from the origin, passes a maximum and falls
+# to zero on a vertical asymptote: the dense limit nu -> nu0, T* -> 0, where the high-density
+# (Haff) theory of section 3 puts every solution at one depth (eq. 30: h/d = 17.10 at 15 deg).
+# Panels (b)-(d): profiles of nu, u* = u/(g h sin theta)^(1/2) and T* = T/(g d cos theta) against
+# y/h at the numbered points of (a): thicker layers are denser, slower and colder (section 4).
+#
+# Checked (paper section 4; the maximum is our own measurement, the paper gives no number):
+# - mdot* has one maximum, 9.854 at h/d = 11.40 (200 P2 cells);
+# - mdot* -> 0 at a finite depth, 16.30, below Haff's dense limit 17.10 (the surface load W of
+#   this model puts the asymptote a little below it; the paper reads "just less than 18");
+# - at the last point the layer is dense and cold throughout: nu -> nu0 = 0.65, T* -> 0.
+#
+# Outputs (in $GRANFLOW_OUT, default out/): fig06.png, fig06_branch.csv, fig06_points.csv,
+# fig06_points.xdmf/.h5 (the profiles at the numbered points, Time = point number).
+# On CI (environment variable CI set) 100 cells instead of 200.
+#
+# ## Implementation
 
-What this shows
----------------
-The collisional theory (Lun et al. closures, no frictional stress: p_f = 0) on the smooth plane
-of Table 1 inclined at 15 degrees.  Fully developed steady states are traced in depth by
-pseudo-arclength continuation from a thin layer (docs/model.md §5a):
-
-    f1 T* = H (1 - xi) + W,   0 = B + (1/H) dS/dxi,   S = f2 sqrt(T*) du~/dy~,
-    0 = (1/H) d/dxi[f3 sqrt(T*) (nu/H) dT*/dxi] + S du~/dy~ / nu - f5 T*^(3/2)/nu,
-
-with the wall laws (17)-(18) and the one-layer surface load W.  Panel (a): the mass flow rate
-mdot* = mdot/(rho_p (g d^3)^(1/2)) against h/d rises from the origin, passes a maximum and falls
-to zero on a vertical asymptote: the dense limit nu -> nu0, T* -> 0, where the high-density
-(Haff) theory of section 3 puts every solution at one depth (eq. 30: h/d = 17.10 at 15 deg).
-Panels (b)-(d): profiles of nu, u* = u/(g h sin theta)^(1/2) and T* = T/(g d cos theta) against
-y/h at the numbered points of (a): thicker layers are denser, slower and colder (section 4).
-
-Checked (paper section 4; the maximum is our own measurement, the paper gives no number):
-- mdot* has one maximum, 9.854 at h/d = 11.40 (200 P2 cells);
-- mdot* -> 0 at a finite depth, 16.30, below Haff's dense limit 17.10 (the surface load W of
-  this model puts the asymptote a little below it; the paper reads "just less than 18");
-- at the last point the layer is dense and cold throughout: nu -> nu0 = 0.65, T* -> 0.
-
-Outputs (in $GRANFLOW_OUT, default out/): fig06.png, fig06_branch.csv, fig06_points.csv,
-fig06_points.xdmf/.h5 (the profiles at the numbered points, Time = point number).
-On CI (environment variable CI set) 100 cells instead of 200.
-"""
-
+# +
 import os
 import time
 from pathlib import Path
@@ -45,7 +46,11 @@ DISC = Discretization(cells=100) if CI else Discretization()   # CI: 100 P2 cell
 THETA = 15.0
 MARKS = [1.5, 4.0, 8.0, "max", 14.0, 16.0, "end"]     # the numbered points of panel (a)
 
-# %% the branch from a thin layer to the dense-limit asymptote
+# -
+
+# ## The branch from a thin layer to the dense-limit asymptote
+
+# +
 params = make_parameters("smooth", "collisional", theta=THETA)
 t0 = time.perf_counter()
 chute = Chute(params, DISC)
@@ -78,10 +83,18 @@ for mk in branch.marks:
           f"  nu(plane, surface) = {p['nu'][0]:.4f}, {p['nu'][-1]:.4f}"
           f"  u*(surface) = {p['u_star'][-1]:.4f}  T*(plane) = {p['T'][0]:.4g}")
 
-# %% linear stability with the hold-up fixed (closed chute): rightmost eigenvalue per point
+# -
+
+# ## Linear stability with the hold-up fixed (closed chute): rightmost eigenvalue per point
+
+# +
 branch.report_stability()        # checks: it changes exactly where the hold-up turns
 
-# %% outputs
+# -
+
+# ## Outputs
+
+# +
 OUT.mkdir(parents=True, exist_ok=True)
 fig = figures.branch_figure(branch, f"Collisional theory, smooth plane, {THETA:g}$^\\circ$ "
                             "(Anderson & Jackson 1992, figure 6)")
@@ -96,7 +109,11 @@ figures.write_branch_csv(OUT / "fig06_branch.csv", branch,
 figures.write_marks(OUT / "fig06_points", branch)
 print(f"wrote {png}, fig06_branch.csv, fig06_points.csv, fig06_points.xdmf in {OUT}")
 
-# %% checks against the paper (section 4) and our measurement
+# -
+
+# ## Checks against the paper (section 4) and our measurement
+
+# +
 assert len(branch.events_of("max")) == 1 and not branch.events_of("fold"), branch.events
 assert abs(peak["mdot"] - 9.854) < 0.01 and abs(peak["depth"] - 11.40) < 0.05
 assert m[-1] < 0.02 * peak["mdot"], "mdot* does not fall to zero"
@@ -106,3 +123,4 @@ end = branch.marks[-1].profiles
 assert end["nu"].min() > 0.99 * params.nu0 and end["T"].max() < 1e-3, "last layer not dense, cold"
 surface_u = [mk.profiles["u_star"][-1] for mk in branch.marks]
 assert np.all(np.diff(surface_u[2:]) < 0), "u* does not fall with depth beyond the rise"
+# -

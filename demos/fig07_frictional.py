@@ -1,36 +1,42 @@
-"""Figure 7 of Anderson & Jackson (1992): the frictional-collisional theory, smooth plane, 15 deg.
+# # Figure 7 of Anderson & Jackson (1992): the frictional-collisional theory, smooth plane, 15 deg
+#
+# ## What this demo shows
+# The frictional-collisional theory ($p_f = 1$) on the smooth plane of Table 1 at 15 degrees:
+# the collisional stresses of figure 6 plus the frictional normal stress (14)
+#
+# $$
+# N_f^* = \frac{Fr^* (\nu - \nu_{min})^p}{\cos\theta\,(\nu_0 - \nu)^n}, \qquad
+# S_f = N_f^* \sin\phi \quad \text{(Coulomb)},
+# $$
+#
+# also at the wall (17), with $N_f^* \tan\delta_w$ (the friction law:
+# [model.md §3](../docs/model.md#3-the-friction-law)).  Panel (a): mdot* against h/d from
+# h/d = 1 to 30.  The branch follows the collisional curve of figure 6 (grey) up to a local maximum of mdot*,
+# falls along a short arc to a local minimum and then rises without bound.  It is S-shaped in
+# h/d too: it folds back at h/d = 6.856 and forward at 4.184, so between these depths there are
+# three steady states, and continuation has to go round both turning points.  Panels (b)-(d):
+# nu, u* and T* at the numbered points.  Before the maximum the layer shears throughout; beyond
+# the minimum it is a dense block of nearly uniform nu sliding on a thin shear layer at the plane
+# ("locked" flow, Appendix), whose T* falls exponentially upward from the plane (7d, (A13)).
+#
+# Checked:
+# - folds at h/d = 6.856 and 4.184; mdot* maximum 5.954 (h/d = 6.847) and minimum 1.460
+#   (h/d = 4.300): our own measurement (200 P2 cells; mesh-converged to 1e-6,
+#   docs/verification.md).  The paper
+#   gives no numbers for them; its text (section 4) describes exactly this shape;
+# - below the maximum the curve coincides with the collisional one (paper: "coincide closely"):
+#   while nu < nu_min everywhere there is no frictional stress, and mdot* agrees to 1e-6;
+# - the Table 3 point h/d = 9.89 (one of the paper's numbered points): mdot* 4.058 in the paper;
+# - at h/d >= 9.89 the shear is confined to the base: u* makes 90 % of its rise in y/h < 0.15.
+#   (The paper says the transition is "virtually complete by the minimum"; here at the minimum
+#   the layer is already dense, nu 0.53-0.56, but still shears over most of its depth.)
+#
+# Outputs: fig07.png, fig07_branch.csv, fig07_points.csv, fig07_points.xdmf/.h5.
+# On CI (environment variable CI set) the branch stops at h/d = 12, on 100 cells.
+#
+# ## Implementation
 
-What this shows
----------------
-The frictional-collisional theory (p_f = 1) on the smooth plane of Table 1 at 15 degrees: the
-collisional stresses of figure 6 plus the frictional normal stress (14)
-
-    N_f* = Fr* (nu - nu_min)^p / (cos(theta) (nu0 - nu)^n),   S_f = N_f* sin(phi)  (Coulomb),
-
-also at the wall (17), with N_f* tan(delta).  Panel (a): mdot* against h/d from h/d = 1 to 30.
-The branch follows the collisional curve of figure 6 (grey) up to a local maximum of mdot*,
-falls along a short arc to a local minimum and then rises without bound.  It is S-shaped in
-h/d too: it folds back at h/d = 6.856 and forward at 4.184, so between these depths there are
-three steady states, and continuation has to go round both turning points.  Panels (b)-(d):
-nu, u* and T* at the numbered points.  Before the maximum the layer shears throughout; beyond
-the minimum it is a dense block of nearly uniform nu sliding on a thin shear layer at the plane
-("locked" flow, Appendix), whose T* falls exponentially upward from the plane (7d, (A13)).
-
-Checked:
-- folds at h/d = 6.856 and 4.184; mdot* maximum 5.954 (h/d = 6.847) and minimum 1.460
-  (h/d = 4.300): our own measurement (200 P2 cells; mesh-converged to 1e-6, README).  The paper
-  gives no numbers for them; its text (section 4) describes exactly this shape;
-- below the maximum the curve coincides with the collisional one (paper: "coincide closely"):
-  while nu < nu_min everywhere there is no frictional stress, and mdot* agrees to 1e-6;
-- the Table 3 point h/d = 9.89 (one of the paper's numbered points): mdot* 4.058 in the paper;
-- at h/d >= 9.89 the shear is confined to the base: u* makes 90 % of its rise in y/h < 0.15.
-  (The paper says the transition is "virtually complete by the minimum"; here at the minimum
-  the layer is already dense, nu 0.53-0.56, but still shears over most of its depth.)
-
-Outputs: fig07.png, fig07_branch.csv, fig07_points.csv, fig07_points.xdmf/.h5.
-On CI (environment variable CI set) the branch stops at h/d = 12, on 100 cells.
-"""
-
+# +
 import os
 import time
 from pathlib import Path
@@ -57,7 +63,11 @@ def shear_layer(profiles: dict) -> float:
     return float(profiles["y_over_h"][(rise >= 0.9 * rise[-1]).argmax()])
 
 
-# %% the frictional-collisional branch, and the collisional one below its maximum
+# -
+
+# ## The frictional-collisional branch, and the collisional one below its maximum
+
+# +
 params = make_parameters("smooth", "frictional-collisional", theta=THETA)
 t0 = time.perf_counter()
 chute = Chute(params, DISC)
@@ -73,9 +83,9 @@ folds = [e["depth"] for e in branch.events_of("fold")]
 print(f"Figure 7: frictional-collisional theory, smooth plane, {THETA} deg, h/d 1..{UPPER:g} "
       f"({len(branch)} points, {chute.model.disc.cells} P{chute.model.disc.degree} cells, "
       f"{elapsed:.1f} s with the collisional comparison)")
-print(f"  folds in h/d: {', '.join(f'{f:.4f}' for f in folds)}   (measured before: 6.856, 4.184)")
+print(f"  folds in h/d: {', '.join(f'{f:.4f}' for f in folds)}   (asserted: 6.856, 4.184 +- 2e-3)")
 print(f"  mdot* maximum {peak['mdot']:.4f} at h/d = {peak['depth']:.4f}, minimum "
-      f"{trough['mdot']:.4f} at h/d = {trough['depth']:.4f}   (measured before: 5.954, 1.460)")
+      f"{trough['mdot']:.4f} at h/d = {trough['depth']:.4f}   (asserted: 5.954, 1.460 +- 2e-3)")
 
 # below the maximum: the same curve as the collisional theory (while nu < nu_min, N_f = 0)
 fc = {mk.spec: mk for mk in branch.marks}
@@ -100,10 +110,18 @@ print("  paper (section 4, figure 7): below the maximum the curve and profiles c
       "a thin shear layer, complete by the minimum; beyond it mdot* grows with the depth of the "
       "block; T* increases exponentially downward from the surface")
 
-# %% linear stability with the hold-up fixed (closed chute): rightmost eigenvalue per point
+# -
+
+# ## Linear stability with the hold-up fixed (closed chute): rightmost eigenvalue per point
+
+# +
 branch.report_stability()        # checks: it changes exactly where the hold-up turns
 
-# %% outputs
+# -
+
+# ## Outputs
+
+# +
 OUT.mkdir(parents=True, exist_ok=True)
 fig = figures.branch_figure(
     branch, f"Frictional-collisional theory, smooth plane, {THETA:g}$^\\circ$ "
@@ -113,7 +131,7 @@ fig = figures.branch_figure(
     zoom=(3.5, 7.5, 1.0, 6.5))
 ax = fig.axes[0]
 ax.plot(table3.values["depth"], PAPER_TABLE3_MDOT, "kx", label="paper, Table 3 ($h/d$ = 9.89)")
-ax.legend(fontsize=8, loc="lower right")
+ax.legend(fontsize=8, loc="upper left")
 png = figures.save(fig, OUT / "fig07.png")
 figures.write_branch_csv(OUT / "fig07_branch.csv", branch,
                          extra={"growth_rate": branch.values["growth_rate"],
@@ -121,7 +139,11 @@ figures.write_branch_csv(OUT / "fig07_branch.csv", branch,
 figures.write_marks(OUT / "fig07_points", branch)
 print(f"wrote {png}, fig07_branch.csv, fig07_points.csv, fig07_points.xdmf in {OUT}")
 
-# %% checks
+# -
+
+# ## Checks
+
+# +
 assert len(folds) == 2 and abs(folds[0] - 6.856) < 2e-3 and abs(folds[1] - 4.184) < 2e-3, folds
 assert abs(peak["mdot"] - 5.954) < 2e-3 and abs(trough["mdot"] - 1.460) < 2e-3
 assert gap.max() < 1e-6, "below the maximum the curve leaves the collisional one"
@@ -129,3 +151,4 @@ assert abs(table3.values["mdot"] / PAPER_TABLE3_MDOT - 1) < 0.02, "Table 3 mdot*
 locked = [mk for mk in branch.marks if mk.values["depth"] >= 9.0]
 assert locked and all(shear_layer(mk.profiles) < 0.15 for mk in locked), "no locked flow"
 assert np.all(np.diff(branch.mdot[branch.depth > 8.0]) > 0), "mdot* not rising beyond h/d = 8"
+# -

@@ -1,28 +1,29 @@
-"""Figure 8 of Anderson & Jackson (1992): normal stress profiles, smooth plane, 15 degrees.
+# # Figure 8 of Anderson & Jackson (1992): normal stress profiles, smooth plane, 15 degrees
+#
+# ## What this demo shows
+# The normal stress on planes parallel to the chute, in units of rho_p g d cos(theta), against
+# y/h, at the numbered points of figures 6(a) and 7(a) (the same points as fig06_collisional.py
+# and fig07_frictional.py):
+#
+# (a) the collisional theory: the kinetic + collisional stress f1(nu) T* is the whole normal
+#     stress and balances the overburden, f1 T* = H (1 - xi) + W (model.md §5a; xi = m/M), i.e.
+#     A int_Y^1 nu dY + W (A1): nearly linear in y/h, bent only by the density variation;
+# (b) the frictional-collisional theory, kinetic + collisional part f1(nu) T*;
+# (c) the frictional-collisional theory, frictional part N_f*(nu) of (14).
+#
+# Checked (section 4): in (a) the stress is the overburden; at large depth (locked flow) the
+# frictional part carries most of the load in the block and grows linearly with depth, and near
+# the plane it falls while the collisional part rises (the shear layer).
+#
+# Outputs: fig08.png, fig08_points.csv (per point: h/d, mdot*, stress at the plane and mid-depth),
+# fig08_collisional.csv/.xdmf/.h5 and fig08_frictional.csv/.xdmf/.h5 (the numbered points and
+# their profiles, Time = point number).
+# On CI the frictional-collisional branch stops at h/d = 21 (its last numbered point h/d = 20),
+# on 100 cells.
+#
+# ## Implementation
 
-What this shows
----------------
-The normal stress on planes parallel to the chute, in units of rho_p g d cos(theta), against
-y/h, at the numbered points of figures 6(a) and 7(a) (the same points as fig06_collisional.py
-and fig07_frictional.py):
-
-(a) the collisional theory: the kinetic + collisional stress f1(nu) T* is the whole normal
-    stress and balances the overburden, f1 T* = H (1 - xi) + W (docs/model.md §5a; xi = m/M), i.e.
-    A int_Y^1 nu dY + W (A1): nearly linear in y/h, bent only by the density variation;
-(b) the frictional-collisional theory, kinetic + collisional part f1(nu) T*;
-(c) the frictional-collisional theory, frictional part N_f*(nu) of (14).
-
-Checked (section 4): in (a) the stress is the overburden; at large depth (locked flow) the
-frictional part carries most of the load in the block and grows linearly with depth, and near
-the plane it falls while the collisional part rises (the shear layer).
-
-Outputs: fig08.png, fig08_points.csv (per point: h/d, mdot*, stress at the plane and mid-depth),
-fig08_collisional.csv/.xdmf/.h5 and fig08_frictional.csv/.xdmf/.h5 (the numbered points and
-their profiles, Time = point number).
-On CI the frictional-collisional branch stops at h/d = 21 (its last numbered point h/d = 20),
-on 100 cells.
-"""
-
+# +
 import os
 import time
 from pathlib import Path
@@ -44,7 +45,11 @@ MARKS_6 = [1.5, 4.0, 8.0, "max", 14.0, 16.0, "end"]                     # as fig
 MARKS_7 = [2.0, 4.0, "max", (5.5, 1), "min", 9.89, 20.0] + ([] if CI else [30.0])   # fig07
 UPPER_7 = 21.0 if CI else 30.0
 
-# %% the two branches with their numbered points
+# -
+
+# ## The two branches with their numbered points
+
+# +
 t0 = time.perf_counter()
 coll_params = make_parameters("smooth", "collisional", theta=THETA)
 coll = figures.trace_branch(Chute(coll_params, DISC), 1.0, 30.0, marks=MARKS_6, ds_max=0.3)
@@ -97,7 +102,11 @@ print(f"  deepest point {deep.number} (h/d = {deep.values['depth']:.2f}): fricti
       f"it peaks at y/h = {peak_f:.3f} and falls to {nf[0]:.2f} at the plane, where the "
       f"collisional part is {nc[0]:.2f} ({nc[block][0]:.3f} at y/h = 0.35)")
 
-# %% the figure
+# -
+
+# ## The figure
+
+# +
 OUT.mkdir(parents=True, exist_ok=True)
 fig = Figure(figsize=(13, 4.6), layout="constrained")
 a, b, c = fig.subplots(1, 3, sharey=True)
@@ -129,10 +138,15 @@ figures.write_marks(OUT / "fig08_collisional", coll)
 figures.write_marks(OUT / "fig08_frictional", fric)
 print(f"wrote {png}, fig08_points.csv, fig08_collisional.xdmf, fig08_frictional.xdmf in {OUT}")
 
-# %% checks
+# -
+
+# ## Checks
+
+# +
 assert worst_balance < 1e-3, "(a): the normal stress does not balance the overburden"
 deep_share = rows[-1][6] / (rows[-1][5] + rows[-1][6])
 assert deep.values["depth"] >= 20.0 and deep_share > 0.95, "locked block not carried by friction"
 assert linearity < 0.03, "the frictional stress of the block is not linear in depth"
 assert nf[0] < nf.max() and nc[0] > 5 * nc[block][0], "no collisional shear layer at the plane"
 assert all(r[4] == 0.0 and r[6] == 0.0 for r in rows[:2]), "friction in the thin, loose layers"
+# -

@@ -1,23 +1,24 @@
-"""Figure 9 of Anderson & Jackson (1992): from the collisional to the frictional-collisional theory.
+# # Figure 9 of Anderson & Jackson (1992): from the collisional to the frictional-collisional theory
+#
+# ## What this demo shows
+# Every frictional stress (the normal stress N_f* of (14), its Coulomb shear N_f* sin(phi) and
+# the wall friction N_f* tan(delta)) is multiplied by p_f: p_f = 0 is the collisional theory
+# (figure 6a), p_f = 1 the frictional-collisional theory (figure 7a).  The paper superimposes the
+# mdot*-h/d curves for p_f = 0, 1e-15, 1e-6, 1e-2 and 1 (smooth plane, 15 deg).  Its findings
+# (section 4): at small depths all curves coincide with the collisional one; each curve with
+# p_f > 0 breaks away from it, drops below it, passes a minimum and then rises monotonically; the
+# breakaway moves to smaller depths as p_f grows; and however small p_f, the curve breaks away
+# before the collisional curve reaches mdot* = 0.
+#
+# Checked: the same (the breakaway is taken as the first fold in h/d, where the curve turns back;
+# all the curves with p_f > 0 fold twice here).  The paper gives no numbers for figure 9.
+#
+# Outputs: fig09.png, fig09_branches.csv (p_f, the branch columns), fig09_events.csv.
+# 100 P2 cells (60 on CI, where the curves stop at h/d = 22, with the default step).
+#
+# ## Implementation
 
-What this shows
----------------
-Every frictional stress (the normal stress N_f* of (14), its Coulomb shear N_f* sin(phi) and
-the wall friction N_f* tan(delta)) is multiplied by p_f: p_f = 0 is the collisional theory
-(figure 6a), p_f = 1 the frictional-collisional theory (figure 7a).  The paper superimposes the
-mdot*-h/d curves for p_f = 0, 1e-15, 1e-6, 1e-2 and 1 (smooth plane, 15 deg).  Its findings
-(section 4): at small depths all curves coincide with the collisional one; each curve with
-p_f > 0 breaks away from it, drops below it, passes a minimum and then rises monotonically; the
-breakaway moves to smaller depths as p_f grows; and however small p_f, the curve breaks away
-before the collisional curve reaches mdot* = 0.
-
-Checked: the same (the breakaway is taken as the first fold in h/d, where the curve turns back;
-all the curves with p_f > 0 fold twice here).  The paper gives no numbers for figure 9.
-
-Outputs: fig09.png, fig09_branches.csv (p_f, the branch columns), fig09_events.csv.
-100 P2 cells (60 on CI, where the curves stop at h/d = 22, with the default step).
-"""
-
+# +
 import os
 import time
 from pathlib import Path
@@ -37,7 +38,11 @@ P_F = [0.0, 1e-15, 1e-6, 1e-2, 1.0]
 DS_MAX = None if CI else 0.4
 DISC = Discretization(cells=60 if CI else 100)   # folds within 1e-5 of 200 cells
 
-# %% one branch per p_f; one model each (p_f is an R-space scalar, but the chute keeps its
+# -
+
+# ## One branch per p_f; one model each (p_f is an R-space scalar, but the chute keeps its
+
+# +
 # continuation state, so separate chutes keep the runs independent)
 branches = {}
 t0 = time.perf_counter()
@@ -67,7 +72,11 @@ for p_f in P_F[1:]:
           f"|mdot*/collisional - 1| = {gap:.1e}; end h/d = {b.depth[-1]:.2f}, "
           f"mdot* = {b.mdot[-1]:.3f}")
 
-# %% the figure: all five curves, and a zoom on the breakaways
+# -
+
+# ## The figure: all five curves, and a zoom on the breakaways
+
+# +
 OUT.mkdir(parents=True, exist_ok=True)
 fig = Figure(figsize=(11, 4.8), layout="constrained")
 a, z = fig.subplots(1, 2)
@@ -99,7 +108,11 @@ with open(OUT / "fig09_events.csv", "w") as f:
                      f"{e['holdup']:.10g}\n" for e in b.events)
 print(f"wrote {png}, fig09_branches.csv, fig09_events.csv in {OUT}")
 
-# %% checks (section 4)
+# -
+
+# ## Checks (section 4)
+
+# +
 breakaway = [s[1] for s in summary]
 print("  breakaway (first fold) h/d for p_f = 1e-15, 1e-6, 1e-2, 1: "
       + ", ".join(f"{d:.3f}" for d in breakaway) + f"; the collisional curve ends at "
@@ -110,3 +123,4 @@ assert all(s[1] < coll.end_depth and s[2] > 0.1 for s in summary), \
     "a curve does not break away before the collisional one reaches mdot* = 0"
 assert all(s[4] < s[2] for s in summary), "no minimum below the breakaway"
 assert all(s[6] for s in summary), "mdot* does not rise monotonically beyond the minimum"
+# -

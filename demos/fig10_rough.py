@@ -1,25 +1,39 @@
-"""Figure 10 of Anderson & Jackson (1992): frictional-collisional theory, rough plane, 19.5 deg.
+# # Figure 10 of Anderson & Jackson (1992): the rough plane at 19.5 degrees
+#
+# This demo shows
+# - the steady branch of the frictional-collisional theory on the rough plane of Table 1,
+#   traced by arclength continuation from a thin layer to h/d = 30: the mass flow rate rises
+#   monotonically with the depth, with no fold (section 4 of the paper);
+# - the profiles at the numbered points: a loose, fast, hot flow that shears through its whole
+#   depth, hottest at the free surface, against the dense locked flow of the smooth plane;
+# - the linear stability of every point with the hold-up fixed: two short arcs are unstable,
+#   3.63 < h/d < 3.84 (see the inset) and 4.65 < h/d < 10.8, exactly between turns of the
+#   hold-up H along the branch ([model.md §6](../docs/model.md#6-stability-of-steady-states)).
+#
+# Outputs in `$GRANFLOW_OUT` (default `out/`): `fig10.png`, `fig10_branch.csv`,
+# `fig10_points.csv`, `fig10_points.xdmf/.h5`.  With `CI` set the branch stops at h/d = 21, on
+# 100 cells.
+#
+# ## The rough plane
+#
+# The rough plane has diffuse, inelastic wall collisions ($e_w = 0.80$, specularity
+# $\phi' = 0.85$) and a high wall friction angle ($\phi = 12.3^\circ$, $\delta_w = 28.5^\circ$).
+# The wall law (18) makes the plane a sink of pseudo-thermal energy when the slip is small: the
+# flux into the material is
+#
+# $$
+# Q = \frac{\pi\sqrt{3}}{6\nu_0}\,\nu g_0 \sqrt{T}
+#     \left(\phi' u_{sl}^2 - \tfrac{3}{2}(1 - e_w^2)\,T\right),
+# $$
+#
+# negative for small $u_{sl}$.  The layer is then heated by its own shear and cooled at the
+# plane, and $T^*$ rises toward the free surface.  The paper gives no numbers for this figure;
+# the checks are its statements: $\dot m^*$ monotone in $h/d$, and, compared with the smooth
+# plane at $h/d = 10$, a looser (lower $\nu$), much faster, hotter flow with little slip.
+#
+# ## Implementation
 
-What this shows
----------------
-The frictional-collisional theory (p_f = 1, as in figure 7) on the rough plane of Table 1
-(e_w = 0.80, phi' = 0.85: diffuse, inelastic wall collisions; phi = 12.3, delta = 28.5 deg) at
-19.5 degrees.  The wall laws (17)-(18) now make the plane a sink of pseudo-thermal energy:
--q = (pi sqrt(3)/(6 nu0)) phi' nu g0 sqrt(T) u_sl^2 - (pi sqrt(3)/(4 nu0)) (1 - e_w^2) nu g0 T^(3/2)
-is negative when the slip is small.  Panel (a): mdot* against h/d; (b)-(d): nu, u*, T* at the
-numbered points.
-
-Checked (section 4, no numbers in the paper): mdot* rises monotonically with h/d, with no
-multiplicity; compared with the smooth plane (figure 7, here at h/d = 10) the flow is looser
-(lower nu), much faster (u*), shears through the layer with little slip, and is hotter, with
-the hottest material at the free surface (T* increases upward) instead of at the plane.
-Also printed: the hold-up H levels off and is not monotone in h/d (docs/model.md §6), the layer
-dilutes as it deepens.
-
-Outputs: fig10.png, fig10_branch.csv, fig10_points.csv, fig10_points.xdmf/.h5.
-On CI the branch stops at h/d = 21, on 100 cells.
-"""
-
+# +
 import os
 import time
 from pathlib import Path
@@ -37,7 +51,11 @@ DISC = Discretization(cells=100) if CI else Discretization()   # CI: 100 P2 cell
 THETA, UPPER = 19.5, (21.0 if CI else 30.0)
 MARKS = [1.5, 3.0, 5.0, 10.0, 20.0] + ([] if CI else [30.0])
 
-# %% the rough-plane branch, and the smooth-plane state at h/d = 10 for comparison
+# -
+
+# The branch from h/d = 1, with the numbered points solved exactly and each point's growth
+# rate (closed chute, `stability=True`); the smooth-plane state at h/d = 10 for comparison.
+
 t0 = time.perf_counter()
 params = make_parameters("rough", "frictional-collisional", theta=THETA)
 chute = Chute(params, DISC)
@@ -73,13 +91,22 @@ print(f"  smooth plane, 15 deg, h/d = 10: nu {smooth_prof['nu'].min():.3f}-"
       f"{smooth['u_slip'] / smooth['u_surface']:.3f}  T*(plane) = {smooth_prof['T'][0]:.3f}  "
       f"T*(surface) = {smooth_prof['T'][-1]:.4f}")
 
-# %% linear stability with the hold-up fixed (closed chute): rightmost eigenvalue per point
+# ## Stability with the hold-up fixed
+#
+# `report_stability` prints where the rightmost eigenvalue changes sign and checks that it
+# changes exactly where the hold-up H turns along the branch.
+
 branch.report_stability()        # checks: it changes exactly where the hold-up turns
 
-# %% outputs
+# ## Outputs
+#
+# The short unstable arc near h/d = 3.7 spans 0.2 in h/d: the inset of panel (a) shows it.
+
 OUT.mkdir(parents=True, exist_ok=True)
 fig = figures.branch_figure(branch, f"Frictional-collisional theory, rough plane, {THETA:g}"
-                            "$^\\circ$ (Anderson & Jackson 1992, figure 10)")
+                            "$^\\circ$ (Anderson & Jackson 1992, figure 10)",
+                            zoom=(3.3, 4.2, 0.9, 1.7))
+fig.axes[0].child_axes[0].set_title("unstable 3.63 < h/d < 3.84 (dashed)", fontsize=7)
 png = figures.save(fig, OUT / "fig10.png")
 figures.write_branch_csv(OUT / "fig10_branch.csv", branch,
                          extra={"growth_rate": branch.values["growth_rate"],
@@ -87,7 +114,8 @@ figures.write_branch_csv(OUT / "fig10_branch.csv", branch,
 figures.write_marks(OUT / "fig10_points", branch)
 print(f"wrote {png}, fig10_branch.csv, fig10_points.csv, fig10_points.xdmf in {OUT}")
 
-# %% checks (section 4)
+# ## Checks (section 4 of the paper)
+
 assert branch.end == "left the range" and not branch.events_of("fold")
 assert np.all(np.diff(branch.mdot) > 0) and np.all(np.diff(branch.depth) > 0), "not monotone"
 tp = ten.profiles

@@ -1,24 +1,25 @@
-"""Figure 11 of Anderson & Jackson (1992): the collisional theory, smooth plane, 15.5 degrees.
+# # Figure 11 of Anderson & Jackson (1992): the collisional theory, smooth plane, 15.5 degrees
+#
+# ## What this demo shows
+# The full collisional theory (p_f = 0, as in figure 6) on the smooth plane, now at 15.5 degrees:
+# tan^2(15.5 deg) lies between tan^2(theta0) (theta0 = 15.49 deg, eq. 32) and L/M, where Haff's
+# high-density theory has no solution at all (section 3).  The full theory still has one: panel
+# (a), mdot* against h/d, rises monotonically (no maximum, no return to mdot* = 0 as at 15 deg);
+# panels (b)-(d) give nu, u*, T* at the numbered points.
+#
+# Checked: Haff has no solution at 15.5 deg; mdot* and h/d rise monotonically along the whole
+# branch (no fold, no extremum, no asymptote).  The paper also says the nu profiles "appear to be
+# converging to a limiting profile which does not lie close to nu0 throughout the depth"; this
+# demo prints how the profiles move between the numbered points instead of asserting it (see the
+# printout: here the layer above a hot basal shear layer keeps densifying toward nu0 and cooling,
+# while nu at the plane levels off near 0.63).
+#
+# Outputs: fig11.png, fig11_branch.csv, fig11_points.csv, fig11_points.xdmf/.h5.
+# On CI the branch stops at h/d = 25, on 100 cells.
+#
+# ## Implementation
 
-What this shows
----------------
-The full collisional theory (p_f = 0, as in figure 6) on the smooth plane, now at 15.5 degrees:
-tan^2(15.5 deg) lies between tan^2(theta0) (theta0 = 15.49 deg, eq. 32) and L/M, where Haff's
-high-density theory has no solution at all (section 3).  The full theory still has one: panel
-(a), mdot* against h/d, rises monotonically (no maximum, no return to mdot* = 0 as at 15 deg);
-panels (b)-(d) give nu, u*, T* at the numbered points.
-
-Checked: Haff has no solution at 15.5 deg; mdot* and h/d rise monotonically along the whole
-branch (no fold, no extremum, no asymptote).  The paper also says the nu profiles "appear to be
-converging to a limiting profile which does not lie close to nu0 throughout the depth"; this
-demo prints how the profiles move between the numbered points instead of asserting it (see the
-printout: here the layer above a hot basal shear layer keeps densifying toward nu0 and cooling,
-while nu at the plane levels off near 0.63).
-
-Outputs: fig11.png, fig11_branch.csv, fig11_points.csv, fig11_points.xdmf/.h5.
-On CI the branch stops at h/d = 25, on 100 cells.
-"""
-
+# +
 import os
 import time
 from pathlib import Path
@@ -37,7 +38,11 @@ DISC = Discretization(cells=100) if CI else Discretization()   # CI: 100 P2 cell
 THETA, UPPER = 15.5, (25.0 if CI else 40.0)
 MARKS = [2.0, 5.0, 10.0, 15.0, 20.0] + ([] if CI else [30.0, 40.0])
 
-# %% the branch
+# -
+
+# ## The branch
+
+# +
 params = make_parameters("smooth", "collisional", theta=THETA)
 t0 = time.perf_counter()
 chute = Chute(params, DISC)
@@ -68,7 +73,11 @@ print(f"  at the last point 1 - nu/nu0 is {1 - last['nu'][0] / params.nu0:.3f} a
       "profiles approach nu0 above a basal shear layer (paper: a limiting profile not close to "
       "nu0 throughout the depth - a figure reading, not checked)")
 
-# %% outputs
+# -
+
+# ## Outputs
+
+# +
 OUT.mkdir(parents=True, exist_ok=True)
 fig = figures.branch_figure(branch, f"Collisional theory, smooth plane, {THETA:g}$^\\circ$ "
                             "(Anderson & Jackson 1992, figure 11)")
@@ -77,7 +86,12 @@ figures.write_branch_csv(OUT / "fig11_branch.csv", branch)
 figures.write_marks(OUT / "fig11_points", branch)
 print(f"wrote {png}, fig11_branch.csv, fig11_points.csv, fig11_points.xdmf in {OUT}")
 
-# %% checks
+# -
+
+# ## Checks
+
+# +
 assert h["case"] is None and h["depth"] is None, "Haff should have no solution at 15.5 deg"
 assert branch.end == "left the range" and not branch.events, branch.events
 assert np.all(np.diff(branch.mdot) > 0) and np.all(np.diff(branch.depth) > 0), "not monotone"
+# -

@@ -1,28 +1,29 @@
-"""Figure 12 of Anderson & Jackson (1992): the locked-flow temperature profile at h/d = 9.89.
+# # Figure 12 of Anderson & Jackson (1992): the locked-flow temperature profile at h/d = 9.89
+#
+# ## What this demo shows
+# The frictional-collisional theory on the smooth plane at 15 degrees, h/d = 9.89 (the point of
+# Table 3): a dense block sliding on a thin shear layer.  In the block du/dY = 0 and nu is nearly
+# uniform, so the energy balance (A3) reduces to (A10), f3 d/dY[T*^(1/2) dT*/dY] = A^2 f5 T*^(3/2),
+# whose solution with zero flux at the free surface is (A11),
+#
+#     T*^(3/2) = T0*^(3/2) exp(-lambda Y) {1 + exp[-2 lambda (1 - Y)]} / {1 + exp(-2 lambda)},
+#     lambda = A (3 f5 / (2 f3))^(1/2)                                                 (A12)
+#
+# and, dropping the braces (they matter only near the surface), the exponential (A13),
+# T* = T0* exp(-2 lambda Y / 3).  T0* and nu come from the explicit solution (A14)-(A22)
+# (analytic.locked_flow).  The figure compares both with the finite-element T*(y/h).
+#
+# Checked (Appendix: "(A11) and (A13) give a good representation of the actual particle
+# temperature profile"): |T*_FE - T*_(A11)| < 2 % of T0* over the whole layer; (A13) as good in
+# the lower two thirds and worse near the surface, where the braces of (A11) matter; the decay
+# rate of the FE profile in the block within 5 % of 2 lambda/3; T0* within 2 % of Table 3.
+#
+# Outputs: fig12.png, fig12.csv (y/h, T* FE, (A11), (A13)), fig12_profile.xdmf/.h5.
+# On CI 100 cells instead of 200.
+#
+# ## Implementation
 
-What this shows
----------------
-The frictional-collisional theory on the smooth plane at 15 degrees, h/d = 9.89 (the point of
-Table 3): a dense block sliding on a thin shear layer.  In the block du/dY = 0 and nu is nearly
-uniform, so the energy balance (A3) reduces to (A10), f3 d/dY[T*^(1/2) dT*/dY] = A^2 f5 T*^(3/2),
-whose solution with zero flux at the free surface is (A11),
-
-    T*^(3/2) = T0*^(3/2) exp(-lambda Y) {1 + exp[-2 lambda (1 - Y)]} / {1 + exp(-2 lambda)},
-    lambda = A (3 f5 / (2 f3))^(1/2)                                                 (A12)
-
-and, dropping the braces (they matter only near the surface), the exponential (A13),
-T* = T0* exp(-2 lambda Y / 3).  T0* and nu come from the explicit solution (A14)-(A22)
-(analytic.locked_flow).  The figure compares both with the finite-element T*(y/h).
-
-Checked (Appendix: "(A11) and (A13) give a good representation of the actual particle
-temperature profile"): |T*_FE - T*_(A11)| < 2 % of T0* over the whole layer; (A13) as good in
-the lower two thirds and worse near the surface, where the braces of (A11) matter; the decay
-rate of the FE profile in the block within 5 % of 2 lambda/3; T0* within 2 % of Table 3.
-
-Outputs: fig12.png, fig12.csv (y/h, T* FE, (A11), (A13)), fig12_profile.xdmf/.h5.
-On CI 100 cells instead of 200.
-"""
-
+# +
 import math
 import os
 import time
@@ -44,7 +45,11 @@ DISC = Discretization(cells=100) if CI else Discretization()   # CI: 100 P2 cell
 DEPTH = 9.89
 PAPER_T0 = 0.1192                                   # Table 3, numerical solution
 
-# %% the FE steady state and the explicit locked flow
+# -
+
+# ## The FE steady state and the explicit locked flow
+
+# +
 params = make_parameters("smooth", "frictional-collisional", theta=15.0)
 t0 = time.perf_counter()
 chute = Chute(params, DISC)
@@ -71,7 +76,11 @@ print(f"  at the free surface T*: FE {T[-1]:.5f}, (A11) {a11[-1]:.5f}, (A13) {a1
 print(f"  decay rate -d ln T*/d(y/h) of the FE profile in {Y[block][0]:.3f} < y/h < 2/3: "
       f"{slope:.3f}; (A13): 2 lambda/3 = {rate:.3f} ({100 * (slope / rate - 1):+.1f} %)")
 
-# %% outputs
+# -
+
+# ## Outputs
+
+# +
 OUT.mkdir(parents=True, exist_ok=True)
 fig = Figure(figsize=(10, 4.6), layout="constrained")
 lin, log = fig.subplots(1, 2, sharey=True)
@@ -101,8 +110,13 @@ with ProfileSeries(OUT / "fig12_profile.xdmf") as series:
     series.write(DEPTH, {**prof, "T_A11": a11, "T_A13": a13, "mdot": values["mdot"]})
 print(f"wrote {png}, fig12.csv and fig12_profile.xdmf in {OUT}")
 
-# %% checks
+# -
+
+# ## Checks
+
+# +
 assert abs(T[0] / PAPER_T0 - 1) < 0.02, "T0* differs from Table 3 by more than 2 %"
 assert err11.max() < 0.02 and err13[lower].max() < 0.02, "(A11)/(A13) do not represent T*"
 assert abs(a11[-1] / T[-1] - 1) < abs(a13[-1] / T[-1] - 1), "(A11) not better at the surface"
 assert abs(slope / rate - 1) < 0.05 and math.isfinite(slope)
+# -

@@ -1,35 +1,58 @@
-"""Hysteresis of the fed chute: the jumps in depth predicted in section 4 of Anderson & Jackson.
+# # Hysteresis of the fed chute (Anderson & Jackson 1992, section 4 and figure 7)
+#
+# This demo shows
+# - the S-shaped steady branch of the frictional-collisional theory on the smooth plane at
+#   15 degrees (Fig 7a), traced by arclength continuation, with the stability of every point
+#   under flow-rate control (SLEPc, the pencil of the same residual);
+# - a fed chute whose feed rate is ramped slowly up and down: the depth follows the shallow arc
+#   to the maximum of the mass flow rate, jumps to the deep locked arc, follows it down to the
+#   minimum and jumps back, a hysteresis loop between the two extrema of $\dot m^*$, not between
+#   the folds in $h/d$;
+# - the upward jump in space and time: one mesh over $(\tilde t, \tilde y)$ of every profile
+#   (`granflow_fem.spacetime`, written by meshio), and a pyvista picture of $\nu$ and $T^*$ over
+#   depth and time as the layer thickens and locks.
+#
+# Outputs in `$GRANFLOW_OUT` (default `out/`): `fig7_hysteresis.png`,
+# `fig7_hysteresis_spacetime.png`, `fig7_hysteresis_jump.vtu` (the space-time mesh of the
+# jump), `fig7_hysteresis_branch.csv` (the steady branch with `growth_rate` and `stable`),
+# `fig7_hysteresis_run.csv` (`t, feed, depth, holdup, mdot`), `fig7_hysteresis.xdmf/.h5`
+# (profiles on $\tilde y$ through the jumps, Time = $\tilde t$).  With `CI` set the ramp is four
+# times faster and the mesh coarser.
+#
+# ## The fed chute
+#
+# Between the local maximum of the steady mass flow rate, $\dot m^* = 5.95$, and its local
+# minimum, $1.46$, three steady states share each flow rate.  A chute fed at a controlled rate
+# ([model.md §5c](../docs/model.md#5c-the-fed-chute---feed-m---relax-l)) has the hold-up $H$
+# as an unknown with the lumped balance
+#
+# $$
+# \frac{dH}{d\tilde t} = \frac{\dot m^*_{feed}(\tilde t) - \dot m^*(\tilde t)}{\tilde L},
+# $$
+#
+# $\tilde L$ a relaxation length in particle diameters, $\tilde t$ the time in units of
+# $\sqrt{d/(g\cos\theta)}$.  Its steady states are those of the closed chute with
+# $\dot m^* = \dot m^*_{feed}$, but their stability differs: the growth rate changes sign exactly
+# where $\dot m^*$ turns along the branch, so the arc between the maximum and the minimum is
+# unstable ([model.md §6](../docs/model.md#6-stability-of-steady-states)).
+#
+# The feed is ramped at the rate $r$ (RAMP, $\dot m^*$ per unit $\tilde t$) from 0.8 to 7 and
+# back.  Past the maximum the shallow arc ends and the layer has nowhere to go but up; past the
+# minimum the deep arc ends and it falls back.  A jump is dated by the feed at which the depth
+# leaves its arc (passes the depth of the extremum that ends it).  It lags the extremum by an
+# amount that shrinks like $\sqrt{r}$; the demo asserts
+#
+# $$
+# \left|\frac{\dot m^*_{feed}\ \text{at the jump}}{\dot m^*\ \text{at the extremum}} - 1\right|
+# < 1.5\sqrt{r}
+# $$
+#
+# and the sign of the lag.  The steepest part of each jump comes later still: the layer first
+# creeps through the bottleneck left by the vanished steady state.
+#
+# ## Implementation
 
-What this shows
----------------
-The frictional-collisional theory on the smooth plane at 15 degrees has an S-shaped steady
-branch (Fig 7a): between the local maximum of the mass flow rate, mdot* = 5.95, and its local
-minimum, 1.46, three steady states share each flow rate.  A chute fed at a controlled rate
-(docs/model.md §5c) obeys
-
-    dH/dt~ = (mdot_feed - mdot*(t~)) / L~,
-
-with the hold-up H an unknown, so that a steady state is stable only where mdot* rises with H:
-the middle arc between the two extrema is unstable.  Raising the feed slowly, the layer follows
-the shallow arc up to the maximum and then has nowhere to go but up: it jumps to the deep
-("locked") arc.  Lowering the feed again, it follows the deep arc down to the minimum and
-jumps back to the shallow arc.  Both jumps happen at an extremum of mdot* on the steady branch,
-so the depth traces a hysteresis loop whose ends are the two extrema, not the folds in h/d.
-
-The demo (1) traces the steady branch by continuation and computes the rightmost eigenvalue of
-every point for the fed chute (SLEPc, the pencil of the same residual), (2) integrates the fed
-chute in time (adaptive BDF2) while the feed rate is ramped up through the maximum and down
-through the minimum at the rate RAMP (mdot* per unit t~), and (3) prints the feed rates of the
-jumps next to the extrema.  A jump is dated by the feed at which the depth leaves the arc it was
-on, i.e. passes the depth of the extremum that ends that arc; the slower the ramp, the closer this
-is to the extremum (the delay of a slow passage through a saddle-node scales like RAMP^(2/3)).
-
-Outputs: fig7_hysteresis.png, fig7_hysteresis_branch.csv (the steady branch with growth_rate
-and stable), fig7_hysteresis_run.csv (t, feed, depth, holdup, mdot), fig7_hysteresis.xdmf/.h5
-(profiles on y~ through the jumps, Time = t~).  On CI (environment variable CI set) the ramp is
-four times faster and the mesh coarser.
-"""
-
+# +
 import csv
 import os
 import time
@@ -44,6 +67,7 @@ from granflow_fem.dynamics import ChuteFlow, branch_stability
 from granflow_fem.io import ProfileSeries
 from granflow_fem.model import Discretization
 from granflow_fem.params import make_parameters
+from granflow_fem.spacetime import render_spacetime, write_spacetime
 from granflow_fem.timestep import StepPolicy
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
@@ -59,8 +83,14 @@ TOLERANCE = 1.5 * RAMP**0.5           # 4.7 % at 1e-3, 9.5 % at 4e-3
 disc = Discretization(cells=100 if CI else 200)
 params = make_parameters("smooth", "frictional-collisional", theta=15.0)
 t_start = time.perf_counter()
+# -
 
-# %% 1. the steady branch, its folds and extrema, and its stability under flow-rate control
+# ## 1. The steady branch and its stability under flow-rate control
+#
+# `Chute.branch` yields the points and the events (folds, extrema) of the branch from a thin
+# layer; `branch_stability` gives the rightmost eigenvalue of each point for the fed chute.
+
+# +
 chute = Chute(params, disc)
 system, _ = chute.system("depth")
 points, events = [], []
@@ -80,16 +110,23 @@ print(f"steady branch: {len(points)} points, folds at h/d = {folds[1]:.4f} and {
       f"mdot* max {extremum['max']['mdot']:.4f} (h/d {extremum['max']['depth']:.4f}), "
       f"min {extremum['min']['mdot']:.4f} (h/d {extremum['min']['depth']:.4f}); "
       f"{np.count_nonzero(~stable)} points unstable under flow-rate control")
+# -
 
-# %% 2. the fed chute, feed ramped up and down, starting on the shallow arc at FEED_LOW
+# ## 2. The fed chute, the feed ramped up and down
+#
+# The run starts on the shallow arc, from the steady fed state at exactly
+# $\dot m^*_{feed} = 0.8$ (Newton on the steady fed problem), and is integrated by adaptive
+# BDF2.  Every step's profiles are kept for the space-time picture; the XDMF series gets the
+# profiles whenever the depth has moved by 0.25.
+
+# +
 start = next(p for p in points if p.values["mdot"] > FEED_LOW)   # first point past FEED_LOW
 system.set(start.X)
 flow.set_feed(FEED_LOW)
 flow.settle()                         # the steady fed state at exactly mdot* = FEED_LOW
-run = []
+run, frames = [], []
 series = ProfileSeries(OUT / "fig7_hysteresis.xdmf")
 series.write(0.0, chute.model.profiles())
-
 
 written = [0.0]                       # depth of the last profile written
 
@@ -97,6 +134,7 @@ written = [0.0]                       # depth of the last profile written
 def record(rec) -> None:
     v = chute.model.evaluate()
     run.append((rec.t, flow.feed(rec.t), v["depth"], v["holdup"], v["mdot"]))
+    frames.append((rec.t, chute.model.profiles()))
     if abs(v["depth"] - written[0]) > 0.25 or len(run) % 100 == 0:   # the jumps in detail
         series.write(rec.t, chute.model.profiles())
         written[0] = v["depth"]
@@ -108,8 +146,14 @@ series.close()
 t, feed, depth, holdup, mdot = np.array(run).T
 print(f"fed chute (L~ = {RELAX:g}, ramp {RAMP:g} per t~): {result.steps} steps "
       f"({result.rejected_steps} rejected) to t~ = {result.t_final:.0f}, {result.reason}")
+# -
 
-# %% 3. the jumps: where the depth leaves the shallow arc (up) and the deep arc (down)
+# ## 3. The jumps
+#
+# Where the depth leaves the shallow arc (feed rising) and the deep arc (feed falling), and
+# where it changes fastest.
+
+# +
 up, down = t <= T_TURN, t > T_TURN
 jump_up = feed[up][np.argmax(depth[up] > extremum["max"]["depth"])]
 jump_down = feed[down][np.argmax(depth[down] < extremum["min"]["depth"])]
@@ -126,8 +170,14 @@ print(f"upward jump: leaves the shallow arc at mdot_feed = {jump_up:.4f}, local 
 print(f"downward jump: leaves the deep arc at mdot_feed = {jump_down:.4f}, local minimum of "
       f"mdot* {extremum['min']['mdot']:.4f} ({100 * rel_down:+.2f} %; steepest fall at "
       f"{steep_down:.4f}); the fold in h/d is at mdot* {fold[0]['mdot']:.4f}")
+# -
 
-# %% 4. results on disk: the branch with its stability, the run, the figure
+# ## 4. Results on disk
+#
+# The branch with its stability, the run, and the figure of depth against feed over the
+# steady branch.
+
+# +
 OUT.mkdir(parents=True, exist_ok=True)
 with open(OUT / "fig7_hysteresis_branch.csv", "w", newline="") as f:
     w = csv.writer(f)
@@ -150,26 +200,47 @@ ax.plot([], [], "k-", label="steady branch, stable under flow-rate control")
 ax.plot([], [], "k--", label="steady branch, unstable")
 ax.plot(feed[up], depth[up], color="tab:red", lw=1, label="fed chute, feed rising")
 ax.plot(feed[down], depth[down], color="tab:blue", lw=1, label="fed chute, feed falling")
-for (kind, v), jump in zip(sorted(extremum.items()), (jump_up, jump_down)):
+for kind, v in sorted(extremum.items()):
     ax.plot(v["mdot"], v["depth"], "o", mfc="none", mec="k", ms=8)
     ax.annotate(f"local {kind}imum {v['mdot']:.3f}", (v["mdot"], v["depth"]),
-                textcoords="offset points", xytext=(8, -12 if kind == "max" else 6), fontsize=8)
-for x, y, color, text in ((jump_up, extremum["max"]["depth"], "tab:red", "leaves the arc"),
-                          (jump_down, extremum["min"]["depth"], "tab:blue", "leaves the arc")):
-    ax.plot(x, y, "v" if color == "tab:blue" else "^", color=color, ms=7)
-    ax.annotate(f"{text} at {x:.3f}", (x, y), textcoords="offset points", fontsize=8,
-                xytext=(6, 10) if color == "tab:red" else (-112, -4), color=color)
+                textcoords="offset points", fontsize=8, ha="left" if kind == "max" else "right",
+                xytext=(8, -12) if kind == "max" else (-8, 8))
+# the labels of the jumps sit in empty parts of the axes, with arrows to their points
+for x, y, color, marker, label_at, align in (
+        (jump_up, extremum["max"]["depth"], "tab:red", "^", (FEED_HIGH, 4.2), "right"),
+        (jump_down, extremum["min"]["depth"], "tab:blue", "v", (0.15, 8.0), "left")):
+    ax.plot(x, y, marker, color=color, ms=7)
+    ax.annotate(f"leaves the arc at {x:.3f}", (x, y), xytext=label_at, fontsize=8, ha=align,
+                color=color, arrowprops=dict(arrowstyle="->", color=color, lw=0.8))
 ax.set_xlabel(r"mass flow rate $\dot m^*$ (steady) / feed rate $\dot m^*_{feed}$ (fed chute)")
 ax.set_ylabel(r"depth $h/d$")
 ax.set_xlim(0, FEED_HIGH + 0.3)
 ax.set_ylim(0, 16)
-ax.set_title(f"Fed chute, smooth plane, 15 deg: feed ramped at {RAMP:g} per $t^*$, "
-             f"$L^* = {RELAX:g}$", fontsize=10)
+ax.set_title(f"Fed chute, smooth plane, 15 deg: feed ramped at {RAMP:g} per $\\tilde t$, "
+             f"$\\tilde L = {RELAX:g}$", fontsize=10)
 ax.legend(loc="upper left", fontsize=8)
 fig.savefig(OUT / "fig7_hysteresis.png", dpi=130)
-print(f"wrote {OUT / 'fig7_hysteresis.png'}, fig7_hysteresis_branch.csv, "
-      f"fig7_hysteresis_run.csv, fig7_hysteresis.xdmf ({len(series.keys)} profiles); "
+# -
+
+# ## 5. The upward jump in space and time
+#
+# The frames from shortly before the depth leaves the shallow arc to shortly after the
+# steepest climb make one mesh over $(\tilde t, \tilde y)$; the layer thickens from
+# $h/d \approx 6.9$ to $13.5$ while a dense, cold block forms above the hot basal shear layer.
+
+# +
+window = [(tt, pr) for tt, pr in frames if tt <= T_TURN
+          and jump_up - 0.3 <= flow.feed(tt) <= steep_up + 0.3]
+jump_mesh = write_spacetime(OUT / "fig7_hysteresis_jump.vtu", window)
+picture = render_spacetime(jump_mesh, OUT / "fig7_hysteresis_spacetime.png", title=(
+    f"upward jump: feed {flow.feed(window[0][0]):.2f} -> {flow.feed(window[-1][0]):.2f}"))
+print(f"wrote {OUT / 'fig7_hysteresis.png'}, {picture.name} and fig7_hysteresis_jump.vtu "
+      f"({len(window)} times), fig7_hysteresis_branch.csv, fig7_hysteresis_run.csv, "
+      f"fig7_hysteresis.xdmf ({len(series.keys)} profiles); "
       f"{time.perf_counter() - t_start:.1f} s")
+# -
+
+# ## Checks
 
 # the stability changes sign at the extrema of mdot* (flow-rate control) ...
 sign_changes = branch["mdot"][np.flatnonzero(np.diff(stable.astype(int)))]

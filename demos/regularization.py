@@ -1,30 +1,31 @@
-"""How the regularized Coulomb law approaches the locked (rigid-block) steady state.
+# # How the regularized Coulomb law approaches the locked (rigid-block) steady state
+#
+# ## What this demo shows
+# Coulomb friction S_f = N_f sin(phi) sgn(gamma) is multivalued at gamma = 0, where a dense block
+# moves rigidly.  granflow_fem regularizes it (docs/model.md §3) as
+#
+#     S_f = N_f sin(phi) gamma / sqrt(gamma^2 + eps^2),
+#
+# gamma = du~/dy~ the shear rate in units sqrt(g cos(theta)/d), the same at the wall with the slip
+# velocity.  Inside a block that is locked in the exact theory, the regularized one creeps with a
+# shear rate of order eps, so every steady quantity carries an O(eps) error.  The demo takes the
+# Table 3 state (smooth plane, 15 deg, hold-up of h/d = 9.89 at eps = 1e-4) and lowers eps
+# step by step to 1e-7, each time integrating the closed chute in time to its new steady state
+# (the transient path needs no continuation through the stiff regularization), and reports
+# mdot*, u_L*, u_sl*, T0* and the largest shear rate in the upper half of the layer (the block).
+#
+# Checked: the change of mdot* per decade of eps falls by a factor of about 10 (first order in eps),
+# and the creep rate of the block falls with eps, while the shear layer at the plane keeps shearing.
+# The extrapolated eps -> 0 values are the locked steady state of the discretized equations; the
+# paper's explicit locked-flow solution (Appendix, with the Table-2 approximations) is printed
+# beside them for comparison.
+#
+# Outputs: regularization.csv, regularization.png.  On CI (environment variable CI set) the sweep
+# stops at eps = 1e-6.
+#
+# ## Implementation
 
-What this shows
----------------
-Coulomb friction S_f = N_f sin(phi) sgn(gamma) is multivalued at gamma = 0, where a dense block
-moves rigidly.  granflow_fem regularizes it (docs/model.md §3) as
-
-    S_f = N_f sin(phi) gamma / sqrt(gamma^2 + eps^2),
-
-gamma = du~/dy~ the shear rate in units sqrt(g cos(theta)/d), the same at the wall with the slip
-velocity.  Inside a block that is locked in the exact theory, the regularized one creeps with a
-shear rate of order eps, so every steady quantity carries an O(eps) error.  The demo takes the
-Table 3 state (smooth plane, 15 deg, hold-up of h/d = 9.89 at eps = 1e-4) and lowers eps
-step by step to 1e-7, each time integrating the closed chute in time to its new steady state
-(the transient path needs no continuation through the stiff regularization), and reports
-mdot*, u_L*, u_sl*, T0* and the largest shear rate in the upper half of the layer (the block).
-
-Checked: the change of mdot* per decade of eps falls by a factor of about 10 (first order in eps),
-and the creep rate of the block falls with eps, while the shear layer at the plane keeps shearing.
-The extrapolated eps -> 0 values are the locked steady state of the discretized equations; the
-paper's explicit locked-flow solution (Appendix, with the Table-2 approximations) is printed
-beside them for comparison.
-
-Outputs: regularization.csv, regularization.png.  On CI (environment variable CI set) the sweep
-stops at eps = 1e-6.
-"""
-
+# +
 import csv
 import os
 import time
@@ -47,7 +48,11 @@ KEYS = ("mdot", "u_surface", "u_slip", "T_base")
 params = make_parameters("smooth", "frictional-collisional", theta=15.0)
 t_start = time.perf_counter()
 
-# %% the Table 3 state at the default eps, then the closed chute relaxed at each smaller eps
+# -
+
+# ## The Table 3 state at the default eps, then the closed chute relaxed at each smaller eps
+
+# +
 chute = Chute(params, Discretization(cells=200))   # at 100 cells eps = 1e-6 stalls the steps
 chute.solve("depth", 9.89)
 model = chute.model
@@ -68,7 +73,11 @@ for eps in EPS:
           f"{v['u_slip']:.7f}  T0* = {v['T_base']:.7f}  block shear {block:.2e}  "
           f"({result.steps} steps)")
 
-# %% first order in eps: Richardson extrapolation of the last two to eps -> 0
+# -
+
+# ## First order in eps: Richardson extrapolation of the last two to eps -> 0
+
+# +
 e = np.array([r["eps"] for r in rows])
 limit = {k: rows[-1][k] - (rows[-2][k] - rows[-1][k]) * e[-1] / (e[-2] - e[-1]) for k in KEYS}
 explicit = locked_flow(params, rows[-1]["depth"])
@@ -78,7 +87,11 @@ print("explicit locked flow (Appendix, Table-2 closures):  "
 err = np.array([abs(r["mdot"] / limit["mdot"] - 1) for r in rows])
 print("relative distance of mdot* from the limit: " + ", ".join(f"{x:.1e}" for x in err))
 
-# %% results on disk
+# -
+
+# ## Results on disk
+
+# +
 OUT.mkdir(parents=True, exist_ok=True)
 with open(OUT / "regularization.csv", "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -107,3 +120,4 @@ print(f"wrote {OUT / 'regularization.png'} and regularization.csv "
 ratio = err[:-3] / err[2:-1]                 # eps steps of a factor 10 (two table rows)
 assert np.all((ratio > 5) & (ratio < 20)), ratio
 assert rows[-1]["block_shear"] < rows[0]["block_shear"] / 10
+# -

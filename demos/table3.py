@@ -1,16 +1,17 @@
-"""Table 3 of Anderson & Jackson (1992): the locked flow at h/d = 9.89.
+# # Table 3 of Anderson & Jackson (1992): the locked flow at h/d = 9.89
+#
+# ## What this demo shows
+# The frictional-collisional theory on the smooth plane (Table 1) inclined at 15 degrees, at depth
+# h/d = 9.89: a dense block sliding over a thin shear layer at the plane.  The paper compares its
+# full numerical solution with the explicit locked-flow solution of its Appendix (A9)-(A22).  This
+# demo computes both - the finite-element steady state from a cold start (continuation from a thin
+# layer) and the explicit formulas - and prints them beside the paper's columns.
+#
+# Outputs: out/table3.csv and out/table3.json (the profiles of the steady state included).
+#
+# ## Implementation
 
-What this shows
----------------
-The frictional-collisional theory on the smooth plane (Table 1) inclined at 15 degrees, at depth
-h/d = 9.89: a dense block sliding over a thin shear layer at the plane.  The paper compares its
-full numerical solution with the explicit locked-flow solution of its Appendix (A9)-(A22).  This
-demo computes both - the finite-element steady state from a cold start (continuation from a thin
-layer) and the explicit formulas - and prints them beside the paper's columns.
-
-Outputs: out/table3.csv and out/table3.json (the profiles of the steady state included).
-"""
-
+# +
 import json
 import os
 import time
@@ -28,7 +29,11 @@ PAPER = {"nu_mean": (0.567, 0.566), "T_base": (0.1192, 0.1195), "u_slip": (0.425
 LABELS = {"nu_mean": "nu", "T_base": "T0*", "u_slip": "u_sl*", "Y_L": "Y_L", "u_surface": "u_L*",
           "mdot": "mdot*"}
 
-# %% the steady state by finite elements, and the explicit solution
+# -
+
+# ## The steady state by finite elements, and the explicit solution
+
+# +
 params = make_parameters("smooth", "frictional-collisional", theta=15.0)
 t0 = time.perf_counter()
 chute = Chute(params)
@@ -36,12 +41,20 @@ fem_values = chute.solve("depth", DEPTH).values
 elapsed = time.perf_counter() - t0
 explicit = locked_flow(params, DEPTH)
 
-# %% Y_L of the FE solution: where u* has made 90 % of its rise from the plane (docs/model.md §9)
+# -
+
+# ## Y_L of the FE solution: where u* has made 90 % of its rise from the plane (docs/model.md §9)
+
+# +
 prof = chute.model.profiles()
 rise = prof["u_star"] - prof["u_star"][0]
 fem_values["Y_L"] = float(prof["y_over_h"][(rise >= 0.9 * rise[-1]).argmax()])
 
-# %% the table
+# -
+
+# ## The table
+
+# +
 print(f"Table 3: smooth plane, 15 deg, h/d = {DEPTH} (FE solve {elapsed:.1f} s, "
       f"{chute.model.disc.cells} P{chute.model.disc.degree} cells)")
 print(f"{'':>6} | {'paper num.':>10} {'granflow FE':>11} {'diff':>7} | "
@@ -65,3 +78,4 @@ with open(OUT / "table3.json", "w") as f:
               f, indent=1)
 print(f"wrote {OUT / 'table3.csv'} and {OUT / 'table3.json'}")
 assert worst < 0.02, "FE solution differs from Table 3 by more than 2 %"
+# -

@@ -394,9 +394,9 @@ def branch_figure(branch: Branch, title: str, stable: np.ndarray | None = None,
     plot_branch(a, branch.depth, branch.mdot, stable=stable, marks=branch.marks, label="granflow")
     for dep, md, kw in extra_curves:
         a.plot(dep, md, **kw)
-    a.legend(fontsize=8, loc="best" if zoom is None else "lower right")
+    a.legend(fontsize=8, loc="best" if zoom is None else "upper left")
     if zoom is not None:
-        inset = a.inset_axes([0.08, 0.5, 0.4, 0.42])
+        inset = a.inset_axes([0.6, 0.06, 0.38, 0.36])     # lower right: below the rising curve
         plot_branch(inset, branch.depth, branch.mdot, stable=stable, marks=branch.marks)
         for dep, md, kw in extra_curves:
             inset.plot(dep, md, **{k: v for k, v in kw.items() if k != "label"})

@@ -1,6 +1,6 @@
 """Stress tests of the time stepping (issue 5, "Stress tests"): energy budgets, far-from-equilibrium
 starts, huge and tiny steps, long runs.  60 P2 cells (30 for the start matrix); numbers measured
-here are in the docstrings and in the README's Verification section.
+here are in the docstrings and in docs/verification.md.
 
 Energy budgets.  The pseudo-thermal energy E = int (3/2) nu T* dy~ obeys
 dE/dt~ = production - dissipation + wall_flux + work (``ChuteModel.energy_budget``: the energy
