@@ -41,23 +41,25 @@ def test_user_petsc_options_win_over_the_defaults() -> None:
 
     params = make_parameters("smooth", "frictional-collisional", theta=15.0)
     prefix = "granflow_depth_free_"
+    default_lu = Chute(params, Discretization(cells=8)).system("depth")[0].lu
+    user_lu = "petsc" if default_lu == "mumps" else "mumps"
     opts = PETSc.Options()
     opts[prefix + "snes_max_it"] = 3
-    opts[prefix + "pc_factor_mat_solver_type"] = "mumps"
+    opts[prefix + "pc_factor_mat_solver_type"] = user_lu
     try:
         snes = Chute(params, Discretization(cells=8)).system("depth")[0].snes
     finally:
         opts.delValue(prefix + "snes_max_it")
         opts.delValue(prefix + "pc_factor_mat_solver_type")
     rtol, atol, stol, max_it = snes.getTolerances()
-    assert max_it == 3 and snes.getKSP().getPC().getFactorSolverType() == "mumps"   # the user's
+    assert max_it == 3 and snes.getKSP().getPC().getFactorSolverType() == user_lu   # the user's
     assert (rtol, atol, stol) == (1e-9, 1e-9, 1e-9)                          # the code's defaults
     assert snes.getLineSearch().getType() == "bt"
     # the code's defaults stay with their SNES: none is left in the database for the next one
     assert not any(opts.hasName(prefix + k) for k in ("snes_rtol", "snes_max_it", "pc_type"))
     again = Chute(params, Discretization(cells=8)).system("depth")[0].snes
     assert again.getTolerances()[3] == 40
-    assert again.getKSP().getPC().getFactorSolverType() == "petsc"
+    assert again.getKSP().getPC().getFactorSolverType() == default_lu
 
 
 @pytest.mark.parametrize("how", ["PETSC_OPTIONS", "command line"])
