@@ -33,21 +33,31 @@ def test_version_and_module_entry_point() -> None:
     assert json.loads(haff.stdout)["theta0_deg"] == pytest.approx(15.49, abs=5e-3)
 
 
-def test_user_petsc_options_win_over_the_defaults() -> None:
+def steady_system():
+    """The bordered system of `granflow steady --depth` with the default parameters."""
     from granflow_fem.chute import Chute
     from granflow_fem.model import Discretization
     from granflow_fem.params import make_parameters
+
+    return Chute(make_parameters(), Discretization(cells=8)).system("depth")[0]
+
+
+@pytest.fixture(scope="module")
+def prefix() -> str:
+    """The PETSc options prefix of that system (granflow_depth_free_inv_)."""
+    return steady_system().snes.getOptionsPrefix()
+
+
+def test_user_petsc_options_win_over_the_defaults(prefix) -> None:
     from petsc4py import PETSc
 
-    params = make_parameters("smooth", "frictional-collisional", theta=15.0)
-    prefix = "granflow_depth_free_"
-    default_lu = Chute(params, Discretization(cells=8)).system("depth")[0].lu
+    default_lu = steady_system().lu
     user_lu = "petsc" if default_lu == "mumps" else "mumps"
     opts = PETSc.Options()
     opts[prefix + "snes_max_it"] = 3
     opts[prefix + "pc_factor_mat_solver_type"] = user_lu
     try:
-        snes = Chute(params, Discretization(cells=8)).system("depth")[0].snes
+        snes = steady_system().snes
     finally:
         opts.delValue(prefix + "snes_max_it")
         opts.delValue(prefix + "pc_factor_mat_solver_type")
@@ -57,14 +67,15 @@ def test_user_petsc_options_win_over_the_defaults() -> None:
     assert snes.getLineSearch().getType() == "bt"
     # the code's defaults stay with their SNES: none is left in the database for the next one
     assert not any(opts.hasName(prefix + k) for k in ("snes_rtol", "snes_max_it", "pc_type"))
-    again = Chute(params, Discretization(cells=8)).system("depth")[0].snes
+    again = steady_system().snes
     assert again.getTolerances()[3] == 40
     assert again.getKSP().getPC().getFactorSolverType() == default_lu
 
 
 @pytest.mark.parametrize("how", ["PETSC_OPTIONS", "command line"])
-def test_cli_petsc_options_reach_the_solver(how) -> None:
-    option = ["-granflow_depth_free_snes_max_it", "1"]
+def test_cli_petsc_options_reach_the_solver(how, prefix) -> None:
+    assert prefix.startswith("granflow_depth_free_")
+    option = [f"-{prefix}snes_max_it", "1"]
     if how == "PETSC_OPTIONS":
         proc = run(*STEADY, env={"PETSC_OPTIONS": " ".join(option)})
         assert run(*STEADY).returncode == 0             # without it the default converges
