@@ -7,8 +7,8 @@
 # x86_64 only: dolfinx-solver-real is published for linux x86_64.
 FROM python:3.12.1-bookworm
 
-# EGL and Mesa (software rendering) for pyvista's off-screen pictures; gcc and make are in the image (FFCx compiles
-# the forms with the C compiler at run time)
+# EGL and Mesa's software renderer for pyvista's off-screen pictures; gcc and make are in the
+# image (FFCx compiles the forms with the C compiler at run time)
 RUN apt-get update \
     && apt-get install -y --no-install-recommends libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri \
     && rm -rf /var/lib/apt/lists/*
