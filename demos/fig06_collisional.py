@@ -5,8 +5,14 @@
 # of Table 1 inclined at 15 degrees.  Fully developed steady states are traced in depth by
 # pseudo-arclength continuation from a thin layer (docs/model.md §5a):
 #
-#     f1 T* = H (1 - xi) + W,   0 = B + (1/H) dS/dxi,   S = f2 sqrt(T*) du~/dy~,
-#     0 = (1/H) d/dxi[f3 sqrt(T*) (nu/H) dT*/dxi] + S du~/dy~ / nu - f5 T*^(3/2)/nu,
+# $$
+# \begin{aligned}
+# f_1 T^* &= H (1 - \xi) + W, \qquad 0 = B + \frac{1}{H}\frac{dS}{d\xi}, \qquad
+#   S = f_2 \sqrt{T^*}\,\frac{d\tilde u}{d\tilde y}, \\
+# 0 &= \frac{1}{H}\frac{d}{d\xi}\left[f_3 \sqrt{T^*}\,\frac{\nu}{H}\frac{dT^*}{d\xi}\right]
+#   + \frac{S}{\nu}\frac{d\tilde u}{d\tilde y} - \frac{f_5 T^{*3/2}}{\nu},
+# \end{aligned}
+# $$
 #
 # with the wall laws (17)-(18) and the one-layer surface load W.  Panel (a): the mass flow rate
 # mdot* = mdot/(rho_p (g d^3)^(1/2)) against h/d rises from the origin, passes a maximum and falls

@@ -6,11 +6,14 @@
 # uniform, so the energy balance (A3) reduces to (A10), f3 d/dY[T*^(1/2) dT*/dY] = A^2 f5 T*^(3/2),
 # whose solution with zero flux at the free surface is (A11),
 #
-#     T*^(3/2) = T0*^(3/2) exp(-lambda Y) {1 + exp[-2 lambda (1 - Y)]} / {1 + exp(-2 lambda)},
-#     lambda = A (3 f5 / (2 f3))^(1/2)                                                 (A12)
+# $$
+# T^{*3/2} = T_0^{*3/2}\, e^{-\lambda Y}\,
+#   \frac{1 + e^{-2\lambda (1 - Y)}}{1 + e^{-2\lambda}}, \qquad
+# \lambda = A \left(\frac{3 f_5}{2 f_3}\right)^{1/2} \quad \text{(A12)},
+# $$
 #
 # and, dropping the braces (they matter only near the surface), the exponential (A13),
-# T* = T0* exp(-2 lambda Y / 3).  T0* and nu come from the explicit solution (A14)-(A22)
+# $T^* = T_0^* e^{-2\lambda Y/3}$.  T0* and nu come from the explicit solution (A14)-(A22)
 # (analytic.locked_flow).  The figure compares both with the finite-element T*(y/h).
 #
 # Checked (Appendix: "(A11) and (A13) give a good representation of the actual particle
