@@ -9,7 +9,8 @@
 # $$
 #
 # with $L$, $M$ from (25) and the constants (12).  Zero stress and zero energy flux at the free
-# surface and the thermal wall condition (27) fix the depth h of the layer from the inclination alone (not from the flow rate):
+# surface and the thermal wall condition (27) fix the depth h of the layer from the inclination
+# alone (not from the flow rate):
 #
 # - Case 1 (L - M tan^2 theta = W^2 > 0, the "smooth plane"): v = A I0(W z/d) and (30),
 #   I1/I0 (W h/d) = (m tan^2 theta - l)/W, which has a root only for l/m < tan^2 theta <
