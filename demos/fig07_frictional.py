@@ -13,8 +13,8 @@
 # [model.md §3](../docs/model.md#3-the-friction-law)).  Panel (a): mdot* against h/d from
 # h/d = 1 to 30.  The branch follows the collisional curve of figure 6 (grey) up to a local
 # maximum of mdot*, falls along a short arc to a local minimum and then rises without bound.
-# It is S-shaped in
-# h/d too: it folds back at h/d = 6.856 and forward at 4.184, so between these depths there are
+# It is S-shaped in h/d too: it folds back at h/d = 6.856 and forward at 4.184, so between
+# these depths there are
 # three steady states, and continuation has to go round both turning points.  Panels (b)-(d):
 # nu, u* and T* at the numbered points.  Before the maximum the layer shears throughout; beyond
 # the minimum it is a dense block of nearly uniform nu sliding on a thin shear layer at the plane
