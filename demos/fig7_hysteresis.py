@@ -101,9 +101,8 @@ extremum = {e.kind: e.point.values for e in events if isinstance(e, Event) and e
 fold = sorted((e.point.values for e in events if e.kind == "fold"), key=lambda v: v["depth"])
 folds = [v["depth"] for v in fold]
 T_TURN = (FEED_HIGH - FEED_LOW) / RAMP                       # time of the top of the ramp
-flow = ChuteFlow(chute.model, fed=True,
+flow = ChuteFlow(chute.model, fed=True, relax=RELAX,
                  feed=lambda t: FEED_LOW + RAMP * min(t, 2 * T_TURN - t))
-flow.set_feed(0.0, RELAX)
 growth = np.array([s[0].real for s in branch_stability(flow, system.set, [p.X for p in points])])
 branch = {k: np.array([p.values[k] for p in points]) for k in ("depth", "holdup", "mdot")}
 stable = growth < 0
