@@ -429,8 +429,10 @@ def cmd_transient(args: argparse.Namespace) -> int:
         flow.save(args.checkpoint)
     if (series or frames is not None) and (res is None or steps % args.every):
         write_profiles(flow.integrator.t)
-    if frames is not None:
-        write_spacetime(args.spacetime, frames)
+    spacetime = None
+    if frames is not None and len({t for t, _ in frames}) > 1:   # no step taken: no mesh
+        spacetime = args.spacetime
+        write_spacetime(spacetime, frames)
     if csv:
         csv.close()
     obs = flow.observe()
@@ -442,7 +444,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
                start=start, fed=fed, friction=args.friction,
                wall_time_s=time.perf_counter() - t0,
                xdmf=str(series.path) if series else None, csv=args.csv,
-               checkpoint=args.checkpoint, spacetime=args.spacetime)
+               checkpoint=args.checkpoint, spacetime=spacetime)
     if series:
         series.close()
     if args.until_steady and not out["steady"]:
