@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
 import time
 from pathlib import Path
@@ -685,6 +686,9 @@ def _serial_run(args: argparse.Namespace, petsc: list[str]) -> int:
         petsc4py.init(comm=MPI.COMM_SELF)
     from petsc4py import PETSc
 
+    # `granflow ... | head`: end quietly when the reader goes away, as a Unix filter does (PETSc's
+    # signal handler would abort with an error report)
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     if petsc:
         PETSc.Options().insertString(" ".join(petsc))
     if not serial:

@@ -102,3 +102,14 @@ def test_single_run_under_mpiexec_prints_one_json_document(tmp_path) -> None:
     # the exit status of rank 0 is the exit status of the run: bad input is 2, said once
     proc = run("steady", "--depth", "-1", prefix=mpi)
     assert proc.returncode == 2 and proc.stderr.count("error: depth") == 1, proc.stderr
+
+
+def test_a_closed_pipe_ends_the_run_quietly() -> None:
+    """`granflow ... | head`: the reader goes away; the run ends by SIGPIPE without PETSc's error
+    report (its signal handler used to abort with one)."""
+    proc = subprocess.Popen([str(BIN / "granflow"), *STEADY, "--profiles"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.read(10).startswith("{")
+    proc.stdout.close()
+    err = proc.stderr.read()
+    assert proc.wait(timeout=300) in (0, -13) and "PETSC ERROR" not in err, err
