@@ -23,7 +23,7 @@ LABELS = {"nu": "volume fraction nu", "T": "T* (log scale)", "u": "u~",
 
 def check_format(path: Path | str) -> None:
     """Raise ValueError unless meshio writes a format for the file's extension."""
-    suffix = "".join(Path(path).suffixes[-1:]).lower()
+    suffix = Path(path).suffix.lower()
     if suffix not in meshio.extension_to_filetypes:
         raise ValueError(f"{path}: meshio writes no format for the extension '{suffix}' "
                          "(use e.g. .vtu, .xdmf or .vtk)")
