@@ -78,8 +78,8 @@ RELAX = 10.0                          # L~ of the fed chute, particle diameters
 DT_MAX = float(os.environ.get("GRANFLOW_DT_MAX", 25.0))
 # A jump comes after its extremum, by a lag that grows like sqrt(RAMP): measured (regularized
 # friction law, 200 cells; 100 for 4e-3) +0.53/+1.17/+1.56 % past the maximum and
-# -2.0/-4.3/-8.8 % past the minimum for RAMP = 2.5e-4/1e-3/4e-3 (inverse law at 1e-3: +1.04 %,
-# -4.21 %).  Stated tolerance on |feed at jump / extremum - 1|:
+# -2.0/-4.3/-8.8 % past the minimum for RAMP = 2.5e-4/1e-3/4e-3 (inverse law at 1e-3: +1.17 %,
+# -3.93 %).  Stated tolerance on |feed at jump / extremum - 1|:
 TOLERANCE = 1.5 * RAMP**0.5           # 4.7 % at 1e-3, 9.5 % at 4e-3
 disc = Discretization(cells=100 if CI else 200)
 params = make_parameters("smooth", "frictional-collisional", theta=15.0)
