@@ -1,39 +1,39 @@
-"""The two Coulomb friction laws and their approach to exact locking (docs/model.md, Friction).
+# # The two Coulomb friction laws and their approach to exact locking (docs/model.md §3)
+#
+# ## What this demo shows
+# Coulomb friction is multivalued at zero shear rate: below the yield stress N_f sin(phi) a dense
+# block moves rigidly.  granflow_fem offers two smooth forms of the law:
+#
+# - ``--friction regularized``, the forward law S = f2 sqrt(T*) gamma + N_f sin(phi) gamma /
+#   sqrt(gamma^2 + eps^2) with gamma = du~/dy~: a locked block creeps at a shear rate of order
+#   eps, so every steady quantity carries an O(eps) error;
+# - ``--friction inverse`` (the default), the law solved for the shear rate with the shear
+#   stress S as an unknown field,
+#
+#       f2 sqrt(T*) gamma = smax(S - N_f sin phi) - smax(-S - N_f sin phi),
+#       smax(x) = (x + sqrt(x^2 + delta^2)) / 2,   delta = eps (f1 T* + N_f),
+#
+#   where a locked block moves at O(delta^2): the error is O(eps^2).
+#
+# The demo takes the Table 3 state (smooth plane, 15 deg, h/d = 9.89) and lowers eps:
+# the inverse law by Newton at the fixed hold-up from the state at the previous eps (eps = 1e-3
+# to 1e-8), the regularized law by integrating the closed chute in time to its new steady state
+# (eps = 1e-4 to 1e-6; Newton continuation in this law stalls at small eps).  It reports mdot*,
+# u_L*, u_sl*, T0* and the largest shear rate in the locked block.
+#
+# Checked: the regularized law converges at first order (each decade of eps brings mdot* 5-20 times
+# closer to the limit), the inverse law at second order (50-200 times per decade), both to the
+# same eps -> 0 limit (within 1e-6), and the inverse law's block shears at less than 1e-6 of the
+# rate at the plane at the default eps.
+#
+# Outputs: regularization.csv, regularization.png.  On CI (environment variable CI set) the
+# regularized sweep stops at eps = 1e-5.
+#
+# ## Implementation
 
-What this shows
----------------
-Coulomb friction is multivalued at zero shear rate: below the yield stress N_f sin(phi) a dense
-block moves rigidly.  granflow_fem offers two smooth forms of the law:
-
-- ``--friction regularized``, the forward law S = f2 sqrt(T*) gamma + N_f sin(phi) gamma /
-  sqrt(gamma^2 + eps^2) with gamma = du~/dy~: a locked block creeps at a shear rate of order
-  eps, so every steady quantity carries an O(eps) error;
-- ``--friction inverse`` (the default), the law solved for the shear rate with the shear
-  stress S as an unknown field,
-
-      f2 sqrt(T*) gamma = smax(S - N_f sin phi) - smax(-S - N_f sin phi),
-      smax(x) = (x + sqrt(x^2 + delta^2)) / 2,   delta = eps (f1 T* + N_f),
-
-  where a locked block moves at O(delta^2): the error is O(eps^2).
-
-The demo takes the Table 3 state (smooth plane, 15 deg, h/d = 9.89) and lowers eps:
-the inverse law by Newton at the fixed hold-up from the state at the previous eps (eps = 1e-3
-to 1e-8), the regularized law by integrating the closed chute in time to its new steady state
-(eps = 1e-4 to 1e-6; Newton continuation in this law stalls at small eps).  It reports mdot*,
-u_L*, u_sl*, T0* and the largest shear rate in the locked block.
-
-Checked: the regularized law converges at first order (each decade of eps brings mdot* 5-20 times
-closer to the limit), the inverse law at second order (50-200 times per decade), both to the
-same eps -> 0 limit (within 1e-6), and the inverse law's block shears at less than 1e-6 of the
-rate at the plane at the default eps.
-
-Outputs: regularization.csv, regularization.png.  On CI (environment variable CI set) the
-regularized sweep stops at eps = 1e-5.
-"""
-
-# %% [markdown]
 # Setup: the Table 3 hold-up, both laws on the default mesh (200 P2 cells).
 
+# +
 import csv
 import math
 import os
@@ -70,9 +70,11 @@ def observe(chute: Chute, law: str, eps: float, steps: int = 0) -> dict:
     return row
 
 
-# %% [markdown]
+# -
+
 # The inverse law: Newton at the fixed depth h/d = 9.89 for each eps, from the previous state.
 
+# +
 inverse = Chute(make_parameters(friction="inverse", eps=EPS_INVERSE[0]))
 inverse.solve("depth", 9.89)
 system, continuation = inverse.system("depth")
@@ -83,9 +85,11 @@ for eps in EPS_INVERSE:
     rows.append(observe(inverse, "inverse", eps))
 limit = {k: rows[-1][k] for k in KEYS}         # eps = 1e-8: O(eps^2) error ~ 1e-13
 
-# %% [markdown]
+# -
+
 # The regularized law: the closed chute at the Table 3 hold-up relaxed in time at each eps.
 
+# +
 regular = Chute(make_parameters(friction="regularized"))
 regular.solve("depth", 9.89)
 flow = ChuteFlow(regular.model)
@@ -104,9 +108,11 @@ def distance(law: str, key: str = "mdot") -> tuple[np.ndarray, np.ndarray]:
             np.array([abs(r[key] / limit[key] - 1.0) for r in sel]))
 
 
-# %% [markdown]
+# -
+
 # Orders: the regularized law extrapolated to eps -> 0 (first order) meets the inverse limit.
 
+# +
 reg = [r for r in rows if r["law"] == "regularized"]
 e = np.array([r["eps"] for r in reg])
 extrapolated = {k: reg[-1][k] - (reg[-2][k] - reg[-1][k]) * e[-1] / (e[-2] - e[-1]) for k in KEYS}
@@ -115,7 +121,11 @@ print("eps -> 0, inverse law at eps = 1e-8:      "
 print("eps -> 0, regularized law (Richardson):   "
       + "  ".join(f"{k} = {extrapolated[k]:.9f}" for k in KEYS))
 
-# %% results on disk
+# -
+
+# ## Results on disk
+
+# +
 OUT.mkdir(parents=True, exist_ok=True)
 with open(OUT / "regularization.csv", "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -148,7 +158,11 @@ fig.savefig(OUT / "regularization.png", dpi=130)
 print(f"wrote {OUT / 'regularization.png'} and regularization.csv "
       f"({time.perf_counter() - t_start:.1f} s)")
 
-# %% checks
+# -
+
+# ## Checks
+
+# +
 _, d_reg = distance("regularized")
 _, d_inv = distance("inverse")
 ratio_reg = d_reg[:-2] / d_reg[2:]             # a factor 10 in eps (two rows apart)
@@ -159,3 +173,4 @@ assert all(abs(extrapolated[k] / limit[k] - 1.0) < 1e-6 for k in KEYS), extrapol
 default = next(r for r in rows if r["law"] == "inverse" and r["eps"] == DEFAULT_EPS["inverse"])
 assert default["block_shear"] < 1e-6 * default["base_shear"], default
 assert math.isclose(default["mdot"], limit["mdot"], rel_tol=1e-9)
+# -

@@ -21,7 +21,7 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import _interrupted_at_start_up
+from . import __version__, _interrupted_at_start_up
 
 _STOP = (signal.SIGINT, signal.SIGTERM)
 _SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
@@ -227,6 +227,20 @@ def _growth_rates(flow, nev: int) -> np.ndarray:
             raise KeyboardInterrupt from err
         raise Failed(f"the eigenvalue solver (SLEPc) failed at this state: "
                      f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
+
+
+def _spacetime_frames(path: str | None) -> list | None:
+    """The list that collects (t~, profiles) for --spacetime, after checking the format."""
+    from .spacetime import check_format
+
+    if path is None:
+        return None
+    try:
+        check_format(path)
+    except ValueError as err:
+        raise ParameterError(f"--spacetime: {err}") from None
+    output_path(path, "--spacetime")
+    return []
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
@@ -561,6 +575,7 @@ def _transient_ok(args: argparse.Namespace, res, t: float) -> bool:
 def cmd_transient(args: argparse.Namespace) -> int:
     from .dynamics import ChuteFlow
     from .model import ChuteModel, Discretization
+    from .spacetime import write_spacetime
     from .timestep import StepPolicy
 
     _transient_checks(args)
@@ -579,6 +594,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
     series = ProfileSeries(args.xdmf, keep=restart) if args.xdmf else None
     checkpoints = CheckpointExport(args.checkpoint, flow.save, args.checkpoint_every) \
         if args.checkpoint else None
+    frames = _spacetime_frames(args.spacetime)
     progress = Progress()
     t0 = time.perf_counter()
     steps = 0
@@ -588,6 +604,8 @@ def cmd_transient(args: argparse.Namespace) -> int:
             obs = flow.observe()
             series.write(t, dict(model.profiles(), t=t, depth=obs["depth"], mdot=obs["mdot"],
                                  holdup=obs["holdup"]))
+        if frames is not None:
+            frames.append((t, model.profiles()))
 
     def on_step(rec) -> None:
         nonlocal steps
@@ -620,8 +638,12 @@ def cmd_transient(args: argparse.Namespace) -> int:
         progress.done()
     if checkpoints:
         checkpoints.close()
-    if series and (res is None or steps % args.every) and steps:
+    if (series or frames is not None) and (res is None or steps % args.every) and steps:
         write_profiles(flow.integrator.t)
+    spacetime = None
+    if frames is not None and len({t for t, _ in frames}) > 1:   # no step taken: no mesh
+        spacetime = args.spacetime
+        write_spacetime(spacetime, frames)
     for export in (table, series):
         if export:
             export.close()
@@ -634,8 +656,9 @@ def cmd_transient(args: argparse.Namespace) -> int:
                start=start, fed=fed, friction=args.friction,
                wall_time_s=time.perf_counter() - t0,
                xdmf=str(series.path) if series else None, csv=args.csv,
-               checkpoint=args.checkpoint)
-    kept = ", ".join(p for p in (args.csv, out["xdmf"], args.checkpoint) if p) or "nothing"
+               checkpoint=args.checkpoint, spacetime=spacetime)
+    kept = ", ".join(p for p in (args.csv, out["xdmf"], args.checkpoint, spacetime)
+                     if p) or "nothing"
     if status == EXIT_INTERRUPTED:
         print(f"\ngranflow transient: interrupted at t~ = {out['t_final']:.6g} after {steps} "
               f"steps; kept {kept}", file=sys.stderr)
@@ -675,6 +698,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "stability, Haff's analytic theory and the explicit locked-flow solution. Results are dimensionless as in the paper: "
                     "depth h/d, hold-up H = mass per area/(rho_p d), mdot* = mdot/(rho_p "
                     "sqrt(g d^3)), u* = u/sqrt(g h sin theta), T* = T/(g d cos theta).")
+    parser.add_argument("--version", action="version", version=f"granflow {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = _subcommand(sub, cmd_steady, "steady", "steady state at a given depth or hold-up",
@@ -714,7 +738,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after this many points in the CSV (--resume continues)")
     p.add_argument("--stability", action="store_true", help="add columns growth_rate (rightmost "
                    "eigenvalue, unit sqrt(g cos theta/d)) and stable (1/0) of every point")
-    p.add_argument("--relax", type=float, help="with --stability: the fed chute of MODEL.md 5c "
+    p.add_argument("--relax", type=float, help="with --stability: fed chute (docs/model.md §5c) "
                    "with this relaxation length L~ (default: closed chute, H fixed)")
 
     _subcommand(sub, cmd_haff, "haff", "Haff's high-density theory (paper section 3)",
@@ -726,7 +750,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth", type=float, required=True, help="layer depth h/d")
 
     p = _subcommand(sub, cmd_transient, "transient", "time stepping of the transient equations",
-                    "Integrate the transient equations (MODEL.md 5a) in time from an initial "
+                    "Integrate the equations of docs/model.md §5a in time from an initial "
                     "state, implicitly (adaptive BE/BDF2 or PETSc TS), to a final time or until "
                     "steady (RMS of dX/dt~ below --steady-tol). Time t~ in units "
                     "sqrt(d/(g cos theta)).", mesh=True)
@@ -749,23 +773,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rtol", type=float, default=1e-4, help="local error tolerance (default 1e-4)")
     p.add_argument("--steady-tol", type=float, default=1e-9, help="steady when RMS |dX/dt~| "
                    "is below this (default 1e-9)")
-    p.add_argument("--feed", type=float, help="fed chute (MODEL.md 5c) with this mdot_feed*")
+    p.add_argument("--feed", type=float, help="fed chute (docs/model.md §5c) with this mdot_feed*")
     p.add_argument("--relax", type=float, help="with --feed: relaxation length L~ of the fed "
                    "chute (default 10)")
     p.add_argument("--xdmf", help="XDMF time series of the profiles (nu, u, T on y~)")
     p.add_argument("--every", type=int, default=10, help="write profiles every k steps (10)")
+    p.add_argument("--spacetime", metavar="FILE", help="the profiles of every --every steps as "
+                   "one mesh over (t~, y~), written by meshio (format from the extension: "
+                   ".vtu, .xdmf, .vtk, ...)")
     p.add_argument("--csv", help="CSV time series (%s)" % ",".join(SERIES_COLUMNS))
     p.add_argument("--checkpoint", help="checkpoint .npz, written every --checkpoint-every "
                    "steps and at the end; continue with --from FILE.npz")
     p.add_argument("--checkpoint-every", type=int, default=50, help="(default 50)")
     p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
-                   "(MODEL.md 5b, normal velocity v~) instead of the quasi-static balance (5a)")
+                   "(docs/model.md §5b, normal velocity v~) instead of the quasi-static 5a")
 
     p = _subcommand(sub, cmd_stability, "stability", "linear stability of a steady state",
                     "Rightmost eigenvalues sigma of J x = -sigma M x (J = dF/dw, M = dF/dw_dot "
                     "of the same residual) at the steady state, by SLEPc shift-invert; growth "
                     "rates in units sqrt(g cos theta/d). Closed chute (fixed H) by default, "
-                    "the fed chute of MODEL.md 5c with --relax.", mesh=True)
+                    "the fed chute of docs/model.md §5c with --relax.", mesh=True)
     grp = p.add_argument_group("target (exactly one)")
     grp.add_argument("--depth", type=float, help="layer depth h/d")
     grp.add_argument("--holdup", type=float, help="hold-up H")
@@ -773,7 +800,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--relax", type=float, help="fed chute with relaxation length L~")
     p.add_argument("--nev", type=int, default=6, help="eigenvalues to report (default 6)")
     p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
-                   "(MODEL.md 5b): adds the normal (compaction) modes")
+                   "(docs/model.md §5b): adds the normal (compaction) modes")
     return parser
 
 
@@ -797,22 +824,85 @@ def _negative_values(argv: list[str]) -> list[str]:
 JIT_STALE_S = 300.0   # an FFCx compile lock older than this was left by a killed run
 
 
+def _petsc_options(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Split the solvers' PETSc options ("-granflow_closed_snes_max_it 2": one dash, a solver
+    prefix granflow_...) with their values from the other arguments.  A value is the next token
+    unless that starts with a dash (a negative number is a value).  Global options (-log_view)
+    go in PETSC_OPTIONS."""
+    def is_value(tok: str) -> bool:
+        try:
+            return float(tok) is not None
+        except ValueError:
+            return not tok.startswith("-")
+
+    rest, petsc, i = [], [], 0
+    while i < len(argv):
+        if argv[i].startswith("-granflow_"):
+            takes_value = i + 1 < len(argv) and is_value(argv[i + 1])
+            petsc += argv[i:i + 1 + takes_value]
+            i += 1 + takes_value
+        else:
+            rest.append(argv[i])
+            i += 1
+    return rest, petsc
+
+
+# subcommands that use all MPI ranks; every other one is a single serial run
+PARALLEL_COMMANDS = ("atlas",)
+
+
 def _start(argv: list[str]) -> argparse.Namespace:
-    """Start-up: parse the arguments, import PETSc (without its own signal handlers) and, for
-    a finite-element subcommand, DOLFINx and the model; then signals end the run cleanly."""
+    """Start-up: parse the arguments; start PETSc (on rank 0 alone for a single run under
+    mpiexec, with the user's solver options, without PETSc's own signal handlers) and, for a
+    finite-element subcommand, import DOLFINx and the model; from then on signals end the run
+    cleanly.  ``args.serial`` is set when the other ranks only wait."""
     global _READY
     _READY = False
     for s in _STOP:
         signal.signal(s, _on_signal)
     signal.signal(signal.SIGPIPE, signal.SIG_IGN)     # a closed pipe: BrokenPipeError
+    argv, petsc = _petsc_options(argv)
     args = build_parser().parse_args(_negative_values(argv))
-    import petsc4py
-    petsc4py.init(["granflow", "-no_signal_handler"])   # no-op once imported
-    from petsc4py import PETSc  # noqa: F401
-    if args.jit:
-        from . import chute, dynamics  # noqa: F401
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    args.serial = comm.size > 1 and args.command not in PARALLEL_COMMANDS
+    if not (args.serial and comm.rank > 0):
+        import petsc4py
+        petsc4py.init(["granflow", "-no_signal_handler"],     # no-op once imported
+                      comm=MPI.COMM_SELF if args.serial else None)
+        from petsc4py import PETSc
+        if petsc:
+            PETSc.Options().insertString(" ".join(petsc))
+        if args.jit:
+            from . import chute, dynamics  # noqa: F401
     _READY = True
     return args
+
+
+def _serial_run(args: argparse.Namespace) -> int:
+    """The subcommand; under mpiexec a single-run subcommand runs on rank 0 only (one JSON
+    document, one writer of each file) and the other ranks wait, without spinning, for its
+    exit status."""
+    if not args.serial:
+        return _run(args)
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    if comm.rank > 0:
+        request = comm.irecv(source=0)
+        while not (reply := request.test())[0]:
+            time.sleep(0.05)
+        return reply[1]
+    print(f"granflow {args.command}: a single run is serial: rank 0 of {comm.size} runs it and "
+          "the other ranks wait (a parallel sweep: granflow atlas)", file=sys.stderr)
+    status = EXIT_FAILED
+    try:
+        status = _run(args)
+        return status
+    finally:                              # the waiting ranks exit with rank 0's status
+        for rank in range(1, comm.size):
+            comm.send(status, dest=rank)
 
 
 def _clear_stale_jit_locks() -> None:
@@ -893,7 +983,7 @@ def _main(argv: list[str]) -> int:
             warnings.simplefilter("ignore", RuntimeWarning)   # non-finite results are refused
             try:
                 _common_checks(args)
-                return _run(args)
+                return _serial_run(args)
             except BrokenPipeError:
                 return _quiet_broken_pipe()
             except Failed as err:

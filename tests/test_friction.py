@@ -1,4 +1,4 @@
-"""The two Coulomb friction laws (docs/model.md, "Friction"; issue 9).
+"""The two Coulomb friction laws (docs/model.md §3; issue 9).
 
 Checked against exact numbers and limits of sequences:
 - the smooth max has no cancellation (against 50-digit decimal arithmetic) and the Coulomb

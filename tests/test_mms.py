@@ -1,4 +1,4 @@
-"""Method of manufactured solutions for the residual F(w, w_dot) of MODEL.md §5a (model.py).
+"""Method of manufactured solutions for the residual F(w, w_dot) of docs/model.md §5a (model.py).
 
 Exact fields of the mass coordinate xi (and of time t for the time tests), all smooth and not in
 the finite-element space:
@@ -134,7 +134,7 @@ def l2_errors(model: ChuteModel, t=0.0) -> np.ndarray:
     z, u, s, *S = ufl.split(model.w)
     computed = [model.nu0 / (1.0 + ufl.exp(-z)), u, ufl.exp(s)] + S
     w_ex, _ = exact_state(model, xi, t)
-    exact = list(exact_fields(xi, t)) + [w_ex[3]] * len(S)
+    exact = list(exact_fields(xi, t)) + ([w_ex[3]] if S else [])
     dxq = ufl.Measure("dx", domain=model.mesh, metadata={"quadrature_degree": 12})
     return np.array([math.sqrt(fem.assemble_scalar(fem.form((a - b) ** 2 * dxq)))
                      for a, b in zip(computed, exact)])
