@@ -107,9 +107,9 @@ def test_cli_spacetime_bad_format_exits_2(capsys, tmp_path) -> None:
 def test_cli_run_without_a_step_writes_no_spacetime(coarse, capsys, tmp_path) -> None:
     from granflow_fem.cli import main
 
-    path = tmp_path / "run.vtu"        # a first step below the smallest allowed: no step taken
+    path = tmp_path / "run.vtu"        # a start so rough that no step is taken
     main(["transient", "--holdup", f"{coarse.values['holdup']}", "--cells", "60", "--t-final",
-          "1", "--dt", "1e-12", "--spacetime", str(path), "--json"])
+          "1", "--perturb", "100", "--spacetime", str(path), "--json"])
     out = json.loads(capsys.readouterr().out)
     assert out["steps"] == 0 and "step size" in out["reason"]
     assert out["spacetime"] is None and not path.exists()
