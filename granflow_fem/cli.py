@@ -462,38 +462,57 @@ CHECKPOINT_KEYS = ("times", "states", "dt_next", "fed", "H", "feed", "relax", "c
 PROFILE_COLUMNS = ("xi", "nu", "u", "T")
 
 
-def _load_checkpoint(args: argparse.Namespace, flow) -> None:
-    """--from a checkpoint .npz, after checking that it is whole and fits this run."""
-    source = args.start
-    data = load_npz(source, CHECKPOINT_KEYS, "--from")
-    times, states = np.asarray(data["times"], float), np.asarray(data["states"], float)
-    m = flow.integrator.sys.m
-    _check(times.ndim == 1 and 1 <= times.size == len(states) and np.all(np.diff(times) > 0),
-           f"--from {source}: the checkpoint's times are not an increasing series")
-    same_mesh = (int(data["cells"]), int(data["degree"])) == (args.cells, args.degree)
-    _check(not same_mesh or (states.ndim == 2 and states.shape[1] == m),  # else load() says
-           f"--from {source}: checkpoint states of {states.shape[-1]} unknowns, this run has "
-           f"{m} ({'with' if args.normal_inertia else 'without'} --normal-inertia)")
-    dt_next = float(data["dt_next"])
-    _check(np.all(np.isfinite(times)) and np.all(np.isfinite(states)) and
-           math.isfinite(dt_next) and dt_next >= 0,
-           f"--from {source}: the checkpoint holds non-finite values or a negative next step")
-    for name in ("H", "feed", "relax"):
-        _check(math.isfinite(float(data[name])), f"--from {source}: {name} is not finite")
-    flow.load(source)
-
-
-def _initial_state(args: argparse.Namespace, flow) -> str:
-    """Load the initial state named by --from into the flow; returns its description."""
-    from .chute import Chute, NoSteadyState
-
+def _read_start(args: argparse.Namespace) -> dict | None:
+    """The arrays of a --from checkpoint (.npz) or profile table (.csv), checked before any
+    model is built; None for rest and steady."""
     source = args.start
     if source.endswith(".npz"):
         _check(args.holdup is None, "--holdup: a checkpoint (--from .npz) has its own hold-up")
-        _load_checkpoint(args, flow)
-        return f"checkpoint {source} at t~ = {flow.integrator.t:g}"
+        data = load_npz(source, CHECKPOINT_KEYS, "--from")
+        times, states = np.asarray(data["times"], float), np.asarray(data["states"], float)
+        _check(times.ndim == 1 and states.ndim == 2 and 1 <= times.size == len(states)
+               and np.all(np.diff(times) > 0),
+               f"--from {source}: the checkpoint's times are not an increasing series")
+        dt_next = float(data["dt_next"])
+        _check(np.all(np.isfinite(times)) and np.all(np.isfinite(states)) and
+               math.isfinite(dt_next) and dt_next >= 0 and
+               all(math.isfinite(float(data[k])) for k in ("H", "feed", "relax")),
+               f"--from {source}: the checkpoint holds non-finite values or a negative next step")
+        return data
     _check(args.holdup is not None, "--holdup is needed unless --from is a checkpoint (.npz)")
-    m = flow.model
+    if source.endswith(".csv"):
+        data = read_csv_columns(source, "--from")
+        missing = set(PROFILE_COLUMNS) - set(data)
+        _check(not missing, f"--from {source}: needs columns xi,nu,u,T (missing "
+               f"{sorted(missing)})")
+        _check(all(np.all(np.isfinite(data[c])) for c in PROFILE_COLUMNS),
+               f"--from {source}: holds non-finite values")
+        _check(np.all(np.diff(data["xi"]) > 0) and data["xi"][0] <= 0 and data["xi"][-1] >= 1,
+               f"--from {source}: xi must increase from 0 to 1")
+        nu0 = _params(args).nu0
+        _check(np.all(data["nu"] > 0) and np.all(data["nu"] < nu0) and np.all(data["T"] > 0),
+               f"--from {source}: needs 0 < nu < nu0 = {nu0} and T > 0")
+        return data
+    _check(source in ("rest", "steady"), f"--from {source!r}: use rest, steady, a checkpoint "
+           ".npz or a profile .csv (columns xi,nu,u,T)")
+    return None
+
+
+def _initial_state(args: argparse.Namespace, flow, data: dict | None) -> str:
+    """Load the initial state named by --from (its arrays ``data`` from _read_start) into the
+    flow; returns its description."""
+    from .chute import Chute, NoSteadyState
+
+    source, m = args.start, flow.model
+    if source.endswith(".npz"):
+        same_mesh = (int(data["cells"]), int(data["degree"])) == (args.cells, args.degree)
+        n = data["states"].shape[1]
+        _check(not same_mesh or n == flow.integrator.sys.m,       # else load() says
+               f"--from {source}: checkpoint states of {n} unknowns, this run has "
+               f"{flow.integrator.sys.m} "
+               f"({'with' if args.normal_inertia else 'without'} --normal-inertia)")
+        flow.load(source)
+        return f"checkpoint {source} at t~ = {flow.integrator.t:g}"
     if source == "rest":
         flow.rest(args.holdup)
     elif source == "steady":
@@ -503,23 +522,10 @@ def _initial_state(args: argparse.Namespace, flow) -> str:
         except NoSteadyState as err:
             raise Failed(f"--from steady: {err}") from err
         m.load_state(chute.model)
-    elif source.endswith(".csv"):
-        data = read_csv_columns(source, "--from")
-        missing = set(PROFILE_COLUMNS) - set(data)
-        _check(not missing, f"--from {source}: needs columns xi,nu,u,T (missing "
-               f"{sorted(missing)})")
-        _check(all(np.all(np.isfinite(data[c])) for c in PROFILE_COLUMNS),
-               f"--from {source}: holds non-finite values")
-        _check(np.all(np.diff(data["xi"]) > 0) and data["xi"][0] <= 0 and data["xi"][-1] >= 1,
-               f"--from {source}: xi must increase from 0 to 1")
-        _check(np.all(data["nu"] > 0) and np.all(data["nu"] < m.nu0) and np.all(data["T"] > 0),
-               f"--from {source}: needs 0 < nu < nu0 = {m.nu0} and T > 0")
+    else:
         m.set_scalar("H", args.holdup)
         m.set_scalar("nu_s", float(data["nu"][-1]))
         m.set_state(*(lambda x, c=c: np.interp(x, data["xi"], data[c]) for c in ("nu", "u", "T")))
-    else:
-        raise ParameterError(f"--from {source!r}: use rest, steady, a checkpoint .npz or a "
-                             "profile .csv (columns xi,nu,u,T)")
     if args.perturb:
         rng = np.random.default_rng(args.seed)
         n = flow.integrator.sys.n
@@ -579,11 +585,12 @@ def cmd_transient(args: argparse.Namespace) -> int:
     from .timestep import StepPolicy
 
     _transient_checks(args)
+    data = _read_start(args)
     model = ChuteModel(_params(args), Discretization(cells=args.cells, degree=args.degree),
                        normal_inertia=args.normal_inertia)
     fed = args.feed is not None
     flow = ChuteFlow(model, fed=fed)
-    start = _initial_state(args, flow)
+    start = _initial_state(args, flow, data)
     if fed:
         flow.set_feed(args.feed, args.relax)
     restart = flow.integrator.t if args.start.endswith(".npz") else None
