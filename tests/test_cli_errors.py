@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import granflow_fem.io
 from granflow_fem import cli
 from granflow_fem.io import read_profile_series
 
@@ -107,8 +106,8 @@ CASES = [
 def files(tmp_path_factory) -> Path:
     """The input files the table names: broken checkpoints and profile tables."""
     tmp = tmp_path_factory.mktemp("inputs")
-    assert cli.main(["transient", "--holdup", "5", "--t-final", "0.01", *FAST, "--checkpoint",
-                     str(tmp / "ck40.npz")]) == 0
+    assert _run(["transient", "--holdup", "5", "--t-final", "0.01", *FAST, "--checkpoint",
+                 str(tmp / "ck40.npz")])[0] == 0
     with np.load(tmp / "ck40.npz") as data:
         ck = dict(data)
     np.savez(tmp / "backwards.npz", **dict(ck, dt_next=-1.0))
@@ -155,20 +154,33 @@ def test_failure_json_has_the_reason(capsys) -> None:
     assert code == 1 and "theta0 = 15.49" in data["reason"] and data["depth"] is None
 
 
-def _interrupt_after(monkeypatch, cls, name: str, calls: int) -> None:
-    """Make ``cls.name`` raise KeyboardInterrupt (Ctrl-C) on its ``calls``-th call."""
+# a run in its own process (the library allows a few hundred models per process, and the
+# suite is near that), Ctrl-C raised at the given call of an io method when one is named
+_RUN = """
+import sys
+from granflow_fem import cli, io
+if sys.argv[1]:
+    cls, name = getattr(io, sys.argv[1].split(".")[0]), sys.argv[1].split(".")[1]
     original, count = getattr(cls, name), [0]
-
     def wrapper(self, *args, **kwargs):
         count[0] += 1
-        if count[0] == calls:
+        if count[0] == int(sys.argv[2]):
             raise KeyboardInterrupt
         return original(self, *args, **kwargs)
+    setattr(cls, name, wrapper)
+sys.exit(cli.main(sys.argv[3:]))
+"""
 
-    monkeypatch.setattr(cls, name, wrapper)
+
+def _run(argv: list[str], interrupt: str = "", at: int = 0) -> tuple[int, str]:
+    """(exit status, stderr) of ``cli.main(argv)`` in a new process; ``interrupt`` is
+    "Class.method" of granflow_fem.io that raises KeyboardInterrupt on its ``at``-th call."""
+    run = subprocess.run([sys.executable, "-c", _RUN, interrupt, str(at), *argv],
+                         capture_output=True, text=True, timeout=300)
+    return run.returncode, run.stderr
 
 
-def test_interrupted_transient_continues_bit_for_bit(capsys, tmp_path, monkeypatch) -> None:
+def test_interrupted_transient_continues_bit_for_bit(tmp_path) -> None:
     """Ctrl-C at step 25: exit 130 naming what was kept; --from its checkpoint with the same
     --csv appends the rest, and the CSV equals an uninterrupted run's byte for byte (the
     checkpoint has the next step size of the run); the --xdmf series is continued, its
@@ -176,20 +188,16 @@ def test_interrupted_transient_continues_bit_for_bit(capsys, tmp_path, monkeypat
     common = ["transient", "--holdup", "5", "--t-final", "40", *FAST]
     whole, part, ck = tmp_path / "whole.csv", tmp_path / "part.csv", tmp_path / "ck.npz"
     xdmf = tmp_path / "part.xdmf"
-    assert cli.main(common + ["--csv", str(whole)]) == 0
-    capsys.readouterr()
-    with monkeypatch.context() as m:
-        _interrupt_after(m, granflow_fem.io.Progress, "update", 25)
-        code = cli.main(common + ["--csv", str(part), "--checkpoint", str(ck),
-                                  "--checkpoint-every", "10", "--xdmf", str(xdmf),
-                                  "--every", "4"])
-    err = capsys.readouterr().err
+    assert _run(common + ["--csv", str(whole)])[0] == 0
+    code, err = _run(common + ["--csv", str(part), "--checkpoint", str(ck),
+                               "--checkpoint-every", "10", "--xdmf", str(xdmf), "--every", "4"],
+                     "Progress.update", 25)
     assert code == 130 and "interrupted at t~ = " in err and "after 25 steps" in err
     assert f"kept {part}, {xdmf}, {ck}" in err and "Traceback" not in err
     assert len(part.read_text().splitlines()) == 1 + 25
-    code = cli.main(["transient", "--from", str(ck), "--t-final", "40", *FAST, "--csv",
-                     str(part), "--xdmf", str(xdmf), "--every", "4"])
-    assert code == 0, capsys.readouterr().err
+    code, err = _run(["transient", "--from", str(ck), "--t-final", "40", *FAST, "--csv",
+                      str(part), "--xdmf", str(xdmf), "--every", "4"])
+    assert code == 0, err
     assert part.read_bytes() == whole.read_bytes()
     rows = {float(r.split(",")[0]): r.split(",") for r in part.read_text().splitlines()[1:]}
     series = read_profile_series(xdmf)
@@ -203,27 +211,19 @@ def test_interrupted_transient_continues_bit_for_bit(capsys, tmp_path, monkeypat
         assert data["mdot"] == pytest.approx(float(row[4]), rel=1e-11)
 
 
-def test_interrupted_branch_names_its_resume_file_only_when_it_exists(capsys, tmp_path,
-                                                                      monkeypatch) -> None:
+def test_interrupted_branch_names_its_resume_file_only_when_it_exists(tmp_path) -> None:
     out = tmp_path / "b.csv"
     argv = ["branch", "--from", "3.5", "--to", "8", *FAST, "--out", str(out)]
-    with monkeypatch.context() as m:
-        _interrupt_after(m, granflow_fem.io.BranchRecorder, "add", 1)
-        assert cli.main(argv) == 130
-    err = capsys.readouterr().err
-    assert "0 points kept" in err and "--resume" not in err and "Traceback" not in err
-    assert not Path(str(out) + ".state.npz").exists()
-    with monkeypatch.context() as m:
-        _interrupt_after(m, granflow_fem.io.BranchRecorder, "add", 4)
-        assert cli.main(argv) == 130
-    err = capsys.readouterr().err
-    assert f"--resume continues from {out}.state.npz" in err
+    code, err = _run(argv, "BranchRecorder.add", 1)
+    assert code == 130 and "0 points kept" in err and "--resume" not in err
+    assert "Traceback" not in err and not Path(str(out) + ".state.npz").exists()
+    code, err = _run(argv, "BranchRecorder.add", 4)
+    assert code == 130 and f"--resume continues from {out}.state.npz" in err
     kept = out.read_text().splitlines()
-    assert cli.main(argv + ["--resume"]) == 0
-    capsys.readouterr()
+    assert _run(argv + ["--resume"])[0] == 0
     assert out.read_text().splitlines()[: len(kept)] == kept
     whole = tmp_path / "whole.csv"
-    assert cli.main(argv[:-1] + [str(whole)]) == 0
+    assert _run(argv[:-1] + [str(whole)])[0] == 0
     assert out.read_text() == whole.read_text()
 
 
