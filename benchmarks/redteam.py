@@ -103,7 +103,7 @@ _alarm.fired = False
 def judge_output(o: Outcome, out: str, err: str, bad_input: bool = False) -> None:
     """The failure contract for one finished run."""
     if "Traceback" in err or "PETSC ERROR" in err:
-        o.problems.append("traceback")
+        o.problems.append(f"traceback: {err.strip()[-300:]!r}")
     if o.status not in EXIT_OK:
         o.problems.append(f"bad exit {o.status}")
     if o.status == 0:
