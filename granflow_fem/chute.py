@@ -25,7 +25,8 @@ from .model import ChuteModel, Discretization
 from .params import Parameters
 from .solver import BorderedSystem, ConvergenceError, _compile, _d
 
-THIN_HOLDUP = 0.5          # hold-up of the cold-start layer (about two particle diameters deep)
+THIN_HOLDUPS = (0.5, 0.1)  # hold-ups of the cold-start layer (up to about two diameters deep)
+RELEASE_TIME = 300.0       # t~ a layer released from rest is followed when Newton fails
 MAX_POINTS = 4000
 LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
 DEG = math.pi / 180.0
@@ -107,6 +108,10 @@ class Chute:
         scale = PARAMETERS.get(label, (parameter, 1.0))[1]
 
         def evaluate() -> dict:
+            H = m.scalar("H")
+            if not (math.isfinite(H) and H > 0 and np.all(np.isfinite(m.w.x.array))):
+                # a corrector that left the physical states (no layer, or a diverged state)
+                raise ConvergenceError(f"no physical state (hold-up {H:.3g})")
             values = m.evaluate()
             values.setdefault(label, m.scalar(parameter) / scale)
             return values
@@ -116,55 +121,98 @@ class Chute:
     def _gradient(self, sys_: BorderedSystem, functional: ufl.Form) -> Callable[[], np.ndarray]:
         """d functional / dX of a UFL functional at the current state, in the layout of sys_."""
         m = self.model
-        dw = _compile(ufl.derivative(functional, m.w, ufl.TestFunction(m.V)))
-        ds = [_compile(_d(functional, s)) for s in sys_.columns]
+        forms: list = []            # compiled at the first call (a cold solve needs none)
 
         def gradient() -> np.ndarray:
+            if not forms:
+                forms.append(_compile(ufl.derivative(functional, m.w, ufl.TestFunction(m.V))))
+                forms.extend(_compile(_d(functional, s)) for s in sys_.columns)
+            dw, *ds = forms
             return np.concatenate([sys_._vector(dw), [fem.assemble_scalar(f) if f is not None
                                                       else 0.0 for f in ds]])
 
         return gradient
 
     # --- cold start -----------------------------------------------------------------------
-    def thin_layer(self) -> None:
-        """A steady thin layer (H = THIN_HOLDUP) by Newton from a uniform guess."""
-        m, H = self.model, THIN_HOLDUP
-        sys_, cont = self.system("H")
-        m.set_scalar("H", H)
-        last = None
-        for nu_guess, u_guess in ((0.3, 1.0), (0.2, 1.0), (0.4, 0.5)):
-            m.set_scalar("nu_s", nu_guess)
-            f1 = cl.f1(nu_guess, m.nu0)
-            m.set_state(lambda x: 0 * x + nu_guess, lambda x: 0 * x + u_guess,
-                        lambda x: (H * (1 - x) + 0.2) / f1)
-            try:
-                cont.solve_at(sys_.get(), H)
-                return
-            except ConvergenceError as err:
-                last = err
-        raise ConvergenceError(f"no steady flowing thin layer (H = {H}) to start from ({last}); "
-                               "at these parameters the layer may not flow steadily at all: "
-                               "`granflow transient --from rest` shows what it does")
+    def column(self, sys_: BorderedSystem, scalar: str) -> int:
+        """The index in X of a model scalar of ``sys_`` (its parameter: -1)."""
+        target = self.model.scalars[scalar]
+        if target is sys_.parameter:
+            return -1
+        return sys_.n + next(j for j, c in enumerate(sys_.columns) if c is target)
 
-    def start(self, parameter: str) -> Point:
-        """The thin-layer steady state as a point of the branch in ``parameter``."""
-        self.thin_layer()
+    def start(self) -> Point:
+        """A steady thin layer as a point of the depth branch.
+
+        Newton from uniform guesses at the hold-ups THIN_HOLDUPS; where none converges, the
+        layer of hold-up THIN_HOLDUPS[0] is released from rest (:meth:`release`) and its steady
+        state, if it reaches one, is taken.  Raises NoSteadyState with what the released layer
+        does otherwise (it arrests or accelerates without bound).
+        """
         m = self.model
-        m.set_scalar("depth", m.evaluate()["depth"])
-        sys_, cont = self.system(parameter)
-        return cont.solve_at(sys_.get(), m.scalar(parameter))
+        sys_, cont = self.system("depth")
+        col = self.column(sys_, "H")
+        for H in THIN_HOLDUPS:
+            for nu_guess, u_guess in ((0.3, 1.0), (0.2, 1.0), (0.4, 0.5), (0.05, 1.0)):
+                m.set_scalar("nu_s", nu_guess)
+                m.set_scalar("H", H)
+                m.set_scalar("depth", H / nu_guess)
+                f1 = cl.f1(nu_guess, m.nu0)
+                m.set_state(lambda x: 0 * x + nu_guess, lambda x: 0 * x + u_guess,
+                            lambda x: (H * (1 - x) + 0.2) / f1)
+                try:
+                    return cont.solve_at(sys_.get(), H, col)
+                except ConvergenceError:
+                    pass
+        H = THIN_HOLDUPS[0]
+        steady, fate = self.release(H)
+        if steady:
+            m.set_scalar("depth", m.evaluate()["depth"])
+            try:
+                return cont.solve_at(sys_.get(), H, col)
+            except ConvergenceError as err:
+                fate = f"it settles, but Newton from there fails ({err})"
+        raise NoSteadyState(f"no steady thin layer to start from: a layer of hold-up {H:g} "
+                            f"released from rest {fate}")
+
+    def release(self, H: float, t_final: float = RELEASE_TIME) -> tuple[bool, str]:
+        """Run the transient (MODEL.md 5a) from rest at hold-up H until steady or t_final:
+        whether it became steady, and what it did (the state is left in the model)."""
+        from .dynamics import ChuteFlow                 # the transient solver only here
+
+        flow = ChuteFlow(self.model)
+        flow.rest(H)
+        peak = [0.0]
+
+        def watch(_record) -> None:
+            peak[0] = max(peak[0], self.model.evaluate()["mdot"])
+
+        try:
+            res = flow.run(t_final=t_final, until_steady=True, on_step=watch)
+        except ConvergenceError as err:
+            return False, f"fails to integrate ({err})"
+        v = self.model.evaluate()
+        if res.steady:
+            return True, f"settles at h/d {v['depth']:.4g}, mdot* {v['mdot']:.3g}"
+        state = (f"mdot* {v['mdot']:.3g} (peak {peak[0]:.3g}), h/d {v['depth']:.4g}, T* at the "
+                 f"plane {v['T_base']:.3g} at t~ = {flow.integrator.t:.4g}")
+        if res.reason.startswith("runaway") or v["mdot"] >= peak[0]:   # still speeding up
+            return False, f"accelerates without bound ({state})"
+        return False, f"decelerates and arrests, the layer locks ({state})"
 
     # --- branches -------------------------------------------------------------------------
     def trace(self, parameter: str, start: Point, stop: Callable[[Point], bool],
               direction: float = 1.0, max_points: int = MAX_POINTS, hold: str = "depth",
-              ds: float | None = None, include_start: bool = True) -> Iterator[Point | Event]:
+              ds: float | None = None, include_start: bool = True, events: bool = True
+              ) -> Iterator[Point | Event]:
         """Points and events of the branch from ``start`` until ``stop`` or its physical end.
 
         The branch ends by itself where the layer locks (1 - nu_mean/nu0 < LOCKED: nu -> nu0,
         T* -> 0, mdot* -> 0, the collisional theory's dense limit) or where T* or mdot* vanish;
         a last Event of kind "asymptote" or "end" then says so (``message``; for an asymptote
         ``values`` holds the depth, hold-up and parameter extrapolated to mdot* = 0).
-        ``ds`` and ``include_start`` resume a march (see Continuation.march).
+        ``ds`` and ``include_start`` resume a march, ``events=False`` skips folds and extrema
+        (see Continuation.march).
         """
         _, cont = self.system(parameter, hold)
         recent: deque[Point] = deque(maxlen=3)
@@ -179,7 +227,7 @@ class Chute:
             return bool(kind)
 
         for item in cont.march(start, stop_or_end, max_points=max_points, direction=direction,
-                               ds=ds, include_start=include_start):
+                               ds=ds, include_start=include_start, events=events):
             if isinstance(item, Point):
                 recent.append(item)
             yield item
@@ -218,47 +266,81 @@ class Chute:
               search_to: float | None = None) -> Solution:
         """The steady state at ``parameter`` = target ("H" or "depth"), from a cold start.
 
-        The branch is traced from a thin layer.  Without ``near_mdot`` the first state met is
-        returned (the one reached by thickening a thin layer); with it, the branch is traced on
-        to ``search_to`` (default 2 target + 5) and the state whose mdot* is nearest is chosen.
+        The depth branch is traced from a thin layer (:meth:`start`) and the crossings of
+        ``parameter`` = target are located on it (between two points, or on either side of a
+        turn of the hold-up between them), then solved for exactly.  Without ``near_mdot`` the
+        first crossing is returned (the state reached by thickening a thin layer); with it, the
+        branch is traced on until ``parameter`` passes ``search_to`` (default 2 target + 5)
+        and the distinct state whose mdot* is nearest is chosen.  Raises NoSteadyState with
+        what the branch does instead when there is no crossing.
         """
+        if parameter not in ("H", "depth"):
+            raise ValueError(f"solve at a depth or hold-up, not {parameter!r}")
         if not (math.isfinite(target) and target > 0):
             raise ValueError(f"{parameter} = {target} must be positive")
-        sys_, cont = self.system(parameter)
-        start = self.start(parameter)
-        direction = 1.0 if target >= start.X[-1] else -1.0
-        limit = search_to if search_to is not None else 2.0 * target + 5.0
+        sys_, cont = self.system("depth")
+        col = self.column(sys_, parameter)
+        start = self.start()
+        limit = max(search_to if search_to is not None else 2.0 * target + 5.0,
+                    2.0 * start.X[col])
+        low = 0.5 * min(target, start.X[col])
+
+        def f(p: Point) -> float:
+            return float(p.X[col] - target)
+
+        def rate(p: Point) -> float:
+            return float(p.tangent[col])
+
         crossings: list[Point] = []
-        prev = start
-        if abs(start.X[-1] - target) < 1e-12 * target:
+
+        def add(a: Point, b: Point) -> None:
+            p = cont.locate(a, b, f, f(a), f(b), ftol=1e-12 * target)
+            p = cont.solve_at(p.X, target, col)                  # exactly at the target
+            if all(cont.norm(p.X - c.X) > 1e-7 * (1.0 + cont.norm(c.X)) for c in crossings):
+                crossings.append(p)
+
+        if f(start) == 0.0:
             crossings.append(start)
 
         def stop(p: Point) -> bool:
-            if near_mdot is None and crossings:
-                return True
-            return p.X[-1] > limit or p.X[-1] < min(target, start.X[-1]) * 0.5
+            return (near_mdot is None and bool(crossings)) or not low <= p.X[col] <= limit
 
+        if f(start) * rate(start) > 0:                 # go the way the quantity nears target
+            start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
+        recent: deque[Point] = deque([start], maxlen=3)
+        why = None
         try:
-            for item in self.trace(parameter, start, stop, direction):
+            for item in self.trace("depth", start, stop, events=False, include_start=False):
                 if isinstance(item, Event):
+                    why = item.message
                     continue
-                if item is not start and (prev.X[-1] - target) * (item.X[-1] - target) <= 0:
-                    crossings.append(cont.solve_at(prev.X, target))
-                prev = item
+                prev = recent[-1]
+                if f(prev) * f(item) < 0 or f(item) == 0.0:
+                    add(prev, item)
+                elif rate(prev) * rate(item) < 0:     # the quantity turns: it may cross twice
+                    turn = cont.locate(prev, item, rate, rate(prev), rate(item))
+                    if f(turn) * f(item) < 0:
+                        add(prev, turn)
+                        add(turn, item)
+                recent.append(item)
         except ConvergenceError as err:
-            if not crossings:
-                raise NoSteadyState(f"no steady state at {parameter} = {target:g}: {err}") from err
+            why = str(err)
         if not crossings:
-            v = prev.values
-            raise NoSteadyState(
-                f"no steady state at {parameter} = {target:g}: the branch from a thin layer ends "
-                f"at depth {v['depth']:.4g}, holdup {v['holdup']:.4g}, mdot* {v['mdot']:.3g}")
+            raise NoSteadyState(f"no steady state at {branch_name(parameter)} = {target:g}: "
+                                + self._fate(list(recent), why))
         pick = 0 if near_mdot is None else int(np.argmin(
             [abs(c.values["mdot"] - near_mdot) for c in crossings]))
         chosen = crossings[pick]
         sys_.set(chosen.X)
         return Solution(self.model.evaluate(), chosen.newton_its, pick,
                         [c.values for c in crossings])
+
+    def _fate(self, recent: list[Point], why: str | None) -> str:
+        """What the branch from a thin layer does where it ends without the target state."""
+        v = recent[-1].values
+        where = (f"the branch from a thin layer ends at h/d {v['depth']:.4g}, hold-up "
+                 f"{v['holdup']:.4g}, mdot* {v['mdot']:.3g}")
+        return where + (f" ({why})" if why else "")
 
     def branch(self, lower: float, upper: float, max_points: int = MAX_POINTS, *,
                parameter: str = "depth", hold: str | None = None, at: float | None = None,

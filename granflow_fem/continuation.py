@@ -112,10 +112,11 @@ class Continuation:
         self.weight[:n] = 1.0 / n
 
     # --- linear algebra helpers --------------------------------------------------------
-    def _fix_parameter(self, value: float) -> None:
+    def _fix(self, column: int, value: float) -> None:
+        """The arclength row becomes X[column] = value."""
         s = self.sys
         s.arclength[:] = 0.0
-        s.arclength[-1] = 1.0
+        s.arclength[column] = 1.0
         s.arclength_rhs = value
 
     def norm(self, v: np.ndarray) -> float:
@@ -131,11 +132,12 @@ class Continuation:
         t = self._solve(rhs)
         return t / self.norm(t)
 
-    def solve_at(self, X0: np.ndarray, value: float) -> Point:
-        """Newton at a fixed parameter value from X0."""
+    def solve_at(self, X0: np.ndarray, value: float, column: int = -1) -> Point:
+        """Newton from X0 with the unknown X[column] fixed at value (default: the parameter;
+        another column, e.g. an unknown scalar, frees the parameter instead)."""
         X0 = X0.copy()
-        X0[-1] = value
-        self._fix_parameter(value)
+        X0[column] = value
+        self._fix(column, value)
         its = self.sys.solve(X0)
         X = self.sys.get()
         e = np.zeros(self.sys.m)
@@ -153,8 +155,8 @@ class Continuation:
 
     # --- the march ---------------------------------------------------------------------
     def march(self, start: Point, stop: Callable[[Point], bool], max_points: int = 2000,
-              direction: float = 1.0, ds: float | None = None, include_start: bool = True
-              ) -> Iterator[Point | Event]:
+              direction: float = 1.0, ds: float | None = None, include_start: bool = True,
+              events: bool = True) -> Iterator[Point | Event]:
         """Yield accepted points and located events until ``stop(point)`` or max_points.
 
         Args:
@@ -162,6 +164,7 @@ class Continuation:
             stop: called on each new point after it is yielded; True ends the march.
             ds: the first step (default ``control.ds``); a resumed march passes ``start.step``.
             include_start: yield ``start`` first (a resumed march has yielded it already).
+            events: locate folds and extrema (False: points only).
 
         Every yielded point carries in ``step`` the step the march takes next, so that a march
         restarted from it (``ds=point.step, include_start=False``) repeats this one exactly.
@@ -173,7 +176,7 @@ class Continuation:
             start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
         prev = start
         prev.step = ds
-        prev_rates = self._rates(prev)
+        prev_rates = self._rates(prev) if events else {}
         if include_start:
             yield prev
         for _ in range(max_points):
@@ -188,7 +191,7 @@ class Continuation:
                         raise ConvergenceError(
                             f"continuation stalled at parameter {prev.X[-1]:.6g} "
                             f"(step below {c.ds_min:g})") from None
-            rates = self._rates(point)
+            rates = self._rates(point) if events else {}
             for name in rates:
                 if rates[name] * prev_rates[name] < 0:
                     yield self._refine(prev, point, name, prev_rates[name], rates[name])
@@ -220,19 +223,26 @@ class Continuation:
                 rates[name] = float(gradient() @ point.tangent)
         return rates
 
-    def _refine(self, a: Point, b: Point, name: str, fa: float, fb: float,
-                max_its: int = 60) -> Event:
-        """Locate the zero of d(name)/ds between a and b, where its values are fa and fb
-        (regula falsi, Illinois variant, on the arclength from a)."""
-        f0 = fa
+    def _refine(self, a: Point, b: Point, name: str, fa: float, fb: float) -> Event:
+        """Locate the zero of d(name)/ds between a and b, where its values are fa and fb."""
+        best = self.locate(a, b, lambda p: self._rates(p)[name], fa, fb)
+        if name == "fold":
+            return Event("fold", "parameter", best)
+        return Event("max" if fa > 0 else "min", name, best)
+
+    def locate(self, a: Point, b: Point, f: Callable[[Point], float], fa: float, fb: float,
+               ftol: float = 0.0, max_its: int = 60) -> Point:
+        """The point of the branch between a and b where f vanishes (fa, fb: f at a and b, of
+        opposite signs): regula falsi, Illinois variant, on the arclength from a, until the
+        bracket is below ``refine_tol`` or |f| <= ftol."""
         sa, sb = 0.0, b.s - a.s
         best = b
         for _ in range(max_its):
-            if abs(sb - sa) <= self.refine_tol * (1.0 + abs(b.s - a.s)):
+            if abs(sb - sa) <= self.refine_tol * (1.0 + abs(b.s - a.s)) or abs(fb) <= ftol:
                 break
             sm = sb - fb * (sb - sa) / (fb - fa)
             best = self._correct(a, sm)
-            fm = self._rates(best)[name]
+            fm = f(best)
             if fm == 0.0:
                 break
             if fm * fb < 0:
@@ -240,9 +250,7 @@ class Continuation:
             else:
                 fa *= 0.5
             sb, fb = sm, fm
-        if name == "fold":
-            return Event("fold", "parameter", best)
-        return Event("max" if f0 > 0 else "min", name, best)
+        return best
 
     # --- direct fold solve -----------------------------------------------------------------
     def fold_newton(self, guess: Point, tol: float = 1e-11, max_its: int = 20,

@@ -161,7 +161,10 @@ class BorderedSystem:
         opts = PETSc.Options()
         defaults = {"snes_type": "newtonls", "snes_linesearch_type": "bt", "snes_rtol": 1e-9,
                     "snes_atol": 1e-9, "snes_stol": 1e-9, "snes_max_it": 40,
-                    "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc"}
+                    "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc",
+                    # natural ordering: the banded FE block first, the dense border last, so a
+                    # border row with no diagonal (a fixed unknown scalar) is no zero pivot
+                    "pc_factor_mat_ordering_type": "natural"}
         for key, val in {**defaults, **options}.items():
             opts[prefix + key] = val
         snes = PETSc.SNES().create(PETSc.COMM_SELF)
