@@ -26,7 +26,7 @@ from .params import Parameters
 from .solver import BorderedSystem, ConvergenceError, _compile, _d
 
 THIN_HOLDUPS = (0.5, 0.1)  # hold-ups of the cold-start layer (up to about two diameters deep)
-RELEASE_TIME = 300.0       # t~ a layer released from rest is followed when Newton fails
+RELEASE_TIME = 1e4         # t~ a layer released from rest is followed when Newton fails
 MAX_POINTS = 4000
 LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
 DEG = math.pi / 180.0
@@ -141,13 +141,13 @@ class Chute:
             return -1
         return sys_.n + next(j for j, c in enumerate(sys_.columns) if c is target)
 
-    def start(self) -> Point:
+    def start(self, release_at: float = THIN_HOLDUPS[0]) -> Point:
         """A steady thin layer as a point of the depth branch.
 
-        Newton from uniform guesses at the hold-ups THIN_HOLDUPS; where none converges, the
-        layer of hold-up THIN_HOLDUPS[0] is released from rest (:meth:`release`) and its steady
-        state, if it reaches one, is taken.  Raises NoSteadyState with what the released layer
-        does otherwise (it arrests or accelerates without bound).
+        Newton from uniform guesses at the hold-ups THIN_HOLDUPS; where none converges, a layer
+        of hold-up ``release_at`` is released from rest (:meth:`release`) and its steady state,
+        if it reaches one, is taken.  Raises NoSteadyState with what the released layer does
+        otherwise (it arrests or accelerates without bound).
         """
         m = self.model
         sys_, cont = self.system("depth")
@@ -164,7 +164,7 @@ class Chute:
                     return cont.solve_at(sys_.get(), H, col)
                 except ConvergenceError:
                     pass
-        H = THIN_HOLDUPS[0]
+        H = release_at
         steady, fate = self.release(H)
         if steady:
             m.set_scalar("depth", m.evaluate()["depth"])
@@ -172,8 +172,8 @@ class Chute:
                 return cont.solve_at(sys_.get(), H, col)
             except ConvergenceError as err:
                 fate = f"it settles, but Newton from there fails ({err})"
-        raise NoSteadyState(f"no steady thin layer to start from: a layer of hold-up {H:g} "
-                            f"released from rest {fate}")
+        raise NoSteadyState(f"no steady thin layer, and a layer of hold-up {H:.4g} released "
+                            f"from rest {fate}")
 
     def release(self, H: float, t_final: float = RELEASE_TIME) -> tuple[bool, str]:
         """Run the transient (MODEL.md 5a) from rest at hold-up H until steady or t_final:
@@ -280,7 +280,8 @@ class Chute:
             raise ValueError(f"{parameter} = {target} must be positive")
         sys_, cont = self.system("depth")
         col = self.column(sys_, parameter)
-        start = self.start()
+        # where no thin layer flows steadily, a layer of about the target size is released
+        start = self.start(target if parameter == "H" else target * self.model.nu0)
         limit = max(search_to if search_to is not None else 2.0 * target + 5.0,
                     2.0 * start.X[col])
         low = 0.5 * min(target, start.X[col])
