@@ -143,5 +143,5 @@ def test_hard_physics_state_or_reason(plane, theta, e, target, expected):
     assert not steady
     if expected == "accelerates":       # still speeding up, far beyond any thin-layer flow
         assert v["mdot"] >= peak and v["mdot"] > 5.0 and v["T_base"] > 1.0
-    else:                               # slowed from its peak, pseudo-temperature gone
-        assert v["mdot"] < 0.9 * peak and v["T_base"] < 1e-5
+    else:       # slowed from its peak to a creep (the regularized Coulomb law), no agitation
+        assert v["mdot"] < peak and v["mdot"] < 1e-2 and v["T_base"] < 1e-5
