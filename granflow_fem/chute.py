@@ -28,6 +28,7 @@ from .solver import BorderedSystem, ConvergenceError, _compile, _d
 THIN_HOLDUPS = (0.5, 0.1)  # hold-ups of the cold-start layer (up to about two diameters deep)
 RELEASE_TIME = 1e4         # t~ a layer released from rest is followed when Newton fails
 MAX_POINTS = 4000
+TOL_CELLS = (25, 10000)    # the cells a tolerance-driven solve starts from and never exceeds
 LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
 DEG = math.pi / 180.0
 
@@ -200,6 +201,8 @@ class Chute:
             return True, f"settles at h/d {v['depth']:.4g}, mdot* {v['mdot']:.3g}"
         state = (f"mdot* {v['mdot']:.3g} (peak {peak[0]:.3g}), h/d {v['depth']:.4g}, T* at the "
                  f"plane {v['T_base']:.3g} at t~ = {flow.integrator.t:.4g}")
+        if not (res.reason.startswith("runaway") or res.reason == "t_final"):
+            return False, f"cannot be followed in time ({res.reason}; {state})"
         if res.reason.startswith("runaway") or v["mdot"] >= peak[0]:   # still speeding up
             return False, f"accelerates without bound ({state})"
         return False, f"decelerates and arrests, the layer locks ({state})"
@@ -340,6 +343,16 @@ class Chute:
         return Solution(self.model.evaluate(), chosen.newton_its, pick,
                         [c.values for c in crossings])
 
+    def refined(self, coarse: "Chute", parameter: str, target: float) -> Solution:
+        """The state of ``coarse`` (solved at ``parameter`` = target) on this chute's mesh:
+        interpolated and solved by Newton at the target."""
+        m = self.model
+        m.load_state(coarse.model)
+        m.set_scalar("depth", coarse.model.scalar("depth"))
+        sys_, cont = self.system("depth")
+        p = cont.solve_at(sys_.get(), target, self.column(sys_, parameter))
+        return Solution(p.values, p.newton_its, 0, [p.values])
+
     def _fate(self, recent: list[Point], why: str | None) -> str:
         """What the branch from a thin layer does where it ends without the target state."""
         v = recent[-1].values
@@ -408,3 +421,36 @@ class Chute:
                                   include_start=resume is None)
         finally:
             self.model.set_parameters(self.params)
+
+
+def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: float,
+                       near_mdot: float | None = None, degree: int = 2
+                       ) -> tuple[Chute, Solution, float]:
+    """The steady state at ``parameter`` = target with mdot* to the relative accuracy ``tol``.
+
+    Solved from a cold start on TOL_CELLS[0] cells, then on twice the cells at a time (the
+    state carried over by interpolation and Newton at the target; a cold start where that
+    fails) until two successive meshes agree: the error estimate of the finer mdot* is
+    |mdot*_N - mdot*_2N| / mdot*_2N, which bounds its error whenever the mesh sequence
+    converges monotonically at any order >= 1 (the finer error is the difference /(2^p - 1)).
+    Returns the chute of the finer mesh, its solution and the estimate.
+    """
+    if not (math.isfinite(tol) and 0 < tol < 1):
+        raise ValueError(f"tol = {tol} must be in (0, 1)")
+    cells = TOL_CELLS[0]
+    chute = Chute(params, Discretization(cells=cells, degree=degree))
+    sol = chute.solve(parameter, target, near_mdot=near_mdot)
+    while True:
+        cells *= 2
+        if cells > TOL_CELLS[1]:
+            raise NoSteadyState(f"tol = {tol:g} not met with {cells // 2} cells (estimate "
+                                f"{estimate:.3g})")
+        finer = Chute(params, Discretization(cells=cells, degree=degree))
+        try:
+            new = finer.refined(chute, parameter, target)
+        except ConvergenceError:
+            new = finer.solve(parameter, target, near_mdot=sol.values["mdot"])
+        estimate = abs(new.values["mdot"] - sol.values["mdot"]) / abs(new.values["mdot"])
+        chute, sol = finer, new
+        if estimate <= tol:
+            return chute, sol, estimate

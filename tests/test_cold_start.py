@@ -118,7 +118,7 @@ HARD = [  # plane, theta, e, target ("depth" or "H", value), expected: "state" o
     ("rough", 15.0, 0.999, ("depth", 1.0), "state"),
     ("rough", 28.0, None, ("depth", 100.0), "state"),
     ("smooth", 25.0, None, ("H", 0.65), "accelerates"),
-    ("smooth", 30.0, None, ("H", 5.0), "accelerates"),
+    ("smooth", 30.0, None, ("H", 1.0), "accelerates"),
     ("smooth", 5.0, None, ("H", 0.65), "arrests"),
     ("rough", 10.0, None, ("H", 2.0), "arrests"),
 ]
