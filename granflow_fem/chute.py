@@ -57,6 +57,7 @@ class Solution:
     newton_iterations: int
     index: int
     candidates: list[dict]
+    error_estimate: float | None = None     # relative, of mdot* (solve_to_tolerance)
 
 
 class Chute:
@@ -425,7 +426,7 @@ class Chute:
 
 def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: float,
                        near_mdot: float | None = None, degree: int = 2
-                       ) -> tuple[Chute, Solution, float]:
+                       ) -> tuple[Chute, Solution]:
     """The steady state at ``parameter`` = target with mdot* to the relative accuracy ``tol``.
 
     Solved from a cold start on TOL_CELLS[0] cells, then on twice the cells at a time (the
@@ -433,7 +434,7 @@ def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: f
     fails) until two successive meshes agree: the error estimate of the finer mdot* is
     |mdot*_N - mdot*_2N| / mdot*_2N, which bounds its error whenever the mesh sequence
     converges monotonically at any order >= 1 (the finer error is the difference /(2^p - 1)).
-    Returns the chute of the finer mesh, its solution and the estimate.
+    Returns the chute of the finer mesh and its solution (with ``error_estimate``).
     """
     if not (math.isfinite(tol) and 0 < tol < 1):
         raise ValueError(f"tol = {tol} must be in (0, 1)")
@@ -453,4 +454,5 @@ def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: f
         estimate = abs(new.values["mdot"] - sol.values["mdot"]) / abs(new.values["mdot"])
         chute, sol = finer, new
         if estimate <= tol:
-            return chute, sol, estimate
+            sol.error_estimate = estimate
+            return chute, sol

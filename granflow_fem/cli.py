@@ -105,7 +105,7 @@ class _NoState(Exception):
 def _steady_state(args: argparse.Namespace, check: tuple = ()):
     """The chute and its steady state at --depth or --holdup (exactly one), from a cold start;
     ``check`` are extra (condition, message) input checks.  Raises _NoState when not found."""
-    from .chute import Chute, NoSteadyState
+    from .chute import Chute, NoSteadyState, solve_to_tolerance
     from .model import Discretization
     from .solver import ConvergenceError
 
@@ -118,10 +118,16 @@ def _steady_state(args: argparse.Namespace, check: tuple = ()):
     for bad, message in check:
         if bad:
             raise ParameterError(message)
-    chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree))
+    parameter = "depth" if args.depth is not None else "H"
+    tol = getattr(args, "tol", None)
     try:
-        return chute, chute.solve("depth" if args.depth is not None else "H", target,
-                                  near_mdot=args.near_mdot)
+        if tol is not None:          # the mesh is chosen to meet the tolerance on mdot*
+            if not (math.isfinite(tol) and 0 < tol < 1):
+                raise ParameterError(f"tol = {tol} must be in (0, 1)")
+            return solve_to_tolerance(_params(args), parameter, target, tol, args.near_mdot,
+                                      args.degree)
+        chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree))
+        return chute, chute.solve(parameter, target, near_mdot=args.near_mdot)
     except (NoSteadyState, ConvergenceError) as err:
         if args.json:
             _emit({"converged": False, "reason": str(err)}, True)
@@ -136,7 +142,8 @@ def cmd_steady(args: argparse.Namespace) -> int:
                solution_index=sol.index,
                solutions_found=[{k: c[k] for k in ("depth", "holdup", "mdot")} for c in sol.candidates],
                theory=args.theory if args.p_f is None else f"p_f={args.p_f}",
-               friction=args.friction, cells=args.cells, degree=args.degree, wall_time_s=time.perf_counter() - t0)
+               friction=args.friction, cells=chute.model.disc.cells, degree=args.degree,
+               error_estimate=sol.error_estimate, wall_time_s=time.perf_counter() - t0)
     if args.profiles:
         prof = chute.model.profiles()
         out["profiles"] = {"y_over_h": prof["y_over_h"], "nu": prof["nu"], "u_star": prof["u_star"],
@@ -506,6 +513,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "pick the one with mdot* nearest this value (default: the first one met on "
                    "the branch from a thin layer)")
     p.add_argument("--profiles", action="store_true", help="include the profiles in the output")
+    p.add_argument("--tol", type=float, help="relative accuracy of mdot*: the cells are chosen "
+                   "(doubled from 25 until two meshes agree to REL; overrides --cells) and the "
+                   "JSON reports error_estimate")
 
     p = _subcommand(sub, cmd_branch, "branch", "steady branch by arclength continuation in "
                     "depth or a parameter", "The steady branch from --from to --to through its "
