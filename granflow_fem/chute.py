@@ -206,7 +206,7 @@ class Chute:
             return False, f"cannot be followed in time ({res.reason}; {state})"
         if res.reason.startswith("runaway") or v["mdot"] >= peak[0]:   # still speeding up
             return False, f"accelerates without bound ({state})"
-        return False, f"decelerates and arrests, the layer locks ({state})"
+        return False, f"arrests or stays at rest: the layer locks ({state})"
 
     # --- branches -------------------------------------------------------------------------
     def trace(self, parameter: str, start: Point, stop: Callable[[Point], bool],
@@ -279,8 +279,10 @@ class Chute:
         turn of the hold-up between them), then solved for exactly.  Without ``near_mdot`` the
         first crossing is returned (the state reached by thickening a thin layer); with it, the
         branch is traced on until ``parameter`` passes ``search_to`` (default 2 target + 5)
-        and the distinct state whose mdot* is nearest is chosen.  Raises NoSteadyState with
-        what the branch does instead when there is no crossing.
+        and the distinct state whose mdot* is nearest is chosen.  Without a crossing, a layer
+        of the target's size is released from rest (:meth:`release`): for a hold-up target the
+        state it settles in is returned, else NoSteadyState says what the branch and the
+        released layer do instead (the layer locks, or accelerates without bound).
         """
         if parameter not in ("H", "depth"):
             raise ValueError(f"solve at a depth or hold-up, not {parameter!r}")
@@ -289,7 +291,8 @@ class Chute:
         sys_, cont = self.system("depth")
         col = self.column(sys_, parameter)
         # where no thin layer flows steadily, a layer of about the target size is released
-        start = self.start(target if parameter == "H" else target * self.model.nu0)
+        release_at = target if parameter == "H" else target * self.model.nu0
+        start = self.start(release_at)
         limit = max(search_to if search_to is not None else 2.0 * target + 5.0,
                     2.0 * start.X[col])
         low = 0.5 * min(target, start.X[col])
@@ -303,8 +306,9 @@ class Chute:
         crossings: list[Point] = []
 
         def add(a: Point, b: Point) -> None:
-            p = cont.locate(a, b, f, f(a), f(b), ftol=1e-12 * target)
-            p = cont.solve_at(p.X, target, col)                  # exactly at the target
+            located = cont.locate(a, b, f, f(a), f(b), ftol=1e-12 * target)
+            p = cont.solve_at(located.X, target, col)            # exactly at the target
+            p.newton_its += located.newton_its                   # its to locate the state
             if all(cont.norm(p.X - c.X) > 1e-7 * (1.0 + cont.norm(c.X)) for c in crossings):
                 crossings.append(p)
 
@@ -334,9 +338,16 @@ class Chute:
                 recent.append(item)
         except ConvergenceError as err:
             why = str(err)
-        if not crossings:
-            raise NoSteadyState(f"no steady state at {branch_name(parameter)} = {target:g}: "
-                                + self._fate(list(recent), why))
+        if not crossings:        # what the physics does instead: a layer released from rest
+            H = release_at
+            steady, fate = self.release(H)
+            if steady and parameter == "H":   # a stable state off the thin-layer branch
+                self.model.set_scalar("depth", self.model.evaluate()["depth"])
+                crossings.append(cont.solve_at(sys_.get(), target, col))
+            else:
+                raise NoSteadyState(f"no steady state at {branch_name(parameter)} = {target:g}: "
+                                    + self._fate(list(recent), why) + f"; a layer of hold-up "
+                                    f"{H:.4g} released from rest {fate}")
         pick = 0 if near_mdot is None else int(np.argmin(
             [abs(c.values["mdot"] - near_mdot) for c in crossings]))
         chosen = crossings[pick]

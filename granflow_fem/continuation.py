@@ -122,14 +122,22 @@ class Continuation:
     def norm(self, v: np.ndarray) -> float:
         return math.sqrt(float(np.sum(self.weight * v * v)))
 
-    def tangent(self, X: np.ndarray, previous: np.ndarray) -> np.ndarray:
-        """Unit tangent at the solution X, oriented along ``previous`` (t . W previous > 0)."""
+    def tangent(self, X: np.ndarray, previous: np.ndarray, reuse: bool = False) -> np.ndarray:
+        """Unit tangent at the solution X, oriented along ``previous`` (t . W previous > 0).
+
+        ``reuse``: the last Newton matrix (at the last-but-one iterate, bordered by the same row
+        W previous) and its factorization stand in for dR/dX at X: the tangent then costs one
+        back-substitution, and is accurate to the size of the last Newton correction.
+        """
         s = self.sys
         s.arclength[:] = self.weight * previous
-        s.jacobian(X)
         rhs = np.zeros(s.m)
         rhs[-1] = 1.0
-        t = self._solve(rhs)
+        if reuse:
+            t = s.solve_linear(rhs)
+        else:
+            s.jacobian(X)
+            t = self._solve(rhs)
         return t / self.norm(t)
 
     def solve_at(self, X0: np.ndarray, value: float, column: int = -1) -> Point:
@@ -144,14 +152,22 @@ class Continuation:
         e[-1] = 1.0
         return Point(X, self.tangent(X, e), 0.0, its, self.evaluate())
 
-    def _correct(self, base: Point, ds: float) -> Point:
+    def _correct(self, base: Point, ds: float, exact: bool = True) -> Point:
+        """The point at arclength ds from base: Newton from the predictor on the arclength row
+        W t_base; ``exact=False`` (march steps) stops Newton where the step would be rejected
+        and reuses its last matrix for the tangent (refinements need the exact tangent)."""
         s = self.sys
         pred = base.X + ds * base.tangent
         s.arclength[:] = self.weight * base.tangent
         s.arclength_rhs = float(s.arclength @ pred)
-        its = s.solve(pred)
+        its = s.solve(pred, max_it=None if exact else self._max_its())
         X = s.get()
-        return Point(X, self.tangent(X, base.tangent), base.s + ds, its, self.evaluate())
+        reuse = not exact and its > 0
+        return Point(X, self.tangent(X, base.tangent, reuse), base.s + ds, its, self.evaluate())
+
+    def _max_its(self) -> int:
+        """The most Newton iterations an accepted march step may take."""
+        return 2 * self.control.target_its + 2
 
     # --- the march ---------------------------------------------------------------------
     def march(self, start: Point, stop: Callable[[Point], bool], max_points: int = 2000,
@@ -182,7 +198,7 @@ class Continuation:
         for _ in range(max_points):
             while True:
                 try:
-                    point = self._correct(prev, ds)
+                    point = self._correct(prev, ds, exact=False)
                     self._check_step(prev, point, ds)
                     break
                 except ConvergenceError:
@@ -210,7 +226,7 @@ class Continuation:
         needed many Newton iterations, or landed far from the predictor."""
         drift = self.norm(b.X - (a.X + ds * a.tangent))
         if (float(np.sum(self.weight * a.tangent * b.tangent)) < 0.0
-                or b.newton_its > 2 * self.control.target_its + 2 or drift > 0.5 * ds):
+                or b.newton_its > self._max_its() or drift > 0.5 * ds):
             raise ConvergenceError("corrector rejected")
 
     # --- events ------------------------------------------------------------------------

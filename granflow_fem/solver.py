@@ -190,11 +190,17 @@ class BorderedSystem:
         with x.localForm() as xl:
             self.jacobian(xl.array_r.copy())
 
-    def solve(self, X0: np.ndarray | None = None) -> int:
-        """Newton from X0 (default: the current state); returns the iteration count."""
+    def solve(self, X0: np.ndarray | None = None, max_it: int | None = None) -> int:
+        """Newton from X0 (default: the current state) in at most ``max_it`` iterations
+        (default: the SNES option); returns the iteration count."""
         X0 = self.get() if X0 is None else X0
         self._x.array[:] = X0
-        self.snes.solve(None, self._x)
+        default = self.snes.getTolerances()[3]
+        self.snes.setTolerances(max_it=max_it or default)
+        try:
+            self.snes.solve(None, self._x)
+        finally:
+            self.snes.setTolerances(max_it=default)
         reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
         if reason == PETSc.SNES.ConvergedReason.CONVERGED_SNORM_RELATIVE and its == 0:
