@@ -9,10 +9,14 @@ ends physically: the dense-limit asymptote where the layer locks.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import zipfile
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import ufl
@@ -20,7 +24,7 @@ import ufl
 from dolfinx import fem
 
 from . import closures as cl
-from .continuation import Continuation, Event, Point, StepControl
+from .continuation import Continuation, Event, Point, StepControl, load_points, save_points
 from .model import ChuteModel, Discretization
 from .params import Parameters
 from .solver import BorderedSystem, ConvergenceError, _compile, _d
@@ -31,6 +35,10 @@ MAX_POINTS = 4000
 TOL_CELLS = (25, 10000)    # the cells a tolerance-driven solve starts from and never exceeds
 LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
 DEG = math.pi / 180.0
+WALKS = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "granflow" / "walks"
+# the package source: a walk is valid only for the code that took it
+_SOURCE = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(
+    Path(__file__).parent.glob("*.py")))).hexdigest()
 
 # continuation parameters: branch name (CLI, CSV, JSON) -> (model scalar, model units per unit)
 PARAMETERS = {
@@ -147,8 +155,9 @@ class Chute:
             return -1
         return sys_.n + next(j for j, c in enumerate(sys_.columns) if c is target)
 
-    def start(self, release_at: float = THIN_HOLDUPS[0]) -> Point:
-        """A steady thin layer as a point of the depth branch.
+    def start(self, release_at: float = THIN_HOLDUPS[0]) -> tuple[Point, bool]:
+        """A steady thin layer as a point of the depth branch, and whether it is one (False:
+        the state a released layer settled in).
 
         Newton from uniform guesses at the hold-ups THIN_HOLDUPS; where none converges, a layer
         of hold-up ``release_at`` is released from rest (:meth:`release`) and its steady state,
@@ -167,7 +176,7 @@ class Chute:
                 m.set_state(lambda x: 0 * x + nu_guess, lambda x: 0 * x + u_guess,
                             lambda x: (H * (1 - x) + 0.2) / f1)
                 try:
-                    return cont.solve_at(sys_.get(), H, col)
+                    return cont.solve_at(sys_.get(), H, col), True
                 except ConvergenceError:
                     pass
         H = release_at
@@ -175,11 +184,29 @@ class Chute:
         if steady:
             m.set_scalar("depth", m.evaluate()["depth"])
             try:
-                return cont.solve_at(sys_.get(), H, col)
+                return cont.solve_at(sys_.get(), H, col), False
             except ConvergenceError as err:
                 fate = f"it settles, but Newton from there fails ({err})"
         raise NoSteadyState(f"no steady thin layer, and a layer of hold-up {H:.4g} released "
                             f"from rest {fate}")
+
+    def _walk(self, way: int, points: list[Point] | None = None) -> list[Point] | None:
+        """The march of the depth branch from the thin layer (way +1: toward deeper layers,
+        -1: shallower) that earlier solves of this chute took, read from the walk table, or
+        (``points`` given) written there.  The table ($XDG_CACHE_HOME/granflow, one file per
+        parameter set, mesh, way and package source) holds the accepted points with their
+        tangents and next steps, so that a solve that reads it takes exactly the steps the
+        march would take; an unreadable or unwritable table is a march."""
+        key = hashlib.sha256(repr((self.params, self.model.disc, way, _SOURCE)).encode())
+        path = WALKS / f"{key.hexdigest()[:32]}.npz"
+        try:
+            if points is None:
+                return load_points(str(path)) if path.exists() else None
+            path.parent.mkdir(parents=True, exist_ok=True)
+            save_points(str(path), points)
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            return None
+        return points
 
     def release(self, H: float, t_final: float = RELEASE_TIME) -> tuple[bool, str]:
         """Run the transient (MODEL.md 5a) from rest at hold-up H until steady or t_final:
@@ -274,7 +301,9 @@ class Chute:
               search_to: float | None = None) -> Solution:
         """The steady state at ``parameter`` = target ("H" or "depth"), from a cold start.
 
-        The depth branch is traced from a thin layer (:meth:`start`) and the crossings of
+        The depth branch is traced from a thin layer (:meth:`start`; or read, as far as an
+        earlier solve of this chute traced it, from the walk table :meth:`_walk`, which gives
+        the same points without their Newton solves) and the crossings of
         ``parameter`` = target are located on it (between two points, or on either side of a
         turn of the hold-up between them), then solved for exactly.  Without ``near_mdot`` the
         first crossing is returned (the state reached by thickening a thin layer); with it, the
@@ -292,7 +321,14 @@ class Chute:
         col = self.column(sys_, parameter)
         # where no thin layer flows steadily, a layer of about the target size is released
         release_at = target if parameter == "H" else target * self.model.nu0
-        start = self.start(release_at)
+        walks = {way: self._walk(way) for way in (1, -1)}     # walks of earlier runs
+        known = walks[1] or walks[-1]
+        if known:
+            start, thin = known[0], True
+            if not walks[1]:                                     # orient to depth increasing
+                start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
+        else:
+            start, thin = self.start(release_at)
         limit = max(search_to if search_to is not None else 2.0 * target + 5.0,
                     2.0 * start.X[col])
         low = 0.5 * min(target, start.X[col])
@@ -318,12 +354,24 @@ class Chute:
         def stop(p: Point) -> bool:
             return (near_mdot is None and bool(crossings)) or not low <= p.X[col] <= limit
 
-        if f(start) * rate(start) > 0:                 # go the way the quantity nears target
+        way = -1 if f(start) * rate(start) > 0 else 1     # the way the quantity nears target
+        if way < 0:
             start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
+        walked = walks[way] or [start]
+
+        def points() -> Iterator[Point | Event]:
+            yield from walked[1:]
+            last = walked[-1]
+            for item in self.trace("depth", last, stop, events=False, include_start=False,
+                                   ds=last.step):
+                if isinstance(item, Point):
+                    walked.append(item)
+                yield item
+
         recent: deque[Point] = deque([start], maxlen=3)
         why = None
         try:
-            for item in self.trace("depth", start, stop, events=False, include_start=False):
+            for item in points():
                 if isinstance(item, Event):
                     why = item.message
                     continue
@@ -336,8 +384,12 @@ class Chute:
                         add(prev, turn)
                         add(turn, item)
                 recent.append(item)
+                if stop(item):
+                    break
         except ConvergenceError as err:
             why = str(err)
+        if thin and len(walked) > len(walks[way] or ()):
+            self._walk(way, walked)
         if not crossings:        # what the physics does instead: a layer released from rest
             H = release_at
             steady, fate = self.release(H)

@@ -376,6 +376,28 @@ def load_checkpoint(path: str) -> tuple[Point, dict]:
         return point, json.loads(str(data["meta"]))
 
 
+def save_points(path: str, points: list[Point]) -> None:
+    """Write a list of points (X, tangent, s, newton_its, step, values) atomically; a
+    concurrent writer or a crash leaves a complete file or none."""
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "wb") as f:
+        np.savez(f, X=np.array([p.X for p in points]), tangent=np.array([p.tangent for p in points]),
+                 s=[p.s for p in points], newton_its=[p.newton_its for p in points],
+                 step=[np.nan if p.step is None else p.step for p in points],
+                 values=json.dumps([{k: float(v) for k, v in p.values.items()} for p in points]))
+    os.replace(tmp, path)
+
+
+def load_points(path: str) -> list[Point]:
+    """The points written by :func:`save_points`."""
+    with np.load(path) as data:
+        values = json.loads(str(data["values"]))
+        return [Point(X.copy(), t.copy(), float(s), int(its), v,
+                      None if math.isnan(step) else float(step))
+                for X, t, s, its, step, v in zip(data["X"], data["tangent"], data["s"],
+                                                 data["newton_its"], data["step"], values)]
+
+
 def progress(message: str, stream=sys.stderr) -> None:
     """One updating status line on a terminal (nothing when not a terminal)."""
     if stream.isatty():

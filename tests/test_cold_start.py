@@ -145,3 +145,36 @@ def test_hard_physics_state_or_reason(plane, theta, e, target, expected):
         assert v["mdot"] >= peak and v["mdot"] > 5.0 and v["T_base"] > 1.0
     else:       # slowed from its peak to a creep (the regularized Coulomb law), no agitation
         assert v["mdot"] < peak and v["mdot"] < 1e-2 and v["T_base"] < 1e-5
+
+
+@pytest.mark.parametrize("plane, theory, theta, parameter, target", [
+    ("smooth", "frictional-collisional", 15.0, "depth", 9.89),
+    ("smooth", "collisional", 15.0, "depth", 5.0),
+    ("rough", "frictional-collisional", 28.0, "H", 0.3),
+    ("rough", "collisional", 20.0, "depth", 2.0),
+])
+def test_walk_table_gives_the_continuation_state(tmp_path, monkeypatch, plane, theory, theta,
+                                                 parameter, target):
+    """A solve that reads the walk table of an earlier solve returns the state the march
+    returns, with far fewer Newton solves; a deeper target extends the table."""
+    import granflow_fem.chute as chute_module
+    from granflow_fem.continuation import Continuation
+
+    monkeypatch.setattr(chute_module, "WALKS", tmp_path)
+    params = make_parameters(plane, theory, "cgs", theta=theta)
+    corrections = []
+    real = Continuation._correct
+    monkeypatch.setattr(Continuation, "_correct",
+                        lambda self, *a, **k: corrections.append(1) or real(self, *a, **k))
+    marched = Chute(params, COARSE).solve(parameter, target)
+    cold = len(corrections)
+    assert list(tmp_path.glob("*.npz"))
+    corrections.clear()
+    table = Chute(params, COARSE).solve(parameter, target)
+    assert len(corrections) < cold / 2
+    assert table.values["mdot"] == marched.values["mdot"]
+    assert table.values["depth"] == marched.values["depth"]
+    deeper = Chute(params, COARSE).solve(parameter, 2.0 * target)
+    monkeypatch.setattr(chute_module, "WALKS", tmp_path / "none")
+    assert Chute(params, COARSE).solve(parameter, 2.0 * target).values["mdot"] == \
+        deeper.values["mdot"]
