@@ -378,8 +378,9 @@ class Chute:
                 prev = recent[-1]
                 if f(prev) * f(item) < 0 or f(item) == 0.0:
                     add(prev, item)
-                elif rate(prev) * rate(item) < 0:     # the quantity turns: it may cross twice
-                    turn = cont.locate(prev, item, rate, rate(prev), rate(item))
+                elif rate(prev) * rate(item) < 0 and min(abs(f(prev)), abs(f(item))) < \
+                        2.0 * (item.s - prev.s):      # it turns near the target (|rate| <= 1):
+                    turn = cont.locate(prev, item, rate, rate(prev), rate(item))   # may cross twice
                     if f(turn) * f(item) < 0:
                         add(prev, turn)
                         add(turn, item)
