@@ -19,15 +19,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import ufl
-
-from dolfinx import fem
 
 from . import closures as cl
 from .continuation import Continuation, Event, Point, StepControl, load_points, save_points
 from .model import ChuteModel, Discretization
 from .params import Parameters
-from .solver import BorderedSystem, ConvergenceError, _compile, _d
+from .solver import BorderedSystem, ConvergenceError
 
 THIN_HOLDUPS = (0.5, 0.1)  # hold-ups of the cold-start layer (up to about two diameters deep)
 RELEASE_TIME = 1e4         # t~ a layer released from rest is followed when Newton fails
@@ -107,9 +104,9 @@ class Chute:
                                   pivoting=m.pivoting,
                                   prefix=f"granflow_{parameter}_{hold or 'free'}_"
                                          f"{m.fixed['friction'][:3]}_")
-            funcs = {"mdot": self._gradient(sys_, m.functionals["mdot"])}
+            funcs = {"mdot": sys_.gradient(m.functionals["mdot"])}
             if not free_H:
-                funcs["depth"] = self._gradient(sys_, m.functionals["depth"])
+                funcs["depth"] = sys_.gradient(m.functionals["depth"])
             cont = Continuation(sys_, funcs, evaluate=self._evaluator(parameter),
                                 control=StepControl(ds=0.05, ds_max=1.0))
             self._systems[key] = (sys_, cont)
@@ -131,21 +128,6 @@ class Chute:
             return values
 
         return evaluate
-
-    def _gradient(self, sys_: BorderedSystem, functional: ufl.Form) -> Callable[[], np.ndarray]:
-        """d functional / dX of a UFL functional at the current state, in the layout of sys_."""
-        m = self.model
-        forms: list = []            # compiled at the first call (a cold solve needs none)
-
-        def gradient() -> np.ndarray:
-            if not forms:
-                forms.append(_compile(ufl.derivative(functional, m.w, ufl.TestFunction(m.V))))
-                forms.extend(_compile(_d(functional, s)) for s in sys_.columns)
-            dw, *ds = forms
-            return np.concatenate([sys_._vector(dw), [fem.assemble_scalar(f) if f is not None
-                                                      else 0.0 for f in ds]])
-
-        return gradient
 
     # --- cold start -----------------------------------------------------------------------
     def column(self, sys_: BorderedSystem, scalar: str) -> int:
