@@ -193,7 +193,7 @@ class Chute:
     def release(self, H: float, t_final: float = RELEASE_TIME) -> tuple[bool, str]:
         """Run the transient (MODEL.md 5a) from rest at hold-up H until steady or t_final:
         whether it became steady, and what it did (the state is left in the model)."""
-        from .dynamics import ChuteFlow                 # the transient solver only here
+        from .dynamics import T_REST, ChuteFlow          # the transient solver only here
 
         flow = ChuteFlow(self.model)
         flow.rest(H)
@@ -211,11 +211,14 @@ class Chute:
             return True, f"settles at h/d {v['depth']:.4g}, mdot* {v['mdot']:.3g}"
         state = (f"mdot* {v['mdot']:.3g} (peak {peak[0]:.3g}), h/d {v['depth']:.4g}, T* at the "
                  f"plane {v['T_base']:.3g} at t~ = {flow.integrator.t:.4g}")
-        if not (res.reason.startswith("runaway") or res.reason == "t_final"):
+        runaway = res.reason.startswith("runaway")
+        if not (runaway or res.reason == "t_final"):
             return False, f"cannot be followed in time ({res.reason}; {state})"
-        if res.reason.startswith("runaway") or v["mdot"] >= peak[0]:   # still speeding up
+        if not runaway and v["T_base"] < T_REST:   # no agitation: at most a creep of the lock
+            return False, f"arrests or stays at rest: the layer locks ({state})"
+        if runaway or v["mdot"] >= peak[0]:        # agitated and still speeding up
             return False, f"accelerates without bound ({state})"
-        return False, f"arrests or stays at rest: the layer locks ({state})"
+        return False, f"keeps flowing without settling ({state})"
 
     # --- branches -------------------------------------------------------------------------
     def trace(self, parameter: str, start: Point, stop: Callable[[Point], bool],

@@ -143,8 +143,8 @@ def test_hard_physics_state_or_reason(plane, theta, e, target, expected):
     assert not steady
     if expected == "accelerates":       # still speeding up, far beyond any thin-layer flow
         assert v["mdot"] >= peak and v["mdot"] > 5.0 and v["T_base"] > 1.0
-    else:       # slowed from its peak to a creep (the regularized Coulomb law), no agitation
-        assert v["mdot"] < peak and v["mdot"] < 1e-2 and v["T_base"] < 1e-5
+    else:       # no agitation left, at most a creep (of the regularized friction law)
+        assert v["mdot"] < 1e-2 and v["T_base"] < 1e-5
 
 
 @pytest.mark.parametrize("plane, theory, theta, parameter, target", [
