@@ -27,7 +27,9 @@ from .params import Parameters
 from .solver import BorderedSystem, ConvergenceError
 
 THIN_HOLDUPS = (0.5, 0.1)  # hold-ups of the cold-start layer (up to about two diameters deep)
-RELEASE_TIME = 1e4         # t~ a layer released from rest is followed when Newton fails
+RELEASE_TIME = 1e4         # t~ a layer released from rest is followed when Newton fails,
+RELEASE_STEPS = 1000       # in at most this many steps,
+RELEASE_DT_MIN = 1e-6      # none shorter than this (else it cannot be followed)
 MAX_POINTS = 4000
 TOL_CELLS = (25, 10000)    # the cells a tolerance-driven solve starts from and never exceeds
 LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
@@ -194,6 +196,7 @@ class Chute:
         """Run the transient (MODEL.md 5a) from rest at hold-up H until steady or t_final:
         whether it became steady, and what it did (the state is left in the model)."""
         from .dynamics import T_REST, ChuteFlow          # the transient solver only here
+        from .timestep import StepPolicy
 
         flow = ChuteFlow(self.model)
         flow.rest(H)
@@ -203,7 +206,8 @@ class Chute:
             peak[0] = max(peak[0], self.model.evaluate()["mdot"])
 
         try:
-            res = flow.run(t_final=t_final, until_steady=True, on_step=watch)
+            res = flow.run(t_final=t_final, until_steady=True, on_step=watch,
+                           policy=StepPolicy(dt_min=RELEASE_DT_MIN), max_steps=RELEASE_STEPS)
         except ConvergenceError as err:
             return False, f"fails to integrate ({err})"
         v = self.model.evaluate()
