@@ -1,7 +1,7 @@
 """Physical parameters of a chute flow, their validation and the dimensionless groups.
 
 Dimensional inputs follow the paper's Table 1 (cgs).  SI input is converted once, here, at the
-boundary of the code; everything downstream is dimensionless (MODEL.md section 1):
+boundary of the code; everything downstream is dimensionless (docs/model.md §1):
 
     A = h/d,  B = tan(theta),  C = 1 - e_w^2,  D = phi',  Fr* = Fr / (rho_p g d)     (A8, A21b)
 """
@@ -46,8 +46,8 @@ class Parameters:
         Fr: frictional stress coefficient of eq. (14) [g/(cm s^2)]; p, n: its exponents.
         g: gravity [cm/s^2].
         p_f: scale of every frictional stress (0 collisional, 1 frictional-collisional theory).
-        k_surface: exponent of the free-surface load W = (pi/6)(nu_s/nu0)^k (MODEL.md section 3).
-        friction: form of the Coulomb friction law (docs/model.md, section "Friction"):
+        k_surface: exponent of the free-surface load W = (pi/6)(nu_s/nu0)^k (docs/model.md §4).
+        friction: form of the Coulomb friction law (docs/model.md §3):
             "inverse" (default) solves the law for the shear rate with the shear stress S as
             an unknown, f2 sqrt(T*) gamma = smax(S - N_f sin phi) - smax(-S - N_f sin phi) with
             the smooth max of width delta = eps (f1 T* + N_f): a locked layer moves at
