@@ -14,6 +14,7 @@ PETSc AIJ matrix with dense border rows and columns, factorized by LU.
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -253,8 +254,12 @@ class BorderedSystem:
         snes.setOptionsPrefix(prefix)
         self._x, self._r = self.A.createVecs()
         self._rhs, self._sol = self.A.createVecs()
-        snes.setFunction(self._snes_F, self._r)
-        snes.setJacobian(self._snes_J, self.A)
+        # the callbacks hold the system weakly: a PETSc object is invisible to Python's cycle
+        # collector, so a bound method would keep every system (its mesh, its MPI
+        # communicators) alive until the communicators run out
+        me = weakref.ref(self)
+        snes.setFunction(lambda snes, x, r: me()._snes_F(snes, x, r), self._r)
+        snes.setJacobian(lambda snes, x, A, P: me()._snes_J(snes, x, A, P), self.A)
         snes.setFromOptions()
         mumps_workspace(snes.getKSP().getPC(), self.A, prefix)
         for name in ours:
