@@ -85,9 +85,13 @@ class PeerBVP:
         params: the physical parameters (Table 1 plus theta, p_f, eps, k_surface).
         tol: solve_bvp ``tol`` (relative collocation residual) and ``bc_tol``.
         max_nodes: solve_bvp mesh limit.
+        exact: exact Coulomb locking instead of the eps-regularized law: gamma =
+            max(0, B N - sin(phi) N_f)/(f2 sqrt T*) (A2) and at the wall u~ = max(0, B N -
+            tan(delta) N_f)/(phi' c_w sqrt T*) (A5); ``params.eps`` is then not used.
     """
 
-    def __init__(self, params: Parameters, tol: float = 1e-8, max_nodes: int = 20000) -> None:
+    def __init__(self, params: Parameters, tol: float = 1e-8, max_nodes: int = 20000,
+                 exact: bool = False) -> None:
         self.p = params
         self.tol, self.max_nodes = tol, max_nodes
         th = math.radians(params.theta)
@@ -95,7 +99,7 @@ class PeerBVP:
         self.cos_t, self.sin_t = math.cos(th), math.sin(th)
         self.sin_phi = math.sin(math.radians(params.phi))
         self.tan_delta = math.tan(math.radians(params.delta))
-        self.nu0, self.eps = params.nu0, params.eps
+        self.nu0, self.eps = params.nu0, 0.0 if exact else params.eps
 
     # --- closures -----------------------------------------------------------------------
     def _Nf(self, nu):
@@ -133,8 +137,11 @@ class PeerBVP:
         return self.nu0 / (1.0 + np.exp(-z))
 
     def shear_rate(self, S, a, b):
-        """gamma >= 0 with a gamma + b gamma/sqrt(gamma^2 + eps^2) = S (S >= 0, a > 0, b >= 0)."""
+        """gamma >= 0 with a gamma + b gamma/sqrt(gamma^2 + eps^2) = S (S >= 0, a > 0, b >= 0);
+        for eps = 0 (exact locking) the root max(S - b, 0)/a."""
         eps = self.eps
+        if eps == 0.0:
+            return np.maximum(S - b, 0.0) / a
         g = S / a                                              # upper bound of the root
         lo = np.maximum(S - b, 0.0) / a                        # lower bound of the root
         for _ in range(200):
@@ -175,8 +182,11 @@ class PeerBVP:
         ut = np.sqrt(A * B) * ya[3]                          # u~ at the plane
         wc = cl.wall_coefficient(nu_b, self.nu0)
         f3 = cl.f3(nu_b, self.nu0)
-        shear = (self.D * wc * sq0 * ut + self._Nf(nu_b) * self.tan_delta * ut
-                 / np.sqrt(ut * ut + eps * eps))             # (A5), regularized as the FE
+        friction = self._Nf(nu_b) * self.tan_delta
+        if eps == 0.0:                                       # (A5), exact: slip where B N > friction
+            shear = self.D * wc * sq0 * ut + np.minimum(friction, B * N0)
+        else:                                                # (A5), regularized as the FE
+            shear = self.D * wc * sq0 * ut + friction * ut / np.sqrt(ut * ut + eps * eps)
         flux = f3 * sq0 * (A * self.C * cl.f6(nu_b, self.nu0) * T0
                            - A * A * B * self.D * cl.f7(nu_b, self.nu0) * ya[3] ** 2)   # (A6)
         return np.array([(B * N0 - shear) / N0, ya[2] - flux, ya[4],
