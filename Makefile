@@ -27,10 +27,17 @@ demos: venv
 test: venv
 	$(BIN)/python -m pytest
 
-# work-precision benchmarks against the collocation peer (issue 5): regenerates
-# benchmarks/REPORT.md, benchmarks/results.json and benchmarks/*.png (about 10 minutes)
+# work-precision benchmarks against the exact model, the collocation peer and AUTO-07p (issues
+# 5, 9, 12): regenerates benchmarks/REPORT.md, benchmarks/results.json and benchmarks/*.png
+# (about 10 minutes).  AUTO-07p and gfortran come from apt-get when missing; where that is not
+# possible the AUTO-07p part is skipped with a one-line message.
+AUTO_DIR ?= /usr/lib/auto-07p
 bench: venv
-	$(BIN)/python benchmarks/work_precision.py
+	@if ! command -v gfortran >/dev/null 2>&1 || ! ls $(AUTO_DIR)/lib/*.o >/dev/null 2>&1; then \
+	  (apt-get update -qq && apt-get install -y -qq auto-07p gfortran) >/dev/null 2>&1 \
+	  || echo "make bench: could not apt-get install auto-07p gfortran; the AUTO-07p part is skipped"; \
+	fi
+	AUTO_DIR=$(AUTO_DIR) $(BIN)/python benchmarks/work_precision.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

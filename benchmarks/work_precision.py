@@ -1,32 +1,38 @@
-"""Work-precision benchmarks of granflow_fem against the collocation peer (issue 5).
+"""Work-precision benchmarks of granflow_fem against the exact model, the collocation peer and
+AUTO-07p (issues 5, 9, 12).
 
 Run ``make bench`` (or ``.venv/bin/python benchmarks/work_precision.py [--quick]``).  Writes
 ``benchmarks/REPORT.md``, ``benchmarks/results.json`` and the plots ``benchmarks/*.png``.
 
+Every error is against the exact model (Coulomb friction with exact locking, eps -> 0, mesh -> 0):
+Table 3 from the collocation peer with exact locking (benchmarks/peer_bvp.py, ``exact=True``),
+the Fig 7a folds and mdot* extrema from the AUTO-07p peer at its finest NTST
+(benchmarks/auto07p; the collocation peer where AUTO-07p is not installed).  granflow's errors
+are split into discretization (against the same friction law and eps on a 4x finer mesh) and
+regularization (that finer mesh against the exact model), for both friction laws.
+
 What is measured (smooth plane, 15 deg; Table 3 point h/d = 9.89, frictional-collisional):
 
 1. Steady work-precision.  For P1/P2, several cell counts and gradings: the error in mdot* and
-   in the profiles (nu, u*, T* in the mass coordinate, max-norm relative to the reference's max)
-   against a reference P2 solution on 4x the finest P2 mesh, and the wall time of
-     - a *warm* solve: Newton at h/d = 9.89 from the converged state at h/d = 9.49 (one
-       continuation step away), plus evaluate(); min over repeats after a warm-up;
+   in the profiles (nu, u*, T* in the mass coordinate, max-norm relative to the exact max),
+   and the wall time of
+     - a *warm* solve: Newton at h/d = 9.89 from the converged state at h/d = 9.79, plus
+       evaluate(); min over repeats after a warm-up; the same from h/d = 9.49;
      - a solve from the explicit locked-flow solution (analytic.locked_flow) as initial guess;
-     - a *cold* solve: Chute.solve("depth", 9.89) (thin layer + continuation through the
-       S-curve), after the first (JIT) call.
-   The peer (benchmarks/peer_bvp.py) at several solve_bvp tolerances: the same errors against
-   the same reference, the time of a warm solve (from its state at h/d = 9.49) and of a cold one
-   (its branch from h/d = 1 plus the solve at 9.89).
-2. Whole branch: Fig 7a from h/d = 1 to 30 with both folds and both mdot* extrema located,
-   fold depths against a 400-cell P2 reference, for the package defaults and for a discretization
-   / step policy chosen for 1e-6; the peer's branch with folds located by Brent's method.
+     - a *cold* solve: Chute.solve("depth", 9.89), after the first (JIT) call.
+   The exact collocation peer at several solve_bvp tolerances.
+2. Whole branch: Fig 7a from h/d = 1 to 30 with both folds and both mdot* extrema located, for
+   the package defaults of both laws and for discretizations / step policies chosen for 1e-6;
+   the exact collocation peer's branch (Brent on its folds); `granflow branch --from 1 --to 30`
+   as a process side by side with AUTO-07p's two-run deliverable (the ratio of issue 12), and
+   AUTO-07p's NTST sweep.
 3. Peer against FE point by point along the branches of Fig 6a (collisional) and Fig 7a
-   (frictional-collisional): the peer is solved at the slip velocity of every FE branch point.
+   (regularized law in both solvers).
 4. cProfile of the hot path (branch trace, warm steady solve).
-5. Transient benchmarks: see ``transient_section`` (hook for granflow_fem.timestep).
+5. Transient benchmarks: see ``transient_section``.
 
 Nothing here changes the package: discretization, step policy (Continuation.control,
-Continuation.refine_tol) and PETSc options are public knobs.  The cell integrals use the
-package's fixed quadrature degree 2k + 2 (granflow_fem/model.py).
+Continuation.refine_tol) and PETSc options are public knobs.
 """
 
 from __future__ import annotations
@@ -42,7 +48,11 @@ import json
 import math
 import platform
 import pstats
+import resource
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -51,6 +61,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
+from benchmarks.auto07p import run as auto07p  # noqa: E402
 from benchmarks.peer_bvp import PeerBVP, PeerError, PeerState  # noqa: E402
 from granflow_fem import analytic  # noqa: E402
 from granflow_fem.chute import Chute, NoSteadyState  # noqa: E402
@@ -116,7 +127,7 @@ def fe_fields(model, xi: np.ndarray) -> dict:
                 b *= (t - nodes[k]) / (nodes[j] - nodes[k])
         basis.append(b)
     vals = []
-    for dofs in model._order:
+    for dofs in model._order[:3]:         # z, u~, s (the inverse law adds S after them)
         f = model.w.x.array[dofs]
         vals.append(sum(basis[j] * f[deg * cell + j] for j in range(deg + 1)))
     z, u, s = vals
@@ -182,11 +193,14 @@ def locked_guess(chute: Chute, params, depth: float) -> np.ndarray:
 
 
 # --- 1. steady work-precision -------------------------------------------------------------------
-def steady_fe(params, configs, ref, repeats, log) -> list[dict]:
+def steady_fe(params, configs, ref, exact, repeats, log) -> list[dict]:
+    """FE rows: errors against the exact model (``exact``: values and fields) and, as their
+    discretization part, against ``ref`` (the same law and eps on a 4x finer mesh)."""
     rows = []
     for deg, cells, grading, timed_cold in configs:
         disc = Discretization(cells=cells, degree=deg, grading=grading)
-        row = dict(solver=f"FE P{deg}", degree=deg, cells=cells, grading=grading)
+        row = dict(solver=f"FE P{deg}", degree=deg, cells=cells, grading=grading,
+                   friction=params.friction)
         chute = Chute(params, disc)
         t0 = time.perf_counter()
         try:
@@ -200,8 +214,11 @@ def steady_fe(params, configs, ref, repeats, log) -> list[dict]:
         sys_, cont = chute.system("depth")
         m = chute.model
         row["mdot"] = sol.values["mdot"]
-        row["mdot_err"] = abs(sol.values["mdot"] / ref["mdot"] - 1.0)
-        row["profile_err"] = profile_error(fe_fields(m, XI_SAMPLES), ref["fields"])
+        row["mdot_err"] = abs(sol.values["mdot"] / exact["values"]["mdot"] - 1.0)
+        row["mdot_err_disc"] = abs(sol.values["mdot"] / ref["mdot"] - 1.0)
+        fields = fe_fields(m, XI_SAMPLES)
+        row["profile_err"] = profile_error(fields, exact["fields"])
+        row["profile_err_disc"] = profile_error(fields, ref["fields"])
         row["unknowns"] = sys_.m
         # from nearby states (a previous solve, a continuation step)
         for key, depth in (("warm", NEIGHBOUR), ("far", FAR_NEIGHBOUR)):
@@ -219,7 +236,7 @@ def steady_fe(params, configs, ref, repeats, log) -> list[dict]:
                 return its
             row[f"{key}_its"] = warm()
             row[f"{key}_s"], row[f"{key}_cpu_s"] = best_time(warm, repeats)
-            row[f"{key}_mdot_err"] = abs(m.evaluate()["mdot"] / ref["mdot"] - 1.0)
+            row[f"{key}_mdot_err"] = abs(m.evaluate()["mdot"] / exact["values"]["mdot"] - 1.0)
         # explicit locked flow as the initial guess
         try:
             Xl = locked_guess(chute, params, TABLE3)
@@ -231,13 +248,14 @@ def steady_fe(params, configs, ref, repeats, log) -> list[dict]:
                 return its
             row["locked_its"] = from_locked()
             row["locked_s"], row["locked_cpu_s"] = best_time(from_locked, repeats)
-            row["locked_mdot_err"] = abs(m.evaluate()["mdot"] / ref["mdot"] - 1.0)
+            row["locked_mdot_err"] = abs(m.evaluate()["mdot"] / exact["values"]["mdot"] - 1.0)
         except (ConvergenceError, ValueError) as err:
             row["locked_error"] = str(err)
         if timed_cold:
             row["cold_s"], row["cold_cpu_s"] = best_time(
                 lambda: Chute(params, disc).solve("depth", TABLE3), 1, 0)
-        log(f"  {row['solver']} {cells:4d} cells grading {grading:g}: mdot err {row['mdot_err']:.2e}, "
+        log(f"  {params.friction} {row['solver']} {cells:4d} cells grading {grading:g}: mdot err "
+            f"{row['mdot_err']:.2e} (discretization {row['mdot_err_disc']:.2e}), "
             f"profile err {row['profile_err']:.2e}, warm {1e3 * row['warm_s']:.2f} ms "
             f"(cpu {1e3 * row['warm_cpu_s']:.2f}) "
             f"({row['warm_its']} its), locked {1e3 * row.get('locked_s', math.nan):.2f} ms, "
@@ -246,10 +264,11 @@ def steady_fe(params, configs, ref, repeats, log) -> list[dict]:
     return rows
 
 
-def steady_peer(params, tols, ref, repeats, log) -> list[dict]:
+def steady_peer(params, tols, exact, repeats, log) -> list[dict]:
+    """The collocation peer with exact locking at several tolerances, against the exact values."""
     rows = []
     for tol in tols:
-        peer = PeerBVP(params, tol=tol)
+        peer = PeerBVP(params, tol=tol, exact=True, max_nodes=100000)
         row = dict(solver="peer", tol=tol)
         t0, c0 = time.perf_counter(), time.process_time()
         br = peer.branch(TABLE3 * 1.05)
@@ -257,8 +276,8 @@ def steady_peer(params, tols, ref, repeats, log) -> list[dict]:
         row["cold_s"], row["cold_cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
         row["branch_points"] = len(br)
         row["mdot"] = st.values["mdot"]
-        row["mdot_err"] = abs(st.values["mdot"] / ref["mdot"] - 1.0)
-        row["profile_err"] = profile_error(peer_fields(peer, st, XI_SAMPLES), ref["fields"])
+        row["mdot_err"] = abs(st.values["mdot"] / exact["values"]["mdot"] - 1.0)
+        row["profile_err"] = profile_error(peer_fields(peer, st, XI_SAMPLES), exact["fields"])
         row["nodes"] = st.nodes
         near = peer.on_branch_at_depth(br, NEIGHBOUR)
         row["warm_s"], row["warm_cpu_s"] = best_time(lambda: peer.at_depth(near, TABLE3), repeats)
@@ -299,8 +318,8 @@ def fe_branch(params, disc, ds_max=None, refine_tol=None, runs=1):
     return t, result
 
 
-def peer_branch(params, tol, upper=30.0, xatol=1e-7):
-    peer = PeerBVP(params, tol=tol)
+def peer_branch(params, tol, upper=30.0, xatol=1e-7, exact=True):
+    peer = PeerBVP(params, tol=tol, exact=exact, max_nodes=100000)
     t0, c0 = time.perf_counter(), time.process_time()
     br = peer.branch(upper)
     events = []
@@ -326,6 +345,92 @@ def fold_errors(events, ref_events) -> dict:
     if set(e) == set(re_) == {"max", "min"}:
         out["extremum_err"] = max(abs(e[k] / re_[k] - 1) for k in e)
     return out
+
+
+# --- the exact (eps -> 0) model and AUTO-07p (issues 9, 12) ----------------------------------
+TABLE3_KEYS = ("mdot", "u_surface", "u_slip", "T_base")
+AUTO_NTST = (25, 50, 100, 200, 400, 800)
+AUTO_TIMED_NTST = 50
+
+
+def exact_table3(params) -> dict:
+    """Table 3 of the exact model: the collocation peer with exact locking (solve_bvp's
+    residual control refines around the locking corner; tol 1e-6 -> 1e-7 moves mdot* 2e-11)."""
+    peer = PeerBVP(params, tol=1e-6, exact=True, max_nodes=100000)
+    st = peer.on_branch_at_depth(peer.branch(TABLE3 * 1.05), TABLE3)
+    return dict(values={k: st.values[k] for k in TABLE3_KEYS}, nodes=st.nodes,
+                fields=peer_fields(peer, st, XI_SAMPLES))
+
+
+def exact_events(values: dict) -> list[dict]:
+    """Fold and extremum events (the fold_errors() form) from deliverable values by name."""
+    return [dict(kind="fold", depth=values["fold_upper"]),
+            dict(kind="fold", depth=values["fold_lower"]),
+            dict(kind="max", mdot=values["mdot_max"]), dict(kind="min", mdot=values["mdot_min"])]
+
+
+def auto_section(params, table3: dict, repeats: int, log) -> dict:
+    """AUTO-07p's Fig 7a deliverable: NTST sweep (NCOL 4) and the NTST-50 run timed
+    (min of ``repeats``).  Folds and extrema against AUTO's finest NTST, Table 3 against
+    ``table3`` (the exact values by name)."""
+    reason = auto07p.missing()
+    if reason:
+        log(f"AUTO-07p part skipped: {reason}")
+        return dict(skipped=reason)
+    work = Path(tempfile.mkdtemp(prefix="granflow-auto07p-"))
+    try:
+        sw = auto07p.sweep(params, list(AUTO_NTST), work=work)
+        ref = dict(sw["reference"], **{f"table3_{k}": v for k, v in table3.items()})
+        for r in sw["runs"]:
+            auto07p.score(r, ref)
+            log(f"  AUTO NTST {r['ntst']}: {r['cpu_s']:.2f} s cpu ({r['wall_s']:.2f} wall), "
+                f"{r['points']} + {r['points_mdot_run']} points, fold err {r['fold_err']:.1e}, "
+                f"extremum err {r['extremum_err']:.1e}, Table 3 mdot* err "
+                f"{r['error']['table3_mdot']:.1e}")
+        timed = [auto07p.fig7a(params, auto07p.Settings(ntst=AUTO_TIMED_NTST), work)
+                 for _ in range(repeats)]
+    except auto07p.AutoError as err:
+        log(f"AUTO-07p part failed: {err}")
+        return dict(skipped=f"AUTO-07p failed: {err}")
+    shutil.rmtree(work, ignore_errors=True)
+    best = dict(next(r for r in sw["runs"] if r["ntst"] == AUTO_TIMED_NTST))
+    best.update(cpu_s=min(r["cpu_s"] for r in timed), wall_s=min(r["wall_s"] for r in timed))
+    return dict(sweep=sw["runs"], reference=ref, reference_is=sw["reference_is"], timed=best)
+
+
+def granflow_cli_branch(friction: str, exact: list[dict], repeats: int, log) -> dict:
+    """`granflow branch --from 1 --to 30` with its defaults (and --friction) as a new process:
+    wall and CPU time (min of ``repeats`` after one untimed run), points, fold and extremum
+    errors against ``exact``."""
+    exe = Path(sys.executable).with_name("granflow")
+    with tempfile.TemporaryDirectory() as tmp:
+        csv_path = Path(tmp) / "branch.csv"
+        cmd = [str(exe), "branch", "--from", "1", "--to", "30", "--friction", friction,
+               "--out", str(csv_path), "--json"]
+        best = None
+        for i in range(repeats + 1):
+            csv_path.unlink(missing_ok=True)
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            res = subprocess.run(cmd, capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            if res.returncode != 0:
+                log(f"  granflow branch --friction {friction} failed: {res.stderr.strip()[-300:]}")
+                return dict(failed=res.stderr.strip()[-300:], friction=friction)
+            cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+            if i and (best is None or cpu < best["cpu_s"]):
+                best = dict(cpu_s=cpu, wall_s=wall)
+        out = json.loads(res.stdout)
+        points = len(csv_path.read_text().splitlines()) - 1
+    events = ([dict(kind="fold", depth=f["depth"]) for f in out["folds"]]
+              + [dict(kind=e["kind"], mdot=e["mdot"]) for e in out["mdot_extrema"]])
+    row = dict(friction=friction, points=points, solve_s=out.get("wall_time_s"), **best,
+               **fold_errors(events, exact))
+    log(f"  granflow branch --friction {friction}: {row['cpu_s']:.2f} s cpu "
+        f"({row['wall_s']:.2f} wall), {points} points, fold err {fmt(row.get('fold_err'))}, "
+        f"extremum err {fmt(row.get('extremum_err'))}")
+    return row
 
 
 # --- 3. peer against FE along the branches ----------------------------------------------------
@@ -522,35 +627,64 @@ def transient_section(quick: bool, log=print) -> dict | None:
 
 
 # --- plots and report ----------------------------------------------------------------------------
-def plot_work_precision(fe_rows, peer_rows, path: Path) -> None:
+def plot_work_precision(R: dict, path: Path) -> None:
+    """Steady work-precision at Table 3 (two panels) and the Fig 7a deliverable (third panel):
+    time against the error from the exact model."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharey=True)
-    for ax, key, label in ((axes[0], "mdot_err", r"relative error in $\dot m^*$"),
-                           (axes[1], "profile_err", r"profile error (max of $\nu$, $u^*$, $T^*$)")):
-        for deg, marker in ((1, "s"), (2, "o")):
-            for grading, ls in ((0.0, ":"), (4.0, "-"), (8.0, "--")):
-                rows = [r for r in fe_rows if r["degree"] == deg and r["grading"] == grading
-                        and "failed" not in r]
-                if not rows:
-                    continue
-                rows.sort(key=lambda r: r["cells"])
-                ax.loglog([max(r[key], 1e-13) for r in rows], [1e3 * r["warm_cpu_s"] for r in rows],
-                          marker=marker, ls=ls, label=f"FE P{deg}, grading {grading:g}")
-        pr = sorted(peer_rows, key=lambda r: -r["tol"])
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    for ax, key, label in ((axes[0], "mdot_err", r"relative error in $\dot m^*$ vs exact"),
+                           (axes[1], "profile_err", r"profile error vs exact (max of $\nu$, $u^*$, $T^*$)")):
+        for law in ("inverse", "regularized"):
+            for deg, marker in ((1, "s"), (2, "o")):
+                for grading, ls in ((0.0, ":"), (4.0, "-"), (8.0, "--")):
+                    rows = [r for r in R["steady_fe"] if r["degree"] == deg and
+                            r["grading"] == grading and r.get("friction") == law
+                            and "failed" not in r]
+                    if not rows:
+                        continue
+                    rows.sort(key=lambda r: r["cells"])
+                    ax.loglog([max(r[key], 1e-13) for r in rows],
+                              [1e3 * r["warm_cpu_s"] for r in rows], marker=marker, ls=ls,
+                              color=None if law == "inverse" else "grey",
+                              label=f"FE P{deg}, grading {grading:g}, {law}")
+        pr = sorted(R["steady_peer"], key=lambda r: -r["tol"])
         ax.loglog([max(r[key], 1e-13) for r in pr], [1e3 * r["warm_cpu_s"] for r in pr], "k^-",
-                  label="peer (solve_bvp), tol 1e-3..1e-8")
+                  label="collocation peer, exact locking")
         ax.axvline(1e-6, color="grey", lw=0.8)
         ax.set_xlabel(label)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].axhline(10.0, color="red", lw=0.8, ls="--")
-    axes[0].text(1.2e-6, 11, "target 10 ms", color="red", fontsize=8)
     axes[0].set_ylabel("time of a warm steady solve [ms]\n(process CPU time, min of repeats)")
-    axes[0].legend(fontsize=7)
-    fig.suptitle("Work-precision at Table 3 (smooth, 15 deg, h/d = 9.89): error vs time, "
-                 "min of repeats after warm-up", fontsize=10)
+    axes[0].legend(fontsize=6)
+    ax = axes[2]
+    b = R["branch"]
+    for r in b["rows"]:
+        err = max(r.get("fold_err", math.nan), r.get("extremum_err", math.nan))
+        style = {"FE": "o" if r["friction"] == "inverse" else "s", "peer": "^"}[r["solver"]]
+        ax.loglog([err], [r["cpu_s"]], style, label=f"{r['solver']} {r['friction']}: "
+                                                     f"{r['setting']} (in-process)")
+    for c in b.get("cli", []):
+        if "failed" not in c:
+            ax.loglog([max(c["fold_err"], c["extremum_err"])], [c["cpu_s"]], "*", ms=12,
+                      label=f"granflow branch --friction {c['friction']} (process)")
+    auto = R.get("auto", {})
+    if "sweep" in auto:
+        sw = auto["sweep"][:-1]          # the finest NTST is the folds' reference
+        ax.loglog([max(r["fold_err"], r["extremum_err"]) for r in sw], [r["cpu_s"] for r in sw],
+                  "kD-", label="AUTO-07p, NTST " + ", ".join(str(r["ntst"]) for r in sw))
+        for r in sw:
+            ax.annotate(str(r["ntst"]), (max(r["fold_err"], r["extremum_err"]), r["cpu_s"]),
+                        fontsize=7, xytext=(4, 2), textcoords="offset points")
+    ax.axvline(1e-6, color="grey", lw=0.8)
+    ax.set_xlabel("max of fold and mdot* extremum errors vs exact")
+    ax.set_ylabel("Fig 7a deliverable, h/d 1 -> 30 [s CPU]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=6)
+    fig.suptitle("Work-precision against the exact (eps -> 0) model: Table 3 steady solves "
+                 "(left, middle) and the Fig 7a branch with folds and extrema (right)",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
@@ -610,36 +744,60 @@ def write_report(R: dict, path: Path) -> None:
     for row in t:
         w(f"| {row['target']} | {row['measured']} | {'yes' if row['met'] else '**no**'} |")
     w("")
-    ref = R["reference"]
+    ex = R["exact"]
+    w("## The exact model (eps -> 0) and how errors are split\n")
+    w("Every error below is relative and against the exact model: Coulomb friction with exact "
+      "locking (A2 in its max(0, .) form), no regularization, mesh -> 0. Table 3 (h/d = 9.89): "
+      f"the collocation peer with exact locking (solve_bvp, tol 1e-6, {ex['table3_nodes']} "
+      "nodes; residual control refines around the locking corner). Folds and extrema of Fig 7a: "
+      f"{ex['branch']['source']}. Each error is split into its discretization part (against "
+      "the same friction law and eps on a 4x finer mesh) and its regularization part (that "
+      "finer mesh against the exact model).\n")
+    w("| Table 3 | mdot* | u_L* | u_sl* | T0* |\n|---|---|---|---|---|")
+    w("| exact | " + " | ".join(f"{ex['table3'][k]:.10f}" for k in TABLE3_KEYS) + " |")
+    auto = R.get("auto", {})
+    if "sweep" in auto:
+        fin = auto["sweep"][-1]
+        w(f"| AUTO-07p NTST {fin['ntst']} | " + " | ".join(
+            f"{fin['table3'][k]:.10f}" for k in TABLE3_KEYS) + " |")
+    for law, r in R["reference"].items():
+        w(f"| FE P2 {r['cells']} cells, {law} law, eps {r['eps']:g} | " + " | ".join(
+            f"{r['values'][k]:.10f}" for k in TABLE3_KEYS) + " |")
+    for law, r in R["reference"].items():
+        w(f"| regularization error of the {law} law at eps {r['eps']:g} | " + " | ".join(
+            f"{r['regularization_err'][k]:.1e}" for k in TABLE3_KEYS) + " |")
+    b_ = ex["branch"]
+    w(f"\nFig 7a, exact: folds at h/d = {b_['fold_upper']:.8f}, {b_['fold_lower']:.8f}; mdot* "
+      f"max {b_['mdot_max']:.8f}, min {b_['mdot_min']:.8f}.\n")
     w("## 1. Steady solve at Table 3 (h/d = 9.89)\n")
-    w(f"Reference: FE P2, {ref['cells']} cells, grading 4: mdot* = {ref['mdot']:.12f}. "
-      f"Peer at tol {ref['peer_tol']:.0e}: mdot* = {ref['peer_mdot']:.12f} "
-      f"(relative difference {ref['peer_vs_ref']:.1e}); this is the agreement of two independent "
-      "discretizations of the same equations.\n")
     w("Errors: mdot* relative; profile = max over nu, u*, T* of the max-norm difference on "
-      f"{XI_SAMPLES.size} points of the mass coordinate, relative to the reference's max. "
-      f"warm: Newton from the converged state at h/d = {NEIGHBOUR} (a nearby earlier solve; "
-      f"the Newton ball of the regularized Coulomb law is small) + evaluate(); from h/d = "
-      f"{FAR_NEIGHBOUR}: the same from one step of the package's branch trace there; locked: "
-      "from the explicit locked-flow solution (analytic.locked_flow); cold: Chute.solve from a "
-      "thin layer through the S-curve (about 100 continuation points).\n")
-    w(f"| solver | cells | grading | unknowns | mdot* error | profile error | warm cpu/wall [ms] "
-      f"(its) | from h/d = {FAR_NEIGHBOUR} cpu/wall [ms] (its) | from locked flow cpu/wall [ms] "
-      "(its) | cold cpu/wall [s] |")
-    w("|---|---|---|---|---|---|---|---|---|---|")
+      f"{XI_SAMPLES.size} points of the mass coordinate, relative to the exact profile's max; "
+      "total = against the exact model, disc. = against the same law on P2 "
+      f"{next(iter(R['reference'].values()))['cells']} cells. "
+      f"warm: Newton from the converged state at h/d = {NEIGHBOUR} (a nearby earlier solve) + "
+      f"evaluate(); from h/d = {FAR_NEIGHBOUR}: the same from one step of the package's branch "
+      "trace there; locked: from the explicit locked-flow solution (analytic.locked_flow); "
+      "cold: Chute.solve from a thin layer.\n")
+    w(f"| law | solver | cells | grading | unknowns | mdot* error (disc.) | profile error (disc.) "
+      f"| warm cpu/wall [ms] (its) | from h/d = {FAR_NEIGHBOUR} cpu/wall [ms] (its) | from "
+      "locked flow cpu/wall [ms] (its) | cold cpu/wall [s] |")
+    w("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in R["steady_fe"]:
         if "failed" in r:
-            w(f"| {r['solver']} | {r['cells']} | {r['grading']:g} | - | failed: {r['failed']} "
-              "| | | | | |")
+            w(f"| {r['friction']} | {r['solver']} | {r['cells']} | {r['grading']:g} | - | "
+              f"failed: {r['failed']} | | | | | |")
             continue
         locked = (f"{1e3 * r['locked_cpu_s']:.2f} / {1e3 * r['locked_s']:.2f} "
                   f"({r['locked_its']})" if "locked_s" in r else "no convergence")
         cold = (f"{r['cold_cpu_s']:.2f} / {r['cold_s']:.2f}" if "cold_s" in r else "-")
-        w(f"| {r['solver']} | {r['cells']} | {r['grading']:g} | {r['unknowns']} | "
-          f"{fmt(r['mdot_err'])} | {fmt(r['profile_err'])} | {1e3 * r['warm_cpu_s']:.2f} / "
-          f"{1e3 * r['warm_s']:.2f} ({r['warm_its']}) | {1e3 * r['far_cpu_s']:.2f} / "
-          f"{1e3 * r['far_s']:.2f} ({r['far_its']}) | {locked} | {cold} |")
-    w("\n| peer tol | nodes | mdot* error | profile error | warm cpu/wall [ms] | cold cpu/wall [s] "
+        w(f"| {r['friction']} | {r['solver']} | {r['cells']} | {r['grading']:g} | "
+          f"{r['unknowns']} | {fmt(r['mdot_err'])} ({fmt(r['mdot_err_disc'])}) | "
+          f"{fmt(r['profile_err'])} ({fmt(r['profile_err_disc'])}) | "
+          f"{1e3 * r['warm_cpu_s']:.2f} / {1e3 * r['warm_s']:.2f} ({r['warm_its']}) | "
+          f"{1e3 * r['far_cpu_s']:.2f} / {1e3 * r['far_s']:.2f} ({r['far_its']}) | {locked} | "
+          f"{cold} |")
+    w("\nThe collocation peer with exact locking (its discretization error only):\n")
+    w("| peer tol | nodes | mdot* error | profile error | warm cpu/wall [ms] | cold cpu/wall [s] "
       "(branch points) |")
     w("|---|---|---|---|---|---|")
     for r in R["steady_peer"]:
@@ -649,16 +807,74 @@ def write_report(R: dict, path: Path) -> None:
     w("\n![work-precision](work_precision.png)\n")
     w("## 2. Whole Fig 7a branch, h/d = 1 to 30, folds and mdot* extrema\n")
     b = R["branch"]
-    w("Fold reference: FE P2 400 cells, package step policy: folds at h/d = "
-      + ", ".join(f"{x:.8f}" for x in b["reference"]["folds"]) + ".\n")
-    w("| solver | setting | cpu / wall [s] | points | fold error | extremum (mdot*) error | end |")
-    w("|---|---|---|---|---|---|---|")
+    w("Errors against the exact folds and extrema; in brackets the discretization part "
+      "(against the same law on P2 400 cells). The regularization part, P2 400 cells against "
+      "exact: " + "; ".join(f"{law}: folds {fmt(e.get('fold_err'), '.1e')}, extrema "
+                           f"{fmt(e.get('extremum_err'), '.1e')}"
+                           for law, e in b["reference"].items()) + ".\n")
+    w("| solver | law | setting | cpu / wall [s] | points | fold error (disc.) | extremum (mdot*) "
+      "error (disc.) | end |")
+    w("|---|---|---|---|---|---|---|---|")
     for r in b["rows"]:
-        w(f"| {r['solver']} | {r['setting']} | {r['cpu_s']:.2f} / {r['time_s']:.2f} | {r['points']} | "
-          f"{fmt(r.get('fold_err'))} | {fmt(r.get('extremum_err'))} | {r.get('stop', '')} |")
+        disc = lambda k: f" ({fmt(r[k])})" if k in r else ""          # noqa: E731
+        w(f"| {r['solver']} | {r['friction']} | {r['setting']} | {r['cpu_s']:.2f} / "
+          f"{r['time_s']:.2f} | {r['points']} | {fmt(r.get('fold_err'))}{disc('fold_err_disc')} "
+          f"| {fmt(r.get('extremum_err'))}{disc('extremum_err_disc')} | {r.get('stop', '')} |")
     w("")
+    w("### granflow and AUTO-07p side by side (one run, same machine)\n")
+    if "load_side_by_side" in R:
+        w(f"1-min load average when this part started: {R['load_side_by_side']:.2f} "
+          f"({R['cpus']} cores).\n")
+    if "skipped" in auto:
+        w(f"AUTO-07p part skipped: {auto['skipped']}\n")
+    else:
+        a = auto["timed"]
+        w("AUTO-07p: benchmarks/auto07p (granflow.f90, our own model of A1-A6 with exact "
+          "locking; run.py drives the Debian auto-07p build). Its deliverable is two runs from "
+          "a thin layer: h/d as principal parameter (folds = limit points, Table 3 = user "
+          "point, stop at h/d = 30), then mdot* as principal parameter (its limit points are "
+          "the mdot* extrema). granflow: the CLI as a new process (imports, JIT cache hits, "
+          "CSV and checkpoint writes included), min of repeats after one untimed run; the "
+          "in-process solve of the same defaults is in the table above. CPU time of the "
+          "processes; both single-threaded (OMP_NUM_THREADS=1 for AUTO).\n")
+        w("| solver | setting | cpu / wall [s] | points | fold error | extremum error | "
+          "Table 3 mdot* error |\n|---|---|---|---|---|---|---|")
+        for c in b["cli"]:
+            if "failed" in c:
+                w(f"| granflow | branch --friction {c['friction']} | failed: {c['failed']} "
+                  "| | | | |")
+                continue
+            w(f"| granflow | `branch --from 1 --to 30 --friction {c['friction']}` | "
+              f"{c['cpu_s']:.2f} / {c['wall_s']:.2f} | {c['points']} | "
+              f"{fmt(c.get('fold_err'), '.1e')} | {fmt(c.get('extremum_err'), '.1e')} | - |")
+        w(f"| AUTO-07p | NTST {a['ntst']}, NCOL 4 (min of repeats) | {a['cpu_s']:.2f} / "
+          f"{a['wall_s']:.2f} | {a['points']} + {a['points_mdot_run']} | {a['fold_err']:.1e} | "
+          f"{a['extremum_err']:.1e} | {a['error']['table3_mdot']:.1e} |")
+        for c in b["cli"]:
+            if "failed" not in c:
+                w(f"\nRatio granflow ({c['friction']}) / AUTO-07p: **{c['cpu_s'] / a['cpu_s']:.2f}** "
+                  "(issue 12's goal: <= 0.5).")
+        w("\nAUTO-07p's NTST sweep (NCOL 4, one run each; folds and extrema against "
+          f"{auto['reference_is']}, Table 3 against the exact peer):\n")
+        w("| NTST | cpu / wall [s] | points (run 1 + run 2) | upper fold h/d | lower fold h/d | "
+          "mdot* max | mdot* min | Table 3 mdot* | fold error | extremum error | Table 3 mdot* "
+          "error |\n|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in auto["sweep"]:
+            v = r["values"]
+            w(f"| {r['ntst']} | {r['cpu_s']:.2f} / {r['wall_s']:.2f} | {r['points']} + "
+              f"{r['points_mdot_run']} | {v['fold_upper']:.8f} | {v['fold_lower']:.8f} | "
+              f"{v['mdot_max']:.8f} | {v['mdot_min']:.8f} | {v['table3_mdot']:.8f} | "
+              f"{r['fold_err']:.1e} | {r['extremum_err']:.1e} | {r['error']['table3_mdot']:.1e} |")
+        w("\nAUTO's values do not converge like a power of NTST at Table 3: the velocity profile "
+          "has a corner where the layer locks (u* is C1), and the collocation error depends on "
+          "where that corner falls in its mesh interval. The folds and extrema converge "
+          "monotonically from NTST 50 on.\n")
+    w("![work-precision](work_precision.png)\n")
     w("## 3. Peer against FE, point by point along the branches\n")
-    w("Every FE branch point (package step policy) is matched by a peer solve (tol 1e-6) in its "
+    w("Both solvers on the same regularized model here (Fig 7a: the regularized law at eps "
+      "1e-4 in both; Fig 6a has no friction), so the differences are those of two "
+      "discretizations. "
+      "Every FE branch point (package step policy) is matched by a peer solve (tol 1e-6) in its "
       "better-conditioned parameter: the slip velocity u_sl* where the branch is steep in h/d "
       "(|d ln(h/d)/d ln u_sl*| <= 1, around the folds), the depth elsewhere (deep layers, where "
       "h/d changes 50x faster than u_sl*). Maximum relative differences over the branch:\n")
@@ -714,12 +930,13 @@ def main(argv=None) -> int:
     out = Path(args.out)
     if args.from_json:
         R = json.loads((out / "results.json").read_text())
-        plot_work_precision(R["steady_fe"], R["steady_peer"], out / "work_precision.png")
+        plot_work_precision(R, out / "work_precision.png")
         plot_branches(R["compare"]["fig6a"], R["compare"]["fig7a"], R["compare"]["fig6a_400"],
                       R["compare"]["fig7a_400"], out / "branches.png")
         write_report(R, out / "REPORT.md")
         return 0
     quick = args.quick
+    out.mkdir(parents=True, exist_ok=True)
     T0 = time.perf_counter()
     R = dict(date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), load_start=load(),
              machine=f"{platform.machine()} {platform.system()}", cpus=os.cpu_count(), quick=quick)
@@ -727,74 +944,118 @@ def main(argv=None) -> int:
     def log(msg):
         print(msg, flush=True)
 
-    fc = make_parameters("smooth", "frictional-collisional", theta=15.0)
+    fc = make_parameters("smooth", "frictional-collisional", theta=15.0)      # default law
+    fc_reg = make_parameters("smooth", "frictional-collisional", theta=15.0,
+                             friction="regularized")
     co = make_parameters("smooth", "collisional", theta=15.0)
     repeats = 3 if quick else 7
 
-    # reference at 4x the finest P2 mesh
+    log("exact model (eps -> 0): Table 3 by the collocation peer with exact locking")
+    exact = exact_table3(fc)
+    log("  " + ", ".join(f"{k} {v:.10f}" for k, v in exact["values"].items())
+        + f" ({exact['nodes']} nodes)")
+    log("AUTO-07p peer (exact locking), NTST sweep")
+    R["auto"] = auto_section(fc, exact["values"], 1 if quick else 3, log)
+    if "skipped" in R["auto"]:
+        log("  exact folds and extrema from the collocation peer instead (tol 1e-6)")
+        _, _, ev, _ = peer_branch(fc, 1e-6, xatol=1e-9)
+        folds = sorted((e["depth"] for e in ev if e["kind"] == "fold"), reverse=True)
+        ext = {e["kind"]: e["mdot"] for e in ev if e["kind"] in ("max", "min")}
+        exact_branch = dict(fold_upper=folds[0], fold_lower=folds[1], mdot_max=ext["max"],
+                            mdot_min=ext["min"], source="collocation peer, exact locking, tol 1e-6")
+    else:
+        exact_branch = {k: R["auto"]["reference"][k]
+                        for k in ("fold_upper", "fold_lower", "mdot_max", "mdot_min")}
+        exact_branch["source"] = f"AUTO-07p, exact locking, {R['auto']['reference_is']}"
+    ref_events = exact_events(exact_branch)
+    R["exact"] = dict(table3=exact["values"], table3_nodes=exact["nodes"], branch=exact_branch)
+
+    # discretization references: each law at its eps on 4x the finest P2 mesh
     finest = 200 if quick else 400
-    log(f"reference: P2 {4 * finest} cells")
-    base = Chute(fc, Discretization(cells=finest))
-    fe_solve_depth(base, TABLE3)
-    ref_chute = fe_refine(fc, base, Discretization(cells=4 * finest), TABLE3)
-    ref = dict(cells=4 * finest, mdot=ref_chute.model.evaluate()["mdot"],
-               fields=fe_fields(ref_chute.model, XI_SAMPLES))
+    refs = {}
+    for prm in (fc, fc_reg):
+        log(f"discretization reference ({prm.friction}, eps {prm.eps:g}): P2 {4 * finest} cells")
+        base = Chute(prm, Discretization(cells=finest))
+        fe_solve_depth(base, TABLE3)
+        ref_chute = fe_refine(prm, base, Discretization(cells=4 * finest), TABLE3)
+        v = ref_chute.model.evaluate()
+        refs[prm.friction] = dict(cells=4 * finest, mdot=v["mdot"], eps=prm.eps,
+                                  values={k: v[k] for k in TABLE3_KEYS},
+                                  fields=fe_fields(ref_chute.model, XI_SAMPLES))
+        refs[prm.friction]["regularization_err"] = {
+            k: abs(v[k] / exact["values"][k] - 1) for k in TABLE3_KEYS}
 
     log("steady FE")
     if quick:
         configs = [(2, c, 4.0, c == 100) for c in (50, 100, 200)] + [(1, 200, 4.0, False)]
+        configs_reg = [(2, c, 4.0, False) for c in (100, 200)]
     else:
         configs = ([(1, c, g, g == 4.0) for g in (0.0, 4.0, 8.0) for c in (100, 200, 400, 800)]
                    + [(2, c, g, g == 4.0) for g in (0.0, 4.0, 8.0) for c in (25, 50, 100, 200, 400)])
-    R["steady_fe"] = steady_fe(fc, configs, ref, repeats, log)
+        configs_reg = [(2, c, 4.0, False) for c in (25, 50, 100, 200, 400)]
+    R["steady_fe"] = (steady_fe(fc, configs, refs[fc.friction], exact, repeats, log)
+                      + steady_fe(fc_reg, configs_reg, refs[fc_reg.friction], exact, repeats, log))
 
-    log("steady peer")
-    tols = (1e-3, 1e-5, 1e-6) if quick else (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
-    R["steady_peer"] = steady_peer(fc, tols, ref, max(3, repeats // 2), log)
-    tight = R["steady_peer"][-1]
-    ref.update(peer_tol=tight["tol"], peer_mdot=tight["mdot"], peer_vs_ref=tight["mdot_err"])
-    R["reference"] = {k: v for k, v in ref.items() if k != "fields"}
+    log("steady peer (exact locking)")
+    tols = (1e-3, 1e-5) if quick else (1e-3, 1e-4, 1e-5)
+    R["steady_peer"] = steady_peer(fc, tols, exact, max(3, repeats // 2), log)
+    R["reference"] = {law: {k: v for k, v in r.items() if k != "fields"}
+                      for law, r in refs.items()}
 
     log("branches")
     rows = []
-    t, res = fe_branch(fc, Discretization(cells=400))
-    ref_events, fe7_fine = res["events"], res["points"]
-    branch = dict(reference=fold_errors(ref_events, ref_events))
-    branch_cfgs = [("package defaults (P2 200 cells, ds_max 1, refine_tol 1e-10)",
-                    Discretization(), None, None),
-                   ("P2 100 cells, refine_tol 1e-7", Discretization(cells=100), None, 1e-7),
-                   ("P2 75 cells, refine_tol 1e-7", Discretization(cells=75), None, 1e-7)]
+    fe_refs = {}
+    for prm in (fc, fc_reg):
+        _, res = fe_branch(prm, Discretization(cells=400))
+        fe_refs[prm.friction] = res
+    branch = dict(exact=exact_branch,
+                  reference={law: fold_errors(r["events"], ref_events)
+                             for law, r in fe_refs.items()})
+    fe7_fine = fe_refs[fc_reg.friction]["points"]
+    branch_cfgs = [(fc, "package defaults (P2 200 cells)", Discretization(), None, None),
+                   (fc, "P2 100 cells, refine_tol 1e-7", Discretization(cells=100), None, 1e-7),
+                   (fc, "P2 75 cells, refine_tol 1e-7", Discretization(cells=75), None, 1e-7),
+                   (fc_reg, "package defaults (P2 200 cells)", Discretization(), None, None)]
     if quick:
-        branch_cfgs = branch_cfgs[:2]
-    for setting, disc, ds_max, rtol in branch_cfgs:
-        t, res = fe_branch(fc, disc, ds_max, rtol, runs=1 if quick else 2)
-        row = dict(solver="FE", setting=setting, time_s=t[0], cpu_s=t[1], points=len(res["points"]),
-                   stop=res["stop"], **fold_errors(res["events"], ref_events))
-        log(f"  FE {setting}: {t[0]:.2f} s (cpu {t[1]:.2f}), {row['points']} points, fold err "
-            f"{fmt(row.get('fold_err'))}")
+        branch_cfgs = branch_cfgs[::3]
+    for prm, setting, disc, ds_max, rtol in branch_cfgs:
+        t, res = fe_branch(prm, disc, ds_max, rtol, runs=1 if quick else 2)
+        disc_err = fold_errors(res["events"], fe_refs[prm.friction]["events"])
+        row = dict(solver="FE", friction=prm.friction, eps=prm.eps, setting=setting,
+                   time_s=t[0], cpu_s=t[1], points=len(res["points"]), stop=res["stop"],
+                   fold_err_disc=disc_err.get("fold_err"),
+                   extremum_err_disc=disc_err.get("extremum_err"),
+                   **fold_errors(res["events"], ref_events))
+        log(f"  FE {prm.friction} {setting}: {t[0]:.2f} s (cpu {t[1]:.2f}), {row['points']} "
+            f"points, fold err {fmt(row.get('fold_err'))}, extremum err "
+            f"{fmt(row.get('extremum_err'))}")
         rows.append(row)
-        if setting.startswith("package"):
+        if prm is fc_reg and setting.startswith("package"):
             fe7_points = res["points"]
-    for tol in ((1e-5,) if quick else (1e-4, 1e-5, 1e-6)):
+    for tol in ((1e-5,) if quick else (1e-5, 1e-6)):
         t, br, events, peer = peer_branch(fc, tol)
-        row = dict(solver="peer", setting=f"tol {tol:.0e}, Brent xtol 1e-7", time_s=t[0], cpu_s=t[1],
-                   points=len(br), stop=peer.stalled or "left [1, 30]",
+        row = dict(solver="peer", friction="exact", setting=f"tol {tol:.0e}, Brent xtol 1e-7",
+                   time_s=t[0], cpu_s=t[1], points=len(br), stop=peer.stalled or "left [1, 30]",
                    **fold_errors(events, ref_events))
         log(f"  peer tol {tol:.0e}: {t[0]:.2f} s (cpu {t[1]:.2f}), {len(br)} points, fold err "
             f"{fmt(row.get('fold_err'))}")
         rows.append(row)
     branch["rows"] = rows
+    log("granflow branch --from 1 --to 30 (defaults) as a process, side by side with AUTO-07p")
+    R["load_side_by_side"] = load()
+    branch["cli"] = [granflow_cli_branch(law, ref_events, 1 if quick else 2, log)
+                     for law in ("inverse", "regularized")]
     R["branch"] = branch
 
     log("peer vs FE along Fig 6a and Fig 7a")
     _, res6 = fe_branch(co, Discretization())
     _, res6_fine = fe_branch(co, Discretization(cells=400))
     R["compare"] = {"fig6a": compare_branch(co, res6["points"], 1e-6, 0.02, log),
-                    "fig7a": compare_branch(fc, fe7_points, 1e-6, 0.0, log),
+                    "fig7a": compare_branch(fc_reg, fe7_points, 1e-6, 0.0, log),
                     "fig6a_400": compare_branch(co, res6_fine["points"], 1e-6, 0.02, log),
-                    "fig7a_400": compare_branch(fc, fe7_fine, 1e-6, 0.0, log)}
+                    "fig7a_400": compare_branch(fc_reg, fe7_fine, 1e-6, 0.0, log)}
     spots = []
-    for name, key, prm in (("Fig 6a", "fig6a_400", co), ("Fig 7a", "fig7a_400", fc)):
+    for name, key, prm in (("Fig 6a", "fig6a_400", co), ("Fig 7a", "fig7a_400", fc_reg)):
         rows_ = R["compare"][key]["rows"]
         worst = max(rows_, key=lambda r: abs(r["mdot"][1] / r["mdot"][0] - 1))
         try:
@@ -850,15 +1111,34 @@ def main(argv=None) -> int:
                                    "folds <= 1e-6)",
                             measured=f"{ratio:.1f}x (peer {best_pb['setting']}: "
                                      f"{best_pb['cpu_s']:.1f} s cpu)", met=ratio >= 10))
+    a = R["auto"].get("timed")
+    for c in branch["cli"]:
+        if a is None or "failed" in c:
+            continue
+        ok = max(c.get("fold_err", 1), c.get("extremum_err", 1)) <= 1e-6
+        ratio = c["cpu_s"] / a["cpu_s"]
+        inproc = next(r for r in rows if r["solver"] == "FE" and r["friction"] == c["friction"]
+                      and r["setting"].startswith("package"))
+        targets.append(dict(
+            target=f"issue 12: Fig 7a deliverable (folds and mdot* extrema within 1e-6 of the "
+                   f"exact model), `granflow branch --from 1 --to 30 --friction {c['friction']}` "
+                   f"/ AUTO-07p (NTST {a['ntst']}, NCOL 4) <= 0.5",
+            measured=f"{ratio:.2f} (process: granflow {c['cpu_s']:.2f} s cpu / {c['wall_s']:.2f} "
+                     f"wall, {c['points']} points, fold err {fmt(c.get('fold_err'), '.1e')}, "
+                     f"extremum err {fmt(c.get('extremum_err'), '.1e')}; AUTO {a['cpu_s']:.2f} s "
+                     f"cpu / {a['wall_s']:.2f} wall, {a['points']} + {a['points_mdot_run']} points, "
+                     f"fold err {a['fold_err']:.1e}, extremum err {a['extremum_err']:.1e}); "
+                     f"in-process solve only: {inproc['cpu_s'] / a['cpu_s']:.2f}",
+            met=ok and ratio <= 0.5))
     R["targets"] = targets
     R["load_end"] = load()
     R["runtime_s"] = time.perf_counter() - T0
 
-    plot_work_precision(R["steady_fe"], R["steady_peer"], out / "work_precision.png")
+    (out / "results.json").write_text(json.dumps(R, indent=1, default=float))
+    plot_work_precision(R, out / "work_precision.png")
     plot_branches(R["compare"]["fig6a"], R["compare"]["fig7a"], R["compare"]["fig6a_400"],
                   R["compare"]["fig7a_400"], out / "branches.png")
     write_report(R, out / "REPORT.md")
-    (out / "results.json").write_text(json.dumps(R, indent=1, default=float))
     for row in targets:
         log(f"TARGET {row['target']}: {row['measured']} -> {'met' if row['met'] else 'MISSED'}")
     log(f"done in {R['runtime_s']:.0f} s; report {out / 'REPORT.md'}")

@@ -7,8 +7,7 @@ The model is ``granflow.f90`` next to this file: the steady BVP of the paper's A
 taken from ``granflow_fem.params`` (the only thing shared with the package).  It is compiled
 with gfortran and linked against the objects of the Debian package ``auto-07p``
 (``$AUTO_DIR/lib/*.o``, default /usr/lib/auto-07p), then run as AUTO's own executable: the
-constants file on fort.2, the branch read back from fort.7 (the b-file) and, for profiles, the
-labelled solutions from fort.8 (the s-file).  That is what the ``@r`` command and the Python
+constants file on fort.2, the branch read back from fort.7 (the b-file).  That is what the ``@r`` command and the Python
 CLUI of AUTO do; driving the executable directly keeps the measured time AUTO's alone.
 
 The Fig 7a deliverable takes two AUTO runs from the same start (a uniform thin layer near
@@ -28,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import resource
 import shutil
@@ -177,23 +175,6 @@ def parse_branch(path: Path) -> list[dict]:
     return points
 
 
-def read_profile(work: Path, label: int) -> dict:
-    """The labelled solution ``label`` of the last run's fort.8: Y and the states (z, s, Q,
-    u*, M) at AUTO's NTST * NCOL + 1 mesh points."""
-    lines = (work / "fort.8").read_text().splitlines()
-    i = 0
-    while i < len(lines):
-        head = [int(v) for v in lines[i].split()]
-        ntpl, nar, nrowpr = head[6], head[7], head[8]
-        if head[3] == label:
-            rows = [[float(v) for v in lines[i + 1 + k].split()] for k in range(ntpl)]
-            cols = list(zip(*rows))
-            return dict(Y=cols[0], z=cols[1], s=cols[2], Q=cols[3], u_star=cols[4], M=cols[5])
-        i += 1 + nrowpr
-        del nar
-    raise AutoError(f"no solution labelled {label} in {work / 'fort.8'}")
-
-
 def fig7a(params: Parameters, s: Settings = Settings(), work: Path | None = None) -> dict:
     """The Fig 7a deliverable: the branch h/d 1 -> 30, its folds in h/d and its mdot* extrema
     (two AUTO runs), and the Table 3 state at h/d = 9.89."""
@@ -232,38 +213,39 @@ def deliverable_values(r: dict) -> dict:
 
 
 def sweep(params: Parameters, ntsts: list[int], ncol: int = 4, work: Path | None = None,
-          order: float = 4.0) -> dict:
-    """fig7a() at each NTST; the errors of each against the Richardson extrapolation of the
-    two finest (collocation at Gauss points converges like NTST^-ncol at mesh points; ``order``
-    is the assumed one, and the measured one is reported next to it)."""
+          reference: dict | None = None) -> dict:
+    """fig7a() at each NTST and the relative error of each deliverable value against
+    ``reference`` (deliverable_values() of an exact solution), by default the finest run.
+
+    No Richardson extrapolation: near the locking point Y_L the velocity profile is only C1
+    (gamma has a corner), so the collocation error depends on where Y_L falls in its mesh
+    interval and does not fall like a power of NTST there (measured: Table 3 mdot* moves
+    by -5e-7 from NTST 400 to 800 after +1e-8 from 200 to 400)."""
     work = work or Path(tempfile.mkdtemp(prefix="granflow-auto07p-"))
     runs = [fig7a(params, Settings(ntst=n, ncol=ncol), work) for n in ntsts]
-    vals = [deliverable_values(r) for r in runs]
-    a, b = vals[-2], vals[-1]
-    ratio = ntsts[-1] / ntsts[-2]
-    extrap = {k: b[k] + (b[k] - a[k]) / (ratio**order - 1) for k in b}
-    for r, v in zip(runs, vals):
-        r["values"] = v
-        r["error"] = {k: abs(v[k] / extrap[k] - 1) for k in v}
-        r["max_error"] = max(r["error"][k] for k in ("fold_upper", "fold_lower", "mdot_max",
-                                                     "mdot_min", "table3_mdot"))
-    measured = None
-    if len(runs) >= 3:
-        e1, e2 = (runs[-3]["values"], runs[-2]["values"])
-        num = [abs(e1[k] - e2[k]) for k in ("table3_mdot", "fold_upper", "mdot_min")]
-        den = [abs(e2[k] - b[k]) for k in ("table3_mdot", "fold_upper", "mdot_min")]
-        measured = [math.log(n_ / d_) / math.log(ratio) if n_ > 0 and d_ > 0 else None
-                    for n_, d_ in zip(num, den)]
-    return dict(runs=runs, reference=extrap, assumed_order=order, measured_order=measured,
-                reference_ntst=ntsts[-2:])
+    for r in runs:
+        r["values"] = deliverable_values(r)
+    ref = reference or runs[-1]["values"]
+    for r in runs:
+        score(r, ref)
+    return dict(runs=runs, reference=ref,
+                reference_is="given" if reference else f"NTST {ntsts[-1]}")
+
+
+def score(r: dict, ref: dict) -> None:
+    """Relative errors of a fig7a() result against ``ref`` (deliverable values by name)."""
+    v = r["values"]
+    r["error"] = {k: abs(v[k] / ref[k] - 1) for k in v if k in ref}
+    r["fold_err"] = max(r["error"][k] for k in ("fold_upper", "fold_lower"))
+    r["extremum_err"] = max(r["error"][k] for k in ("mdot_max", "mdot_min"))
+    r["max_error"] = max(r["fold_err"], r["extremum_err"], r["error"]["table3_mdot"])
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--ntst", type=int, default=50, help="mesh intervals (default 50)")
     ap.add_argument("--ncol", type=int, default=4, help="collocation points per interval (2-7)")
-    ap.add_argument("--sweep", help="comma-separated NTST values: errors against the "
-                                    "Richardson extrapolation of the two finest")
+    ap.add_argument("--sweep", help="comma-separated NTST values: errors against the finest")
     ap.add_argument("--work", help="build and run directory (default: a new temporary one)")
     ap.add_argument("--json", action="store_true", help="print JSON")
     args = ap.parse_args(argv)
@@ -303,8 +285,6 @@ def main(argv: list[str] | None = None) -> int:
               f"u_L* {v['table3_u_surface']:.8f} u_sl* {v['table3_u_slip']:.8f} "
               f"T0* {v['table3_T_base']:.8f}"
               + (f"; max error {r['max_error']:.1e}" if ntsts else ""))
-    if ntsts:
-        print(f"measured order (Table 3 mdot*, upper fold, mdot* min): {out['measured_order']}")
     return 0
 
 
