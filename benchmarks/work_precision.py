@@ -398,6 +398,17 @@ def auto_section(params, table3: dict, repeats: int, log) -> dict:
     return dict(sweep=sw["runs"], reference=ref, reference_is=sw["reference_is"], timed=best)
 
 
+def granflow_cli_steady(friction: str) -> dict:
+    """`granflow steady --depth 9.89 --json` with its defaults and --friction: the Table 3 values."""
+    exe = Path(sys.executable).with_name("granflow")
+    res = subprocess.run([str(exe), "steady", "--depth", str(TABLE3), "--friction", friction,
+                          "--json"], capture_output=True, text=True)
+    if res.returncode != 0:
+        return dict(failed=res.stderr.strip()[-300:])
+    out = json.loads(res.stdout)
+    return {k: out[k] for k in TABLE3_KEYS}
+
+
 def granflow_cli_branch(friction: str, exact: list[dict], repeats: int, log) -> dict:
     """`granflow branch --from 1 --to 30` with its defaults (and --friction) as a new process:
     wall and CPU time (min of ``repeats`` after one untimed run), points, fold and extremum
@@ -752,7 +763,9 @@ def write_report(R: dict, path: Path) -> None:
       "nodes; residual control refines around the locking corner). Folds and extrema of Fig 7a: "
       f"{ex['branch']['source']}. Each error is split into its discretization part (against "
       "the same friction law and eps on a 4x finer mesh) and its regularization part (that "
-      "finer mesh against the exact model).\n")
+      "finer mesh against the exact model). In brackets after granflow's CLI values: their "
+      "relative error. (demos/regularization.py's eps -> 0 extrapolation of the regularized "
+      "law gives mdot* = 4.119982.)\n")
     w("| Table 3 | mdot* | u_L* | u_sl* | T0* |\n|---|---|---|---|---|")
     w("| exact | " + " | ".join(f"{ex['table3'][k]:.10f}" for k in TABLE3_KEYS) + " |")
     auto = R.get("auto", {})
@@ -760,6 +773,14 @@ def write_report(R: dict, path: Path) -> None:
         fin = auto["sweep"][-1]
         w(f"| AUTO-07p NTST {fin['ntst']} | " + " | ".join(
             f"{fin['table3'][k]:.10f}" for k in TABLE3_KEYS) + " |")
+        a = auto.get("timed")
+        w(f"| AUTO-07p NTST {a['ntst']} (the timed deliverable) | " + " | ".join(
+            f"{a['table3'][k]:.10f}" for k in TABLE3_KEYS) + " |")
+    for law, r in R.get("cli_steady", {}).items():
+        if "failed" not in r:
+            w(f"| `granflow steady --depth 9.89 --friction {law}` (defaults) | " + " | ".join(
+                f"{r[k]:.10f} ({abs(r[k] / ex['table3'][k] - 1):.1e})" for k in TABLE3_KEYS)
+              + " |")
     for law, r in R["reference"].items():
         w(f"| FE P2 {r['cells']} cells, {law} law, eps {r['eps']:g} | " + " | ".join(
             f"{r['values'][k]:.10f}" for k in TABLE3_KEYS) + " |")
@@ -969,6 +990,7 @@ def main(argv=None) -> int:
         exact_branch["source"] = f"AUTO-07p, exact locking, {R['auto']['reference_is']}"
     ref_events = exact_events(exact_branch)
     R["exact"] = dict(table3=exact["values"], table3_nodes=exact["nodes"], branch=exact_branch)
+    R["cli_steady"] = {law: granflow_cli_steady(law) for law in ("inverse", "regularized")}
 
     # discretization references: each law at its eps on 4x the finest P2 mesh
     finest = 200 if quick else 400

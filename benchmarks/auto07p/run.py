@@ -10,8 +10,8 @@ with gfortran and linked against the objects of the Debian package ``auto-07p``
 constants file on fort.2, the branch read back from fort.7 (the b-file).  That is what the ``@r`` command and the Python
 CLUI of AUTO do; driving the executable directly keeps the measured time AUTO's alone.
 
-The Fig 7a deliverable takes two AUTO runs from the same start (a uniform thin layer near
-h/d = 1, corrected onto the branch by AUTO's first step):
+The Fig 7a deliverable takes two AUTO runs from the same start (a uniform thin layer at
+h/d = 1, which AUTO's first step corrects onto the branch at h/d = 1.056; ``first_depth``):
 
 1. principal parameter PAR(1) = h/d: the folds are AUTO's limit points (LP) in h/d, the Table 3
    state is the user point UZR {1: 9.89}, and UZSTOP {1: 30} ends the branch at h/d = 30;
@@ -44,7 +44,7 @@ from granflow_fem.params import Parameters, make_parameters  # noqa: E402
 
 MODEL = HERE / "granflow.f90"
 TABLE3 = 9.89
-START, END = 1.0, 30.0
+END = 30.0
 # PAR indices of granflow.f90
 OUTPUTS = {"depth": 1, "mdot": 2, "u_slip": 3, "u_surface": 4, "T_base": 5, "holdup": 6,
            "nu_surface": 7}
@@ -167,11 +167,9 @@ def parse_branch(path: Path) -> list[dict]:
             continue
         if names is None:
             continue
-        row = {"type": int(cols[2]), "label": int(cols[3])}
-        for name, value in zip(names, cols[4:]):
-            row[name] = float(value)
-        points.append({"type": row["type"], "label": row["label"],
-                       **{key: row[f"PAR({i})"] for key, i in OUTPUTS.items()}})
+        par = dict(zip(names, map(float, cols[4:])))
+        points.append({"type": int(cols[2]), "label": int(cols[3]),
+                       **{key: par[f"PAR({i})"] for key, i in OUTPUTS.items()}})
     return points
 
 
@@ -186,16 +184,15 @@ def fig7a(params: Parameters, s: Settings = Settings(), work: Path | None = None
     ext = sorted(by_mdot.special(LP), key=lambda p: -p["mdot"])
     t3 = [p for p in by_depth.special(UZ) if abs(p["depth"] - TABLE3) < 1e-6]
     last = by_depth.points[-1]
-    if len(folds) != 2 or len(ext) != 2 or not t3 or abs(last["depth"] - END) > 1e-6:
+    if len(folds) != 2 or len(ext) != 2 or not t3 or not abs(last["depth"] - END) <= 1e-6:
         raise AutoError(f"AUTO at NTST {s.ntst}: {len(folds)} folds, {len(ext)} mdot* extrema, "
                         f"Table 3 point {'found' if t3 else 'missing'}, branch ends at h/d = "
                         f"{last['depth']:.6g}")
-    on = [p for p in by_depth.points if START <= p["depth"] <= END]
     return dict(
         ntst=s.ntst, ncol=s.ncol, wall_s=by_depth.wall_s + by_mdot.wall_s,
         cpu_s=by_depth.cpu_s + by_mdot.cpu_s, runs_wall_s=[by_depth.wall_s, by_mdot.wall_s],
         points=len(by_depth.points), points_mdot_run=len(by_mdot.points),
-        points_in_range=len(on), first_depth=by_depth.points[1]["depth"],
+        first_depth=by_depth.points[1]["depth"],
         folds=folds, extrema={"max": {k: ext[0][k] for k in ("mdot", "depth")},
                               "min": {k: ext[1][k] for k in ("mdot", "depth")}},
         table3={k: t3[0][k] for k in ("mdot", "u_surface", "u_slip", "T_base", "holdup",
