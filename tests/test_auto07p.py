@@ -10,9 +10,14 @@ locks; benchmarks/REPORT.md, AUTO's NTST sweep), so the two must agree to 2e-6.
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
 
-from benchmarks.auto07p import run as auto07p
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.auto07p import run as auto07p  # noqa: E402
 
 pytestmark = pytest.mark.skipif(auto07p.missing() is not None,
                                 reason=f"AUTO-07p peer: {auto07p.missing()}")
