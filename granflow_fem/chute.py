@@ -9,23 +9,35 @@ ends physically: the dense-limit asymptote where the layer locks.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import zipfile
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from . import closures as cl
-from .continuation import Continuation, Event, Point, StepControl
+from .continuation import Continuation, Event, Point, StepControl, load_points, save_points
 from .model import ChuteModel, Discretization
 from .params import Parameters
 from .solver import BorderedSystem, ConvergenceError
 
-THIN_HOLDUP = 0.5          # hold-up of the cold-start layer (about two particle diameters deep)
+THIN_HOLDUPS = (0.5, 0.1)  # hold-ups of the cold-start layer (up to about two diameters deep)
+RELEASE_TIME = 1e4         # t~ a layer released from rest is followed when Newton fails,
+RELEASE_STEPS = 1000       # in at most this many steps,
+RELEASE_DT_MIN = 1e-6      # none shorter than this (else it cannot be followed)
 MAX_POINTS = 4000
+TOL_CELLS = (25, 10000)    # the cells a tolerance-driven solve starts from and never exceeds
 LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
 DEG = math.pi / 180.0
+WALKS = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "granflow" / "walks"
+# the package source: a walk is valid only for the code that took it
+_SOURCE = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(
+    Path(__file__).parent.glob("*.py")))).hexdigest()
 
 # continuation parameters: branch name (CLI, CSV, JSON) -> (model scalar, model units per unit)
 PARAMETERS = {
@@ -52,6 +64,7 @@ class Solution:
     newton_iterations: int
     index: int
     candidates: list[dict]
+    error_estimate: float | None = None     # relative, of mdot* (solve_to_tolerance)
 
 
 class Chute:
@@ -108,6 +121,10 @@ class Chute:
         scale = PARAMETERS.get(label, (parameter, 1.0))[1]
 
         def evaluate() -> dict:
+            H = m.scalar("H")
+            if not (math.isfinite(H) and H > 0 and np.all(np.isfinite(m.w.x.array))):
+                # a corrector that left the physical states (no layer, or a diverged state)
+                raise ConvergenceError(f"no physical state (hold-up {H:.3g})")
             values = m.evaluate()
             values.setdefault(label, m.scalar(parameter) / scale)
             return values
@@ -115,45 +132,111 @@ class Chute:
         return evaluate
 
     # --- cold start -----------------------------------------------------------------------
-    def thin_layer(self) -> None:
-        """A steady thin layer (H = THIN_HOLDUP) by Newton from a uniform guess."""
-        m, H = self.model, THIN_HOLDUP
-        sys_, cont = self.system("H")
-        m.set_scalar("H", H)
-        last = None
-        for nu_guess, u_guess in ((0.3, 1.0), (0.2, 1.0), (0.4, 0.5)):
-            m.set_scalar("nu_s", nu_guess)
-            f1 = cl.f1(nu_guess, m.nu0)
-            m.set_state(lambda x: 0 * x + nu_guess, lambda x: 0 * x + u_guess,
-                        lambda x: (H * (1 - x) + 0.2) / f1)
-            try:
-                cont.solve_at(sys_.get(), H)
-                return
-            except ConvergenceError as err:
-                last = err
-        raise ConvergenceError(f"no steady flowing thin layer (H = {H}) to start from ({last}); "
-                               "at these parameters the layer may not flow steadily at all: "
-                               "`granflow transient --from rest` shows what it does")
+    def column(self, sys_: BorderedSystem, scalar: str) -> int:
+        """The index in X of a model scalar of ``sys_`` (its parameter: -1)."""
+        target = self.model.scalars[scalar]
+        if target is sys_.parameter:
+            return -1
+        return sys_.n + next(j for j, c in enumerate(sys_.columns) if c is target)
 
-    def start(self, parameter: str) -> Point:
-        """The thin-layer steady state as a point of the branch in ``parameter``."""
-        self.thin_layer()
+    def start(self, release_at: float = THIN_HOLDUPS[0]) -> tuple[Point, bool]:
+        """A steady thin layer as a point of the depth branch, and whether it is one (False:
+        the state a released layer settled in).
+
+        Newton from uniform guesses at the hold-ups THIN_HOLDUPS; where none converges, a layer
+        of hold-up ``release_at`` is released from rest (:meth:`release`) and its steady state,
+        if it reaches one, is taken.  Raises NoSteadyState with what the released layer does
+        otherwise (it arrests or accelerates without bound).
+        """
         m = self.model
-        m.set_scalar("depth", m.evaluate()["depth"])
-        sys_, cont = self.system(parameter)
-        return cont.solve_at(sys_.get(), m.scalar(parameter))
+        sys_, cont = self.system("depth")
+        col = self.column(sys_, "H")
+        for H in THIN_HOLDUPS:
+            for nu_guess, u_guess in ((0.3, 1.0), (0.2, 1.0), (0.4, 0.5), (0.05, 1.0)):
+                m.set_scalar("nu_s", nu_guess)
+                m.set_scalar("H", H)
+                m.set_scalar("depth", H / nu_guess)
+                f1 = cl.f1(nu_guess, m.nu0)
+                m.set_state(lambda x: 0 * x + nu_guess, lambda x: 0 * x + u_guess,
+                            lambda x: (H * (1 - x) + 0.2) / f1)
+                try:
+                    return cont.solve_at(sys_.get(), H, col), True
+                except ConvergenceError:
+                    pass
+        H = release_at
+        steady, fate = self.release(H)
+        if steady:
+            m.set_scalar("depth", m.evaluate()["depth"])
+            try:
+                return cont.solve_at(sys_.get(), H, col), False
+            except ConvergenceError as err:
+                fate = f"it settles, but Newton from there fails ({err})"
+        raise NoSteadyState(f"no steady thin layer, and a layer of hold-up {H:.4g} released "
+                            f"from rest {fate}")
+
+    def _walk(self, way: int, points: list[Point] | None = None) -> list[Point] | None:
+        """The march of the depth branch from the thin layer (way +1: toward deeper layers,
+        -1: shallower) that earlier solves of this chute took, read from the walk table, or
+        (``points`` given) written there.  The table ($XDG_CACHE_HOME/granflow, one file per
+        parameter set, mesh, way and package source) holds the accepted points with their
+        tangents and next steps, so that a solve that reads it takes exactly the steps the
+        march would take; an unreadable or unwritable table is a march."""
+        key = hashlib.sha256(repr((self.params, self.model.disc, way, _SOURCE)).encode())
+        path = WALKS / f"{key.hexdigest()[:32]}.npz"
+        try:
+            if points is None:
+                return load_points(str(path)) if path.exists() else None
+            path.parent.mkdir(parents=True, exist_ok=True)
+            save_points(str(path), points)
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            return None
+        return points
+
+    def release(self, H: float, t_final: float = RELEASE_TIME) -> tuple[bool, str]:
+        """Run the transient (MODEL.md 5a) from rest at hold-up H until steady or t_final:
+        whether it became steady, and what it did (the state is left in the model)."""
+        from .dynamics import T_REST, ChuteFlow          # the transient solver only here
+        from .timestep import StepPolicy
+
+        flow = ChuteFlow(self.model)
+        flow.rest(H)
+        peak = [0.0]
+
+        def watch(_record) -> None:
+            peak[0] = max(peak[0], self.model.evaluate()["mdot"])
+
+        try:
+            res = flow.run(t_final=t_final, until_steady=True, on_step=watch,
+                           policy=StepPolicy(dt_min=RELEASE_DT_MIN), max_steps=RELEASE_STEPS)
+        except ConvergenceError as err:
+            return False, f"fails to integrate ({err})"
+        v = self.model.evaluate()
+        if res.steady:
+            return True, f"settles at h/d {v['depth']:.4g}, mdot* {v['mdot']:.3g}"
+        state = (f"mdot* {v['mdot']:.3g} (peak {peak[0]:.3g}), h/d {v['depth']:.4g}, T* at the "
+                 f"plane {v['T_base']:.3g} at t~ = {flow.integrator.t:.4g}")
+        runaway = res.reason.startswith("runaway")
+        if not (runaway or res.reason == "t_final"):
+            return False, f"cannot be followed in time ({res.reason}; {state})"
+        if not runaway and v["T_base"] < T_REST:   # no agitation: at most a creep of the lock
+            return False, f"arrests or stays at rest: the layer locks ({state})"
+        if runaway or v["mdot"] >= peak[0]:        # agitated and still speeding up
+            return False, f"accelerates without bound ({state})"
+        return False, f"keeps flowing without settling ({state})"
 
     # --- branches -------------------------------------------------------------------------
     def trace(self, parameter: str, start: Point, stop: Callable[[Point], bool],
               direction: float = 1.0, max_points: int = MAX_POINTS, hold: str = "depth",
-              ds: float | None = None, include_start: bool = True) -> Iterator[Point | Event]:
+              ds: float | None = None, include_start: bool = True, events: bool = True
+              ) -> Iterator[Point | Event]:
         """Points and events of the branch from ``start`` until ``stop`` or its physical end.
 
         The branch ends by itself where the layer locks (1 - nu_mean/nu0 < LOCKED: nu -> nu0,
         T* -> 0, mdot* -> 0, the collisional theory's dense limit) or where T* or mdot* vanish;
         a last Event of kind "asymptote" or "end" then says so (``message``; for an asymptote
         ``values`` holds the depth, hold-up and parameter extrapolated to mdot* = 0).
-        ``ds`` and ``include_start`` resume a march (see Continuation.march).
+        ``ds`` and ``include_start`` resume a march, ``events=False`` skips folds and extrema
+        (see Continuation.march).
         """
         _, cont = self.system(parameter, hold)
         recent: deque[Point] = deque(maxlen=3)
@@ -168,7 +251,7 @@ class Chute:
             return bool(kind)
 
         for item in cont.march(start, stop_or_end, max_points=max_points, direction=direction,
-                               ds=ds, include_start=include_start):
+                               ds=ds, include_start=include_start, events=events):
             if isinstance(item, Point):
                 recent.append(item)
             yield item
@@ -207,47 +290,129 @@ class Chute:
               search_to: float | None = None) -> Solution:
         """The steady state at ``parameter`` = target ("H" or "depth"), from a cold start.
 
-        The branch is traced from a thin layer.  Without ``near_mdot`` the first state met is
-        returned (the one reached by thickening a thin layer); with it, the branch is traced on
-        to ``search_to`` (default 2 target + 5) and the state whose mdot* is nearest is chosen.
+        The depth branch is traced from a thin layer (:meth:`start`; or read, as far as an
+        earlier solve of this chute traced it, from the walk table :meth:`_walk`, which gives
+        the same points without their Newton solves) and the crossings of
+        ``parameter`` = target are located on it (between two points, or on either side of a
+        turn of the hold-up between them), then solved for exactly.  Without ``near_mdot`` the
+        first crossing is returned (the state reached by thickening a thin layer); with it, the
+        branch is traced on until ``parameter`` passes ``search_to`` (default 2 target + 5)
+        and the distinct state whose mdot* is nearest is chosen.  Without a crossing, a layer
+        of the target's size is released from rest (:meth:`release`): for a hold-up target the
+        state it settles in is returned, else NoSteadyState says what the branch and the
+        released layer do instead (the layer locks, or accelerates without bound).
         """
+        if parameter not in ("H", "depth"):
+            raise ValueError(f"solve at a depth or hold-up, not {parameter!r}")
         if not (math.isfinite(target) and target > 0):
             raise ValueError(f"{parameter} = {target} must be positive")
-        sys_, cont = self.system(parameter)
-        start = self.start(parameter)
-        direction = 1.0 if target >= start.X[-1] else -1.0
-        limit = search_to if search_to is not None else 2.0 * target + 5.0
+        sys_, cont = self.system("depth")
+        col = self.column(sys_, parameter)
+        # where no thin layer flows steadily, a layer of about the target size is released
+        release_at = target if parameter == "H" else target * self.model.nu0
+        walks = {way: self._walk(way) for way in (1, -1)}     # walks of earlier runs
+        known = walks[1] or walks[-1]
+        if known:
+            start, thin = known[0], True
+            if not walks[1]:                                     # orient to depth increasing
+                start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
+        else:
+            start, thin = self.start(release_at)
+        limit = max(search_to if search_to is not None else 2.0 * target + 5.0,
+                    2.0 * start.X[col])
+        low = 0.5 * min(target, start.X[col])
+
+        def f(p: Point) -> float:
+            return float(p.X[col] - target)
+
+        def rate(p: Point) -> float:
+            return float(p.tangent[col])
+
         crossings: list[Point] = []
-        prev = start
-        if abs(start.X[-1] - target) < 1e-12 * target:
+
+        def add(a: Point, b: Point) -> None:
+            located = cont.locate(a, b, f, f(a), f(b), ftol=1e-12 * target)
+            p = cont.solve_at(located.X, target, col)            # exactly at the target
+            p.newton_its += located.newton_its                   # its to locate the state
+            if all(cont.norm(p.X - c.X) > 1e-7 * (1.0 + cont.norm(c.X)) for c in crossings):
+                crossings.append(p)
+
+        if f(start) == 0.0:
             crossings.append(start)
 
         def stop(p: Point) -> bool:
-            if near_mdot is None and crossings:
-                return True
-            return p.X[-1] > limit or p.X[-1] < min(target, start.X[-1]) * 0.5
+            return (near_mdot is None and bool(crossings)) or not low <= p.X[col] <= limit
 
+        way = -1 if f(start) * rate(start) > 0 else 1     # the way the quantity nears target
+        if way < 0:
+            start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
+        walked = walks[way] or [start]
+
+        def points() -> Iterator[Point | Event]:
+            yield from walked[1:]
+            last = walked[-1]
+            for item in self.trace("depth", last, stop, events=False, include_start=False,
+                                   ds=last.step):
+                if isinstance(item, Point):
+                    walked.append(item)
+                yield item
+
+        recent: deque[Point] = deque([start], maxlen=3)
+        why = None
         try:
-            for item in self.trace(parameter, start, stop, direction):
+            for item in points():
                 if isinstance(item, Event):
+                    why = item.message
                     continue
-                if item is not start and (prev.X[-1] - target) * (item.X[-1] - target) <= 0:
-                    crossings.append(cont.solve_at(prev.X, target))
-                prev = item
+                prev = recent[-1]
+                if f(prev) * f(item) < 0 or f(item) == 0.0:
+                    add(prev, item)
+                elif rate(prev) * rate(item) < 0 and min(abs(f(prev)), abs(f(item))) < \
+                        2.0 * (item.s - prev.s):      # it turns near the target (|rate| <= 1):
+                    turn = cont.locate(prev, item, rate, rate(prev), rate(item))   # may cross twice
+                    if f(turn) * f(item) < 0:
+                        add(prev, turn)
+                        add(turn, item)
+                recent.append(item)
+                if stop(item):
+                    break
         except ConvergenceError as err:
-            if not crossings:
-                raise NoSteadyState(f"no steady state at {parameter} = {target:g}: {err}") from err
-        if not crossings:
-            v = prev.values
-            raise NoSteadyState(
-                f"no steady state at {parameter} = {target:g}: the branch from a thin layer ends "
-                f"at depth {v['depth']:.4g}, holdup {v['holdup']:.4g}, mdot* {v['mdot']:.3g}")
+            why = str(err)
+        if thin and len(walked) > len(walks[way] or ()):
+            self._walk(way, walked)
+        if not crossings:        # what the physics does instead: a layer released from rest
+            H = release_at
+            steady, fate = self.release(H)
+            if steady and parameter == "H":   # a stable state off the thin-layer branch
+                self.model.set_scalar("depth", self.model.evaluate()["depth"])
+                crossings.append(cont.solve_at(sys_.get(), target, col))
+            else:
+                raise NoSteadyState(f"no steady state at {branch_name(parameter)} = {target:g}: "
+                                    + self._fate(list(recent), why) + f"; a layer of hold-up "
+                                    f"{H:.4g} released from rest {fate}")
         pick = 0 if near_mdot is None else int(np.argmin(
             [abs(c.values["mdot"] - near_mdot) for c in crossings]))
         chosen = crossings[pick]
         sys_.set(chosen.X)
         return Solution(self.model.evaluate(), chosen.newton_its, pick,
                         [c.values for c in crossings])
+
+    def refined(self, coarse: "Chute", parameter: str, target: float) -> Solution:
+        """The state of ``coarse`` (solved at ``parameter`` = target) on this chute's mesh:
+        interpolated and solved by Newton at the target."""
+        m = self.model
+        m.load_state(coarse.model)
+        m.set_scalar("depth", coarse.model.scalar("depth"))
+        sys_, cont = self.system("depth")
+        p = cont.solve_at(sys_.get(), target, self.column(sys_, parameter))
+        return Solution(p.values, p.newton_its, 0, [p.values])
+
+    def _fate(self, recent: list[Point], why: str | None) -> str:
+        """What the branch from a thin layer does where it ends without the target state."""
+        v = recent[-1].values
+        where = (f"the branch from a thin layer ends at h/d {v['depth']:.4g}, hold-up "
+                 f"{v['holdup']:.4g}, mdot* {v['mdot']:.3g}")
+        return where + (f" ({why})" if why else "")
 
     def branch(self, lower: float, upper: float, max_points: int = MAX_POINTS, *,
                parameter: str = "depth", hold: str | None = None, at: float | None = None,
@@ -310,3 +475,37 @@ class Chute:
                                   include_start=resume is None)
         finally:
             self.model.set_parameters(self.params)
+
+
+def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: float,
+                       near_mdot: float | None = None, degree: int = 2
+                       ) -> tuple[Chute, Solution]:
+    """The steady state at ``parameter`` = target with mdot* to the relative accuracy ``tol``.
+
+    Solved from a cold start on TOL_CELLS[0] cells, then on twice the cells at a time (the
+    state carried over by interpolation and Newton at the target; a cold start where that
+    fails) until two successive meshes agree: the error estimate of the finer mdot* is
+    |mdot*_N - mdot*_2N| / mdot*_2N, which bounds its error whenever the mesh sequence
+    converges monotonically at any order >= 1 (the finer error is the difference /(2^p - 1)).
+    Returns the chute of the finer mesh and its solution (with ``error_estimate``).
+    """
+    if not (math.isfinite(tol) and 0 < tol < 1):
+        raise ValueError(f"tol = {tol} must be in (0, 1)")
+    cells = TOL_CELLS[0]
+    chute = Chute(params, Discretization(cells=cells, degree=degree))
+    sol = chute.solve(parameter, target, near_mdot=near_mdot)
+    while True:
+        cells *= 2
+        if cells > TOL_CELLS[1]:
+            raise NoSteadyState(f"tol = {tol:g} not met with {cells // 2} cells (estimate "
+                                f"{estimate:.3g})")
+        finer = Chute(params, Discretization(cells=cells, degree=degree))
+        try:
+            new = finer.refined(chute, parameter, target)
+        except ConvergenceError:
+            new = finer.solve(parameter, target, near_mdot=sol.values["mdot"])
+        estimate = abs(new.values["mdot"] - sol.values["mdot"]) / abs(new.values["mdot"])
+        chute, sol = finer, new
+        if estimate <= tol:
+            sol.error_estimate = estimate
+            return chute, sol

@@ -174,7 +174,7 @@ def _finite(out: dict, keys: Sequence[str], what: str) -> None:
 def _steady_state(args: argparse.Namespace, check: tuple = ()):
     """The chute and its steady state at --depth or --holdup (exactly one), from a cold start;
     ``check`` are extra (condition, message) input checks.  Raises Failed when not found."""
-    from .chute import Chute, NoSteadyState
+    from .chute import Chute, NoSteadyState, solve_to_tolerance
     from .model import Discretization
     from .solver import ConvergenceError
 
@@ -182,12 +182,18 @@ def _steady_state(args: argparse.Namespace, check: tuple = ()):
            "--holdup")
     for bad, message in check:
         _check(not bad, message)
-    chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree))
+    parameter = "depth" if args.depth is not None else "H"
+    target = args.depth if args.depth is not None else args.holdup
+    tol = getattr(args, "tol", None)
+    _check(tol is None or (math.isfinite(tol) and 0 < tol < 1), f"tol = {tol} must be in (0, 1)")
     try:
+        if tol is not None:          # the mesh is chosen to meet the tolerance on mdot*
+            with Progress().ticking(f"{args.command}: solving to tol {tol:g}"):
+                return solve_to_tolerance(_params(args), parameter, target, tol,
+                                          args.near_mdot, args.degree)
+        chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree))
         with Progress().ticking(f"{args.command}: solving on {args.cells} cells"):
-            return chute, chute.solve("depth" if args.depth is not None else "H",
-                                      args.depth if args.depth is not None else args.holdup,
-                                      near_mdot=args.near_mdot)
+            return chute, chute.solve(parameter, target, near_mdot=args.near_mdot)
     except (NoSteadyState, ConvergenceError) as err:
         if _interrupted(err):
             raise KeyboardInterrupt from err
@@ -202,8 +208,8 @@ def cmd_steady(args: argparse.Namespace) -> int:
                solutions_found=[{k: c[k] for k in ("depth", "holdup", "mdot")} for c in sol.candidates],
                theory=(args.theory or "frictional-collisional") if args.p_f is None
                else f"p_f={args.p_f}",
-               friction=args.friction, cells=args.cells, degree=args.degree,
-               wall_time_s=time.perf_counter() - t0)
+               friction=args.friction, cells=chute.model.disc.cells, degree=args.degree,
+               error_estimate=sol.error_estimate, wall_time_s=time.perf_counter() - t0)
     _finite(out, BRANCH_COLUMNS, "steady state")
     if args.profiles:
         prof = chute.model.profiles()
@@ -718,6 +724,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "pick the one with mdot* nearest this value (default: the first one met on "
                    "the branch from a thin layer)")
     p.add_argument("--profiles", action="store_true", help="include the profiles in the output")
+    p.add_argument("--tol", type=float, help="relative accuracy of mdot*: the cells are chosen "
+                   "(doubled from 25 until two meshes agree to REL; overrides --cells) and the "
+                   "JSON reports error_estimate")
 
     p = _subcommand(sub, cmd_branch, "branch", "steady branch by arclength continuation in "
                     "depth or a parameter", "The steady branch from --from to --to through its "
