@@ -154,6 +154,9 @@ def _common_checks(args: argparse.Namespace) -> None:
                "time grow with the cells; 200-2000 resolve the paper's layers)")
     for name in ("depth", "holdup"):
         _positive(name, getattr(args, name, None), MAX_DEPTH)
+    eps = getattr(args, "eps", None)
+    _check(eps is None or eps < 1, f"eps = {eps} must be below 1 (a smoothing width: 1e-6 "
+           "relative to the normal stress for --friction inverse, 1e-4 for regularized)")
     relax = getattr(args, "relax", None)
     _check(relax is None or RELAX_RANGE[0] <= relax <= RELAX_RANGE[1],
            f"relax = {relax} must be between {RELAX_RANGE[0]:g} and {RELAX_RANGE[1]:g} "
@@ -643,6 +646,8 @@ def cmd_transient(args: argparse.Namespace) -> int:
                        until_steady=args.until_steady, steady_tol=args.steady_tol,
                        policy=policy, on_step=on_step, max_steps=MAX_STEPS)
         reason = res.reason
+        if _SIGNALS:       # the interrupt hit a Newton solve, which counted it as a failure
+            res, reason, status = None, "interrupted", EXIT_INTERRUPTED
     except BaseException as err:
         if not _interrupted(err):
             raise
@@ -1014,6 +1019,12 @@ def _main(argv: list[str]) -> int:
                 return EXIT_INPUT
             except MemoryError:
                 print(f"granflow {args.command}: out of memory; use fewer --cells",
+                      file=sys.stderr)
+                return EXIT_FAILED
+            except Exception as err:       # a PETSc failure that the solvers did not meet
+                if _SIGNALS or not type(err).__module__.startswith("petsc4py"):
+                    raise
+                print(f"granflow {args.command}: the PETSc solve failed ({err}) {_where(args)}",
                       file=sys.stderr)
                 return EXIT_FAILED
     except BrokenPipeError:
