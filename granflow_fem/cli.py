@@ -586,6 +586,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nev", type=int, default=6, help="eigenvalues to report (default 6)")
     p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
                    "(MODEL.md 5b): adds the normal (compaction) modes")
+
+    from . import atlas
+    atlas.add_arguments(_subcommand(
+        sub, lambda a: atlas.command(a, _params(a)), "atlas", "regime atlas: fold and extremum "
+        "curves in two parameters", "Curves of the folds in h/d, the mdot* extrema and the "
+        "hold-up extrema of the steady branch over a second parameter (--over), their cusps and "
+        "ends; CSVs and a regime map in OUT. With --sweep, one atlas per value of a third "
+        "parameter, distributed over MPI ranks (mpiexec -n N granflow atlas ...).", mesh=True))
     return parser
 
 

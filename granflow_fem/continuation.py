@@ -16,6 +16,10 @@ also be solved for directly (:meth:`Continuation.fold_newton`): Newton on the mi
 system [R(X) = 0; g(X) = 0], where g is the parameter component of the tangent t(X) defined by
 [dR/dX; l] t = e_last, which vanishes exactly at a turning point.
 
+Curves of such points in two parameters: :class:`ExtendedSystem` (the minimally extended system
+of a fold or of an extremum with a second parameter made an unknown), traced by
+:class:`CurveContinuation`.
+
 A march can be checkpointed (:func:`save_checkpoint`, :func:`load_checkpoint`): an accepted point
 with its tangent and the next step size is all it needs to continue exactly as it would have.
 """
@@ -30,7 +34,9 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 from petsc4py import PETSc
+from scipy.sparse.linalg import splu
 
 from .solver import BorderedSystem, ConvergenceError
 
@@ -328,6 +334,171 @@ class Continuation:
         A.multTranspose(x, y)
         return y.array_r.copy()
 
+
+
+def _factor(A: sp.csc_matrix):
+    """Sparse LU with partial pivoting; ConvergenceError if A is singular."""
+    try:
+        return splu(A)
+    except RuntimeError as err:                  # "Factor is exactly singular"
+        raise ConvergenceError(f"singular matrix ({err})") from None
+
+
+class ExtendedSystem:
+    """The minimally extended system of a codimension-one point, with a second parameter mu.
+
+    Unknowns Y = (X, mu): X those of the one-parameter system ``base`` (state, scalars and its
+    parameter lam) and mu, an R-space scalar of the same forms promoted to an unknown.  Equations
+
+        R(X; mu) = 0,   g(X; mu) = 0,   l . Y = r   (the pseudo-arclength row),
+
+    with g = c . t / ||t||: t the kernel direction of dR/dX, from [dR/dX; l_t] t = e_last (l_t,
+    ``reference``, the weighted kernel of the previous evaluation, so that t keeps its sign),
+    and c the gradient of a functional phi of X (``gradient``; None: phi = lam).  g = 0 is a
+    fold of the one-parameter branch (phi = lam: t_lam = 0) or an extremum of phi along it
+    (dphi/ds = 0), so the solutions form a curve in (X, mu), traced by a CurveContinuation; its
+    turning points in mu are where two such points merge (a cusp).
+
+    The matrix [R_X, R_mu; g_X, g_mu; l] is approximate: R_mu a central difference in mu; g_X =
+    (Hess phi t - psi^T d(dR/dX t)/dX)/||t|| with [dR/dX; l_t]^T psi = c (rows of R only), a
+    central difference along t of c(X) - (dR/dX)^T psi as in Continuation.fold_newton; g_mu the
+    same difference in mu, dotted with t.  The residual g, hence the located curve, is exact.
+    All solves are sparse LU with partial pivoting (SuperLU): the bordered matrices turn
+    singular in their leading blocks along the curve.
+    """
+
+    def __init__(self, base: BorderedSystem, mu, gradient: Callable[[], np.ndarray] | None = None,
+                 fd_step: float = 1e-6, tol: float = 1e-10, max_its: int = 12) -> None:
+        self.base, self.parameter, self.gradient = base, mu, gradient
+        self.n, self.m = base.n, base.m + 1
+        self.arclength = np.zeros(self.m)
+        self.arclength_rhs = 0.0
+        self.fd_step, self.tol, self.max_its = fd_step, tol, max_its
+        self.weight = np.ones(self.m)
+        self.weight[: self.n] = 1.0 / self.n
+        self.reference: np.ndarray | None = None
+        self._e = np.zeros(base.m)
+        self._e[-1] = 1.0
+        self.A: sp.csc_matrix | None = None
+        self._lu = None
+
+    def norm(self, v: np.ndarray) -> float:
+        return math.sqrt(float(np.sum(self.weight[: len(v)] * v * v)))
+
+    def get(self) -> np.ndarray:
+        return np.concatenate([self.base.get(), self.parameter.x.array[:1]])
+
+    def set(self, Y: np.ndarray) -> None:
+        self.parameter.x.array[:] = Y[-1]
+        self.base.set(Y[:-1])
+
+    def _c(self) -> np.ndarray:
+        return self._e if self.gradient is None else self.gradient()
+
+    def _base_matrix(self, X: np.ndarray) -> sp.csr_matrix:
+        """dR/dX at X (with the current mu) and the row ``base.arclength`` last."""
+        b = self.base
+        b.jacobian(X)
+        indptr, indices, values = b.A.getValuesCSR()
+        return sp.csr_matrix((values, indices, indptr), shape=(b.m, b.m))
+
+    def _kernel(self, X: np.ndarray, row: np.ndarray):
+        """t with [dR/dX; row] t = e_last, and the LU of that matrix."""
+        self.base.arclength[:] = row
+        J = self._base_matrix(X)
+        lu = _factor(J.tocsc())
+        t = lu.solve(self._e)
+        if not np.all(np.isfinite(t)):
+            raise ConvergenceError("no kernel direction of dR/dX (singular bordered matrix)")
+        return t, lu, J
+
+    def _assemble(self, Y: np.ndarray) -> np.ndarray:
+        """The residual at Y; the matrix at Y into ``A``."""
+        if self.reference is None:
+            raise ValueError("set the kernel reference first (a tangent of the base branch)")
+        b, X, mu, h = self.base, Y[:-1], Y[-1], self.fd_step
+        self.set(Y)
+        R = b.residual(X)[:-1]
+        t, lu, J = self._kernel(X, self.reference)
+        c = self._c()
+        psi = lu.solve(c, trans="T")
+        psi[-1] = 0.0                                     # only the rows of R
+        scale = self.norm(t)
+        g = float(c @ t) / scale
+
+        def q(dX: np.ndarray | float, dmu: float) -> np.ndarray:
+            self.parameter.x.array[:] = mu + dmu
+            matrix = self._base_matrix(X + dX)
+            return self._c() - matrix.T @ psi
+
+        eps = h / scale
+        g_X = (q(eps * t, 0.0) - q(-eps * t, 0.0)) / (2.0 * eps * scale)
+        g_mu = float((q(0.0, h) - q(0.0, -h)) @ t) / (2.0 * h * scale)
+        self.parameter.x.array[:] = mu + h
+        R_mu = b.residual(X)[:-1]
+        self.parameter.x.array[:] = mu - h
+        R_mu = (R_mu - b.residual(X)[:-1]) / (2.0 * h)
+        self.set(Y)
+        self.reference = self.weight[: b.m] * t / scale
+        rows = sp.hstack([J[:-1], sp.csr_matrix(R_mu[:, None])])
+        border = np.vstack([np.concatenate([g_X, [g_mu]]), self.arclength])
+        self.A = sp.vstack([rows, sp.csr_matrix(border)]).tocsc()
+        self._lu = None
+        return np.concatenate([R, [g, self.arclength @ Y - self.arclength_rhs]])
+
+    def _restart(self, Y: np.ndarray) -> None:
+        """The kernel reference at Y from the X part of the arclength row (a tangent of the
+        curve, which has a component along the kernel): the Newton iterates of a step then do
+        not depend on the references of earlier, possibly rejected, steps."""
+        self.set(Y)
+        try:
+            t = self._kernel(Y[:-1], self.arclength[:-1])[0]
+        except ConvergenceError:
+            return
+        self.reference = self.weight[: self.base.m] * t / self.norm(t)
+
+    def residual(self, Y: np.ndarray | None = None) -> np.ndarray:
+        return self._assemble(self.get() if Y is None else Y)
+
+    def jacobian(self, Y: np.ndarray | None = None) -> sp.csc_matrix:
+        self._assemble(self.get() if Y is None else Y)
+        return self.A
+
+    def solve_linear(self, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
+        """Solve A y = rhs (or A^T y = rhs) with the last assembled matrix."""
+        if self._lu is None:
+            self._lu = _factor(self.A)
+        return self._lu.solve(rhs, trans="T" if transpose else "N")
+
+    def solve(self, Y0: np.ndarray | None = None) -> int:
+        """Newton from Y0 (default: the current unknowns); returns the iteration count.
+        Raises ConvergenceError (state and reference restored) if the weighted correction does
+        not fall below ``tol`` in ``max_its`` iterations."""
+        Y0 = self.get() if Y0 is None else Y0.copy()
+        reference = self.reference
+        if np.any(self.arclength[:-1]):
+            self._restart(Y0)
+        Y, dY = Y0, np.full(self.m, np.nan)
+        for its in range(1, self.max_its + 1):
+            dY = self.solve_linear(-self._assemble(Y))
+            Y = Y + dY
+            if not np.all(np.isfinite(Y)):
+                break
+            if self.norm(dY) <= self.tol * (1.0 + self.norm(Y)):
+                self.set(Y)
+                return its
+        self.set(Y0)
+        self.reference = reference
+        raise ConvergenceError(f"extended Newton did not converge in {its} iterations "
+                               f"(last correction {self.norm(dY):.3e})")
+
+
+class CurveContinuation(Continuation):
+    """Pseudo-arclength continuation of an ExtendedSystem: a curve of folds or extrema in two
+    parameters.  Its "fold" events (sign changes of dmu/ds) are the curve's turning points in mu."""
+
+    def _solve(self, rhs: np.ndarray, transpose: bool = False, refine: int = 1) -> np.ndarray:
+        return self.sys.solve_linear(rhs, transpose)
 
 def save_checkpoint(path: str, point: Point, meta: dict) -> None:
     """Write the state a march needs to continue from ``point`` (X, tangent, s, step) and

@@ -1,0 +1,706 @@
+"""Regime atlas: the fold and extremum curves of the mdot*-h/d branch in two parameters.
+
+Along the steady branch at one inclination (the mdot*-h/d curve of Fig 7a, parameter A = h/d)
+three kinds of codimension-one points matter (MODEL.md 5c):
+
+    depth_fold        dA/ds = 0     folds in h/d: three steady states at one depth between a pair
+    mdot_extremum     dmdot*/ds = 0 a fed chute (flow-rate control) changes stability there
+    holdup_extremum   dH/ds = 0     a closed chute (H fixed) changes stability there
+
+Each is the zero set of g = grad(phi) . t (phi = A, mdot*, H; t the kernel direction of the
+Jacobian) on the branch, so with a second parameter mu (theta or any other of PARAMETERS) promoted
+to an unknown, [R = 0; g = 0] is a curve in (state, A, mu), continued by pseudo-arclength
+(:class:`granflow_fem.continuation.ExtendedSystem`).  Where a curve turns back in mu two points
+of its kind merge: a cusp, where the S-shape (or the pair of extrema) is born.  A curve ends where
+mu leaves the range, the state leaves reach (h/d outside the depth window), the layer locks or
+stops (nu -> nu0, mdot* -> 0, T* -> 0), it closes on itself, or the continuation stalls (a
+singular point of the branch, e.g. where a piece of the solution set pinches off); the end says
+which.
+
+Discovery: one-parameter branches from a thin layer at ``seeds`` values of mu across the range
+give the folds and extrema there (seeds); each seed not already on a traced curve of its kind is
+continued both ways.  A piece of the solution set that has split off the thin-layer branch is
+reached by continuing its curves from a mu where it was still connected.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .chute import LOCKED, PARAMETERS, Chute
+from .continuation import CurveContinuation, Event, ExtendedSystem, Point, StepControl
+from .model import Discretization
+from .params import Parameters
+from .solver import ConvergenceError
+
+KINDS = ("depth_fold", "mdot_extremum", "holdup_extremum")
+OVER = ("theta", "pf", "e", "e_w", "specularity", "phi", "delta")
+MAX_CURVE_POINTS = 600
+CREEP = (40, 0.1)         # a curve whose last 40 steps add up to less than 0.1 has stalled
+
+
+@dataclass
+class Curve:
+    """One continued curve: its points (values with the parameter under its name), the cusps
+    on it and its two ends (each with ``reason``); ``states`` the unknowns Y and the kernel
+    reference of each point (to solve on the curve again)."""
+
+    kind: str
+    points: list[dict] = field(default_factory=list)
+    cusps: list[dict] = field(default_factory=list)
+    ends: list[dict] = field(default_factory=list)
+    states: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list, repr=False)
+
+
+class Atlas:
+    """The curves of one chute configuration over ``over`` in [lower, upper].
+
+    Args:
+        params, disc: the chute (``over`` is overridden along the curves).
+        over: the second parameter, one of OVER (angles in degrees).
+        depth_range: the window of h/d the atlas covers (seed branches run over it).
+        seeds: number of one-parameter branches that seed the curves.
+    """
+
+    def __init__(self, params: Parameters, disc: Discretization, over: str, lower: float,
+                 upper: float, depth_range: tuple[float, float] = (1.0, 40.0), seeds: int = 8
+                 ) -> None:
+        if over not in OVER:
+            raise ValueError(f"unknown atlas parameter {over!r}; one of {list(OVER)}")
+        if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
+            raise ValueError(f"need finite from < to, got from = {lower}, to = {upper}")
+        for bound in (lower, upper):
+            params.replace(**{PARAMETERS[over][0]: bound})
+        if not (0 < depth_range[0] < depth_range[1]):
+            raise ValueError(f"need 0 < depth-min < depth-max, got {depth_range}")
+        if seeds < 1:
+            raise ValueError(f"seeds = {seeds} must be at least 1")
+        self.params, self.over, self.lower, self.upper = params, over, lower, upper
+        self.depth_range, self.nseeds = depth_range, seeds
+        self.chute = Chute(params, disc)
+        self.name, self.scale = PARAMETERS[over]
+        self.base, self.branch_cont = self.chute.system("depth")
+        m = self.chute.model
+        mu = m.scalars[self.name]
+        n = self.base.n
+        holdup_index = n + self.base.columns.index(m.scalars["H"])
+
+        def unit_holdup() -> np.ndarray:
+            e = np.zeros(self.base.m)
+            e[holdup_index] = 1.0
+            return e
+
+        self.holdup_index = holdup_index
+        gradients = {"depth_fold": None, "mdot_extremum": self.branch_cont.functionals["mdot"],
+                     "holdup_extremum": unit_holdup}
+        self.curves_of = {k: CurveContinuation(
+            ExtendedSystem(self.base, mu, g, tol=1e-9), evaluate=self._evaluate,
+            control=StepControl(ds=0.02, ds_min=1e-5, ds_max=0.5)) for k, g in gradients.items()}
+        self.curves: list[Curve] = []
+
+    def _evaluate(self) -> dict:
+        m = self.chute.model
+        return dict(m.evaluate(), **{self.over: m.scalar(self.name) / self.scale})
+
+    def _set_over(self, value: float) -> None:
+        """Load the parameter set with ``over`` = value into the chute (user units)."""
+        self.chute.params = self.params.replace(**{self.name: value})
+        self.chute.model.set_parameters(self.chute.params)
+
+    # --- seeds ------------------------------------------------------------------------------
+    def seed_values(self) -> np.ndarray:
+        return np.linspace(self.lower, self.upper, self.nseeds + 2)[1:-1] if self.nseeds > 1 \
+            else np.array([0.5 * (self.lower + self.upper)])
+
+    def seeds_at(self, value: float) -> list[tuple[str, Point]]:
+        """(kind, branch point) of every fold and extremum on the branch from a thin layer at
+        ``over`` = value, h/d over depth_range.  Hold-up extrema are bracketed by sign changes
+        of dH/ds between branch points (the nearer point is the seed)."""
+        self._set_over(value)
+        found: list[tuple[str, Point]] = []
+        prev: Point | None = None
+        lo, hi = self.depth_range
+        try:
+            for item in self.chute.branch(lo, hi):
+                if isinstance(item, Event):
+                    if item.kind == "fold":
+                        found.append(("depth_fold", item.point))
+                    elif item.name == "mdot":
+                        found.append(("mdot_extremum", item.point))
+                    continue
+                k = self.holdup_index
+                if prev is not None and prev.tangent[k] * item.tangent[k] < 0:
+                    near = min((prev, item), key=lambda p: abs(p.tangent[k]))
+                    found.append(("holdup_extremum", near))
+                prev = item
+        except ConvergenceError:
+            pass                       # the seeds found before the branch stalled are kept
+        finally:
+            self._set_over(value)
+        return found
+
+    # --- curves -----------------------------------------------------------------------------
+    def _start(self, kind: str, seed: Point, value: float) -> Point:
+        """The curve point at ``over`` = value from a branch point near it (Newton on the
+        extended system at fixed mu)."""
+        cont = self.curves_of[kind]
+        cont.sys.reference = self.branch_cont.weight * seed.tangent / \
+            self.branch_cont.norm(seed.tangent)
+        Y = np.concatenate([seed.X, [value * self.scale]])
+        return cont.solve_at(Y, value * self.scale)
+
+    def covered(self, kind: str, point: Point, tol: float = 1e-6) -> bool:
+        """True if ``point`` lies on a traced curve of this kind: the curve solved exactly at
+        the point's parameter value (from its nearest point) has the same depth to ``tol``."""
+        value = point.values[self.over]
+        depth = point.values["depth"]
+        cont = self.curves_of[kind]
+        for curve in self.curves:
+            if curve.kind != kind:
+                continue
+            pts = curve.points
+            for i in range(len(pts) - 1):
+                a, b = pts[i][self.over], pts[i + 1][self.over]
+                if (a - value) * (b - value) > 0:
+                    continue
+                near = i if abs(a - value) <= abs(b - value) else i + 1
+                if abs(pts[near]["depth"] - depth) > 0.2 * (1.0 + depth):
+                    continue
+                try:
+                    on = self._solve_on(curve, near, value)
+                except ConvergenceError:
+                    continue
+                if abs(on.values["depth"] - depth) <= tol * (1.0 + depth):
+                    return True
+        return False
+
+    def _solve_on(self, curve: Curve, index: int, value: float) -> Point:
+        """The point of ``curve`` at ``over`` = value, by Newton from its point ``index``."""
+        cont = self.curves_of[curve.kind]
+        Y, cont.sys.reference = curve.states[index]
+        return cont.solve_at(Y, value * self.scale)
+
+    def trace(self, kind: str, start: Point, report: Callable[[str], None] = lambda s: None
+              ) -> Curve:
+        """The curve through ``start`` continued both ways until its ends."""
+        cont = self.curves_of[kind]
+        halves = []
+        ends = []
+        cusps: list[dict] = []
+        closed = False
+        start_reference = cont.sys.reference
+        for direction in (1.0, -1.0):
+            if closed:
+                break
+            cont.sys.reference = start_reference
+            pts: list[Point] = []
+            refs: list[np.ndarray] = []
+            end = None
+            try:
+                for item in cont.march(start, lambda p: False, max_points=MAX_CURVE_POINTS,
+                                       direction=direction, include_start=direction > 0):
+                    if isinstance(item, Event):
+                        cusps.append(self._row(item.point))
+                        continue
+                    if pts and self._closes(start, pts[-1], item) and len(pts) > 4:
+                        closed, end = True, "closed curve: it returns to its start"
+                        break
+                    reason = self._leaves(item)
+                    if reason:
+                        last = self._clip(cont, pts[-1] if pts else start, item, reason)
+                        pts.append(last)
+                        refs.append(cont.sys.reference)
+                        end = reason
+                        break
+                    pts.append(item)
+                    refs.append(cont.sys.reference)
+                    if self._creeps(pts):
+                        end = (f"continuation stalled ({CREEP[0]} steps of arclength "
+                               f"{CREEP[1]:g}): near a singular point of the branch")
+                        break
+                    report(f"{kind}: {len(pts)} points, {self.over} = "
+                           f"{item.values[self.over]:.5g}, h/d = {item.values['depth']:.4f}")
+                else:
+                    end = f"stopped after {MAX_CURVE_POINTS} points"
+            except ConvergenceError as err:
+                end = f"continuation stalled ({err}): a singular point of the branch"
+            if not pts:
+                pts, refs = [start], [start_reference]
+            halves.append(list(zip(pts, refs)))
+            ends.append(dict(self._row(pts[-1]), reason=end))
+        both = halves[0] if len(halves) == 1 else halves[1][::-1] + halves[0]
+        curve = Curve(kind, [self._row(p) for p, _ in both], cusps, ends,
+                      [(p.X, r) for p, r in both])
+        self.curves.append(curve)
+        return curve
+
+    def _row(self, p: Point) -> dict:
+        v = p.values
+        return {k: float(v[k]) for k in (self.over, "depth", "mdot", "holdup")}
+
+    def _closes(self, start: Point, a: Point, b: Point) -> bool:
+        """The step a -> b passes within a tenth of its length of ``start``."""
+        w = self.curves_of["depth_fold"].weight
+        d, r = b.X - a.X, start.X - a.X
+        length2 = float(np.sum(w * d * d))
+        s = min(max(float(np.sum(w * d * r)) / length2, 0.0), 1.0) if length2 > 0 else 0.0
+        gap = r - s * d
+        return float(np.sum(w * gap * gap)) <= 0.01 * length2
+
+    @staticmethod
+    def _creeps(pts: list[Point]) -> bool:
+        count, small = CREEP
+        return len(pts) > count and pts[-1].s - pts[-count - 1].s < small
+
+    def _leaves(self, p: Point) -> str | None:
+        """Why ``p`` is past the end of the curve, or None."""
+        v = p.values
+        value = v[self.over]
+        lo, hi = self.depth_range
+        if not (math.isfinite(v["mdot"]) and math.isfinite(v["depth"])):
+            return "the layer accelerates: mdot* and h/d diverge"
+        if v["depth"] < lo or v["depth"] > hi:
+            return f"state out of reach: h/d leaves the window [{lo:g}, {hi:g}]"
+        if value < self.lower or value > self.upper:
+            return f"{self.over} leaves the range [{self.lower:g}, {self.upper:g}]"
+        if 1.0 - v["nu_mean"] / self.chute.model.nu0 < LOCKED:
+            return "the layer locks (nu -> nu0): it arrests"
+        if v["mdot"] < 1e-10 or v["T_base"] < 1e-12:
+            return "the layer arrests (mdot* or T* at the plane -> 0)"
+        return None
+
+    def _clip(self, cont: CurveContinuation, inside: Point, outside: Point, reason: str) -> Point:
+        """The curve point exactly on the boundary crossed between ``inside`` and ``outside``
+        (the range of ``over``); other ends keep the last point inside."""
+        value = outside.values[self.over]
+        bound = self.lower if value < self.lower else self.upper if value > self.upper else None
+        if bound is None or "range" not in reason:
+            return inside
+        try:
+            return cont.solve_at(inside.X, bound * self.scale)
+        except ConvergenceError:
+            return inside
+
+    def section(self, curve: Curve, value: float) -> list[dict]:
+        """The curve's points at ``over`` = value exactly (one per crossing)."""
+        out = []
+        pts = curve.points
+        for i in range(len(pts) - 1):
+            a, b = pts[i][self.over], pts[i + 1][self.over]
+            if (a - value) * (b - value) > 0 or a == b:
+                continue
+            if a == value and i > 0:
+                continue
+            near = i if abs(a - value) <= abs(b - value) else i + 1
+            try:
+                out.append(dict(self._row(self._solve_on(curve, near, value)), kind=curve.kind))
+            except ConvergenceError:
+                pass
+        return out
+
+    # --- the whole atlas ----------------------------------------------------------------------
+    def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
+        """Seed, trace every curve, and collect cusps and ends (JSON-ready)."""
+        for value in self.seed_values():
+            report(f"seeding at {self.over} = {value:.5g}")
+            for kind, seed in self.seeds_at(value):
+                try:
+                    start = self._start(kind, seed, value)
+                except ConvergenceError:
+                    continue
+                if not self.covered(kind, start):
+                    self.trace(kind, start, report)
+        cusps = [dict(c, kind=curve.kind) for curve in self.curves for c in curve.cusps]
+        ends = [dict(e, kind=curve.kind, curve=i) for i, curve in enumerate(self.curves)
+                for e in curve.ends]
+        return {"parameter": self.over, "range": [self.lower, self.upper],
+                "depth_range": list(self.depth_range),
+                "curves": [{"kind": c.kind, "points": c.points} for c in self.curves],
+                "cusps": cusps, "ends": ends}
+
+
+# --- sweeps over a third parameter, distributed over MPI ------------------------------------------
+SWEEPABLE = {"e": "e", "e_w": "e_w", "specularity": "specularity", "phi": "phi",
+             "delta": "delta", "pf": "p_f", "p_f": "p_f"}
+
+
+def parse_sweep(spec: str) -> tuple[str, np.ndarray]:
+    """"NAME=FROM:TO:COUNT" -> (Parameters field, the COUNT values from FROM to TO)."""
+    try:
+        name, rest = spec.split("=")
+        lo, hi, count = rest.split(":")
+        lo, hi, count = float(lo), float(hi), int(count)
+    except ValueError:
+        raise ValueError(f"--sweep {spec!r}: use NAME=FROM:TO:COUNT, e.g. e=0.85:0.95:11") from None
+    if name not in SWEEPABLE:
+        raise ValueError(f"--sweep {spec!r}: NAME is one of {sorted(set(SWEEPABLE) - {'p_f'})}")
+    if count < 1 or not (math.isfinite(lo) and math.isfinite(hi)) or (count > 1 and lo == hi):
+        raise ValueError(f"--sweep {spec!r}: need finite FROM != TO and COUNT >= 1")
+    return SWEEPABLE[name], np.linspace(lo, hi, count)
+
+
+def write_atomic(path, text: str) -> None:
+    """Write ``text`` to ``path`` so that a reader sees the old file or the whole new one
+    (temporary file, fsync, rename)."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def distribute(tasks: list, run: Callable[[object], None], comm=None, poll: float = 0.02) -> None:
+    """Run ``run(task)`` for every task over the ranks of ``comm`` (default COMM_WORLD) with
+    dynamic load balancing: rank 0 holds the queue and serves requests from a thread (polling,
+    so it does not spin a core) while it runs tasks itself; every rank asks for the next task
+    when it is free.  Returns on every rank when all tasks are done."""
+    import threading
+    from collections import deque
+
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD if comm is None else comm
+    rank, size = comm.Get_rank(), comm.Get_size()
+    queue, lock = deque(tasks), threading.Lock()
+
+    def take():
+        with lock:
+            return queue.popleft() if queue else None
+
+    if rank == 0:
+        def serve() -> None:
+            finished = 0
+            while finished < size - 1:
+                request = comm.irecv(source=MPI.ANY_SOURCE, tag=1)
+                while True:
+                    ready, source = request.test()
+                    if ready:
+                        break
+                    time.sleep(poll)
+                task = take()
+                comm.send(task, dest=source, tag=2)
+                finished += task is None
+
+        server = threading.Thread(target=serve, daemon=True)
+        server.start()
+        while (task := take()) is not None:
+            run(task)
+        server.join()
+    else:
+        while True:
+            comm.send(rank, dest=0, tag=1)
+            task = comm.recv(source=0, tag=2)
+            if task is None:
+                break
+            run(task)
+    comm.Barrier()
+
+
+# --- command line (the `granflow atlas` subcommand) ------------------------------------------------
+FIG7_THETA, TABLE3_DEPTH = 15.0, 9.89
+
+
+def add_arguments(p) -> None:
+    """The options of ``granflow atlas`` (the parameter and mesh options come from the CLI)."""
+    p.add_argument("--over", default="theta", choices=list(OVER),
+                   help="the second parameter of the curves (default theta; angles in degrees)")
+    p.add_argument("--from", dest="lower", type=float, required=True, help="lower end of --over")
+    p.add_argument("--to", dest="upper", type=float, required=True, help="upper end of --over")
+    p.add_argument("--depth-min", type=float, default=1.0, help="h/d window: lower end (1)")
+    p.add_argument("--depth-max", type=float, default=40.0, help="h/d window: upper end (40)")
+    p.add_argument("--seeds", type=int, default=8, help="one-parameter branches from a thin "
+                   "layer that seed the curves, spread over the range (default 8)")
+    p.add_argument("--out", default="atlas", help="output folder (default atlas/)")
+    p.add_argument("--sweep", help="NAME=FROM:TO:COUNT: one atlas per value of e, e_w, "
+                   "specularity, phi, delta or pf (run under mpiexec to use several ranks)")
+    p.add_argument("--resume", action="store_true", help="with --sweep: skip the tasks already "
+                   "written to OUT/tasks by an interrupted run of the same arguments")
+
+
+def _run_atlas(params: Parameters, disc: Discretization, args, report) -> dict:
+    t0 = time.perf_counter()
+    atlas = Atlas(params, disc, args.over, args.lower, args.upper,
+                  (args.depth_min, args.depth_max), args.seeds)
+    result = atlas.run(report)
+    sections = [s for c in atlas.curves for s in atlas.section(c, FIG7_THETA)] \
+        if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper else []
+    result.update(sections=sections, cells=disc.cells, degree=disc.degree,
+                  wall_time_s=time.perf_counter() - t0)
+    return result
+
+
+def command(args, params: Parameters) -> int:
+    """``granflow atlas``: one atlas, or with --sweep one per value (over MPI ranks)."""
+    import json
+
+    from .continuation import progress
+
+    disc = Discretization(cells=args.cells, degree=args.degree)
+    if args.lower >= args.upper:
+        raise ValueError(f"need --from < --to, got {args.lower} and {args.upper}")
+    if args.sweep:
+        return _sweep_command(args, params, disc)
+    if args.resume:
+        raise ValueError("--resume continues a --sweep")
+    from mpi4py import MPI
+    if MPI.COMM_WORLD.Get_rank() != 0:          # one atlas is one task: rank 0 solves it
+        return 0
+    t0 = time.perf_counter()
+    try:
+        result = _run_atlas(params, disc, args, lambda s: progress(
+            f"atlas: {s} ({time.perf_counter() - t0:.0f} s)"))
+    except KeyboardInterrupt:
+        progress("")
+        print("granflow atlas: interrupted; nothing written", file=sys.stderr)
+        return 130
+    progress("")
+    if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper \
+            and args.plane == "smooth" and params.p_f == 1.0:
+        result["table3"] = _table3(params, disc)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "atlas.json", json.dumps(result, indent=1))
+    write_tables(result, out)
+    regime_map(result, out / "regime_map.png", title=f"{args.plane} plane, {args.theory}")
+    summary = dict(result, out=str(out))
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    else:
+        print(f"{len(result['curves'])} curves, {len(result['cusps'])} cusps "
+              f"({', '.join(f'{c['kind']} at {args.over} {c[args.over]:.5f}' for c in result['cusps'])})"
+              f"; written to {out}/")
+    if not result["curves"]:
+        print(f"granflow atlas: no fold or extremum found on the seed branches in "
+              f"{args.over} [{args.lower:g}, {args.upper:g}]", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _table3(params: Parameters, disc: Discretization) -> dict:
+    """The paper's Table 3 point (15 deg, h/d = 9.89), the first state from a thin layer."""
+    chute = Chute(params.replace(theta=FIG7_THETA), disc)
+    v = chute.solve("depth", TABLE3_DEPTH).values
+    return {"theta": FIG7_THETA, "depth": v["depth"], "mdot": v["mdot"], "holdup": v["holdup"]}
+
+
+def write_tables(result: dict, out: Path) -> None:
+    """curves.csv, cusps.csv and ends.csv of one atlas into ``out``."""
+    over = result["parameter"]
+    keys = (over, "depth", "mdot", "holdup")
+    rows = [[i, c["kind"], *(p[k] for k in keys)] for i, c in enumerate(result["curves"])
+            for p in c["points"]]
+    _csv(out / "curves.csv", ("curve", "kind") + keys, rows)
+    _csv(out / "cusps.csv", ("kind",) + keys, [[c["kind"], *(c[k] for k in keys)]
+                                               for c in result["cusps"]])
+    _csv(out / "ends.csv", ("curve", "kind") + keys + ("reason",),
+         [[e["curve"], e["kind"], *(e[k] for k in keys), e["reason"]] for e in result["ends"]])
+
+
+def _csv(path: Path, header, rows) -> None:
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    w.writerows([[f"{x:.12g}" if isinstance(x, float) else x for x in r] for r in rows])
+    write_atomic(path, buf.getvalue())
+
+
+def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
+    import json
+
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    rank, size = comm.Get_rank(), comm.Get_size()
+    field_name, values = parse_sweep(args.sweep)
+    out = Path(args.out)
+    tasks_dir = out / "tasks"
+    defining = {k: v for k, v in vars(args).items() if k not in ("func", "json", "resume")}
+    meta_path = out / "sweep.json"
+    error = None
+    if rank == 0:
+        tasks_dir.mkdir(parents=True, exist_ok=True)
+        if args.resume and meta_path.exists():
+            old = json.loads(meta_path.read_text())
+            if old != json.loads(json.dumps(defining)):
+                diff = ", ".join(f"{k} {old.get(k)!r} -> {defining.get(k)!r}"
+                                 for k in sorted(set(old) | set(defining))
+                                 if old.get(k) != defining.get(k))
+                error = f"--resume with other arguments than the run in {out}: {diff}"
+        elif args.resume:
+            error = f"--resume: no sweep in {out} (sweep.json missing)"
+        else:
+            for f in tasks_dir.glob("*.json"):
+                f.unlink()
+        if error is None:
+            write_atomic(meta_path, json.dumps(defining))
+    error = comm.bcast(error, root=0)
+    if error:
+        raise ValueError(error)
+    names = [f"{field_name}={v:.10g}" for v in values]
+    todo = comm.bcast([i for i, n in enumerate(names)
+                       if not (tasks_dir / f"{n}.json").exists()] if rank == 0 else None, root=0)
+    t0 = time.perf_counter()
+
+    def run(i: int) -> None:
+        start = time.perf_counter()
+        record = {"value": float(values[i]), "parameter": field_name, "rank": rank}
+        try:
+            record.update(_run_atlas(params.replace(**{field_name: float(values[i])}), disc,
+                                     args, lambda s: None), status="done")
+        except (ConvergenceError, ValueError) as err:
+            record.update(status="failed", reason=str(err))
+        record["task_time_s"] = time.perf_counter() - start
+        write_atomic(tasks_dir / f"{names[i]}.json", json.dumps(record))
+        done = sum(1 for _ in tasks_dir.glob("*.json"))
+        print(f"granflow atlas: {names[i]} {record['status']} on rank {rank} in "
+              f"{record['task_time_s']:.1f} s ({done}/{len(names)} tasks written, "
+              f"{time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+
+    try:
+        distribute(todo, run, comm)
+    except KeyboardInterrupt:
+        kept = sum(1 for _ in tasks_dir.glob("*.json"))
+        print(f"granflow atlas: interrupted on rank {rank}; {kept} of {len(names)} tasks kept "
+              f"in {tasks_dir} (--resume continues)", file=sys.stderr)
+        return 130
+    if rank != 0:
+        return 0
+    records = [json.loads((tasks_dir / f"{n}.json").read_text()) for n in names]
+    table = [dict(c, **{field_name: r["value"]}) for r in records if r["status"] == "done"
+             for c in r["cusps"]]
+    over = args.over
+    keys = (field_name, "kind", over, "depth", "mdot", "holdup")
+    _csv(out / "sweep_cusps.csv", keys, [[c[k] for k in keys] for c in table])
+    sweep_plot(table, field_name, over, out / "sweep_cusps.png")
+    summary = {"sweep": {"parameter": field_name, "values": values.tolist()},
+               "ranks": size, "wall_time_s": time.perf_counter() - t0,
+               "tasks": [{"value": r["value"], "status": r["status"], "rank": r["rank"],
+                          "task_time_s": r["task_time_s"], "cusps": r.get("cusps", []),
+                          "curves": len(r.get("curves", [])), "reason": r.get("reason")}
+                         for r in records],
+               "cusps": table, "out": str(out)}
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    else:
+        print(f"{len(records)} atlases ({field_name} = {values[0]:g} ... {values[-1]:g}) on "
+              f"{size} ranks in {summary['wall_time_s']:.1f} s; cusp table {out}/sweep_cusps.csv")
+    failed = [r for r in records if r["status"] != "done"]
+    for r in failed:
+        print(f"granflow atlas: {field_name} = {r['value']:g} failed: {r['reason']}",
+              file=sys.stderr)
+    return 1 if failed else 0
+
+
+# --- figures (matplotlib object interface) -------------------------------------------------------
+STYLE = {"depth_fold": dict(color="k", ls="-", label="fold in h/d"),
+         "mdot_extremum": dict(color="tab:blue", ls="--", label=r"$\dot m^*$ extremum"),
+         "holdup_extremum": dict(color="tab:red", ls=":", label="hold-up extremum")}
+
+
+def _parity(result: dict, kind: str, key: str, grid_x: np.ndarray, grid_y: np.ndarray
+            ) -> np.ndarray:
+    """1 where an odd number of the ``kind`` curves lie below (x, y) in the coordinate ``key``
+    and one more above (between the two points of a pair: three states, or the unstable arc),
+    else 0."""
+    over = result["parameter"]
+    count = np.zeros((len(grid_y), len(grid_x)))
+    crossings = np.zeros(len(grid_x))
+    for c in result["curves"]:
+        if c["kind"] != kind:
+            continue
+        x = np.array([p[over] for p in c["points"]])
+        y = np.array([p[key] for p in c["points"]])
+        for i in range(len(x) - 1):
+            lo, hi = sorted((x[i], x[i + 1]))
+            cols = (grid_x >= lo) & (grid_x < hi)
+            if not cols.any() or hi == lo:
+                continue
+            yc = y[i] + (grid_x[cols] - x[i]) * (y[i + 1] - y[i]) / (x[i + 1] - x[i])
+            count[:, cols] += grid_y[:, None] > yc[None, :]
+            crossings[cols] += 1
+    return (count % 2) * (count < crossings[None, :])
+
+
+def regime_map(result: dict, path: Path, title: str = "") -> None:
+    """The regime map: h/d and mdot* against the parameter, the curves, the region of three
+    steady states shaded, the bands where the branch is unstable with H fixed (between
+    hold-up extrema) and with the feed fixed (between mdot* extrema) hatched, the cusps, the
+    15 deg line of Fig 7 and the Table 3 point."""
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
+    over = result["parameter"]
+    fig = Figure(figsize=(11, 5), layout="constrained")
+    axes = fig.subplots(1, 2)
+    lo, hi = result["range"]
+    gx = np.linspace(lo, hi, 400)
+    for ax, key, three in zip(axes, ("depth", "mdot"), ("depth_fold", "mdot_extremum")):
+        values = [p[key] for c in result["curves"] for p in c["points"]]
+        if values:
+            top = max(values) * 1.05
+            bottom = min(values) * 0.95
+            gy = np.geomspace(bottom, top, 400) if key == "mdot" else np.linspace(bottom, top, 400)
+            ax.contourf(gx, gy, _parity(result, three, key, gx, gy), levels=[0.5, 1.5],
+                        colors=["0.85"])
+            for kind, hatch in (("holdup_extremum", "////"), ("mdot_extremum", "\\\\\\\\")):
+                ax.contourf(gx, gy, _parity(result, kind, key, gx, gy), levels=[0.5, 1.5],
+                            colors="none", hatches=[hatch])
+        for kind in KINDS:
+            first = True
+            for c in result["curves"]:
+                if c["kind"] == kind:
+                    ax.plot([p[over] for p in c["points"]], [p[key] for p in c["points"]],
+                            **dict(STYLE[kind], label=STYLE[kind]["label"] if first else None))
+                    first = False
+        cusps = result["cusps"]
+        if cusps:
+            ax.plot([c[over] for c in cusps], [c[key] for c in cusps], "o", mfc="w", mec="m",
+                    ms=7, label="cusp")
+        if over == "theta" and lo <= FIG7_THETA <= hi:
+            ax.axvline(FIG7_THETA, color="g", lw=0.8, label="15 deg (Fig 7)")
+        if "table3" in result:
+            t3 = result["table3"]
+            ax.plot([t3["theta"]], [t3[key]], "*", color="g", ms=12, label="Table 3 (h/d 9.89)")
+        ax.set_xlabel(f"{over} [deg]" if over in ("theta", "phi", "delta") else over)
+        ax.set_ylabel("h/d" if key == "depth" else r"$\dot m^* = \dot m/\rho_p (g d^3)^{1/2}$")
+        if key == "mdot":
+            ax.set_yscale("log")
+        ax.set_xlim(lo, hi)
+    handles, labels = axes[0].get_legend_handles_labels()
+    handles += [Patch(fc="0.85", label="three steady states (at that h/d; at that mdot*)"),
+                Patch(fc="w", ec="k", hatch="////", label="unstable with H fixed"),
+                Patch(fc="w", ec="k", hatch="\\\\\\\\", label="unstable with the feed fixed")]
+    axes[0].legend(handles=handles, fontsize=7, loc="upper left")
+    fig.suptitle(f"Regime atlas: {title}" if title else "Regime atlas")
+    fig.savefig(path, dpi=130)
+
+
+def sweep_plot(table: list[dict], field_name: str, over: str, path: Path) -> None:
+    """Cusp positions (over and h/d) against the swept parameter, by kind."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for ax, key in zip(axes, (over, "depth")):
+        for kind in KINDS:
+            rows = [c for c in table if c["kind"] == kind]
+            if rows:
+                ax.plot([c[field_name] for c in rows], [c[key] for c in rows], "o",
+                        color=STYLE[kind]["color"], label=f"cusp of {STYLE[kind]['label']}")
+        ax.set_xlabel(field_name)
+        ax.set_ylabel({"theta": "theta [deg]", "depth": "h/d"}.get(key, key))
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"Cusps against {field_name}")
+    fig.savefig(path, dpi=120)
