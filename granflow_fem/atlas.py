@@ -68,11 +68,12 @@ class Atlas:
         over: the second parameter, one of OVER (angles in degrees).
         depth_range: the window of h/d the atlas covers (seed branches run over it).
         seeds: number of one-parameter branches that seed the curves.
+        kinds: the kinds of curves traced (default all of KINDS).
     """
 
     def __init__(self, params: Parameters, disc: Discretization, over: str, lower: float,
-                 upper: float, depth_range: tuple[float, float] = (1.0, 40.0), seeds: int = 8
-                 ) -> None:
+                 upper: float, depth_range: tuple[float, float] = (1.0, 40.0), seeds: int = 8,
+                 kinds: tuple[str, ...] = KINDS) -> None:
         if over not in OVER:
             raise ValueError(f"unknown atlas parameter {over!r}; one of {list(OVER)}")
         if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
@@ -83,6 +84,9 @@ class Atlas:
             raise ValueError(f"need 0 < depth-min < depth-max, got {depth_range}")
         if seeds < 1:
             raise ValueError(f"seeds = {seeds} must be at least 1")
+        if not kinds or set(kinds) - set(KINDS):
+            raise ValueError(f"kinds {list(kinds)}: choose from {list(KINDS)}")
+        self.kinds = tuple(kinds)
         self.params, self.over, self.lower, self.upper = params, over, lower, upper
         self.depth_range, self.nseeds = depth_range, seeds
         self.chute = Chute(params, disc)
@@ -306,12 +310,77 @@ class Atlas:
                 pass
         return out
 
+    # --- checks and transfers ------------------------------------------------------------------
+    def nearest(self, point: dict) -> tuple[Curve, int]:
+        """The curve and index of the stored point nearest ``point`` (in over and h/d)."""
+        return min(((c, i) for c in self.curves for i in range(len(c.points))),
+                   key=lambda ci: abs(ci[0].points[ci[1]][self.over] - point[self.over])
+                   + abs(ci[0].points[ci[1]]["depth"] - point["depth"]) / (1 + point["depth"]))
+
+    def branch_near(self, point: dict, value: float, window: float) -> dict[str, list[float]]:
+        """The depths of the folds and extrema on the one-parameter branch at ``over`` = value,
+        h/d within ``window`` of ``point``: traced both ways by plain continuation in h/d from
+        the state of the nearest curve point.  An independent check of a cusp: a pair on one
+        side, none on the other."""
+        curve, index = self.nearest(point)
+        Y, reference = curve.states[index]
+        self._set_over(value)
+        lo, hi = point["depth"] - window, point["depth"] + window
+        found: dict[str, list[float]] = {k: [] for k in KINDS}
+        # the branch point across the kernel direction from the curve state: regular at a fold
+        b, cont = self.base, self.branch_cont
+        t = reference / cont.weight
+        b.arclength[:] = reference
+        b.arclength_rhs = float(reference @ Y[:-1])
+        b.solve(Y[:-1])
+        X = b.get()
+        start = Point(X, cont.tangent(X, t), 0.0, 0)
+        k = self.holdup_index
+        for direction in (1.0, -1.0):
+            prev = start
+            for item in self.chute.trace("depth", start, lambda p: not lo <= p.X[-1] <= hi,
+                                         direction=direction, include_start=False):
+                if isinstance(item, Event):
+                    if item.kind == "fold":
+                        found["depth_fold"].append(item.point.values["depth"])
+                    elif item.name == "mdot":
+                        found["mdot_extremum"].append(item.point.values["depth"])
+                    continue
+                if prev.tangent[k] * item.tangent[k] < 0:
+                    found["holdup_extremum"].append(0.5 * (prev.X[-1] + item.X[-1]))
+                prev = item
+        self._set_over(value)
+        return found
+
+    def transfer(self, other: "Atlas", curve: Curve, index: int, eps: float = 1e-6) -> Point:
+        """The point of this atlas's curve (another discretization) near point ``index`` of
+        ``curve`` of ``other``: the state and its kernel direction interpolated in xi, then
+        Newton on the extended system at the same parameter value."""
+        Y, reference = curve.states[index]
+        source = other.curves_of[curve.kind].sys
+        m = self.chute.model
+
+        def here(Yc: np.ndarray) -> np.ndarray:
+            source.set(Yc)
+            m.load_state(other.chute.model)
+            m.set_scalar("depth", Yc[-2])
+            return self.base.get()
+
+        t = np.concatenate([reference / source.weight[: len(reference)], [0.0]])
+        X = here(Y)
+        t_here = (here(Y + eps * t / source.norm(t)) - X) / eps
+        self._set_over(Y[-1] / self.scale)
+        seed = Point(X, t_here / self.branch_cont.norm(t_here), 0.0, 0)
+        return self._start(curve.kind, seed, Y[-1] / self.scale)
+
     # --- the whole atlas ----------------------------------------------------------------------
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
         """Seed, trace every curve, and collect cusps and ends (JSON-ready)."""
         for value in self.seed_values():
             report(f"seeding at {self.over} = {value:.5g}")
             for kind, seed in self.seeds_at(value):
+                if kind not in self.kinds:
+                    continue
                 try:
                     start = self._start(kind, seed, value)
                 except ConvergenceError:
@@ -419,6 +488,8 @@ def add_arguments(p) -> None:
     p.add_argument("--depth-max", type=float, default=40.0, help="h/d window: upper end (40)")
     p.add_argument("--seeds", type=int, default=8, help="one-parameter branches from a thin "
                    "layer that seed the curves, spread over the range (default 8)")
+    p.add_argument("--kinds", default=",".join(KINDS), help="comma-separated kinds of curves "
+                   f"to trace (default all: {','.join(KINDS)})")
     p.add_argument("--out", default="atlas", help="output folder (default atlas/)")
     p.add_argument("--sweep", help="NAME=FROM:TO:COUNT: one atlas per value of e, e_w, "
                    "specularity, phi, delta or pf (run under mpiexec to use several ranks)")
@@ -429,7 +500,7 @@ def add_arguments(p) -> None:
 def _run_atlas(params: Parameters, disc: Discretization, args, report) -> dict:
     t0 = time.perf_counter()
     atlas = Atlas(params, disc, args.over, args.lower, args.upper,
-                  (args.depth_min, args.depth_max), args.seeds)
+                  (args.depth_min, args.depth_max), args.seeds, tuple(args.kinds.split(",")))
     result = atlas.run(report)
     sections = [s for c in atlas.curves for s in atlas.section(c, FIG7_THETA)] \
         if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper else []
@@ -526,7 +597,8 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
     field_name, values = parse_sweep(args.sweep)
     out = Path(args.out)
     tasks_dir = out / "tasks"
-    defining = {k: v for k, v in vars(args).items() if k not in ("func", "json", "resume")}
+    defining = {k: v for k, v in vars(args).items()
+                if k not in ("func", "json", "resume", "out")}
     meta_path = out / "sweep.json"
     error = None
     if rank == 0:
@@ -546,8 +618,10 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
         if error is None:
             write_atomic(meta_path, json.dumps(defining))
     error = comm.bcast(error, root=0)
-    if error:
-        raise ValueError(error)
+    if error:                                  # reported once, by rank 0
+        if rank == 0:
+            raise ValueError(error)
+        return 2
     names = [f"{field_name}={v:.10g}" for v in values]
     todo = comm.bcast([i for i, n in enumerate(names)
                        if not (tasks_dir / f"{n}.json").exists()] if rank == 0 else None, root=0)

@@ -383,7 +383,8 @@ class ExtendedSystem:
         self._lu = None
 
     def norm(self, v: np.ndarray) -> float:
-        return math.sqrt(float(np.sum(self.weight[: len(v)] * v * v)))
+        with np.errstate(over="ignore"):         # a diverged iterate has an infinite norm
+            return math.sqrt(float(np.sum(self.weight[: len(v)] * v * v)))
 
     def get(self) -> np.ndarray:
         return np.concatenate([self.base.get(), self.parameter.x.array[:1]])

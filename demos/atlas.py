@@ -1,0 +1,33 @@
+"""Regime atlas of the smooth plane: where in inclination and depth the chute has three states.
+
+What this shows
+---------------
+Fig 7a of Anderson & Jackson is one inclination (15 deg) of the frictional-collisional theory:
+an S-shaped mdot*-h/d branch with two folds in h/d, a maximum and a minimum of mdot* and two
+turning points of the hold-up H.  Continuing each of these points in the inclination theta
+(``granflow atlas``, the minimally extended system with theta an unknown) draws them as curves
+over theta: between the two folds in h/d three steady states share a depth (shaded), between the
+hold-up extrema the branch is unstable with H fixed, between the mdot* extrema unstable with the
+feed fixed (hatched, MODEL.md 5c).  Cusps (circles) are where a pair of curves meets and the S is
+born or dies; the curves end where they leave the range or the h/d window, or where the
+continuation stalls at a singular point of the branch (the reason is in ends.csv).  The 15 deg
+line is Fig 7 and the star the Table 3 state (h/d = 9.89).
+
+Outputs (in $GRANFLOW_OUT/atlas, default out/atlas): regime_map.png, curves.csv, cusps.csv,
+ends.csv, atlas.json.  The mesh is coarse (60 cells; 40 on CI, environment variable CI set) so
+that the demo runs in a few minutes; ``granflow atlas`` uses 200 cells by default.
+"""
+
+import os
+import sys
+from pathlib import Path
+
+from granflow_fem.cli import main
+
+OUT = Path(os.environ.get("GRANFLOW_OUT", "out")) / "atlas"
+CELLS = 40 if os.environ.get("CI") else 60
+
+if __name__ == "__main__":
+    sys.exit(main(["atlas", "--plane", "smooth", "--theory", "frictional-collisional",
+                   "--over", "theta", "--from", "12", "--to", "17.5", "--cells", str(CELLS),
+                   "--seeds", "6", "--out", str(OUT)]))

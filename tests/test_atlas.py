@@ -1,0 +1,158 @@
+"""Regime atlas (issue 13): curves of folds and extrema in two parameters, cusps, MPI sweeps.
+
+The curves are checked against plain one-parameter continuation: the atlas points at a given
+inclination must be the folds and extrema of the branch traced there (``Chute.branch``, the
+hold-up branch for the hold-up extrema), and each cusp must separate an inclination with a pair
+of folds near it from one with none, with the pair closing up as the cusp is approached.  A
+coarse mesh (40 cells) keeps this fast; the measured numbers at the default mesh are in
+docs/atlas.md.
+"""
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granflow_fem.atlas import KINDS, Atlas
+from granflow_fem.chute import Chute
+from granflow_fem.cli import main
+from granflow_fem.continuation import Event
+from granflow_fem.model import Discretization
+from granflow_fem.params import make_parameters
+
+CELLS = 40
+MPIEXEC = Path(sys.executable).parent / "mpiexec"
+
+
+def _events(params, lower, upper, parameter="depth"):
+    chute = Chute(params, Discretization(cells=CELLS))
+    return [e for e in chute.branch(lower, upper, parameter=parameter) if isinstance(e, Event)]
+
+
+@pytest.fixture(scope="module")
+def small():
+    """The atlas of the Table 1 smooth plane over 14.8-15.2 deg, seeded at 15 deg."""
+    atlas = Atlas(make_parameters("smooth", "frictional-collisional"),
+                  Discretization(cells=CELLS), "theta", 14.8, 15.2, seeds=1)
+    return atlas, atlas.run()
+
+
+def test_curves_are_the_folds_and_extrema_of_the_branch(small) -> None:
+    """At 15 and 14.8 deg the curves pass through the folds in h/d and the mdot* extrema of
+    the branch from a thin layer, and through the folds of the hold-up branch (the hold-up
+    extrema), to 1e-7 in h/d."""
+    atlas, result = small
+    assert sorted(c["kind"] for c in result["curves"]) == sorted(2 * KINDS)
+    assert result["cusps"] == []
+    assert all("leaves the range" in e["reason"] for e in result["ends"])
+    for theta in (15.0, 14.8):
+        params = make_parameters("smooth", "frictional-collisional", theta=theta)
+        events = _events(params, 1.0, 30.0)
+        expected = {"depth_fold": [e.point.values["depth"] for e in events if e.kind == "fold"],
+                    "mdot_extremum": [e.point.values["depth"] for e in events
+                                      if e.name == "mdot"],
+                    "holdup_extremum": [e.point.values["depth"] for e in
+                                        _events(params, 0.5, 12.0, parameter="holdup")
+                                        if e.kind == "fold"]}
+        found = {k: [] for k in KINDS}
+        for curve in atlas.curves:
+            found[curve.kind] += [s["depth"] for s in atlas.section(curve, theta)]
+        for kind in KINDS:
+            assert len(expected[kind]) == 2
+            assert sorted(found[kind]) == pytest.approx(sorted(expected[kind]), rel=1e-7)
+
+
+@pytest.fixture(scope="module")
+def cusped():
+    """e = 0.9133, 15.38-15.5 deg: the lower fold curve zig-zags through two cusps."""
+    atlas = Atlas(make_parameters("smooth", "frictional-collisional", e=0.9133333333),
+                  Discretization(cells=CELLS), "theta", 15.38, 15.5, seeds=1,
+                  kinds=("depth_fold",))
+    return atlas, atlas.run()
+
+
+def test_cusps_are_verified_by_one_parameter_branches(cusped) -> None:
+    """Each cusp: the branch at theta a little on one side has three folds within 0.6 of the
+    cusp depth, on the other side one (a pair is born there); approaching the cusp the two
+    fold depths of the pair close up like |theta - theta_c|^(3/2) (halving the distance
+    divides the gap by 2^(3/2))."""
+    atlas, result = cusped
+    cusps = sorted(result["cusps"], key=lambda c: c["theta"])
+    assert len(cusps) == 2 and all(c["kind"] == "depth_fold" for c in cusps)
+    counts = []
+    for c in cusps:
+        counts.append([len(atlas.branch_near(c, c["theta"] + d, 0.6)["depth_fold"])
+                       for d in (-2e-3, 2e-3)])
+    assert counts == [[1, 3], [3, 1]]
+    for cusp, side in zip(cusps, (1.0, -1.0)):        # the pair lies between the two cusps
+        curve, _ = atlas.nearest(cusp)
+        gaps = []
+        for d in (1e-3, 5e-4, 2.5e-4, 1.25e-4):
+            depths = [s["depth"] for s in atlas.section(curve, cusp["theta"] + side * d)]
+            pair = sorted(depths, key=lambda x: abs(x - cusp["depth"]))[:2]
+            gaps.append(abs(pair[0] - pair[1]))
+        ratios = [gaps[i] / gaps[i + 1] for i in range(3)]
+        assert all(2.5 < r < 3.2 for r in ratios), ratios     # 2^(3/2) = 2.83 (measured 2.9)
+
+
+def test_atlas_command_writes_tables_and_map(tmp_path, capsys) -> None:
+    out = tmp_path / "atlas"
+    assert main(["atlas", "--from", "14.9", "--to", "15.1", "--cells", str(CELLS), "--seeds",
+                 "1", "--kinds", "depth_fold", "--out", str(out), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert [c["kind"] for c in result["curves"]] == ["depth_fold"] * 2
+    point = result["curves"][0]["points"][0]
+    assert set(point) == {"theta", "depth", "mdot", "holdup"}
+    assert all(e["reason"] for e in result["ends"])
+    assert result["table3"]["depth"] == pytest.approx(9.89)
+    rows = list(csv.DictReader(open(out / "curves.csv")))
+    assert len(rows) == sum(len(c["points"]) for c in result["curves"])
+    assert (out / "regime_map.png").stat().st_size > 10000
+    assert main(["atlas", "--from", "15", "--to", "14", "--out", str(out)]) == 2
+    assert main(["atlas", "--from", "14", "--to", "15", "--sweep", "e=0.9", "--out",
+                 str(out)]) == 2
+    assert "NAME=FROM:TO:COUNT" in capsys.readouterr().err
+
+
+def _sweep(out: Path, ranks: int, *extra: str) -> dict:
+    cmd = ["atlas", "--from", "14.9", "--to", "15.1", "--cells", str(CELLS), "--seeds", "1",
+           "--kinds", "depth_fold", "--sweep", "e=0.9:0.91:3", "--out", str(out), "--json",
+           *extra]
+    granflow = [sys.executable, "-m", "granflow_fem.cli"]
+    run = subprocess.run([str(MPIEXEC), "-n", str(ranks), *granflow, *cmd] if ranks > 1
+                         else granflow + cmd, capture_output=True, text=True, timeout=600,
+                         env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert run.returncode == 0, run.stderr
+    return json.loads(run.stdout)
+
+
+def _curves(out: Path) -> list:
+    return [json.loads(f.read_text())["curves"] for f in sorted((out / "tasks").glob("*.json"))]
+
+
+@pytest.mark.skipif(not MPIEXEC.exists(), reason="no mpiexec next to the interpreter")
+def test_sweep_on_two_ranks_and_resume(tmp_path) -> None:
+    """Two ranks share the tasks and give the one-rank results; a sweep with a task lost
+    (killed before it was written) resumed with --resume gives them too, redoing that task
+    only."""
+    two = _sweep(tmp_path / "two", 2)
+    one = _sweep(tmp_path / "one", 1)
+    assert {t["rank"] for t in two["tasks"]} == {0, 1}
+    assert _curves(tmp_path / "two") == _curves(tmp_path / "one")
+    assert two["cusps"] == one["cusps"]
+    shutil.copytree(tmp_path / "one", tmp_path / "cut")
+    lost = sorted((tmp_path / "cut" / "tasks").glob("*.json"))[1]
+    lost.unlink()
+    kept = {f.name: f.stat().st_mtime_ns for f in (tmp_path / "cut" / "tasks").glob("*.json")}
+    resumed = _sweep(tmp_path / "cut", 2, "--resume")
+    assert _curves(tmp_path / "cut") == _curves(tmp_path / "one")
+    assert resumed["cusps"] == one["cusps"]
+    assert {f.name: f.stat().st_mtime_ns for f in (tmp_path / "cut" / "tasks").glob("*.json")
+            if f.name in kept} == kept
+    assert np.all(np.diff([t["value"] for t in resumed["tasks"]]) > 0)
