@@ -44,6 +44,7 @@ from .solver import ConvergenceError
 KINDS = ("depth_fold", "mdot_extremum", "holdup_extremum")
 OVER = ("theta", "pf", "e", "e_w", "specularity", "phi", "delta")
 MAX_CURVE_POINTS = 600
+SEED_SHIFTS = np.array([0.0, 1e-3, -1e-3])   # tries of a seed branch, in units of the range
 CREEP = (40, 0.1)         # a curve whose last 40 steps add up to less than 0.1 has stalled
 
 
@@ -124,14 +125,16 @@ class Atlas:
         return np.linspace(self.lower, self.upper, self.nseeds + 2)[1:-1] if self.nseeds > 1 \
             else np.array([0.5 * (self.lower + self.upper)])
 
-    def seeds_at(self, value: float) -> list[tuple[str, Point]]:
+    def seeds_at(self, value: float) -> tuple[list[tuple[str, Point]], str | None]:
         """(kind, branch point) of every fold and extremum on the branch from a thin layer at
-        ``over`` = value, h/d over depth_range.  Hold-up extrema are bracketed by sign changes
-        of dH/ds between branch points (the nearer point is the seed)."""
+        ``over`` = value, h/d over depth_range, and why the branch stopped early (None if it
+        did not).  Hold-up extrema are bracketed by sign changes of dH/ds between branch points
+        (the nearer point is the seed)."""
         self._set_over(value)
         found: list[tuple[str, Point]] = []
         prev: Point | None = None
         lo, hi = self.depth_range
+        failure = None
         try:
             for item in self.chute.branch(lo, hi):
                 if isinstance(item, Event):
@@ -145,11 +148,11 @@ class Atlas:
                     near = min((prev, item), key=lambda p: abs(p.tangent[k]))
                     found.append(("holdup_extremum", near))
                 prev = item
-        except ConvergenceError:
-            pass                       # the seeds found before the branch stalled are kept
+        except ConvergenceError as err:
+            failure = str(err)         # the seeds found before the branch stalled are kept
         finally:
             self._set_over(value)
-        return found
+        return found, failure
 
     # --- curves -----------------------------------------------------------------------------
     def _start(self, kind: str, seed: Point, value: float) -> Point:
@@ -352,33 +355,20 @@ class Atlas:
         self._set_over(value)
         return found
 
-    def transfer(self, other: "Atlas", curve: Curve, index: int, eps: float = 1e-6) -> Point:
-        """The point of this atlas's curve (another discretization) near point ``index`` of
-        ``curve`` of ``other``: the state and its kernel direction interpolated in xi, then
-        Newton on the extended system at the same parameter value."""
-        Y, reference = curve.states[index]
-        source = other.curves_of[curve.kind].sys
-        m = self.chute.model
-
-        def here(Yc: np.ndarray) -> np.ndarray:
-            source.set(Yc)
-            m.load_state(other.chute.model)
-            m.set_scalar("depth", Yc[-2])
-            return self.base.get()
-
-        t = np.concatenate([reference / source.weight[: len(reference)], [0.0]])
-        X = here(Y)
-        t_here = (here(Y + eps * t / source.norm(t)) - X) / eps
-        self._set_over(Y[-1] / self.scale)
-        seed = Point(X, t_here / self.branch_cont.norm(t_here), 0.0, 0)
-        return self._start(curve.kind, seed, Y[-1] / self.scale)
-
     # --- the whole atlas ----------------------------------------------------------------------
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
         """Seed, trace every curve, and collect cusps and ends (JSON-ready)."""
-        for value in self.seed_values():
-            report(f"seeding at {self.over} = {value:.5g}")
-            for kind, seed in self.seeds_at(value):
+        failures = []
+        for planned in self.seed_values():
+            # a seed branch that fails (a Newton failure while locating a fold) is traced
+            # again a little off, where the same breakdown is unlikely
+            for value in planned + SEED_SHIFTS * (self.upper - self.lower):
+                report(f"seeding at {self.over} = {value:.6g}")
+                seeds, failure = self.seeds_at(value)
+                if failure is None:
+                    break
+                failures.append({self.over: float(value), "reason": failure})
+            for kind, seed in seeds:
                 if kind not in self.kinds:
                     continue
                 try:
@@ -393,7 +383,7 @@ class Atlas:
         return {"parameter": self.over, "range": [self.lower, self.upper],
                 "depth_range": list(self.depth_range),
                 "curves": [{"kind": c.kind, "points": c.points} for c in self.curves],
-                "cusps": cusps, "ends": ends}
+                "cusps": cusps, "ends": ends, "seed_failures": failures}
 
 
 # --- sweeps over a third parameter, distributed over MPI ------------------------------------------
