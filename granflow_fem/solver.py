@@ -29,7 +29,7 @@ class ConvergenceError(RuntimeError):
 _REASONS = {v: k for k, v in PETSc.SNES.ConvergedReason.__dict__.items() if not k.startswith("_")}
 
 
-def _compile(form):
+def compile_form(form):
     """fem.form of a UFL form, or None when the form is identically zero."""
     form = ufl.algorithms.expand_derivatives(form)
     if form.empty():
@@ -37,7 +37,7 @@ def _compile(form):
     return fem.form(form)
 
 
-def _d(form, scalar: fem.Function):
+def scalar_derivative(form, scalar: fem.Function):
     """Derivative of a form with respect to an R-space scalar (direction 1)."""
     return ufl.derivative(form, scalar, ufl.as_ufl(1.0))
 
@@ -52,14 +52,18 @@ class BorderedSystem:
         constraints: scalar functionals G_j, as many as scalars.
         parameter: an R-space scalar made an unknown, closed by the arclength row.
         options: PETSc options for the SNES (prefix given by ``prefix``).
+        pivoting: the matrix has zero diagonal entries (algebraic rows, saddle points): LU
+            with pivoting (MUMPS) instead of PETSc's own LU.
     """
 
     def __init__(self, F: ufl.Form, w: fem.Function, scalars: Sequence[fem.Function] = (),
                  constraints: Sequence[ufl.Form] = (), parameter: fem.Function | None = None,
-                 options: dict | None = None, prefix: str = "granflow_") -> None:
+                 options: dict | None = None, prefix: str = "granflow_",
+                 pivoting: bool = False) -> None:
         if len(scalars) != len(constraints):
             raise ValueError("one constraint per unknown scalar is needed")
         self.w, self.scalars, self.parameter = w, list(scalars), parameter
+        self.lu = "mumps" if pivoting else "petsc"
         self.columns = self.scalars + ([parameter] if parameter is not None else [])
         V = w.function_space
         v = ufl.TestFunction(V)
@@ -68,10 +72,10 @@ class BorderedSystem:
 
         self.F = fem.form(F)
         self.J = fem.form(ufl.derivative(F, w, ufl.TrialFunction(V)))
-        self.dF = [_compile(_d(F, s)) for s in self.columns]
+        self.dF = [compile_form(scalar_derivative(F, s)) for s in self.columns]
         self.G = [fem.form(g) for g in constraints]
-        self.dGdw = [_compile(ufl.derivative(g, w, v)) for g in constraints]
-        self.dGds = [[_compile(_d(g, s)) for s in self.columns] for g in constraints]
+        self.dGdw = [compile_form(ufl.derivative(g, w, v)) for g in constraints]
+        self.dGds = [[compile_form(scalar_derivative(g, s)) for s in self.columns] for g in constraints]
         self.arclength = np.zeros(self.m)              # row l of l . X = r
         self.arclength_rhs = 0.0
 
@@ -150,6 +154,17 @@ class BorderedSystem:
         self.A.assemble()
         return self.A
 
+    def gradient(self, functional: ufl.Form):
+        """A callable giving d functional / dX at the current state, in the layout of X."""
+        dw = compile_form(ufl.derivative(functional, self.w, ufl.TestFunction(self.w.function_space)))
+        ds = [compile_form(scalar_derivative(functional, s)) for s in self.columns]
+
+        def gradient() -> np.ndarray:
+            return np.concatenate([self._vector(dw), [fem.assemble_scalar(f) if f is not None
+                                                      else 0.0 for f in ds]])
+
+        return gradient
+
     def _vector(self, form) -> np.ndarray:
         out = np.zeros(self.n)
         if form is not None:
@@ -161,7 +176,7 @@ class BorderedSystem:
         opts = PETSc.Options()
         defaults = {"snes_type": "newtonls", "snes_linesearch_type": "bt", "snes_rtol": 1e-9,
                     "snes_atol": 1e-9, "snes_stol": 1e-9, "snes_max_it": 40,
-                    "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc"}
+                    "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": self.lu}
         for key, val in {**defaults, **options}.items():
             opts[prefix + key] = val
         snes = PETSc.SNES().create(PETSc.COMM_SELF)
