@@ -45,7 +45,8 @@ KINDS = ("depth_fold", "mdot_extremum", "holdup_extremum")
 OVER = ("theta", "pf", "e", "e_w", "specularity", "phi", "delta")
 MAX_CURVE_POINTS = 600
 SEED_SHIFTS = np.array([0.0, 1e-3, -1e-3])   # tries of a seed branch, in units of the range
-CREEP = (40, 0.1)         # a curve whose last 40 steps add up to less than 0.1 has stalled
+CREEP = (40, 0.1)
+VERIFY = (2e-3, 0.6)      # a cusp is checked on branches at over -+ 2e-3 within h/d +- 0.6         # a curve whose last 40 steps add up to less than 0.1 has stalled
 
 
 @dataclass
@@ -75,18 +76,7 @@ class Atlas:
     def __init__(self, params: Parameters, disc: Discretization, over: str, lower: float,
                  upper: float, depth_range: tuple[float, float] = (1.0, 40.0), seeds: int = 8,
                  kinds: tuple[str, ...] = KINDS) -> None:
-        if over not in OVER:
-            raise ValueError(f"unknown atlas parameter {over!r}; one of {list(OVER)}")
-        if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
-            raise ValueError(f"need finite from < to, got from = {lower}, to = {upper}")
-        for bound in (lower, upper):
-            params.replace(**{PARAMETERS[over][0]: bound})
-        if not (0 < depth_range[0] < depth_range[1]):
-            raise ValueError(f"need 0 < depth-min < depth-max, got {depth_range}")
-        if seeds < 1:
-            raise ValueError(f"seeds = {seeds} must be at least 1")
-        if not kinds or set(kinds) - set(KINDS):
-            raise ValueError(f"kinds {list(kinds)}: choose from {list(KINDS)}")
+        self.check(params, over, lower, upper, depth_range, seeds, kinds)
         self.kinds = tuple(kinds)
         self.params, self.over, self.lower, self.upper = params, over, lower, upper
         self.depth_range, self.nseeds = depth_range, seeds
@@ -110,6 +100,23 @@ class Atlas:
             ExtendedSystem(self.base, mu, g, tol=1e-9), evaluate=self._evaluate,
             control=StepControl(ds=0.02, ds_min=1e-5, ds_max=0.5)) for k, g in gradients.items()}
         self.curves: list[Curve] = []
+
+    @staticmethod
+    def check(params: Parameters, over: str, lower: float, upper: float,
+              depth_range: tuple[float, float], seeds: int, kinds: tuple[str, ...]) -> None:
+        """ValueError naming the first bad argument of an Atlas."""
+        if over not in OVER:
+            raise ValueError(f"unknown atlas parameter {over!r}; one of {list(OVER)}")
+        if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
+            raise ValueError(f"need finite from < to, got from = {lower}, to = {upper}")
+        for bound in (lower, upper):
+            params.replace(**{PARAMETERS[over][0]: bound})
+        if not (0 < depth_range[0] < depth_range[1]):
+            raise ValueError(f"need 0 < depth-min < depth-max, got {depth_range}")
+        if seeds < 1:
+            raise ValueError(f"seeds = {seeds} must be at least 1")
+        if not kinds or set(kinds) - set(KINDS):
+            raise ValueError(f"kinds {list(kinds)}: choose from {list(KINDS)}")
 
     def _evaluate(self) -> dict:
         m = self.chute.model
@@ -169,7 +176,6 @@ class Atlas:
         the point's parameter value (from its nearest point) has the same depth to ``tol``."""
         value = point.values[self.over]
         depth = point.values["depth"]
-        cont = self.curves_of[kind]
         for curve in self.curves:
             if curve.kind != kind:
                 continue
@@ -214,8 +220,10 @@ class Atlas:
             try:
                 for item in cont.march(start, lambda p: False, max_points=MAX_CURVE_POINTS,
                                        direction=direction, include_start=direction > 0):
-                    if isinstance(item, Event):
+                    if isinstance(item, Event):      # a turn in mu: a cusp, kept as a point
                         cusps.append(self._row(item.point))
+                        pts.append(item.point)
+                        refs.append(cont.sys.reference)
                         continue
                     if pts and self._closes(start, pts[-1], item) and len(pts) > 4:
                         closed, end = True, "closed curve: it returns to its start"
@@ -238,7 +246,7 @@ class Atlas:
                 else:
                     end = f"stopped after {MAX_CURVE_POINTS} points"
             except ConvergenceError as err:
-                end = f"continuation stalled ({err}): a singular point of the branch"
+                end = f"{err}: near a singular point of the branch"
             if not pts:
                 pts, refs = [start], [start_reference]
             halves.append(list(zip(pts, refs)))
@@ -355,6 +363,18 @@ class Atlas:
         self._set_over(value)
         return found
 
+    def verify(self, cusp: dict, kind: str, delta: float = VERIFY[0], window: float = VERIFY[1]
+               ) -> dict:
+        """``branch_counts``: the number of points of ``kind`` within h/d +- window of the cusp
+        on the one-parameter branches at over = cusp -+ delta; ``verified``: they differ by
+        two (a pair is born at the cusp).  None (with ``verify_error``) if a branch failed."""
+        try:
+            counts = [len(self.branch_near(cusp, cusp[self.over] + d, window)[kind])
+                      for d in (-delta, delta)]
+        except ConvergenceError as err:
+            return {"branch_counts": None, "verified": None, "verify_error": str(err)}
+        return {"branch_counts": counts, "verified": abs(counts[0] - counts[1]) == 2}
+
     # --- the whole atlas ----------------------------------------------------------------------
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
         """Seed, trace every curve, and collect cusps and ends (JSON-ready)."""
@@ -377,7 +397,8 @@ class Atlas:
                     continue
                 if not self.covered(kind, start):
                     self.trace(kind, start, report)
-        cusps = [dict(c, kind=curve.kind) for curve in self.curves for c in curve.cusps]
+        cusps = [dict(c, kind=curve.kind, **self.verify(c, curve.kind)) for curve in self.curves
+                 for c in curve.cusps]
         ends = [dict(e, kind=curve.kind, curve=i) for i, curve in enumerate(self.curves)
                 for e in curve.ends]
         return {"parameter": self.over, "range": [self.lower, self.upper],
@@ -585,6 +606,12 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
     comm = MPI.COMM_WORLD
     rank, size = comm.Get_rank(), comm.Get_size()
     field_name, values = parse_sweep(args.sweep)
+    if field_name == PARAMETERS[args.over][0]:
+        raise ValueError(f"--sweep {args.sweep}: the swept parameter is --over itself")
+    for value in values:                       # every task's parameters, checked up front
+        params.replace(**{field_name: float(value)})
+    Atlas.check(params, args.over, args.lower, args.upper, (args.depth_min, args.depth_max),
+                args.seeds, tuple(args.kinds.split(",")))
     out = Path(args.out)
     tasks_dir = out / "tasks"
     defining = {k: v for k, v in vars(args).items()
