@@ -38,7 +38,7 @@ import scipy.sparse as sp
 from petsc4py import PETSc
 from scipy.sparse.linalg import splu
 
-from .solver import BorderedSystem, ConvergenceError
+from .solver import BorderedSystem, ConvergenceError, mumps_workspace
 
 
 @dataclass
@@ -314,6 +314,7 @@ class Continuation:
             pc.setFactorSolverType(self.sys.lu)
             if self.sys.lu == "petsc":
                 pc.setFactorOrdering(ord_type="natural")
+            mumps_workspace(pc, A, self.sys.prefix + "tangent_")
         self._ksp.setOperators(A)
         b, y = A.createVecs()
         r, dy = A.createVecs()
