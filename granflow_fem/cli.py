@@ -1,5 +1,5 @@
 """The ``granflow`` command line: steady states, branches, time stepping, stability, Haff's
-analytic theory and the explicit locked flow."""
+analytic theory, the explicit locked flow and the regime atlas."""
 
 from __future__ import annotations
 
@@ -491,7 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="granflow",
         description="Fully developed granular flow down an inclined plane (Anderson & Jackson "
                     "1992): finite-element steady states and branches, time stepping, linear "
-                    "stability, Haff's analytic theory and the explicit locked-flow solution. Results are dimensionless as in the paper: "
+                    "stability, Haff's analytic theory, the explicit locked-flow solution and the regime atlas. Results are dimensionless as in the paper: "
                     "depth h/d, hold-up H = mass per area/(rho_p d), mdot* = mdot/(rho_p "
                     "sqrt(g d^3)), u* = u/sqrt(g h sin theta), T* = T/(g d cos theta).")
     sub = parser.add_subparsers(dest="command", required=True)
