@@ -14,8 +14,8 @@ continuation stalls at a singular point of the branch (the reason is in ends.csv
 line is Fig 7 and the star the Table 3 state (h/d = 9.89).
 
 Outputs (in $GRANFLOW_OUT/atlas, default out/atlas): regime_map.png, curves.csv, cusps.csv,
-ends.csv, atlas.json.  The mesh is coarse (60 cells; 40 on CI, environment variable CI set) so
-that the demo runs in a few minutes; ``granflow atlas`` uses 200 cells by default.
+ends.csv, atlas.json.  The mesh is coarse (40 cells, 4 seed branches) so that the demo runs in a
+few minutes; ``granflow atlas`` uses 200 cells and 8 seeds by default.
 """
 
 import os
@@ -25,9 +25,8 @@ from pathlib import Path
 from granflow_fem.cli import main
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out")) / "atlas"
-CELLS = 40 if os.environ.get("CI") else 60
 
 if __name__ == "__main__":
     sys.exit(main(["atlas", "--plane", "smooth", "--theory", "frictional-collisional",
-                   "--over", "theta", "--from", "12", "--to", "17.5", "--cells", str(CELLS),
-                   "--seeds", "6", "--out", str(OUT)]))
+                   "--over", "theta", "--from", "12", "--to", "17.5", "--cells", "40",
+                   "--seeds", "4", "--out", str(OUT)]))
