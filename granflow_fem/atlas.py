@@ -100,6 +100,7 @@ class Atlas:
             ExtendedSystem(self.base, mu, g, tol=1e-9), evaluate=self._evaluate,
             control=StepControl(ds=0.02, ds_min=1e-5, ds_max=0.5)) for k, g in gradients.items()}
         self.curves: list[Curve] = []
+        self.seed_failures: list[dict] = []
 
     @staticmethod
     def check(params: Parameters, over: str, lower: float, upper: float,
@@ -377,8 +378,8 @@ class Atlas:
 
     # --- the whole atlas ----------------------------------------------------------------------
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
-        """Seed, trace every curve, and collect cusps and ends (JSON-ready)."""
-        failures = []
+        """Seed, trace every curve, and collect cusps (verified) and ends (JSON-ready)."""
+        self.seed_failures.clear()
         for planned in self.seed_values():
             # a seed branch that fails (a Newton failure while locating a fold) is traced
             # again a little off, where the same breakdown is unlikely
@@ -387,7 +388,7 @@ class Atlas:
                 seeds, failure = self.seeds_at(value)
                 if failure is None:
                     break
-                failures.append({self.over: float(value), "reason": failure})
+                self.seed_failures.append({self.over: float(value), "reason": failure})
             for kind, seed in seeds:
                 if kind not in self.kinds:
                     continue
@@ -397,14 +398,19 @@ class Atlas:
                     continue
                 if not self.covered(kind, start):
                     self.trace(kind, start, report)
-        cusps = [dict(c, kind=curve.kind, **self.verify(c, curve.kind)) for curve in self.curves
-                 for c in curve.cusps]
+        return self.result(verify=True)
+
+    def result(self, verify: bool = False) -> dict:
+        """The curves traced so far, their cusps (checked on one-parameter branches if
+        ``verify``) and ends (JSON-ready)."""
+        cusps = [dict(c, kind=curve.kind, **(self.verify(c, curve.kind) if verify else {}))
+                 for curve in self.curves for c in curve.cusps]
         ends = [dict(e, kind=curve.kind, curve=i) for i, curve in enumerate(self.curves)
                 for e in curve.ends]
         return {"parameter": self.over, "range": [self.lower, self.upper],
                 "depth_range": list(self.depth_range),
                 "curves": [{"kind": c.kind, "points": c.points} for c in self.curves],
-                "cusps": cusps, "ends": ends, "seed_failures": failures}
+                "cusps": cusps, "ends": ends, "seed_failures": self.seed_failures}
 
 
 # --- sweeps over a third parameter, distributed over MPI ------------------------------------------
@@ -508,11 +514,16 @@ def add_arguments(p) -> None:
                    "written to OUT/tasks by an interrupted run of the same arguments")
 
 
-def _run_atlas(params: Parameters, disc: Discretization, args, report) -> dict:
+def _atlas(params: Parameters, disc: Discretization, args) -> Atlas:
+    return Atlas(params, disc, args.over, args.lower, args.upper,
+                 (args.depth_min, args.depth_max), args.seeds, tuple(args.kinds.split(",")))
+
+
+def _run_atlas(atlas: Atlas, args, report) -> dict:
+    """The atlas's result with its sections at the Fig 7 inclination and the run's facts."""
     t0 = time.perf_counter()
-    atlas = Atlas(params, disc, args.over, args.lower, args.upper,
-                  (args.depth_min, args.depth_max), args.seeds, tuple(args.kinds.split(",")))
     result = atlas.run(report)
+    disc = atlas.chute.model.disc
     sections = [s for c in atlas.curves for s in atlas.section(c, FIG7_THETA)] \
         if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper else []
     result.update(sections=sections, cells=disc.cells, degree=disc.degree,
@@ -537,19 +548,23 @@ def command(args, params: Parameters) -> int:
     if MPI.COMM_WORLD.Get_rank() != 0:          # one atlas is one task: rank 0 solves it
         return 0
     t0 = time.perf_counter()
+    atlas = _atlas(params, disc, args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     try:
-        result = _run_atlas(params, disc, args, lambda s: progress(
+        result = _run_atlas(atlas, args, lambda s: progress(
             f"atlas: {s} ({time.perf_counter() - t0:.0f} s)"))
     except KeyboardInterrupt:
         progress("")
-        print("granflow atlas: interrupted; nothing written", file=sys.stderr)
+        write_atomic(out / "atlas.json", json.dumps(atlas.result(), indent=1))
+        write_tables(atlas.result(), out)
+        print(f"granflow atlas: interrupted; the {len(atlas.curves)} curves traced so far "
+              f"are in {out}/ (cusps not verified)", file=sys.stderr)
         return 130
     progress("")
     if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper \
             and args.plane == "smooth" and params.p_f == 1.0:
         result["table3"] = _table3(params, disc)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "atlas.json", json.dumps(result, indent=1))
     write_tables(result, out)
     regime_map(result, out / "regime_map.png", title=f"{args.plane} plane, {args.theory}")
@@ -648,8 +663,8 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
         start = time.perf_counter()
         record = {"value": float(values[i]), "parameter": field_name, "rank": rank}
         try:
-            record.update(_run_atlas(params.replace(**{field_name: float(values[i])}), disc,
-                                     args, lambda s: None), status="done")
+            atlas = _atlas(params.replace(**{field_name: float(values[i])}), disc, args)
+            record.update(_run_atlas(atlas, args, lambda s: None), status="done")
         except (ConvergenceError, ValueError) as err:
             record.update(status="failed", reason=str(err))
         record["task_time_s"] = time.perf_counter() - start
