@@ -1,7 +1,7 @@
 """Regime atlas: the fold and extremum curves of the mdot*-h/d branch in two parameters.
 
 Along the steady branch at one inclination (the mdot*-h/d curve of Fig 7a, parameter A = h/d)
-three kinds of codimension-one points matter (MODEL.md 5c):
+three kinds of codimension-one points matter (docs/model.md §5c):
 
     depth_fold        dA/ds = 0     folds in h/d: three steady states at one depth between a pair
     mdot_extremum     dmdot*/ds = 0 a fed chute (flow-rate control) changes stability there

@@ -6,12 +6,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from . import __version__
 from .params import FRICTION_LAWS, UNITS, ParameterError, make_parameters
 
 # parameter overrides: option name -> (Parameters field, help)
@@ -364,6 +366,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
     from .dynamics import ChuteFlow
     from .io import ProfileSeries
     from .model import ChuteModel, Discretization
+    from .spacetime import write_spacetime
     from .timestep import StepPolicy
 
     if not args.until_steady and args.t_final is None:
@@ -383,6 +386,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
         flow.set_feed(args.feed, args.relax)
     policy = StepPolicy(dt=args.dt, dt_max=args.dt_max, rtol=args.rtol, atol=args.rtol)
     series = ProfileSeries(args.xdmf) if args.xdmf else None
+    frames = _spacetime_frames(args.spacetime)
     for path in (args.csv, args.checkpoint):
         if path:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -395,6 +399,8 @@ def cmd_transient(args: argparse.Namespace) -> int:
     def write_profiles(t: float) -> None:
         if series:
             series.write(t, model.profiles())
+        if frames is not None:
+            frames.append((t, model.profiles()))
 
     def on_step(rec) -> None:
         nonlocal steps
@@ -422,8 +428,12 @@ def cmd_transient(args: argparse.Namespace) -> int:
     progress("")
     if args.checkpoint:
         flow.save(args.checkpoint)
-    if series and (res is None or steps % args.every):
+    if (series or frames is not None) and (res is None or steps % args.every):
         write_profiles(flow.integrator.t)
+    spacetime = None
+    if frames is not None and len({t for t, _ in frames}) > 1:   # no step taken: no mesh
+        spacetime = args.spacetime
+        write_spacetime(spacetime, frames)
     if csv:
         csv.close()
     obs = flow.observe()
@@ -435,7 +445,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
                start=start, fed=fed, friction=args.friction,
                wall_time_s=time.perf_counter() - t0,
                xdmf=str(series.path) if series else None, csv=args.csv,
-               checkpoint=args.checkpoint)
+               checkpoint=args.checkpoint, spacetime=spacetime)
     if series:
         series.close()
     if args.until_steady and not out["steady"]:
@@ -443,6 +453,19 @@ def cmd_transient(args: argparse.Namespace) -> int:
         print(f"granflow transient: not steady: {reason} {_where(args)}", file=sys.stderr)
     _emit(out, args.json)
     return status
+
+
+def _spacetime_frames(path: str | None) -> list | None:
+    """The list that collects (t~, profiles) for --spacetime, after checking the format."""
+    from .spacetime import check_format
+
+    if path is None:
+        return None
+    try:
+        check_format(path)
+    except ValueError as err:
+        raise ParameterError(f"--spacetime: {err}") from None
+    return []
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
@@ -494,6 +517,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "stability, Haff's analytic theory, the explicit locked-flow solution and the regime atlas. Results are dimensionless as in the paper: "
                     "depth h/d, hold-up H = mass per area/(rho_p d), mdot* = mdot/(rho_p "
                     "sqrt(g d^3)), u* = u/sqrt(g h sin theta), T* = T/(g d cos theta).")
+    parser.add_argument("--version", action="version", version=f"granflow {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = _subcommand(sub, cmd_steady, "steady", "steady state at a given depth or hold-up",
@@ -533,7 +557,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after this many points in the CSV (--resume continues)")
     p.add_argument("--stability", action="store_true", help="add columns growth_rate (rightmost "
                    "eigenvalue, unit sqrt(g cos theta/d)) and stable (1/0) of every point")
-    p.add_argument("--relax", type=float, help="with --stability: the fed chute of MODEL.md 5c "
+    p.add_argument("--relax", type=float, help="with --stability: fed chute (docs/model.md §5c) "
                    "with this relaxation length L~ (default: closed chute, H fixed)")
 
     _subcommand(sub, cmd_haff, "haff", "Haff's high-density theory (paper section 3)",
@@ -545,7 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth", type=float, required=True, help="layer depth h/d")
 
     p = _subcommand(sub, cmd_transient, "transient", "time stepping of the transient equations",
-                    "Integrate the transient equations (MODEL.md 5a) in time from an initial "
+                    "Integrate the equations of docs/model.md §5a in time from an initial "
                     "state, implicitly (adaptive BE/BDF2 or PETSc TS), to a final time or until "
                     "steady (RMS of dX/dt~ below --steady-tol). Time t~ in units "
                     "sqrt(d/(g cos theta)).", mesh=True)
@@ -568,23 +592,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rtol", type=float, default=1e-4, help="local error tolerance (default 1e-4)")
     p.add_argument("--steady-tol", type=float, default=1e-9, help="steady when RMS |dX/dt~| "
                    "is below this (default 1e-9)")
-    p.add_argument("--feed", type=float, help="fed chute (MODEL.md 5c) with this mdot_feed*")
+    p.add_argument("--feed", type=float, help="fed chute (docs/model.md §5c) with this mdot_feed*")
     p.add_argument("--relax", type=float, default=10.0, help="relaxation length L~ of the fed "
                    "chute (default 10)")
     p.add_argument("--xdmf", help="XDMF time series of the profiles (nu, u, T on y~)")
     p.add_argument("--every", type=int, default=10, help="write profiles every k steps (10)")
+    p.add_argument("--spacetime", metavar="FILE", help="the profiles of every --every steps as "
+                   "one mesh over (t~, y~), written by meshio (format from the extension: "
+                   ".vtu, .xdmf, .vtk, ...)")
     p.add_argument("--csv", help="CSV time series (%s)" % ",".join(SERIES_COLUMNS))
     p.add_argument("--checkpoint", help="checkpoint .npz, written every --checkpoint-every "
                    "steps and at the end; continue with --from FILE.npz")
     p.add_argument("--checkpoint-every", type=int, default=50, help="(default 50)")
     p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
-                   "(MODEL.md 5b, normal velocity v~) instead of the quasi-static balance (5a)")
+                   "(docs/model.md §5b, normal velocity v~) instead of the quasi-static 5a")
 
     p = _subcommand(sub, cmd_stability, "stability", "linear stability of a steady state",
                     "Rightmost eigenvalues sigma of J x = -sigma M x (J = dF/dw, M = dF/dw_dot "
                     "of the same residual) at the steady state, by SLEPc shift-invert; growth "
                     "rates in units sqrt(g cos theta/d). Closed chute (fixed H) by default, "
-                    "the fed chute of MODEL.md 5c with --relax.", mesh=True)
+                    "the fed chute of docs/model.md §5c with --relax.", mesh=True)
     grp = p.add_argument_group("target (exactly one)")
     grp.add_argument("--depth", type=float, help="layer depth h/d")
     grp.add_argument("--holdup", type=float, help="hold-up H")
@@ -592,7 +619,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--relax", type=float, help="fed chute with relaxation length L~")
     p.add_argument("--nev", type=int, default=6, help="eigenvalues to report (default 6)")
     p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
-                   "(MODEL.md 5b): adds the normal (compaction) modes")
+                   "(docs/model.md §5b): adds the normal (compaction) modes")
 
     from . import atlas
     atlas.add_arguments(_subcommand(
@@ -621,9 +648,76 @@ def _negative_values(argv: list[str]) -> list[str]:
     return out
 
 
+def _petsc_options(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Split the solvers' PETSc options ("-granflow_closed_snes_max_it 2": one dash, a solver
+    prefix granflow_...) with their values from the other arguments.  A value is the next token unless that starts with a
+    dash (a negative number is a value).  Global options (-log_view) go in PETSC_OPTIONS."""
+    def is_value(tok: str) -> bool:
+        try:
+            return float(tok) is not None
+        except ValueError:
+            return not tok.startswith("-")
+
+    rest, petsc, i = [], [], 0
+    while i < len(argv):
+        if argv[i].startswith("-granflow_"):
+            takes_value = i + 1 < len(argv) and is_value(argv[i + 1])
+            petsc += argv[i:i + 1 + takes_value]
+            i += 1 + takes_value
+        else:
+            rest.append(argv[i])
+            i += 1
+    return rest, petsc
+
+
+# subcommands that use all MPI ranks; every other one is a single serial run
+PARALLEL_COMMANDS = ("atlas",)
+
+
+def _serial_run(args: argparse.Namespace, petsc: list[str]) -> int:
+    """Run the subcommand with the PETSc options petsc added to PETSc's database (where they
+    win over the code's defaults).  Under mpiexec a single-run subcommand runs on rank 0 only
+    (one JSON document, one writer of each file); the other ranks wait, without spinning, for
+    its exit status."""
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    serial = comm.size > 1 and args.command not in PARALLEL_COMMANDS
+    if serial and comm.rank > 0:
+        request = comm.irecv(source=0)
+        while not (reply := request.test())[0]:
+            time.sleep(0.05)
+        return reply[1]
+    if serial:   # PETSc's world is rank 0 alone: none of its collectives waits for the others
+        import petsc4py
+
+        petsc4py.init(comm=MPI.COMM_SELF)
+    from petsc4py import PETSc
+
+    # `granflow ... | head`: end quietly when the reader goes away, as a Unix filter does (PETSc's
+    # signal handler would abort with an error report)
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    if petsc:
+        PETSc.Options().insertString(" ".join(petsc))
+    if not serial:
+        return _run(args)
+    print(f"granflow {args.command}: a single run is serial: rank 0 of {comm.size} runs it and "
+          "the other ranks wait (a parallel sweep: granflow atlas)", file=sys.stderr)
+    status = 1
+    try:
+        status = _run(args)
+    finally:                              # the waiting ranks exit with rank 0's status
+        for rank in range(1, comm.size):
+            comm.send(status, dest=rank)
+    return status
+
+
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    args = build_parser().parse_args(_negative_values(list(argv)))
+    argv, petsc = _petsc_options(list(sys.argv[1:] if argv is None else argv))
+    return _serial_run(build_parser().parse_args(_negative_values(argv)), petsc)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return args.func(args)
     except _NoState:
