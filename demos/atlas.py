@@ -8,8 +8,8 @@ turning points of the hold-up H.  Continuing each of these points in the inclina
 (``granflow atlas``, the minimally extended system with theta an unknown) draws them as curves
 over theta: between the two folds in h/d three steady states share a depth (shaded), between the
 hold-up extrema the branch is unstable with H fixed, between the mdot* extrema unstable with the
-feed fixed (hatched, docs/model.md §5c).  Cusps (circles) are where a pair of curves meets and the S is
-born or dies; the curves end where they leave the range or the h/d window, or where the
+feed fixed (hatched, docs/model.md §5c).  Cusps (circles) are where a pair of curves meets and
+the S is born or dies; the curves end where they leave the range or the h/d window, or where the
 continuation stalls at a singular point of the branch (the reason is in ends.csv).  The 15 deg
 line is Fig 7 and the star the Table 3 state (h/d = 9.89).
 
