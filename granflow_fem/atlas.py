@@ -45,8 +45,8 @@ KINDS = ("depth_fold", "mdot_extremum", "holdup_extremum")
 OVER = ("theta", "pf", "e", "e_w", "specularity", "phi", "delta")
 MAX_CURVE_POINTS = 600
 SEED_SHIFTS = np.array([0.0, 1e-3, -1e-3])   # tries of a seed branch, in units of the range
-CREEP = (40, 0.1)
-VERIFY = (2e-3, 0.6)      # a cusp is checked on branches at over -+ 2e-3 within h/d +- 0.6         # a curve whose last 40 steps add up to less than 0.1 has stalled
+CREEP = (40, 0.1)         # a curve whose last 40 steps add up to less than 0.1 has stalled
+VERIFY = (2e-3, 0.6)      # a cusp is checked on branches at over -+ 2e-3 within h/d +- 0.6
 
 
 @dataclass
@@ -322,7 +322,7 @@ class Atlas:
                 pass
         return out
 
-    # --- checks and transfers ------------------------------------------------------------------
+    # --- checks -------------------------------------------------------------------------------
     def nearest(self, point: dict) -> tuple[Curve, int]:
         """The curve and index of the stored point nearest ``point`` (in over and h/d)."""
         return min(((c, i) for c in self.curves for i in range(len(c.points))),
@@ -491,7 +491,7 @@ def distribute(tasks: list, run: Callable[[object], None], comm=None, poll: floa
     comm.Barrier()
 
 
-# --- command line (the `granflow atlas` subcommand) ------------------------------------------------
+# --- command line (the `granflow atlas` subcommand) --------------------------------------------
 FIG7_THETA, TABLE3_DEPTH = 15.0, 9.89
 
 
@@ -572,9 +572,10 @@ def command(args, params: Parameters) -> int:
     if args.json:
         print(json.dumps(summary, indent=1))
     else:
-        print(f"{len(result['curves'])} curves, {len(result['cusps'])} cusps "
-              f"({', '.join(f'{c['kind']} at {args.over} {c[args.over]:.5f}' for c in result['cusps'])})"
-              f"; written to {out}/")
+        where = ", ".join(f"{c['kind']} at {args.over} {c[args.over]:.5f}"
+                          for c in result["cusps"])
+        print(f"{len(result['curves'])} curves, {len(result['cusps'])} cusps ({where}); "
+              f"written to {out}/")
     if not result["curves"]:
         print(f"granflow atlas: no fold or extremum found on the seed branches in "
               f"{args.over} [{args.lower:g}, {args.upper:g}]", file=sys.stderr)
