@@ -35,11 +35,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .chute import LOCKED, PARAMETERS, Chute
-from .continuation import CurveContinuation, Event, ExtendedSystem, Point, StepControl
-from .model import Discretization
 from .params import Parameters
-from .solver import ConvergenceError
+
+
+def _load_solvers() -> None:
+    """Import the solver stack on first use: ``granflow`` builds its parser, which holds the
+    atlas options, before it decides on which communicator PETSc starts (importing petsc4py's
+    PETSc starts it), so this module imports nothing of it at load time."""
+    global Chute, LOCKED, PARAMETERS, CurveContinuation, Event, ExtendedSystem, Point
+    global StepControl, Discretization, ConvergenceError
+    from .chute import LOCKED, PARAMETERS, Chute
+    from .continuation import CurveContinuation, Event, ExtendedSystem, Point, StepControl
+    from .model import Discretization
+    from .solver import ConvergenceError
 
 KINDS = ("depth_fold", "mdot_extremum", "holdup_extremum")
 OVER = ("theta", "pf", "e", "e_w", "specularity", "phi", "delta")
@@ -76,6 +84,7 @@ class Atlas:
     def __init__(self, params: Parameters, disc: Discretization, over: str, lower: float,
                  upper: float, depth_range: tuple[float, float] = (1.0, 40.0), seeds: int = 8,
                  kinds: tuple[str, ...] = KINDS) -> None:
+        _load_solvers()
         self.check(params, over, lower, upper, depth_range, seeds, kinds)
         self.kinds = tuple(kinds)
         self.params, self.over, self.lower, self.upper = params, over, lower, upper
@@ -106,6 +115,7 @@ class Atlas:
     def check(params: Parameters, over: str, lower: float, upper: float,
               depth_range: tuple[float, float], seeds: int, kinds: tuple[str, ...]) -> None:
         """ValueError naming the first bad argument of an Atlas."""
+        _load_solvers()
         if over not in OVER:
             raise ValueError(f"unknown atlas parameter {over!r}; one of {list(OVER)}")
         if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
@@ -537,6 +547,7 @@ def command(args, params: Parameters) -> int:
 
     from .continuation import progress
 
+    _load_solvers()
     disc = Discretization(cells=args.cells, degree=args.degree)
     if args.lower >= args.upper:
         raise ValueError(f"need --from < --to, got {args.lower} and {args.upper}")
