@@ -118,49 +118,67 @@ class Continuation:
         self.weight[:n] = 1.0 / n
 
     # --- linear algebra helpers --------------------------------------------------------
-    def _fix_parameter(self, value: float) -> None:
+    def _fix(self, column: int, value: float) -> None:
+        """The arclength row becomes X[column] = value."""
         s = self.sys
         s.arclength[:] = 0.0
-        s.arclength[-1] = 1.0
+        s.arclength[column] = 1.0
         s.arclength_rhs = value
 
     def norm(self, v: np.ndarray) -> float:
         return math.sqrt(float(np.sum(self.weight * v * v)))
 
-    def tangent(self, X: np.ndarray, previous: np.ndarray) -> np.ndarray:
-        """Unit tangent at the solution X, oriented along ``previous`` (t . W previous > 0)."""
+    def tangent(self, X: np.ndarray, previous: np.ndarray, reuse: bool = False) -> np.ndarray:
+        """Unit tangent at the solution X, oriented along ``previous`` (t . W previous > 0).
+
+        ``reuse``: the last Newton matrix (at the last-but-one iterate, bordered by the same row
+        W previous) and its factorization stand in for dR/dX at X: the tangent then costs one
+        back-substitution, and is accurate to the size of the last Newton correction.
+        """
         s = self.sys
         s.arclength[:] = self.weight * previous
-        s.jacobian(X)
         rhs = np.zeros(s.m)
         rhs[-1] = 1.0
-        t = self._solve(rhs)
+        if reuse:
+            t = s.solve_linear(rhs)
+        else:
+            s.jacobian(X)
+            t = self._solve(rhs)
         return t / self.norm(t)
 
-    def solve_at(self, X0: np.ndarray, value: float) -> Point:
-        """Newton at a fixed parameter value from X0."""
+    def solve_at(self, X0: np.ndarray, value: float, column: int = -1) -> Point:
+        """Newton from X0 with the unknown X[column] fixed at value (default: the parameter;
+        another column, e.g. an unknown scalar, frees the parameter instead)."""
         X0 = X0.copy()
-        X0[-1] = value
-        self._fix_parameter(value)
+        X0[column] = value
+        self._fix(column, value)
         its = self.sys.solve(X0)
         X = self.sys.get()
         e = np.zeros(self.sys.m)
         e[-1] = 1.0
         return Point(X, self.tangent(X, e), 0.0, its, self.evaluate())
 
-    def _correct(self, base: Point, ds: float) -> Point:
+    def _correct(self, base: Point, ds: float, exact: bool = True) -> Point:
+        """The point at arclength ds from base: Newton from the predictor on the arclength row
+        W t_base; ``exact=False`` (march steps) stops Newton where the step would be rejected
+        and reuses its last matrix for the tangent (refinements need the exact tangent)."""
         s = self.sys
         pred = base.X + ds * base.tangent
         s.arclength[:] = self.weight * base.tangent
         s.arclength_rhs = float(s.arclength @ pred)
-        its = s.solve(pred)
+        its = s.solve(pred, max_it=None if exact else self._max_its())
         X = s.get()
-        return Point(X, self.tangent(X, base.tangent), base.s + ds, its, self.evaluate())
+        reuse = not exact and its > 0
+        return Point(X, self.tangent(X, base.tangent, reuse), base.s + ds, its, self.evaluate())
+
+    def _max_its(self) -> int:
+        """The most Newton iterations an accepted march step may take."""
+        return 2 * self.control.target_its + 2
 
     # --- the march ---------------------------------------------------------------------
     def march(self, start: Point, stop: Callable[[Point], bool], max_points: int = 2000,
-              direction: float = 1.0, ds: float | None = None, include_start: bool = True
-              ) -> Iterator[Point | Event]:
+              direction: float = 1.0, ds: float | None = None, include_start: bool = True,
+              events: bool = True) -> Iterator[Point | Event]:
         """Yield accepted points and located events until ``stop(point)`` or max_points.
 
         Args:
@@ -168,6 +186,7 @@ class Continuation:
             stop: called on each new point after it is yielded; True ends the march.
             ds: the first step (default ``control.ds``); a resumed march passes ``start.step``.
             include_start: yield ``start`` first (a resumed march has yielded it already).
+            events: locate folds and extrema (False: points only).
 
         Every yielded point carries in ``step`` the step the march takes next, so that a march
         restarted from it (``ds=point.step, include_start=False``) repeats this one exactly.
@@ -179,13 +198,13 @@ class Continuation:
             start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
         prev = start
         prev.step = ds
-        prev_rates = self._rates(prev)
+        prev_rates = self._rates(prev) if events else {}
         if include_start:
             yield prev
         for _ in range(max_points):
             while True:
                 try:
-                    point = self._correct(prev, ds)
+                    point = self._correct(prev, ds, exact=False)
                     self._check_step(prev, point, ds)
                     break
                 except ConvergenceError:
@@ -194,7 +213,7 @@ class Continuation:
                         raise ConvergenceError(
                             f"continuation stalled at parameter {prev.X[-1]:.6g} "
                             f"(step below {c.ds_min:g})") from None
-            rates = self._rates(point)
+            rates = self._rates(point) if events else {}
             for name in rates:
                 if rates[name] * prev_rates[name] < 0:
                     yield self._refine(prev, point, name, prev_rates[name], rates[name])
@@ -213,7 +232,7 @@ class Continuation:
         needed many Newton iterations, or landed far from the predictor."""
         drift = self.norm(b.X - (a.X + ds * a.tangent))
         if (float(np.sum(self.weight * a.tangent * b.tangent)) < 0.0
-                or b.newton_its > 2 * self.control.target_its + 2 or drift > 0.5 * ds):
+                or b.newton_its > self._max_its() or drift > 0.5 * ds):
             raise ConvergenceError("corrector rejected")
 
     # --- events ------------------------------------------------------------------------
@@ -226,19 +245,26 @@ class Continuation:
                 rates[name] = float(gradient() @ point.tangent)
         return rates
 
-    def _refine(self, a: Point, b: Point, name: str, fa: float, fb: float,
-                max_its: int = 60) -> Event:
-        """Locate the zero of d(name)/ds between a and b, where its values are fa and fb
-        (regula falsi, Illinois variant, on the arclength from a)."""
-        f0 = fa
+    def _refine(self, a: Point, b: Point, name: str, fa: float, fb: float) -> Event:
+        """Locate the zero of d(name)/ds between a and b, where its values are fa and fb."""
+        best = self.locate(a, b, lambda p: self._rates(p)[name], fa, fb)
+        if name == "fold":
+            return Event("fold", "parameter", best)
+        return Event("max" if fa > 0 else "min", name, best)
+
+    def locate(self, a: Point, b: Point, f: Callable[[Point], float], fa: float, fb: float,
+               ftol: float = 0.0, max_its: int = 60) -> Point:
+        """The point of the branch between a and b where f vanishes (fa, fb: f at a and b, of
+        opposite signs): regula falsi, Illinois variant, on the arclength from a, until the
+        bracket is below ``refine_tol`` or |f| <= ftol."""
         sa, sb = 0.0, b.s - a.s
         best = b
         for _ in range(max_its):
-            if abs(sb - sa) <= self.refine_tol * (1.0 + abs(b.s - a.s)):
+            if abs(sb - sa) <= self.refine_tol * (1.0 + abs(b.s - a.s)) or abs(fb) <= ftol:
                 break
             sm = sb - fb * (sb - sa) / (fb - fa)
             best = self._correct(a, sm)
-            fm = self._rates(best)[name]
+            fm = f(best)
             if fm == 0.0:
                 break
             if fm * fb < 0:
@@ -246,9 +272,7 @@ class Continuation:
             else:
                 fa *= 0.5
             sb, fb = sm, fm
-        if name == "fold":
-            return Event("fold", "parameter", best)
-        return Event("max" if f0 > 0 else "min", name, best)
+        return best
 
     # --- direct fold solve -----------------------------------------------------------------
     def fold_newton(self, guess: Point, tol: float = 1e-11, max_its: int = 20,
@@ -523,6 +547,28 @@ def load_checkpoint(path: str) -> tuple[Point, dict]:
         point = Point(data["X"].copy(), data["tangent"].copy(), float(data["s"]),
                       int(data["newton_its"]), step=None if math.isnan(step) else step)
         return point, json.loads(str(data["meta"]))
+
+
+def save_points(path: str, points: list[Point]) -> None:
+    """Write a list of points (X, tangent, s, newton_its, step, values) atomically; a
+    concurrent writer or a crash leaves a complete file or none."""
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "wb") as f:
+        np.savez(f, X=np.array([p.X for p in points]), tangent=np.array([p.tangent for p in points]),
+                 s=[p.s for p in points], newton_its=[p.newton_its for p in points],
+                 step=[np.nan if p.step is None else p.step for p in points],
+                 values=json.dumps([{k: float(v) for k, v in p.values.items()} for p in points]))
+    os.replace(tmp, path)
+
+
+def load_points(path: str) -> list[Point]:
+    """The points written by :func:`save_points`."""
+    with np.load(path) as data:
+        values = json.loads(str(data["values"]))
+        return [Point(X.copy(), t.copy(), float(s), int(its), v,
+                      None if math.isnan(step) else float(step))
+                for X, t, s, its, step, v in zip(data["X"], data["tangent"], data["s"],
+                                                 data["newton_its"], data["step"], values)]
 
 
 def progress(message: str, stream=sys.stderr) -> None:

@@ -14,6 +14,7 @@ PETSc AIJ matrix with dense border rows and columns, factorized by LU.
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -212,11 +213,16 @@ class BorderedSystem:
         return self.A
 
     def gradient(self, functional: ufl.Form):
-        """A callable giving d functional / dX at the current state, in the layout of X."""
-        dw = compile_form(ufl.derivative(functional, self.w, ufl.TestFunction(self.w.function_space)))
-        ds = [compile_form(scalar_derivative(functional, s)) for s in self.columns]
+        """A callable giving d functional / dX at the current state, in the layout of X (its
+        forms compiled at the first call: a solve that never asks costs nothing)."""
+        forms: list = []
 
         def gradient() -> np.ndarray:
+            if not forms:
+                test = ufl.TestFunction(self.w.function_space)
+                forms.append(compile_form(ufl.derivative(functional, self.w, test)))
+                forms.extend(compile_form(scalar_derivative(functional, s)) for s in self.columns)
+            dw, *ds = forms
             return np.concatenate([self._vector(dw), [fem.assemble_scalar(f) if f is not None
                                                       else 0.0 for f in ds]])
 
@@ -234,6 +240,9 @@ class BorderedSystem:
         defaults = {"snes_type": "newtonls", "snes_linesearch_type": "bt", "snes_rtol": 1e-9,
                     "snes_atol": 1e-9, "snes_stol": 1e-9, "snes_max_it": 40,
                     "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": self.lu}
+        if self.lu == "petsc":  # the banded FE block first, the dense border last: a border
+            # row with no diagonal (a fixed unknown scalar) is then no zero pivot
+            defaults["pc_factor_mat_ordering_type"] = "natural"
         # the user's options (PETSC_OPTIONS, the command line) win: ours only fill the gaps, and
         # only for this SNES (removed from the database once it has read them)
         ours = {prefix + key: val for key, val in {**defaults, **options}.items()
@@ -245,8 +254,12 @@ class BorderedSystem:
         snes.setOptionsPrefix(prefix)
         self._x, self._r = self.A.createVecs()
         self._rhs, self._sol = self.A.createVecs()
-        snes.setFunction(self._snes_F, self._r)
-        snes.setJacobian(self._snes_J, self.A)
+        # the callbacks hold the system weakly: a PETSc object is invisible to Python's cycle
+        # collector, so a bound method would keep every system (its mesh, its MPI
+        # communicators) alive until the communicators run out
+        me = weakref.ref(self)
+        snes.setFunction(lambda snes, x, r: me()._snes_F(snes, x, r), self._r)
+        snes.setJacobian(lambda snes, x, A, P: me()._snes_J(snes, x, A, P), self.A)
         snes.setFromOptions()
         mumps_workspace(snes.getKSP().getPC(), self.A, prefix)
         for name in ours:
@@ -277,16 +290,21 @@ class BorderedSystem:
         with x.localForm() as xl:
             self.jacobian(xl.array_r.copy())
 
-    def solve(self, X0: np.ndarray | None = None) -> int:
-        """Newton from X0 (default: the current state); returns the iteration count."""
+    def solve(self, X0: np.ndarray | None = None, max_it: int | None = None) -> int:
+        """Newton from X0 (default: the current state) in at most ``max_it`` iterations
+        (default: the SNES option); returns the iteration count."""
         X0 = self.get() if X0 is None else X0
         self._x.array[:] = X0
+        default = self.snes.getTolerances()[3]
+        self.snes.setTolerances(max_it=max_it or default)
         try:
             self.snes.solve(None, self._x)
         except PETSc.Error as err:          # the linear solver failed inside Newton
             self.set(X0)
             raise ConvergenceError(f"Newton did not converge (linear solver error {err.ierr})") \
                 from None
+        finally:
+            self.snes.setTolerances(max_it=default)
         reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
         stalled = (reason == PETSc.SNES.ConvergedReason.CONVERGED_SNORM_RELATIVE and its == 0) \
