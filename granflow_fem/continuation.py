@@ -498,16 +498,16 @@ class ExtendedSystem:
             self._lu = _factor(self.A)
         return self._lu.solve(rhs, trans="T" if transpose else "N")
 
-    def solve(self, Y0: np.ndarray | None = None) -> int:
-        """Newton from Y0 (default: the current unknowns); returns the iteration count.
-        Raises ConvergenceError (state and reference restored) if the weighted correction does
-        not fall below ``tol`` in ``max_its`` iterations."""
+    def solve(self, Y0: np.ndarray | None = None, max_it: int | None = None) -> int:
+        """Newton from Y0 (default: the current unknowns) in at most ``max_it`` iterations
+        (default ``max_its``); returns the iteration count.  Raises ConvergenceError (state and
+        reference restored) if the weighted correction does not fall below ``tol``."""
         Y0 = self.get() if Y0 is None else Y0.copy()
         reference = self.reference
         if np.any(self.arclength[:-1]):
             self._restart(Y0)
         Y, dY = Y0, np.full(self.m, np.nan)
-        for its in range(1, self.max_its + 1):
+        for its in range(1, (max_it or self.max_its) + 1):
             dY = self.solve_linear(-self._assemble(Y))
             Y = Y + dY
             if not np.all(np.isfinite(Y)):
