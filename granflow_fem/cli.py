@@ -1,5 +1,5 @@
 """The ``granflow`` command line: steady states, branches, time stepping, stability, Haff's
-analytic theory and the explicit locked flow.
+analytic theory, the explicit locked flow and the regime atlas.
 
 Exit status: 0 done; 1 the run failed or there is no steady state (the reason on stderr, and
 in the JSON with --json); 2 bad input (the option or file is named); 130 interrupted by Ctrl-C
@@ -713,7 +713,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="granflow",
         description="Fully developed granular flow down an inclined plane (Anderson & Jackson "
                     "1992): finite-element steady states and branches, time stepping, linear "
-                    "stability, Haff's analytic theory and the explicit locked-flow solution. Results are dimensionless as in the paper: "
+                    "stability, Haff's analytic theory, the explicit locked-flow solution and the regime atlas. Results are dimensionless as in the paper: "
                     "depth h/d, hold-up H = mass per area/(rho_p d), mdot* = mdot/(rho_p "
                     "sqrt(g d^3)), u* = u/sqrt(g h sin theta), T* = T/(g d cos theta).")
     parser.add_argument("--version", action="version", version=f"granflow {__version__}")
@@ -822,6 +822,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nev", type=int, default=6, help="eigenvalues to report (default 6)")
     p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
                    "(docs/model.md §5b): adds the normal (compaction) modes")
+
+    from . import atlas
+    atlas.add_arguments(_subcommand(
+        sub, lambda a: atlas.command(a, _params(a)), "atlas", "regime atlas: fold and extremum "
+        "curves in two parameters", "Curves of the folds in h/d, the mdot* extrema and the "
+        "hold-up extrema of the steady branch over a second parameter (--over), their cusps and "
+        "ends; CSVs and a regime map in OUT. With --sweep, one atlas per value of a third "
+        "parameter, distributed over MPI ranks (mpiexec -n N granflow atlas ...).", mesh=True))
     return parser
 
 
