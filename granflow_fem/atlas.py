@@ -545,7 +545,12 @@ def command(args, params: Parameters) -> int:
     """``granflow atlas``: one atlas, or with --sweep one per value (over MPI ranks)."""
     import json
 
-    from .continuation import progress
+    from .io import Progress
+
+    line = Progress()
+
+    def progress(message: str) -> None:
+        line.update(message) if message else line.done()
 
     _load_solvers()
     disc = Discretization(cells=args.cells, degree=args.degree)

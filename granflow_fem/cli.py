@@ -929,6 +929,9 @@ def _serial_run(args: argparse.Namespace) -> int:
     try:
         status = _run(args)
         return status
+    except ValueError:                    # bad input (reported by main)
+        status = EXIT_INPUT
+        raise
     finally:                              # the waiting ranks exit with rank 0's status
         for rank in range(1, comm.size):
             comm.send(status, dest=rank)
@@ -953,6 +956,7 @@ def _clear_stale_jit_locks() -> None:
 def _run(args: argparse.Namespace) -> int:
     """The subcommand; a form whose compile lock is held (a compile interrupted less than
     JIT_STALE_S ago, or still running in another process) is compiled in a private cache."""
+    _common_checks(args)
     if not args.jit:
         return args.func(args)
     from dolfinx import jit
@@ -993,6 +997,9 @@ def main(argv: list[str] | None = None) -> int:
     if argv is not None:
         return _main(argv)
     status = _main(sys.argv[1:])
+    from mpi4py import MPI
+    if MPI.COMM_WORLD.size > 1:      # under mpiexec MPI must finalize
+        return status
     try:
         sys.stdout.flush()
     except BrokenPipeError:
@@ -1011,7 +1018,6 @@ def _main(argv: list[str]) -> int:
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)   # non-finite results are refused
             try:
-                _common_checks(args)
                 return _serial_run(args)
             except BrokenPipeError:
                 return _quiet_broken_pipe()
