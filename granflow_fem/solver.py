@@ -51,7 +51,7 @@ class _ScaledLU:
 
     def __init__(self, solver: str, prefix: str) -> None:
         self.d, self.solver, self.prefix = None, solver, prefix
-        self.inner = self.scaled = None
+        self.inner = self.scaled = self.work = None
 
     def update(self, A: PETSc.Mat) -> None:
         if self.inner is None:           # new, or after a failed factorization (not reusable)
@@ -60,6 +60,7 @@ class _ScaledLU:
             self.inner.getPC().setType("lu")
             self.inner.getPC().setFactorSolverType(self.solver)
             self.scaled = A.copy()
+            self.work = self.scaled.createVecRight()
             mumps_workspace(self.inner.getPC(), self.scaled, self.prefix)
         else:
             A.copy(self.scaled, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
@@ -67,8 +68,8 @@ class _ScaledLU:
         self.inner.setOperators(self.scaled)
 
     def apply(self, pc: PETSc.PC, x: PETSc.Vec, y: PETSc.Vec) -> None:
-        t = x.copy()
-        t.pointwiseMult(t, self.d)
+        t = self.work                       # no allocation per application
+        t.pointwiseMult(x, self.d)
         try:
             self.inner.solve(t, y)
             failed = self.inner.getConvergedReason() < 0
