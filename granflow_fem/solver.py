@@ -84,6 +84,7 @@ class _ScaledLU:
 
 
 _REASONS = {v: k for k, v in PETSc.SNES.ConvergedReason.__dict__.items() if not k.startswith("_")}
+_REASONS[PETSc.SNES.ConvergedReason.DIVERGED_DTOL] = "no contraction"  # BorderedSystem._watch
 
 
 def compile_form(form):
@@ -238,12 +239,19 @@ class BorderedSystem:
     # --- SNES -------------------------------------------------------------------------------
     def _snes_setup(self, options: dict, prefix: str) -> None:
         opts = PETSc.Options()
+        # at least one Newton iteration: a guess within atol (a refinement step of 1e-6 along
+        # the branch) is otherwise returned as it is, off the branch by up to atol
         defaults = {"snes_type": "newtonls", "snes_linesearch_type": "bt", "snes_rtol": 1e-9,
                     "snes_atol": 1e-9, "snes_stol": 1e-9, "snes_max_it": 40,
+                    "snes_force_iteration": True,
                     "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": self.lu}
         if self.lu == "petsc":  # the banded FE block first, the dense border last: a border
             # row with no diagonal (a fixed unknown scalar) is then no zero pivot
             defaults["pc_factor_mat_ordering_type"] = "natural"
+        else:  # MUMPS's own row and column scaling (ICNTL 8) costs 40 % of a factorization of
+            # these small matrices and is not needed for its pivoting (measured: identical
+            # branches); a Newton system that needs equilibration gets it from set_scaling
+            defaults["mat_mumps_icntl_8"] = 0
         # the user's options (PETSC_OPTIONS, the command line) win: ours only fill the gaps, and
         # only for this SNES (removed from the database once it has read them)
         ours = {prefix + key: val for key, val in {**defaults, **options}.items()
@@ -261,6 +269,8 @@ class BorderedSystem:
         me = weakref.ref(self)
         snes.setFunction(lambda snes, x, r: me()._snes_F(snes, x, r), self._r)
         snes.setJacobian(lambda snes, x, A, P: me()._snes_J(snes, x, A, P), self.A)
+        self._contraction: float | None = None
+        snes.setMonitor(lambda snes, its, fnorm: me()._watch(snes, its, fnorm))
         snes.setFromOptions()
         mumps_workspace(snes.getKSP().getPC(), self.A, prefix)
         for name in ours:
@@ -291,13 +301,30 @@ class BorderedSystem:
         with x.localForm() as xl:
             self.jacobian(xl.array_r.copy())
 
-    def solve(self, X0: np.ndarray | None = None, max_it: int | None = None) -> int:
+    def _watch(self, snes, its: int, fnorm: float) -> None:
+        """SNES monitor (called after the convergence test of each iteration): with a
+        ``contraction`` factor set, Newton is given up (DIVERGED_DTOL) once an iteration from
+        the second on reduces the residual norm by less than it."""
+        if its == 0:
+            self._fnorm = fnorm
+            return
+        if self._contraction is not None and its >= 2 and snes.getConvergedReason() == 0 \
+                and fnorm > self._contraction * self._fnorm:
+            snes.setConvergedReason(PETSc.SNES.ConvergedReason.DIVERGED_DTOL)
+        self._fnorm = fnorm
+
+    def solve(self, X0: np.ndarray | None = None, max_it: int | None = None,
+              contraction: float | None = None) -> int:
         """Newton from X0 (default: the current state) in at most ``max_it`` iterations
-        (default: the SNES option); returns the iteration count."""
+        (default: the SNES option); returns the iteration count.  ``contraction``: give up as
+        soon as an iteration (the second or later) reduces the residual norm by less than
+        this factor -- for a trial step that is rejected anyway when Newton is slow (a Newton
+        that converges from a good guess reduces it by orders of magnitude per iteration)."""
         X0 = self.get() if X0 is None else X0
         self._x.array[:] = X0
         default = self.snes.getTolerances()[3]
         self.snes.setTolerances(max_it=max_it or default)
+        self._contraction = contraction
         try:
             self.snes.solve(None, self._x)
         except PETSc.Error as err:          # the linear solver failed inside Newton
@@ -306,6 +333,7 @@ class BorderedSystem:
                 from None
         finally:
             self.snes.setTolerances(max_it=default)
+            self._contraction = None
         reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
         stalled = (reason == PETSc.SNES.ConvergedReason.CONVERGED_SNORM_RELATIVE and its == 0) \
