@@ -47,6 +47,13 @@ class StepControl:
     Attributes:
         ds: first step; ds_min, ds_max: bounds; target_its: Newton iterations aimed at;
         grow, shrink: factors applied when the corrector is easy / hard or fails.
+        drift: distance (weighted norm) aimed at between predictor and corrected point.  The
+            distance is c ds^2 with c the curvature of the branch, so the next step is
+            ds sqrt(drift / distance) (within shrink..grow): steps follow the curvature, which
+            rises steeply towards a fold, before Newton gets slow there; a step whose distance
+            exceeds 4 drift is rejected.  None: steps by Newton iterations alone.
+        contraction: a march corrector gives up once a Newton iteration reduces the residual
+            by less than this factor (BorderedSystem.solve); None: it runs to its limit.
     """
 
     ds: float = 0.1
@@ -55,6 +62,8 @@ class StepControl:
     target_its: int = 4
     grow: float = 1.6
     shrink: float = 0.5
+    drift: float | None = None
+    contraction: float | None = None
 
 
 @dataclass
@@ -125,7 +134,8 @@ class Continuation:
         s.arclength_rhs = value
 
     def norm(self, v: np.ndarray) -> float:
-        return math.sqrt(float(np.sum(self.weight * v * v)))
+        with np.errstate(over="ignore"):         # a diverged iterate has an infinite norm
+            return math.sqrt(float(np.sum(self.weight * v * v)))
 
     def tangent(self, X: np.ndarray, previous: np.ndarray, reuse: bool = False) -> np.ndarray:
         """Unit tangent at the solution X, oriented along ``previous`` (t . W previous > 0).
@@ -165,7 +175,9 @@ class Continuation:
         pred = base.X + ds * base.tangent
         s.arclength[:] = self.weight * base.tangent
         s.arclength_rhs = float(s.arclength @ pred)
-        its = s.solve(pred, max_it=None if exact else self._max_its())
+        give_up = {} if exact or self.control.contraction is None \
+            else {"contraction": self.control.contraction}
+        its = s.solve(pred, max_it=None if exact else self._max_its(), **give_up)
         X = s.get()
         reuse = not exact and its > 0
         return Point(X, self.tangent(X, base.tangent, reuse), base.s + ds, its, self.evaluate())
@@ -204,7 +216,7 @@ class Continuation:
             while True:
                 try:
                     point = self._correct(prev, ds, exact=False)
-                    self._check_step(prev, point, ds)
+                    factor = self._check_step(prev, point, ds)
                     break
                 except ConvergenceError:
                     ds *= c.shrink
@@ -216,23 +228,42 @@ class Continuation:
             for name in rates:
                 if rates[name] * prev_rates[name] < 0:
                     yield self._refine(prev, point, name, prev_rates[name], rates[name])
-            if point.newton_its <= c.target_its:
-                ds = min(ds * c.grow, c.ds_max)
-            elif point.newton_its > c.target_its + 2:
-                ds = max(ds * c.shrink, c.ds_min)
+            ds = min(max(ds * factor, c.ds_min), c.ds_max)
             point.step = ds
             yield point
             if stop(point):
                 return
             prev, prev_rates = point, rates
 
-    def _check_step(self, a: Point, b: Point, ds: float) -> None:
-        """Reject a corrector that may have jumped to another branch: it reversed the tangent,
-        needed many Newton iterations, or landed far from the predictor."""
+    def _check_step(self, a: Point, b: Point, ds: float) -> float:
+        """The factor for the next step (StepControl), after rejecting a corrector that may
+        have jumped to another branch (it reversed the tangent, needed many Newton
+        iterations, or landed far from the predictor) or that followed too strong a curvature
+        (distance from the predictor above 4 ``drift``)."""
+        c = self.control
         drift = self.norm(b.X - (a.X + ds * a.tangent))
         if (float(np.sum(self.weight * a.tangent * b.tangent)) < 0.0
-                or b.newton_its > self._max_its() or drift > 0.5 * ds):
+                or b.newton_its > self._max_its() or drift > 0.5 * ds
+                or (c.drift is not None and drift > 4.0 * c.drift)):
             raise ConvergenceError("corrector rejected")
+        factor = c.grow if b.newton_its <= c.target_its else \
+            c.shrink if b.newton_its > c.target_its + 2 else 1.0
+        if c.drift is not None:
+            factor = min(factor, max(math.sqrt(c.drift / max(drift, 1e-300)), c.shrink))
+        return factor
+
+    def through(self, X: np.ndarray, direction: np.ndarray, s: float = 0.0) -> Point:
+        """The point of the branch on the hyperplane through X normal to W ``direction`` (a
+        state of the branch given on another discretization, say), its tangent oriented
+        along ``direction``, at arclength label s."""
+        base = Point(X, direction / self.norm(direction), s, 0)
+        return self._correct(base, 0.0)
+
+    def event_between(self, a: Point, b: Point, name: str) -> Event | None:
+        """The fold (``name`` "fold") or extremum of the functional ``name`` between the
+        points a and b, located; None if its rate has the same sign at both."""
+        fa, fb = self._rates(a)[name], self._rates(b)[name]
+        return self._refine(a, b, name, fa, fb) if fa * fb < 0 else None
 
     # --- events ------------------------------------------------------------------------
     def _rates(self, point: Point) -> dict[str, float]:
@@ -254,23 +285,26 @@ class Continuation:
     def locate(self, a: Point, b: Point, f: Callable[[Point], float], fa: float, fb: float,
                ftol: float = 0.0, max_its: int = 60) -> Point:
         """The point of the branch between a and b where f vanishes (fa, fb: f at a and b, of
-        opposite signs): regula falsi, Illinois variant, on the arclength from a, until the
-        bracket is below ``refine_tol`` or |f| <= ftol."""
-        sa, sb = 0.0, b.s - a.s
+        opposite signs): regula falsi, Illinois variant, on the arclength, until the bracket
+        or the last update of the iterate is below ``refine_tol`` (relative to the arclength
+        from a to b) or |f| <= ftol.  Each iterate is corrected from the nearer end of the
+        bracket, so that Newton starts close to it (the updates shrink superlinearly)."""
+        tol = self.refine_tol * (1.0 + abs(b.s - a.s))
         best = b
         for _ in range(max_its):
-            if abs(sb - sa) <= self.refine_tol * (1.0 + abs(b.s - a.s)) or abs(fb) <= ftol:
+            if abs(b.s - a.s) <= tol or abs(fb) <= ftol:
                 break
-            sm = sb - fb * (sb - sa) / (fb - fa)
-            best = self._correct(a, sm)
+            sm = b.s - fb * (b.s - a.s) / (fb - fa)
+            near = a if abs(sm - a.s) < abs(sm - b.s) else b
+            best = self._correct(near, sm - near.s)
             fm = f(best)
-            if fm == 0.0:
+            if fm == 0.0 or abs(sm - b.s) <= tol:
                 break
             if fm * fb < 0:
-                sa, fa = sb, fb
+                a, fa = b, fb
             else:
                 fa *= 0.5
-            sb, fb = sm, fm
+            b, fb = best, fm
         return best
 
     # --- direct fold solve -----------------------------------------------------------------
