@@ -110,7 +110,8 @@ class Chute:
             if not free_H:
                 funcs["depth"] = sys_.gradient(m.functionals["depth"])
             cont = Continuation(sys_, funcs, evaluate=self._evaluator(parameter),
-                                control=StepControl(ds=0.05, ds_max=1.0))
+                                control=StepControl(ds=0.05, ds_max=1.0, drift=0.01,
+                                                    contraction=0.5))
             self._systems[key] = (sys_, cont)
         return self._systems[key]
 
@@ -407,6 +408,49 @@ class Chute:
         p = cont.solve_at(sys_.get(), target, self.column(sys_, parameter))
         return Solution(p.values, p.newton_its, 0, [p.values])
 
+    def branch_change(self, coarse: "Chute", label: str, hold: str | None,
+                      marks: BranchMarks) -> float:
+        """The largest relative change, from the mesh of ``coarse`` to this chute's, of what
+        the branch of ``coarse`` in ``label`` reports: at each fold the parameter and mdot*, at
+        each extremum mdot* (each located anew on this mesh between its two neighbours, carried
+        over by interpolation), and mdot* at the first and last points.  inf where an event
+        is not found again or Newton fails on this mesh."""
+        name = PARAMETERS[label][0]
+        fine_sys, fine = self.system(name, hold or "depth")
+        coarse_sys, _ = coarse.system(name, hold or "depth")
+        m, c = self.model, coarse.model
+        names = [k for k, f in m.scalars.items() if f is fine_sys.parameter
+                 or any(f is g for g in fine_sys.columns)] + [hold or "depth"]
+
+        def carried(p: Point) -> np.ndarray:
+            coarse_sys.set(p.X)
+            m.load_state(c)
+            for key in names:
+                m.set_scalar(key, c.scalar(key))
+            return fine_sys.get()
+
+        def change(a: float, b: float) -> float:
+            return abs(a - b) / abs(b)
+
+        worst = 0.0
+        try:
+            for event, before, after in marks.marks:
+                Xa, Xb = carried(before), carried(after)
+                a = fine.through(Xa, Xb - Xa)
+                b = fine.through(Xb, Xb - Xa, s=a.s + fine.norm(Xb - Xa))
+                found = fine.event_between(a, b, "fold" if event.kind == "fold" else event.name)
+                if found is None:
+                    return math.inf
+                worst = max(worst, change(event.point.values["mdot"], found.point.values["mdot"]))
+                if event.kind == "fold":
+                    worst = max(worst, change(event.point.X[-1], found.point.X[-1]))
+            for p in {id(q): q for q in (marks.first, marks.last) if q is not None}.values():
+                q = fine.solve_at(carried(p), p.X[-1])
+                worst = max(worst, change(p.values["mdot"], q.values["mdot"]))
+        except ConvergenceError:
+            return math.inf
+        return worst
+
     def _fate(self, recent: list[Point], why: str | None) -> str:
         """What the branch from a thin layer does where it ends without the target state."""
         v = recent[-1].values
@@ -475,6 +519,29 @@ class Chute:
                                   include_start=resume is None)
         finally:
             self.model.set_parameters(self.params)
+
+
+class BranchMarks:
+    """What a mesh check of a branch needs from its march (:meth:`Chute.branch_change`): each
+    located fold and extremum with the points before and after it (``marks``) and the first and
+    last points.  ``watch(items)`` passes the items of :meth:`Chute.branch` through."""
+
+    def __init__(self) -> None:
+        self.marks: list[tuple[Event, Point, Point]] = []
+        self.first: Point | None = None
+        self.last: Point | None = None
+
+    def watch(self, items: Iterator[Point | Event]) -> Iterator[Point | Event]:
+        pending: list[Event] = []
+        for item in items:
+            if isinstance(item, Point):
+                self.marks += [(e, self.last, item) for e in pending if self.last is not None]
+                pending = []
+                self.first = self.first or item
+                self.last = item
+            elif item.kind in ("fold", "max", "min"):
+                pending.append(item)
+            yield item
 
 
 def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: float,
