@@ -118,6 +118,7 @@ EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE = 0, 1, 2, 130, 
 MAX_CELLS = 20000      # mesh cells accepted (a steady state on 8000 P2 cells: 0.42 GB, 5 min)
 MAX_DEPTH = 1e4        # h/d, hold-up and feed bound: the transient calls deeper layers runaway
 MAX_STEPS = 100000     # time steps of one transient run
+CHECKPOINT_INTERVAL = 2.0    # s between checkpoints of a branch (and at every stop)
 RELAX_RANGE = (1e-3, 1e9)    # relaxation length L~ of the fed chute [particle diameters]
 
 
@@ -298,6 +299,8 @@ def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
                f"a {args.parameter} branch needs --from and --to")
     _check(args.max_points is None or args.max_points >= 1,
            f"max-points = {args.max_points} must be at least 1")
+    _check(args.tol is None or (math.isfinite(args.tol) and 0 < args.tol < 1),
+           f"tol = {args.tol} must be in (0, 1)")
     _check(args.relax is None or args.stability, "--relax sets the fed chute of --stability; "
            "give --stability too")
     kw = dict(parameter=args.parameter)
@@ -339,7 +342,7 @@ def _branch_resume(state: str, run: dict):
 def cmd_branch(args: argparse.Namespace) -> int:
     from petsc4py import PETSc
 
-    from .chute import Chute, NoSteadyState
+    from .chute import TOL_CELLS, BranchMarks, Chute, NoSteadyState
     from .continuation import save_checkpoint
     from .model import Discretization
     from .solver import ConvergenceError
@@ -352,61 +355,105 @@ def cmd_branch(args: argparse.Namespace) -> int:
     fold_keys = tuple(dict.fromkeys((label, "depth", "mdot", "holdup")))
     where_keys = tuple(dict.fromkeys((label, "depth")))
     state = args.out + ".state.npz"        # checkpoint: the last point, for --resume
-    meta = {"args": run, "points": 0, "events": [], "summary": None}
+    tol = args.tol
+    meta = {"args": run, "points": 0, "events": [], "summary": None,
+            "cells": TOL_CELLS[0] if tol is not None else args.cells}
     resume = None
     if args.resume:
         resume, meta = _branch_resume(state, run)
         if meta["summary"] is not None:        # that run had finished: nothing to add
             emit(dict(meta["summary"], wall_time_s=0.0), args.json)
             return EXIT_DONE if meta["summary"]["completed"] else EXIT_FAILED
-    chute = Chute(params, Discretization(cells=args.cells, degree=args.degree))
-    items = chute.branch(args.lower, args.upper, resume=resume, **kw)   # validates first
-    growth = branch_growth(chute, label, kw.get("hold"), args.relax) if args.stability else None
-    if growth:
-        columns += ("growth_rate", "stable")
-    record = BranchRecorder(growth, meta["events"], meta["points"])
-    status, reason, completed = EXIT_DONE, None, True
+        _check("cells" in meta, f"--resume {state}: not a checkpoint of this granflow version")
     progress = Progress()
     t0 = time.perf_counter()
-    table = CsvSeries(args.out, columns + ("newton_iterations",),
-                      keep=meta["points"] if resume is not None else None, option="--out")
-    if resume is None:                     # the checkpoint of the CSV just replaced
-        Path(state).unlink(missing_ok=True)
-    try:
-        for item in items:
-            v = record.add(item)
-            if v is None:
-                continue
-            table.write(dict(v, newton_iterations=item.newton_its))
-            save_checkpoint(state, item, dict(meta, points=record.points, events=record.events))
-            progress.update(f"branch: {record.points} points, {label} = {v[label]:.6g}, h/d = "
-                            f"{v['depth']:.4f}, mdot* = {v['mdot']:.4f}, folds "
-                            f"{len(record.of_kind('fold'))}, {time.perf_counter() - t0:.1f} s")
-            if args.max_points is not None and record.points >= args.max_points:
-                completed, reason = False, (f"stopped after {record.points} points "
-                                            "(--max-points); --resume continues")
-                break
-    except BaseException as err:
-        if _interrupted(err):
-            status, reason = EXIT_INTERRUPTED, "interrupted"
-        elif isinstance(err, (ConvergenceError, NoSteadyState)):
-            status, reason = EXIT_FAILED, str(err)
-        elif isinstance(err, (PETSc.Error, SystemError)):    # the eigenvalue solver
-            status, reason = EXIT_FAILED, f"the PETSc/SLEPc solve failed: {err}"
-        else:
-            raise
-        completed = False
-        resumable = f" (--resume continues from {state})" if Path(state).is_file() else ""
-        print(f"\ngranflow branch: stopped early: {reason} {_where(args)}; {record.points} "
-              f"points kept in {args.out}{resumable}", file=sys.stderr)
-    finally:
-        table.close()
-        progress.done()
+    estimate = None
+    while True:                            # one pass; with --tol until the mesh meets it
+        disc = Discretization(cells=meta["cells"], degree=args.degree)
+        chute = Chute(params, disc)
+        marks = BranchMarks()
+        items = marks.watch(chute.branch(args.lower, args.upper, resume=resume, **kw))
+        growth = branch_growth(chute, label, kw.get("hold"), args.relax) if args.stability \
+            else None
+        record = BranchRecorder(growth, meta["events"], meta["points"])
+        status, reason, completed = EXIT_DONE, None, True
+        table = CsvSeries(args.out, columns + (("growth_rate", "stable") if growth else ())
+                          + ("newton_iterations",),
+                          keep=meta["points"] if resume is not None else None, option="--out")
+        if resume is None:                     # the checkpoint of the CSV just replaced
+            Path(state).unlink(missing_ok=True)
+        saved = time.monotonic()
+
+        def checkpoint() -> None:
+            """The last point and the events before it (those after it are found again)."""
+            events = [e for e in record.events if e["index"] < record.points - 1]
+            save_checkpoint(state, record.last, dict(meta, points=record.points, events=events))
+
+        try:
+            for item in items:
+                v = record.add(item)
+                if v is None:
+                    continue
+                table.write(dict(v, newton_iterations=item.newton_its))
+                if time.monotonic() - saved >= CHECKPOINT_INTERVAL:
+                    checkpoint()
+                    saved = time.monotonic()
+                progress.update(f"branch: {record.points} points on {disc.cells} cells, {label} "
+                                f"= {v[label]:.6g}, h/d = {v['depth']:.4f}, mdot* = "
+                                f"{v['mdot']:.4f}, folds {len(record.of_kind('fold'))}, "
+                                f"{time.perf_counter() - t0:.1f} s")
+                if args.max_points is not None and record.points >= args.max_points:
+                    completed, reason = False, (f"stopped after {record.points} points "
+                                                "(--max-points); --resume continues")
+                    checkpoint()
+                    break
+            if completed and tol is not None:
+                if resume is not None:     # the events before the checkpoint, found again
+                    marks = BranchMarks()
+                    for _ in marks.watch(Chute(params, disc).branch(args.lower, args.upper,
+                                                                    **kw)):
+                        pass
+                progress.update(f"branch: checking {disc.cells} cells against "
+                                f"{2 * disc.cells}")
+                finer = Chute(params, Discretization(cells=2 * disc.cells, degree=args.degree))
+                # the change to twice the cells bounds the error of this mesh when the error
+                # falls at least as 1/N: error_N <= change + error_2N <= change + error_N / 2
+                estimate = 2.0 * finer.branch_change(chute, label, kw.get("hold"), marks)
+        except BaseException as err:
+            if _interrupted(err):
+                status, reason = EXIT_INTERRUPTED, "interrupted"
+            elif isinstance(err, (ConvergenceError, NoSteadyState)):
+                status, reason = EXIT_FAILED, str(err)
+            elif isinstance(err, (PETSc.Error, SystemError)):    # the eigenvalue solver
+                status, reason = EXIT_FAILED, f"the PETSc/SLEPc solve failed: {err}"
+            else:
+                raise
+            completed = False
+            if record.last is not None:
+                checkpoint()               # where --resume continues (the CSV is cut there)
+            resumable = f" (--resume continues from {state})" if Path(state).is_file() else ""
+            print(f"\ngranflow branch: stopped early: {reason} {_where(args)}; {record.points} "
+                  f"points kept in {args.out}{resumable}", file=sys.stderr)
+        finally:
+            table.close()
+        if not (completed and tol is not None) or estimate <= tol:
+            break
+        cells = meta["cells"] * 2 if not math.isfinite(estimate) else \
+            math.ceil(1.2 * meta["cells"] * (estimate / tol) ** (1.0 / (args.degree + 1)))
+        if cells > TOL_CELLS[1]:
+            status, completed = EXIT_FAILED, False
+            reason = (f"tol = {tol:g} not met: error estimate {estimate:.3g} on "
+                      f"{meta['cells']} cells, and {cells} cells would exceed {TOL_CELLS[1]}")
+            break
+        meta = {"args": run, "points": 0, "events": [], "summary": None, "cells": cells}
+        resume = None
+    progress.done()
     reason = reason or record.end
     summary = {"points": record.points, "folds": record.folds(fold_keys),
                "mdot_extrema": record.extrema(where_keys + ("mdot",)), "out": args.out,
                "parameter": label, "completed": completed, "friction": args.friction,
-               "wall_time_s": time.perf_counter() - t0}
+               "cells": meta["cells"], "degree": args.degree, "tol": tol,
+               "error_estimate": estimate, "wall_time_s": time.perf_counter() - t0}
     for e in record.of_kind("asymptote"):
         summary["asymptote"] = {k: e["extrapolated"][k] for k in where_keys + ("holdup",)}
     if reason:
@@ -417,9 +464,10 @@ def cmd_branch(args: argparse.Namespace) -> int:
     if args.json:
         emit(summary, True)
     else:
-        print(f"{record.points} points written to {args.out}; folds at {label} = "
-              f"{[round(f[label], 6) for f in summary['folds']]}; mdot* extrema "
-              f"{[(e['kind'], round(e['mdot'], 6)) for e in summary['mdot_extrema']]}"
+        print(f"{record.points} points written to {args.out} ({meta['cells']} cells"
+              + (f", error estimate {estimate:.2g}" if estimate is not None else "")
+              + f"); folds at {label} = {[round(f[label], 6) for f in summary['folds']]}; "
+              f"mdot* extrema {[(e['kind'], round(e['mdot'], 6)) for e in summary['mdot_extrema']]}"
               + (f"; {reason}" if reason else ""))
     return status
 
@@ -737,8 +785,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "depth or a parameter", "The steady branch from --from to --to through its "
                     "folds, in depth h/d (default: from h/d = FROM upward until h/d leaves "
                     "[FROM, TO]), hold-up or a physical parameter at fixed depth or hold-up; each "
-                    "point is written to the CSV as it is found and checkpointed in OUT.state.npz "
-                    "(an interrupted run keeps them, and --resume continues it).", mesh=True)
+                    "point is written to the CSV as it is found; OUT.state.npz is checkpointed every "
+                    "2 s and at every stop (an interrupted run keeps the points, and --resume "
+                    "continues it).", mesh=True)
     p.add_argument("--parameter", default="depth",
                    choices=["depth", "holdup", "theta", "pf", "e", "e_w", "specularity", "phi",
                             "delta"],
@@ -757,6 +806,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "same arguments from the checkpoint OUT.state.npz")
     p.add_argument("--max-points", type=int, default=None,
                    help="stop after this many points in the CSV (--resume continues)")
+    p.add_argument("--tol", type=float, help="relative accuracy of what the branch reports "
+                   "(mdot* at its ends, folds and extrema; the parameter at its folds): traced "
+                   "on 25 cells, checked against twice the cells and traced again on more until "
+                   "the estimate meets REL (overrides --cells); the JSON reports error_estimate")
     p.add_argument("--stability", action="store_true", help="add columns growth_rate (rightmost "
                    "eigenvalue, unit sqrt(g cos theta/d)) and stable (1/0) of every point")
     p.add_argument("--relax", type=float, help="with --stability: fed chute (docs/model.md §5c) "
