@@ -339,6 +339,20 @@ def _branch_resume(state: str, run: dict):
     return resume, meta
 
 
+def _next_cells(history: list[tuple[int, float]], cells: int, estimate: float, tol: float,
+                degree: int) -> int:
+    """The cells of the next --tol pass: the error estimate taken to fall as N^-p, p observed
+    between the last two passes (at first degree + 1, the order of the FE error in mdot*),
+    aiming at tol / 1.2^p; at most 4x the cells at a time (2x after a failed check)."""
+    if not math.isfinite(estimate):
+        return 2 * cells
+    p = degree + 1.0
+    if len(history) >= 2 and history[-2][1] > history[-1][1] > 0:
+        (n0, e0), (n1, e1) = history[-2:]
+        p = min(max(math.log(e0 / e1) / math.log(n1 / n0), 1.0), 2.0 * (degree + 1))
+    return math.ceil(cells * min(1.2 * (estimate / tol) ** (1.0 / p), 4.0))
+
+
 def cmd_branch(args: argparse.Namespace) -> int:
     from petsc4py import PETSc
 
@@ -367,7 +381,7 @@ def cmd_branch(args: argparse.Namespace) -> int:
         _check("cells" in meta, f"--resume {state}: not a checkpoint of this granflow version")
     progress = Progress()
     t0 = time.perf_counter()
-    estimate = None
+    estimate, history = None, []
     while True:                            # one pass; with --tol until the mesh meets it
         disc = Discretization(cells=meta["cells"], degree=args.degree)
         chute = Chute(params, disc)
@@ -438,8 +452,8 @@ def cmd_branch(args: argparse.Namespace) -> int:
             table.close()
         if not (completed and tol is not None) or estimate <= tol:
             break
-        cells = meta["cells"] * 2 if not math.isfinite(estimate) else \
-            math.ceil(1.2 * meta["cells"] * (estimate / tol) ** (1.0 / (args.degree + 1)))
+        history.append((meta["cells"], estimate))
+        cells = _next_cells(history, meta["cells"], estimate, tol, args.degree)
         if cells > TOL_CELLS[1]:
             status, completed = EXIT_FAILED, False
             reason = (f"tol = {tol:g} not met: error estimate {estimate:.3g} on "
