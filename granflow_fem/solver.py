@@ -17,6 +17,7 @@ import math
 import weakref
 from collections.abc import Sequence
 
+import basix.ufl
 import numpy as np
 import ufl
 from petsc4py import PETSc
@@ -95,6 +96,14 @@ def compile_form(form):
     return fem.form(form)
 
 
+def stacked(forms: Sequence[ufl.Form], q) -> ufl.Form:
+    """The functionals G_i as one linear form sum_i q[i] G_i (q a test function of R^k): its
+    vector is (G_1, ..., G_k)."""
+    return sum((ufl.Form([itg.reconstruct(integrand=q[i] * itg.integrand())
+                          for itg in g.integrals()]) for i, g in enumerate(forms)),
+               start=ufl.Form([]))
+
+
 def scalar_derivative(form, scalar: fem.Function):
     """Derivative of a form with respect to an R-space scalar (direction 1)."""
     return ufl.derivative(form, scalar, ufl.as_ufl(1.0))
@@ -128,12 +137,18 @@ class BorderedSystem:
         self.n = w.x.index_map.size_local * w.x.block_size
         self.m = self.n + len(self.columns)            # total unknowns
 
+        self.k = len(constraints)
         self.F = fem.form(F)
         self.J = fem.form(ufl.derivative(F, w, ufl.TrialFunction(V)))
         self.dF = [compile_form(scalar_derivative(F, s)) for s in self.columns]
-        self.G = [fem.form(g) for g in constraints]
+        # the scalar rows in as few forms as possible (each form costs its UFL processing at
+        # set-up and a call per assembly): the k constraints as one form tested in R^k, the
+        # derivatives of a functional in all the scalars as one form tested in R^c
+        self._real = lambda size: ufl.TestFunction(fem.functionspace(
+            V.mesh, basix.ufl.real_element(V.mesh.topology.cell_name(), (size,))))
+        self.G = compile_form(stacked(constraints, self._real(self.k))) if self.k else None
         self.dGdw = [compile_form(ufl.derivative(g, w, v)) for g in constraints]
-        self.dGds = [[compile_form(scalar_derivative(g, s)) for s in self.columns] for g in constraints]
+        self.dGds = [self._scalar_gradient(g) for g in constraints]
         self.arclength = np.zeros(self.m)              # row l of l . X = r
         self.arclength_rhs = 0.0
 
@@ -145,7 +160,7 @@ class BorderedSystem:
     # --- matrix layout ------------------------------------------------------------------------
     def _build_pattern(self) -> None:
         n, c = self.n, len(self.columns)
-        rows = n + len(self.G) + (1 if self.parameter is not None else 0)
+        rows = n + self.k + (1 if self.parameter is not None else 0)
         assert rows == self.m, "system is not square"
         ip, ind = self._Jcsr.indptr[: n + 1], self._Jcsr.indices
         counts = np.diff(ip) + c
@@ -184,10 +199,10 @@ class BorderedSystem:
             self.set(X)
         self._b[:] = 0.0
         fem.assemble_vector(self._b, self.F)
-        g = [fem.assemble_scalar(G) for G in self.G]
+        g = [self._vector(self.G, self.k)]
         if self.parameter is not None:
-            g.append(self.arclength @ self.get() - self.arclength_rhs)
-        return np.concatenate([self._b, g])
+            g.append([self.arclength @ self.get() - self.arclength_rhs])
+        return np.concatenate([self._b] + g)
 
     def jacobian(self, X: np.ndarray | None = None) -> PETSc.Mat:
         if X is not None:
@@ -201,13 +216,12 @@ class BorderedSystem:
         for j, form in enumerate(self.dF):
             d[self._pos_cols[:, j]] = self._vector(form)
         start = self._indptr[n]
-        for i in range(len(self.G)):
-            row = np.zeros(m)
+        for i in range(self.k):
+            row = d[start + i * m: start + (i + 1) * m]
             row[:n] = self._vector(self.dGdw[i])
-            row[n:] = [fem.assemble_scalar(f) if f is not None else 0.0 for f in self.dGds[i]]
-            d[start + i * m: start + (i + 1) * m] = row
+            row[n:] = self._vector(self.dGds[i], len(self.columns))
         if self.parameter is not None:
-            d[start + len(self.G) * m:] = self.arclength
+            d[start + self.k * m:] = self.arclength
         self.A.setValuesCSR(self._indptr, self._indices, d)
         self.A.assemble()
         if self._scaled is not None:
@@ -223,15 +237,24 @@ class BorderedSystem:
             if not forms:
                 test = ufl.TestFunction(self.w.function_space)
                 forms.append(compile_form(ufl.derivative(functional, self.w, test)))
-                forms.extend(compile_form(scalar_derivative(functional, s)) for s in self.columns)
-            dw, *ds = forms
-            return np.concatenate([self._vector(dw), [fem.assemble_scalar(f) if f is not None
-                                                      else 0.0 for f in ds]])
+                forms.append(self._scalar_gradient(functional))
+            dw, ds = forms
+            return np.concatenate([self._vector(dw), self._vector(ds, len(self.columns))])
 
         return gradient
 
-    def _vector(self, form) -> np.ndarray:
-        out = np.zeros(self.n)
+    def _scalar_gradient(self, functional: ufl.Form):
+        """One form, tested in R^c, of the derivatives of a functional in the c columns'
+        scalars (None when they all vanish)."""
+        if not self.columns:
+            return None
+        q = self._real(len(self.columns))
+        return compile_form(sum((ufl.derivative(functional, s, q[j])
+                                 for j, s in enumerate(self.columns)), start=ufl.Form([])))
+
+    def _vector(self, form, size: int | None = None) -> np.ndarray:
+        """The assembled vector of a form (zeros for None), of length ``size`` (default n)."""
+        out = np.zeros(self.n if size is None else size)
         if form is not None:
             fem.assemble_vector(out, form)
         return out
