@@ -32,9 +32,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 from petsc4py import PETSc
-from scipy.sparse.linalg import splu
 
 from .io import atomic_savez
 from .solver import BorderedSystem, ConvergenceError, mumps_workspace
@@ -396,8 +394,10 @@ class Continuation:
 
 
 
-def _factor(A: sp.csc_matrix):
+def _factor(A: "sp.csc_matrix"):
     """Sparse LU with partial pivoting; ConvergenceError if A is singular."""
+    from scipy.sparse.linalg import splu
+
     try:
         return splu(A)
     except RuntimeError as err:                  # "Factor is exactly singular"
@@ -424,7 +424,8 @@ class ExtendedSystem:
     central difference along t of c(X) - (dR/dX)^T psi as in Continuation.fold_newton; g_mu the
     same difference in mu, dotted with t.  The residual g, hence the located curve, is exact.
     All solves are sparse LU with partial pivoting (SuperLU): the bordered matrices turn
-    singular in their leading blocks along the curve.
+    singular in their leading blocks along the curve.  (scipy is imported by this class
+    only: its import costs a process that traces a branch as much as the trace.)
     """
 
     def __init__(self, base: BorderedSystem, mu, gradient: Callable[[], np.ndarray] | None = None,
@@ -439,7 +440,7 @@ class ExtendedSystem:
         self.reference: np.ndarray | None = None
         self._e = np.zeros(base.m)
         self._e[-1] = 1.0
-        self.A: sp.csc_matrix | None = None
+        self.A: "sp.csc_matrix | None" = None
         self._lu = None
 
     def norm(self, v: np.ndarray) -> float:
@@ -456,8 +457,10 @@ class ExtendedSystem:
     def _c(self) -> np.ndarray:
         return self._e if self.gradient is None else self.gradient()
 
-    def _base_matrix(self, X: np.ndarray) -> sp.csr_matrix:
+    def _base_matrix(self, X: np.ndarray) -> "sp.csr_matrix":
         """dR/dX at X (with the current mu) and the row ``base.arclength`` last."""
+        import scipy.sparse as sp
+
         b = self.base
         b.jacobian(X)
         indptr, indices, values = b.A.getValuesCSR()
@@ -477,6 +480,8 @@ class ExtendedSystem:
         """The residual at Y; the matrix at Y into ``A``."""
         if self.reference is None:
             raise ValueError("set the kernel reference first (a tangent of the base branch)")
+        import scipy.sparse as sp
+
         b, X, mu, h = self.base, Y[:-1], Y[-1], self.fd_step
         self.set(Y)
         R = b.residual(X)[:-1]
@@ -521,7 +526,7 @@ class ExtendedSystem:
     def residual(self, Y: np.ndarray | None = None) -> np.ndarray:
         return self._assemble(self.get() if Y is None else Y)
 
-    def jacobian(self, Y: np.ndarray | None = None) -> sp.csc_matrix:
+    def jacobian(self, Y: np.ndarray | None = None) -> "sp.csc_matrix":
         self._assemble(self.get() if Y is None else Y)
         return self.A
 
