@@ -351,6 +351,9 @@ def fold_errors(events, ref_events) -> dict:
 TABLE3_KEYS = ("mdot", "u_surface", "u_slip", "T_base")
 AUTO_NTST = (25, 50, 100, 200, 400, 800)
 AUTO_TIMED_NTST = 50
+DELIVERABLE = (3, 35)            # degree and cells of a cheap mesh whose folds and extrema
+                                 # meet 1e-6 (P3 35 cells: 1.9e-7; P2 needs 75 cells: 6e-7)
+BRANCH_TOLS = (1e-3, 1e-4, 1e-6)
 
 
 def exact_table3(params) -> dict:
@@ -409,39 +412,63 @@ def granflow_cli_steady(friction: str) -> dict:
     return {k: out[k] for k in TABLE3_KEYS}
 
 
-def granflow_cli_branch(friction: str, exact: list[dict], repeats: int, log) -> dict:
-    """`granflow branch --from 1 --to 30` with its defaults (and --friction) as a new process:
-    wall and CPU time (min of ``repeats`` after one untimed run), points, fold and extremum
-    errors against ``exact``."""
+def _process_cpu(cmd: list[str]) -> tuple[float, float, subprocess.CompletedProcess]:
+    """CPU and wall time of ``cmd`` run as a new process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime, wall, res
+
+
+def bare_import(repeats: int) -> dict:
+    """The floor of any granflow process: `python -c "import dolfinx_solver, dolfinx"`."""
+    cmd = [sys.executable, "-c", "import dolfinx_solver, dolfinx"]
+    runs = [_process_cpu(cmd)[:2] for _ in range(repeats + 1)][1:]
+    return dict(cpu_s=min(r[0] for r in runs), wall_s=min(r[1] for r in runs))
+
+
+def granflow_cli_branch(friction: str, exact: list[dict], repeats: int, log,
+                        extra: tuple[str, ...] = ()) -> dict:
+    """`granflow branch --from 1 --to 30 --friction FRICTION EXTRA...` as a new process: wall
+    and CPU time (min of ``repeats`` after one untimed run), points, fold and extremum errors
+    against ``exact``, and the JSON's cells and error_estimate."""
     exe = Path(sys.executable).with_name("granflow")
     with tempfile.TemporaryDirectory() as tmp:
         csv_path = Path(tmp) / "branch.csv"
         cmd = [str(exe), "branch", "--from", "1", "--to", "30", "--friction", friction,
-               "--out", str(csv_path), "--json"]
+               *extra, "--out", str(csv_path), "--json"]
         best = None
+        setting = " ".join(("--friction", friction) + extra)
         for i in range(repeats + 1):
             csv_path.unlink(missing_ok=True)
-            before = resource.getrusage(resource.RUSAGE_CHILDREN)
-            t0 = time.perf_counter()
-            res = subprocess.run(cmd, capture_output=True, text=True)
-            wall = time.perf_counter() - t0
-            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu, wall, res = _process_cpu(cmd)
             if res.returncode != 0:
-                log(f"  granflow branch --friction {friction} failed: {res.stderr.strip()[-300:]}")
-                return dict(failed=res.stderr.strip()[-300:], friction=friction)
-            cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
-            if i and (best is None or cpu < best["cpu_s"]):
+                log(f"  granflow branch {setting} failed: {res.stderr.strip()[-300:]}")
+                return dict(failed=res.stderr.strip()[-300:], friction=friction, setting=setting)
+            if (i or not repeats) and (best is None or cpu < best["cpu_s"]):
                 best = dict(cpu_s=cpu, wall_s=wall)
         out = json.loads(res.stdout)
         points = len(csv_path.read_text().splitlines()) - 1
     events = ([dict(kind="fold", depth=f["depth"]) for f in out["folds"]]
               + [dict(kind=e["kind"], mdot=e["mdot"]) for e in out["mdot_extrema"]])
-    row = dict(friction=friction, points=points, solve_s=out.get("wall_time_s"), **best,
+    row = dict(friction=friction, setting=setting, points=points, solve_s=out.get("wall_time_s"),
+               cells=out.get("cells"), degree=out.get("degree"),
+               error_estimate=out.get("error_estimate"), **best,
                **fold_errors(events, exact))
-    log(f"  granflow branch --friction {friction}: {row['cpu_s']:.2f} s cpu "
+    log(f"  granflow branch {setting}: {row['cpu_s']:.2f} s cpu "
         f"({row['wall_s']:.2f} wall), {points} points, fold err {fmt(row.get('fold_err'))}, "
         f"extremum err {fmt(row.get('extremum_err'))}")
     return row
+
+
+def inprocess_row(rows: list[dict], cli: dict) -> dict | None:
+    """The in-process FE row of the setting of a CLI row (defaults or --cells N)."""
+    want = "package" if "--cells" not in cli["setting"] else \
+        f"P{cli.get('degree', 2)} {cli.get('cells')} cells"
+    return next((r for r in rows if r["solver"] == "FE" and r["friction"] == cli["friction"]
+                 and r["setting"].startswith(want)), None)
 
 
 # --- 3. peer against FE along the branches ----------------------------------------------------
@@ -679,7 +706,7 @@ def plot_work_precision(R: dict, path: Path) -> None:
     for c in b.get("cli", []):
         if "failed" not in c:
             ax.loglog([max(c["fold_err"], c["extremum_err"])], [c["cpu_s"]], "*", ms=12,
-                      label=f"granflow branch --friction {c['friction']} (process)")
+                      label=f"granflow branch {c['setting']} (process)")
     auto = R.get("auto", {})
     if "sweep" in auto:
         sw = auto["sweep"][:-1]          # the finest NTST is the folds' reference
@@ -860,21 +887,51 @@ def write_report(R: dict, path: Path) -> None:
           "processes; both single-threaded (OMP_NUM_THREADS=1 for AUTO).\n")
         w("| solver | setting | cpu / wall [s] | points | fold error | extremum error | "
           "Table 3 mdot* error |\n|---|---|---|---|---|---|---|")
+        bare = b["bare_import"]
+        w(f"| python | `-c \"import dolfinx_solver, dolfinx\"` (the floor of every granflow "
+          f"process) | {bare['cpu_s']:.2f} / {bare['wall_s']:.2f} | | | | |")
         for c in b["cli"]:
             if "failed" in c:
-                w(f"| granflow | branch --friction {c['friction']} | failed: {c['failed']} "
-                  "| | | | |")
+                w(f"| granflow | branch {c['setting']} | failed: {c['failed']} | | | | |")
                 continue
-            w(f"| granflow | `branch --from 1 --to 30 --friction {c['friction']}` | "
+            w(f"| granflow | `branch --from 1 --to 30 {c['setting']}` ({c['cells']} cells) | "
               f"{c['cpu_s']:.2f} / {c['wall_s']:.2f} | {c['points']} | "
               f"{fmt(c.get('fold_err'), '.1e')} | {fmt(c.get('extremum_err'), '.1e')} | - |")
         w(f"| AUTO-07p | NTST {a['ntst']}, NCOL 4 (min of repeats) | {a['cpu_s']:.2f} / "
           f"{a['wall_s']:.2f} | {a['points']} + {a['points_mdot_run']} | {a['fold_err']:.1e} | "
           f"{a['extremum_err']:.1e} | {a['error']['table3_mdot']:.1e} |")
+        cheapest = min((r for r in auto["sweep"][:-1]
+                        if max(r["fold_err"], r["extremum_err"]) <= 1e-6),
+                       key=lambda r: r["cpu_s"], default=None)
+        w("\nRatios granflow / AUTO-07p (issue 12's goal: <= 0.5), as processes and, in "
+          "brackets, granflow's in-process solve of the same setting (table above) against the "
+          "AUTO process; the process ratio cannot fall below the bare import / AUTO = "
+          f"{bare['cpu_s'] / a['cpu_s']:.2f}:\n")
         for c in b["cli"]:
-            if "failed" not in c:
-                w(f"\nRatio granflow ({c['friction']}) / AUTO-07p: **{c['cpu_s'] / a['cpu_s']:.2f}** "
-                  "(issue 12's goal: <= 0.5).")
+            if "failed" in c:
+                continue
+            inproc = inprocess_row(b["rows"], c)
+            line = (f"- `{c['setting']}` vs NTST {a['ntst']}: **{c['cpu_s'] / a['cpu_s']:.2f}**"
+                    + (f" ({inproc['cpu_s'] / a['cpu_s']:.2f})" if inproc else ""))
+            if cheapest is not None:
+                line += (f"; vs AUTO's cheapest setting within 1e-6, NTST {cheapest['ntst']} "
+                         f"({cheapest['cpu_s']:.2f} s, one run): "
+                         f"{c['cpu_s'] / cheapest['cpu_s']:.2f}"
+                         + (f" ({inproc['cpu_s'] / cheapest['cpu_s']:.2f})" if inproc else ""))
+            w(line)
+        w("\n`granflow branch --from 1 --to 30 --tol REL` (the mesh chosen and checked by the "
+          "solver, docs/cli.md; one run each): the estimate covers mdot* at the ends too, and "
+          "the deep end (h/d 30, the yield surface of the locked plug inside the cells) is what "
+          "needs the cells.\n")
+        w("| --tol | cells | cpu / wall [s] | points | error_estimate | fold error | "
+          "extremum error |\n|---|---|---|---|---|---|---|")
+        for c in b.get("tol", []):
+            if "failed" in c:
+                w(f"| {c['setting']} | failed: {c['failed']} | | | | | |")
+                continue
+            w(f"| {c['setting'].split()[-1]} | {c['cells']} | {c['cpu_s']:.2f} / {c['wall_s']:.2f} | "
+              f"{c['points']} | {fmt(c.get('error_estimate'), '.1e')} | "
+              f"{fmt(c.get('fold_err'), '.1e')} | {fmt(c.get('extremum_err'), '.1e')} |")
         w("\nAUTO-07p's NTST sweep (NCOL 4, one run each; folds and extrema against "
           f"{auto['reference_is']}, Table 3 against the exact peer):\n")
         w("| NTST | cpu / wall [s] | points (run 1 + run 2) | upper fold h/d | lower fold h/d | "
@@ -1035,8 +1092,10 @@ def main(argv=None) -> int:
                              for law, r in fe_refs.items()})
     fe7_fine = fe_refs[fc_reg.friction]["points"]
     branch_cfgs = [(fc, "package defaults (P2 200 cells)", Discretization(), None, None),
-                   (fc, "P2 100 cells, refine_tol 1e-7", Discretization(cells=100), None, 1e-7),
-                   (fc, "P2 75 cells, refine_tol 1e-7", Discretization(cells=75), None, 1e-7),
+                   (fc, "P2 100 cells", Discretization(cells=100), None, None),
+                   (fc, "P2 75 cells", Discretization(cells=75), None, None),
+                   (fc, f"P{DELIVERABLE[0]} {DELIVERABLE[1]} cells",
+                    Discretization(cells=DELIVERABLE[1], degree=DELIVERABLE[0]), None, None),
                    (fc_reg, "package defaults (P2 200 cells)", Discretization(), None, None)]
     if quick:
         branch_cfgs = branch_cfgs[::3]
@@ -1065,8 +1124,16 @@ def main(argv=None) -> int:
     branch["rows"] = rows
     log("granflow branch --from 1 --to 30 (defaults) as a process, side by side with AUTO-07p")
     R["load_side_by_side"] = load()
-    branch["cli"] = [granflow_cli_branch(law, ref_events, 1 if quick else 2, log)
+    reps = 1 if quick else 2
+    branch["bare_import"] = bare_import(reps)
+    branch["cli"] = [granflow_cli_branch(law, ref_events, reps, log)
                      for law in ("inverse", "regularized")]
+    branch["cli"].append(granflow_cli_branch("inverse", ref_events, reps, log,
+                                             ("--degree", str(DELIVERABLE[0]),
+                                              "--cells", str(DELIVERABLE[1]))))
+    log("granflow branch --tol: the mesh chosen for a tolerance")
+    branch["tol"] = [granflow_cli_branch("inverse", ref_events, 0, log, ("--tol", f"{tol:g}"))
+                     for tol in ((1e-3,) if quick else BRANCH_TOLS)]
     R["branch"] = branch
 
     log("peer vs FE along Fig 6a and Fig 7a")
@@ -1139,18 +1206,18 @@ def main(argv=None) -> int:
             continue
         ok = max(c.get("fold_err", 1), c.get("extremum_err", 1)) <= 1e-6
         ratio = c["cpu_s"] / a["cpu_s"]
-        inproc = next(r for r in rows if r["solver"] == "FE" and r["friction"] == c["friction"]
-                      and r["setting"].startswith("package"))
+        inproc = inprocess_row(rows, c)
         targets.append(dict(
             target=f"issue 12: Fig 7a deliverable (folds and mdot* extrema within 1e-6 of the "
-                   f"exact model), `granflow branch --from 1 --to 30 --friction {c['friction']}` "
+                   f"exact model), `granflow branch --from 1 --to 30 {c['setting']}` "
                    f"/ AUTO-07p (NTST {a['ntst']}, NCOL 4) <= 0.5",
             measured=f"{ratio:.2f} (process: granflow {c['cpu_s']:.2f} s cpu / {c['wall_s']:.2f} "
                      f"wall, {c['points']} points, fold err {fmt(c.get('fold_err'), '.1e')}, "
                      f"extremum err {fmt(c.get('extremum_err'), '.1e')}; AUTO {a['cpu_s']:.2f} s "
                      f"cpu / {a['wall_s']:.2f} wall, {a['points']} + {a['points_mdot_run']} points, "
                      f"fold err {a['fold_err']:.1e}, extremum err {a['extremum_err']:.1e}); "
-                     f"in-process solve only: {inproc['cpu_s'] / a['cpu_s']:.2f}",
+                     + (f"in-process solve only: {inproc['cpu_s'] / a['cpu_s']:.2f}"
+                        if inproc else ""),
             met=ok and ratio <= 0.5))
     R["targets"] = targets
     R["load_end"] = load()
