@@ -55,6 +55,14 @@ MAX_CURVE_POINTS = 600
 SEED_SHIFTS = np.array([0.0, 1e-3, -1e-3])   # tries of a seed branch, in units of the range
 CREEP = (40, 0.1)         # a curve whose last 40 steps add up to less than 0.1 has stalled
 VERIFY = (2e-3, 0.6)      # a cusp is checked on branches at over -+ 2e-3 within h/d +- 0.6
+VERIFY_FINE = (0.1, 3.0)  # ... in steps of 0.1 pair width out to 3 pair widths of the cusp
+VERIFY_CLOSING = 4.0      # the pair's gap must shrink at least 4 times from delta to delta/4
+QUANTITY = {"depth_fold": "depth", "mdot_extremum": "mdot", "holdup_extremum": "holdup"}
+
+
+def _values(p: Point) -> dict:
+    """The depth, mdot* and hold-up of a point."""
+    return {k: float(p.values[k]) for k in ("depth", "mdot", "holdup")}
 
 
 @dataclass
@@ -339,16 +347,23 @@ class Atlas:
                    key=lambda ci: abs(ci[0].points[ci[1]][self.over] - point[self.over])
                    + abs(ci[0].points[ci[1]]["depth"] - point["depth"]) / (1 + point["depth"]))
 
-    def branch_near(self, point: dict, value: float, window: float) -> dict[str, list[float]]:
-        """The depths of the folds and extrema on the one-parameter branch at ``over`` = value,
-        h/d within ``window`` of ``point``: traced both ways by plain continuation in h/d from
-        the state of the nearest curve point.  An independent check of a cusp: a pair on one
-        side, none on the other."""
+    def branch_near(self, point: dict, value: float, window: float, fine: float | None = None
+                    ) -> dict[str, list[dict]]:
+        """The folds and extrema (rows of depth, mdot, holdup) on the one-parameter
+        branch at ``over`` = value, h/d within ``window`` of ``point``: traced both ways by
+        plain continuation in h/d from the state of the nearest curve point.  An independent
+        check of a cusp: a pair on one side, none on the other.
+
+        ``fine``: the arclength steps are at most ``fine`` within VERIFY_FINE[1] / VERIFY_FINE[0]
+        times ``fine`` of the start (where a pair born at the cusp lies), so that no pair of
+        folds or extrema narrower than a plain step is stepped over; the default steps beyond.
+        Hold-up extrema (sign changes of dH/ds between points) are located like the others.
+        """
         curve, index = self.nearest(point)
         Y, reference = curve.states[index]
         self._set_over(value)
         lo, hi = point["depth"] - window, point["depth"] + window
-        found: dict[str, list[float]] = {k: [] for k in KINDS}
+        found: dict[str, list[dict]] = {k: [] for k in KINDS}
         # the branch point across the kernel direction from the curve state: regular at a fold
         b, cont = self.base, self.branch_cont
         t = reference / cont.weight
@@ -358,33 +373,110 @@ class Atlas:
         X = b.get()
         start = Point(X, cont.tangent(X, t), 0.0, 0)
         k = self.holdup_index
-        for direction in (1.0, -1.0):
-            prev = start
-            for item in self.chute.trace("depth", start, lambda p: not lo <= p.X[-1] <= hi,
-                                         direction=direction, include_start=False):
-                if isinstance(item, Event):
-                    if item.kind == "fold":
-                        found["depth_fold"].append(item.point.values["depth"])
-                    elif item.name == "mdot":
-                        found["mdot_extremum"].append(item.point.values["depth"])
-                    continue
-                if prev.tangent[k] * item.tangent[k] < 0:
-                    found["holdup_extremum"].append(0.5 * (prev.X[-1] + item.X[-1]))
-                prev = item
-        self._set_over(value)
+        plain = cont.control
+        stages = [(plain, lambda p: False)]
+        if fine is not None:
+            radius = fine * VERIFY_FINE[1] / VERIFY_FINE[0]
+            stages.insert(0, (StepControl(ds=fine, ds_min=1e-4 * fine, ds_max=fine),
+                              lambda p: p.s - start.s > radius))
+        try:
+            for direction in (1.0, -1.0):
+                prev, first = start, True
+                for control, far in stages:
+                    cont.control = control
+                    last = prev
+                    for item in self.chute.trace(
+                            "depth", prev, lambda p: far(p) or not lo <= p.X[-1] <= hi,
+                            direction=direction if first else 1.0, include_start=False):
+                        if isinstance(item, Event):
+                            if item.kind == "fold":
+                                found["depth_fold"].append(_values(item.point))
+                            elif item.name == "mdot":
+                                found["mdot_extremum"].append(_values(item.point))
+                            continue
+                        if last.tangent[k] * item.tangent[k] < 0:
+                            at = cont.locate(last, item, lambda p: float(p.tangent[k]),
+                                             float(last.tangent[k]), float(item.tangent[k]))
+                            found["holdup_extremum"].append(_values(at))
+                        last = item
+                    if last is prev or not (lo <= last.X[-1] <= hi and far(last)):
+                        break                  # out of the window, or the branch ended
+                    prev, first = last, False
+        finally:
+            cont.control = plain
+            self._set_over(value)
         return found
+
+    def verify_offset(self, cusp: dict, window: float, delta: float
+                      ) -> tuple[float, float | None]:
+        """The offset from the cusp at which to count, at most ``delta``, and the expected
+        arclength width of the pair there, from the curve points next to the cusp: near it
+        over - over_c ~ sigma^2 and h/d - h/d_c ~ sigma (sigma the arclength from the cusp),
+        so the pair at over_c + delta spans about window / 2 in h/d at the offset chosen (a
+        cusp flat in over needs a small one) and lies 2 sigma(delta) apart.  No solve at fixed
+        over (ill-conditioned exactly where the curve is flat in over)."""
+        curve, i = self.nearest(cusp)
+        Xc = curve.states[i][0][:-1]
+        sides = []
+        for j in (i - 1, i + 1):
+            if 0 <= j < len(curve.points):
+                p = curve.points[j]
+                dmu = abs(p[self.over] - cusp[self.over])
+                if dmu > 0:
+                    sides.append((dmu, abs(p["depth"] - cusp["depth"]),
+                                  self.branch_cont.norm(curve.states[j][0][:-1] - Xc)))
+        if not sides:
+            return delta, None
+        for dmu, ddepth, _ in sides:
+            if ddepth > 0:
+                delta = min(delta, dmu * (0.25 * window / ddepth) ** 2)
+        width = 2.0 * sum(ds * math.sqrt(delta / dmu) for dmu, _, ds in sides) / len(sides)
+        return delta, width
 
     def verify(self, cusp: dict, kind: str, delta: float = VERIFY[0], window: float = VERIFY[1]
                ) -> dict:
-        """``branch_counts``: the number of points of ``kind`` within h/d +- window of the cusp
-        on the one-parameter branches at over = cusp -+ delta; ``verified``: they differ by
-        two (a pair is born at the cusp).  None (with ``verify_error``) if a branch failed."""
+        """Check a cusp on one-parameter branches in h/d near it (plain continuation, not the
+        extended system that found it).
+
+        ``branch_counts``: the points of ``kind`` within h/d +- window of the cusp on the
+        branches at over = cusp -+ ``delta``; ``verified``: they differ by two (a pair is born
+        at the cusp) and the pair closes up towards the cusp: on the branch at a quarter of the
+        offset the gap of the kind's quantity (h/d, mdot* or H) between the two points of the
+        pair (the two closest in h/d) is ``closing`` times smaller (4^(3/2) = 8 at a cusp;
+        below VERIFY_CLOSING the cusp is not verified).  None (with ``verify_error``) if a
+        branch failed.
+
+        The offset (at most ``delta``) and the step come from the curve (:meth:`verify_offset`),
+        the counts and gaps from the branches alone, which take steps of VERIFY_FINE[0] times
+        the expected pair width near the cusp state (``fine`` of :meth:`branch_near`): a pair
+        narrower than a plain continuation step is not stepped over.
+        """
+        value = cusp[self.over]
+        delta, width = self.verify_offset(cusp, window, delta)
+        fine = None if width is None else VERIFY_FINE[0] * width
+        out: dict = {"delta": delta, "pair_width": width, "branch_counts": None}
+        key = QUANTITY[kind]
+
+        def gap(rows: list[dict]) -> float:
+            pairs = sorted((abs(a["depth"] - b["depth"]), abs(a[key] - b[key]))
+                           for i, a in enumerate(rows) for b in rows[i + 1:])
+            return pairs[0][1] if pairs else math.nan
+
         try:
-            counts = [len(self.branch_near(cusp, cusp[self.over] + d, window)[kind])
-                      for d in (-delta, delta)]
+            found = [self.branch_near(cusp, value + d, window, fine)[kind]
+                     for d in (-delta, delta)]
+            out["branch_counts"] = counts = [len(f) for f in found]
+            if abs(counts[0] - counts[1]) != 2:
+                return dict(out, verified=False)
+            side = 1 if counts[1] > counts[0] else 0
+            closer = self.branch_near(cusp, value + (2 * side - 1) * delta / 4, window,
+                                      None if fine is None else fine / 2)[kind]
         except ConvergenceError as err:
-            return {"branch_counts": None, "verified": None, "verify_error": str(err)}
-        return {"branch_counts": counts, "verified": abs(counts[0] - counts[1]) == 2}
+            return dict(out, verified=None, verify_error=str(err))
+        wide, narrow = gap(found[side]), gap(closer)
+        closing = wide / narrow if narrow > 0 else math.nan
+        out["closing"] = closing if math.isfinite(closing) else None
+        return dict(out, verified=bool(math.isfinite(closing) and closing >= VERIFY_CLOSING))
 
     # --- the whole atlas ----------------------------------------------------------------------
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
