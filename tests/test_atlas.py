@@ -87,6 +87,8 @@ def test_cusps_are_verified_by_one_parameter_branches(cusped) -> None:
     assert len(cusps) == 2 and all(c["kind"] == "depth_fold" for c in cusps)
     assert [c["branch_counts"] for c in cusps] == [[1, 3], [3, 1]]    # at theta -+ 2e-3
     assert all(c["verified"] for c in cusps)
+    # the fold gap of the pair on the branches at 2e-3 and 5e-4 from the cusp: 4^(3/2) = 8
+    assert all(6.0 < c["closing"] < 10.5 for c in cusps), [c["closing"] for c in cusps]
     for cusp, side in zip(cusps, (1.0, -1.0)):        # the pair lies between the two cusps
         curve, _ = atlas.nearest(cusp)
         gaps = []
@@ -95,6 +97,22 @@ def test_cusps_are_verified_by_one_parameter_branches(cusped) -> None:
             gaps.append(min(np.diff(depths)))          # the pair: the two closest crossings
         ratios = [gaps[i] / gaps[i + 1] for i in range(2)]
         assert all(2.5 < r < 3.2 for r in ratios), ratios     # 2^(3/2) = 2.83 (measured 2.9)
+
+
+def test_verification_rejects_points_that_are_not_cusps(cusped) -> None:
+    """Regular points of the fold curves between the two cusps: at 2e-3 either side the
+    branches have as many folds near them, or (a cusp within the offset) the pair does not
+    close up like a cusp's."""
+    atlas, result = cusped
+    low, high = sorted(c["theta"] for c in result["cusps"])
+    checked = []
+    for curve in atlas.curves:
+        inside = [p for p in curve.points if low + 1e-3 < p["theta"] < high - 1e-3]
+        for point in inside[:: max(1, len(inside) // 2)][:2]:
+            check = atlas.verify(point, curve.kind)
+            assert check["verified"] is False, (point, check)
+            checked.append(check["branch_counts"])
+    assert len(checked) >= 3, checked
 
 
 def test_atlas_command_writes_tables_and_map(tmp_path, capsys) -> None:
