@@ -57,7 +57,19 @@ CREEP = (40, 0.1)         # a curve whose last 40 steps add up to less than 0.1 
 VERIFY = (2e-3, 0.6)      # a cusp is checked on branches at over -+ 2e-3 within h/d +- 0.6
 VERIFY_FINE = (0.1, 3.0)  # ... in steps of 0.1 pair width out to 3 pair widths of the cusp
 VERIFY_CLOSING = 4.0      # the pair's gap must shrink at least 4 times from delta to delta/4
+CORNER = (1e-4, 1e-3, 0.99)  # probe, step across, |cos| of the tangents' angle at a corner
+MAX_CORNERS = 10          # corners passed per direction of a curve
 QUANTITY = {"depth_fold": "depth", "mdot_extremum": "mdot", "holdup_extremum": "holdup"}
+
+
+def _finite(p: Point) -> Point:
+    """``p``, or ConvergenceError if its state or tangent is not finite (a failed linear solve
+    of the one-parameter continuation, e.g. a zero pivot at a located fold, leaves inf in the
+    tangent: seeds and checks must not use it)."""
+    if not (np.all(np.isfinite(p.X)) and np.all(np.isfinite(p.tangent))):
+        raise ConvergenceError(f"non-finite branch tangent at h/d = {p.X[-1]:.6g} (a failed "
+                               f"linear solve)")
+    return p
 
 
 def _values(p: Point) -> dict:
@@ -76,6 +88,7 @@ class Curve:
     cusps: list[dict] = field(default_factory=list)
     ends: list[dict] = field(default_factory=list)
     states: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list, repr=False)
+    corners: list[dict] = field(default_factory=list)
 
 
 class Atlas:
@@ -163,6 +176,7 @@ class Atlas:
         failure = None
         try:
             for item in self.chute.branch(lo, hi):
+                _finite(item.point if isinstance(item, Event) else item)
                 if isinstance(item, Event):
                     if item.kind == "fold":
                         found.append(("depth_fold", item.point))
@@ -222,11 +236,13 @@ class Atlas:
 
     def trace(self, kind: str, start: Point, report: Callable[[str], None] = lambda s: None
               ) -> Curve:
-        """The curve through ``start`` continued both ways until its ends."""
+        """The curve through ``start`` continued both ways until its ends, across the corners
+        where it stalls (:meth:`_corner`, at most MAX_CORNERS per direction)."""
         cont = self.curves_of[kind]
         halves = []
         ends = []
         cusps: list[dict] = []
+        corners: list[dict] = []
         closed = False
         start_reference = cont.sys.reference
         for direction in (1.0, -1.0):
@@ -236,45 +252,114 @@ class Atlas:
             pts: list[Point] = []
             refs: list[np.ndarray] = []
             end = None
-            try:
-                for item in cont.march(start, lambda p: False, max_points=MAX_CURVE_POINTS,
-                                       direction=direction, include_start=direction > 0):
-                    if isinstance(item, Event):      # a turn in mu: a cusp, kept as a point
-                        cusps.append(self._row(item.point))
-                        pts.append(item.point)
+            leg, leg_start, leg_direction, first = 0, start, direction, direction > 0
+            passed = 0
+            while end is None:
+                stalled = None
+                try:
+                    for item in cont.march(leg_start, lambda p: False,
+                                           max_points=MAX_CURVE_POINTS - len(pts),
+                                           direction=leg_direction, include_start=first):
+                        if isinstance(item, Event):      # a turn in mu: a cusp, kept as a point
+                            cusps.append(self._row(item.point))
+                            pts.append(item.point)
+                            refs.append(cont.sys.reference)
+                            continue
+                        if pts and self._closes(start, pts[-1], item) and len(pts) > 4:
+                            closed, end = True, "closed curve: it returns to its start"
+                            break
+                        reason = self._leaves(item)
+                        if reason:
+                            last = self._clip(cont, pts[-1] if pts else start, item, reason)
+                            pts.append(last)
+                            refs.append(cont.sys.reference)
+                            end = reason
+                            break
+                        pts.append(item)
                         refs.append(cont.sys.reference)
-                        continue
-                    if pts and self._closes(start, pts[-1], item) and len(pts) > 4:
-                        closed, end = True, "closed curve: it returns to its start"
-                        break
-                    reason = self._leaves(item)
-                    if reason:
-                        last = self._clip(cont, pts[-1] if pts else start, item, reason)
-                        pts.append(last)
-                        refs.append(cont.sys.reference)
-                        end = reason
-                        break
-                    pts.append(item)
-                    refs.append(cont.sys.reference)
-                    if self._creeps(pts):
-                        end = (f"continuation stalled ({CREEP[0]} steps of arclength "
-                               f"{CREEP[1]:g}): near a singular point of the branch")
-                        break
-                    report(f"{kind}: {len(pts)} points, {self.over} = "
-                           f"{item.values[self.over]:.5g}, h/d = {item.values['depth']:.4f}")
-                else:
-                    end = f"stopped after {MAX_CURVE_POINTS} points"
-            except ConvergenceError as err:
-                end = f"{err}: near a singular point of the branch"
+                        if self._creeps(pts[leg:]):
+                            stalled = (f"continuation stalled ({CREEP[0]} steps of arclength "
+                                       f"{CREEP[1]:g})")
+                            break
+                        report(f"{kind}: {len(pts)} points, {self.over} = "
+                               f"{item.values[self.over]:.5g}, h/d = {item.values['depth']:.4f}")
+                    else:
+                        end = f"stopped after {MAX_CURVE_POINTS} points"
+                except ConvergenceError as err:
+                    stalled = str(err)
+                if stalled is None:
+                    break
+                turn = self._corner(cont, pts[-1]) if pts and passed < MAX_CORNERS else None
+                if turn is None:
+                    end = f"{stalled}: {self._stall_reason(cont, pts[-1] if pts else start)}"
+                    break
+                point, turns = turn
+                corners.append(dict(self._row(pts[-1]), turns=turns))
+                passed += 1
+                pts.append(point)
+                refs.append(cont.sys.reference)
+                leg, leg_start, leg_direction, first = len(pts) - 1, point, 1.0, False
             if not pts:
                 pts, refs = [start], [start_reference]
             halves.append(list(zip(pts, refs)))
             ends.append(dict(self._row(pts[-1]), reason=end))
         both = halves[0] if len(halves) == 1 else halves[1][::-1] + halves[0]
         curve = Curve(kind, [self._row(p) for p, _ in both], cusps, ends,
-                      [(p.X, r) for p, r in both])
+                      [(p.X, r) for p, r in both], corners)
         self.curves.append(curve)
         return curve
+
+    def _one_sided(self, cont: CurveContinuation, p: Point, side: float) -> np.ndarray:
+        """The curve's tangent from the matrix at p + side * CORNER[0] * t (p's tangent t),
+        oriented along t: the direction of the curve just beyond (side 1) or before (-1) p."""
+        reference = cont.sys.reference
+        try:
+            return cont.tangent(p.X + side * CORNER[0] * p.tangent, p.tangent)
+        finally:
+            cont.sys.reference = reference
+
+    def _corner(self, cont: CurveContinuation, p: Point) -> tuple[Point, bool] | None:
+        """The curve continued beyond a corner at its last point ``p``, where the march
+        stalls: the matrix, hence the tangent, changes abruptly across it (a constitutive
+        threshold crossed at a quadrature point; docs/atlas.md), so no smooth predictor
+        reaches the other side.  The tangent from the matrix just beyond (either sign, but not
+        back along the curve) is the predictor of a short step (CORNER[1]); None if p is no
+        corner (the tangents before and after agree) or neither step converges.  ``turns``:
+        the curve reverses in over there (a pair is born at the corner)."""
+        try:
+            after = self._one_sided(cont, p, 1.0)
+            before = self._one_sided(cont, p, -1.0)
+        except ConvergenceError:
+            return None
+        w = cont.weight
+        if not (np.all(np.isfinite(after)) and np.all(np.isfinite(before))) \
+                or float(np.sum(w * after * before)) > CORNER[2]:
+            return None
+        for sign in (1.0, -1.0):
+            t = sign * after
+            if float(np.sum(w * t * p.tangent)) < -CORNER[2]:
+                continue                                   # back along the curve
+            try:
+                for q in cont.march(Point(p.X, t, p.s, 0, p.values), lambda q: True,
+                                    max_points=1, ds=CORNER[1], include_start=False,
+                                    events=False):
+                    if self._leaves(q) is None:
+                        return q, bool(t[-1] * p.tangent[-1] < 0)
+            except ConvergenceError:
+                continue
+        return None
+
+    def _stall_reason(self, cont: CurveContinuation, p: Point) -> str:
+        """Why the curve stalls at ``p``: a corner it cannot pass, or a singular point."""
+        try:
+            before, after = (self._one_sided(cont, p, side) for side in (-1.0, 1.0))
+            corner = float(np.sum(cont.weight * before * after)) <= CORNER[2]
+        except ConvergenceError:
+            corner = False
+        if corner:
+            return ("a corner of the curve (the tangent turns abruptly: a constitutive threshold "
+                    "crossed at a quadrature point)")
+        return "near a singular point of the branch"
 
     def _row(self, p: Point) -> dict:
         v = p.values
@@ -388,6 +473,7 @@ class Atlas:
                     for item in self.chute.trace(
                             "depth", prev, lambda p: far(p) or not lo <= p.X[-1] <= hi,
                             direction=direction if first else 1.0, include_start=False):
+                        _finite(item.point if isinstance(item, Event) else item)
                         if isinstance(item, Event):
                             if item.kind == "fold":
                                 found["depth_fold"].append(_values(item.point))
@@ -512,7 +598,9 @@ class Atlas:
         return {"parameter": self.over, "range": [self.lower, self.upper],
                 "depth_range": list(self.depth_range),
                 "curves": [{"kind": c.kind, "points": c.points} for c in self.curves],
-                "cusps": cusps, "ends": ends, "seed_failures": self.seed_failures}
+                "cusps": cusps, "ends": ends, "seed_failures": self.seed_failures,
+                "corners": [dict(c, kind=curve.kind, curve=i) for i, curve in
+                            enumerate(self.curves) for c in curve.corners]}
 
 
 # --- sweeps over a third parameter, distributed over MPI ------------------------------------------

@@ -170,3 +170,21 @@ def test_sweep_on_two_ranks_and_resume(tmp_path) -> None:
     assert {f.name: f.stat().st_mtime_ns for f in (tmp_path / "cut" / "tasks").glob("*.json")
             if f.name in kept} == kept
     assert np.all(np.diff([t["value"] for t in resumed["tasks"]]) > 0)
+
+
+def test_curve_is_continued_across_the_corner_where_frictional_stress_sets_in() -> None:
+    """Rough plane, hold-up extrema: the curve stalled (steps below 1e-5) where nu at the base
+    reaches nu_min, the frictional stress (eq. 14, ~ max(nu - nu_min, 0)^2) sets in and the
+    Jacobian's derivative jumps: a corner.  Continued across it, the curve runs from one end of
+    the range to the other; both its cusps pass the one-parameter check."""
+    params = make_parameters("rough", "frictional-collisional")
+    atlas = Atlas(params, Discretization(cells=CELLS), "theta", 19.2, 20.5, seeds=1,
+                  kinds=("holdup_extremum",))
+    result = atlas.run()
+    assert all("leaves the range" in e["reason"] for e in result["ends"]), result["ends"]
+    assert result["corners"] and all(c["verified"] for c in result["cusps"])
+    m = atlas.chute.model
+    curve, index = atlas.nearest(result["corners"][0])
+    atlas.curves_of[curve.kind].sys.set(curve.states[index][0])
+    nu = m.nu0 / (1.0 + np.exp(-m.w.x.array[m.dofs["z"]]))
+    assert nu.max() == pytest.approx(params.nu_min, abs=1e-5)
