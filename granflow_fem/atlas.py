@@ -255,7 +255,7 @@ class Atlas:
             leg, leg_start, leg_direction, first = 0, start, direction, direction > 0
             passed = 0
             while end is None:
-                stalled = None
+                stalled, creeping = None, False
                 try:
                     for item in cont.march(leg_start, lambda p: False,
                                            max_points=MAX_CURVE_POINTS - len(pts),
@@ -278,8 +278,9 @@ class Atlas:
                         pts.append(item)
                         refs.append(cont.sys.reference)
                         if self._creeps(pts[leg:]):
-                            stalled = (f"continuation stalled ({CREEP[0]} steps of arclength "
-                                       f"{CREEP[1]:g})")
+                            stalled = (f"continuation creeps ({CREEP[0]} steps of arclength "
+                                       f"below {CREEP[1]:g})")
+                            creeping = True
                             break
                         report(f"{kind}: {len(pts)} points, {self.over} = "
                                f"{item.values[self.over]:.5g}, h/d = {item.values['depth']:.4f}")
@@ -289,9 +290,13 @@ class Atlas:
                     stalled = str(err)
                 if stalled is None:
                     break
-                turn = self._corner(cont, pts[-1]) if pts and passed < MAX_CORNERS else None
+                # a stuck march may sit at a corner; a creeping one is in a run of them, where
+                # passing one corner only leads to the next
+                turn = self._corner(cont, pts[-1]) \
+                    if pts and not creeping and passed < MAX_CORNERS else None
                 if turn is None:
-                    end = f"{stalled}: {self._stall_reason(cont, pts[-1] if pts else start)}"
+                    why = self._stall_reason(cont, pts[-1] if pts else start, creeping)
+                    end = f"{stalled}: {why}"
                     break
                 point, turns = turn
                 corners.append(dict(self._row(pts[-1]), turns=turns))
@@ -335,30 +340,37 @@ class Atlas:
         if not (np.all(np.isfinite(after)) and np.all(np.isfinite(before))) \
                 or float(np.sum(w * after * before)) > CORNER[2]:
             return None
-        for sign in (1.0, -1.0):
-            t = sign * after
-            if float(np.sum(w * t * p.tangent)) < -CORNER[2]:
-                continue                                   # back along the curve
-            try:
-                for q in cont.march(Point(p.X, t, p.s, 0, p.values), lambda q: True,
-                                    max_points=1, ds=CORNER[1], include_start=False,
-                                    events=False):
-                    if self._leaves(q) is None:
-                        return q, bool(t[-1] * p.tangent[-1] < 0)
-            except ConvergenceError:
-                continue
+        plain = cont.control
+        cont.control = StepControl(ds=CORNER[1], ds_min=CORNER[1] / 8, ds_max=CORNER[1])
+        try:
+            for sign in (1.0, -1.0):
+                t = sign * after
+                if float(np.sum(w * t * p.tangent)) < -CORNER[2]:
+                    continue                               # back along the curve
+                try:
+                    for q in cont.march(Point(p.X, t, p.s, 0, p.values), lambda q: True,
+                                        max_points=1, include_start=False, events=False):
+                        if self._leaves(q) is None:
+                            return q, bool(t[-1] * p.tangent[-1] < 0)
+                except ConvergenceError:
+                    continue
+        finally:
+            cont.control = plain
         return None
 
-    def _stall_reason(self, cont: CurveContinuation, p: Point) -> str:
-        """Why the curve stalls at ``p``: a corner it cannot pass, or a singular point."""
+    def _stall_reason(self, cont: CurveContinuation, p: Point, creeps: bool) -> str:
+        """Why the curve stops at ``p``: a corner it cannot pass, many closely spaced corners
+        (``creeps``: the march still advances, in tiny steps), or a singular point."""
         try:
             before, after = (self._one_sided(cont, p, side) for side in (-1.0, 1.0))
             corner = float(np.sum(cont.weight * before * after)) <= CORNER[2]
         except ConvergenceError:
             corner = False
         if corner:
-            return ("a corner of the curve (the tangent turns abruptly: a constitutive threshold "
-                    "crossed at a quadrature point)")
+            return "a corner of the curve it cannot pass (the tangent turns abruptly there)"
+        if creeps:
+            return ("the extended Newton converges on tiny steps only (a run of closely spaced "
+                    "corners of the curve)")
         return "near a singular point of the branch"
 
     def _row(self, p: Point) -> dict:
