@@ -367,7 +367,8 @@ class Atlas:
         except ConvergenceError:
             corner = False
         if corner:
-            return "a corner of the curve it cannot pass (the tangent turns abruptly there)"
+            return ("at a corner of the curve (the tangent turns abruptly there)" if creeps else
+                    "a corner of the curve it cannot pass (the tangent turns abruptly there)")
         if creeps:
             return ("the extended Newton converges on tiny steps only (a run of closely spaced "
                     "corners of the curve)")
