@@ -9,8 +9,11 @@ turning points of the hold-up H.  Continuing each of these points in the inclina
 over theta: between the two folds in h/d three steady states share a depth (shaded), between the
 hold-up extrema the branch is unstable with H fixed, between the mdot* extrema unstable with the
 feed fixed (hatched, docs/model.md §5c).  Cusps (circles) are where a pair of curves meets and
-the S is born or dies; the curves end where they leave the range or the h/d window, or where the
-continuation stalls at a singular point of the branch (the reason is in ends.csv).  The 15 deg
+the S is born or dies, each checked on one-parameter branches either side (``verified`` in
+atlas.json).  The curves end where they leave the range or the h/d window, or where the
+continuation stalls (the reason is in ends.csv): at a singular point of the branch or where a
+constitutive threshold at a quadrature point gives the curve corners (those it passes are in
+atlas.json, ``corners``).  The 15 deg
 line is Fig 7 and the star the Table 3 state (h/d = 9.89).
 
 Outputs (in $GRANFLOW_OUT/atlas, default out/atlas): regime_map.png, curves.csv, cusps.csv,

@@ -14,8 +14,9 @@ to an unknown, [R = 0; g = 0] is a curve in (state, A, mu), continued by pseudo-
 of its kind merge: a cusp, where the S-shape (or the pair of extrema) is born.  A curve ends where
 mu leaves the range, the state leaves reach (h/d outside the depth window), the layer locks or
 stops (nu -> nu0, mdot* -> 0, T* -> 0), it closes on itself, or the continuation stalls (a
-singular point of the branch, e.g. where a piece of the solution set pinches off); the end says
-which.
+singular point of the branch, e.g. where a piece of the solution set pinches off, or a run of
+corners); the end says which.  A corner, where a constitutive threshold crossed at a quadrature
+point turns the tangent abruptly, is passed from the tangent just beyond it.
 
 Discovery: one-parameter branches from a thin layer at ``seeds`` values of mu across the range
 give the folds and extrema there (seeds); each seed not already on a traced curve of its kind is
