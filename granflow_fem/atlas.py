@@ -14,8 +14,9 @@ to an unknown, [R = 0; g = 0] is a curve in (state, A, mu), continued by pseudo-
 of its kind merge: a cusp, where the S-shape (or the pair of extrema) is born.  A curve ends where
 mu leaves the range, the state leaves reach (h/d outside the depth window), the layer locks or
 stops (nu -> nu0, mdot* -> 0, T* -> 0), it closes on itself, or the continuation stalls (a
-singular point of the branch, e.g. where a piece of the solution set pinches off); the end says
-which.
+singular point of the branch, e.g. where a piece of the solution set pinches off, or a run of
+corners); the end says which.  A corner, where a constitutive threshold crossed at a quadrature
+point turns the tangent abruptly, is passed from the tangent just beyond it.
 
 Discovery: one-parameter branches from a thin layer at ``seeds`` values of mu across the range
 give the folds and extrema there (seeds); each seed not already on a traced curve of its kind is
@@ -55,6 +56,26 @@ MAX_CURVE_POINTS = 600
 SEED_SHIFTS = np.array([0.0, 1e-3, -1e-3])   # tries of a seed branch, in units of the range
 CREEP = (40, 0.1)         # a curve whose last 40 steps add up to less than 0.1 has stalled
 VERIFY = (2e-3, 0.6)      # a cusp is checked on branches at over -+ 2e-3 within h/d +- 0.6
+VERIFY_FINE = (0.1, 3.0)  # ... in steps of 0.1 pair width out to 3 pair widths of the cusp
+VERIFY_CLOSING = 4.0      # the pair's gap must shrink at least 4 times from delta to delta/4
+CORNER = (1e-4, 1e-3, 0.99)  # probe, step across, |cos| of the tangents' angle at a corner
+MAX_CORNERS = 10          # corners passed per direction of a curve
+QUANTITY = {"depth_fold": "depth", "mdot_extremum": "mdot", "holdup_extremum": "holdup"}
+
+
+def _finite(p: Point) -> Point:
+    """``p``, or ConvergenceError if its state or tangent is not finite (a failed linear solve
+    of the one-parameter continuation, e.g. a zero pivot at a located fold, leaves inf in the
+    tangent: seeds and checks must not use it)."""
+    if not (np.all(np.isfinite(p.X)) and np.all(np.isfinite(p.tangent))):
+        raise ConvergenceError(f"non-finite branch tangent at h/d = {p.X[-1]:.6g} (a failed "
+                               f"linear solve)")
+    return p
+
+
+def _values(p: Point) -> dict:
+    """The depth, mdot* and hold-up of a point."""
+    return {k: float(p.values[k]) for k in ("depth", "mdot", "holdup")}
 
 
 @dataclass
@@ -68,6 +89,7 @@ class Curve:
     cusps: list[dict] = field(default_factory=list)
     ends: list[dict] = field(default_factory=list)
     states: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list, repr=False)
+    corners: list[dict] = field(default_factory=list)
 
 
 class Atlas:
@@ -155,6 +177,7 @@ class Atlas:
         failure = None
         try:
             for item in self.chute.branch(lo, hi):
+                _finite(item.point if isinstance(item, Event) else item)
                 if isinstance(item, Event):
                     if item.kind == "fold":
                         found.append(("depth_fold", item.point))
@@ -214,11 +237,13 @@ class Atlas:
 
     def trace(self, kind: str, start: Point, report: Callable[[str], None] = lambda s: None
               ) -> Curve:
-        """The curve through ``start`` continued both ways until its ends."""
+        """The curve through ``start`` continued both ways until its ends, across the corners
+        where it stalls (:meth:`_corner`, at most MAX_CORNERS per direction)."""
         cont = self.curves_of[kind]
         halves = []
         ends = []
         cusps: list[dict] = []
+        corners: list[dict] = []
         closed = False
         start_reference = cont.sys.reference
         for direction in (1.0, -1.0):
@@ -228,45 +253,127 @@ class Atlas:
             pts: list[Point] = []
             refs: list[np.ndarray] = []
             end = None
-            try:
-                for item in cont.march(start, lambda p: False, max_points=MAX_CURVE_POINTS,
-                                       direction=direction, include_start=direction > 0):
-                    if isinstance(item, Event):      # a turn in mu: a cusp, kept as a point
-                        cusps.append(self._row(item.point))
-                        pts.append(item.point)
+            leg, leg_start, leg_direction, first = 0, start, direction, direction > 0
+            passed = 0
+            while end is None:
+                stalled, creeping = None, False
+                try:
+                    for item in cont.march(leg_start, lambda p: False,
+                                           max_points=MAX_CURVE_POINTS - len(pts),
+                                           direction=leg_direction, include_start=first):
+                        if isinstance(item, Event):      # a turn in mu: a cusp, kept as a point
+                            cusps.append(self._row(item.point))
+                            pts.append(item.point)
+                            refs.append(cont.sys.reference)
+                            continue
+                        if pts and self._closes(start, pts[-1], item) and len(pts) > 4:
+                            closed, end = True, "closed curve: it returns to its start"
+                            break
+                        reason = self._leaves(item)
+                        if reason:
+                            last = self._clip(cont, pts[-1] if pts else start, item, reason)
+                            pts.append(last)
+                            refs.append(cont.sys.reference)
+                            end = reason
+                            break
+                        pts.append(item)
                         refs.append(cont.sys.reference)
-                        continue
-                    if pts and self._closes(start, pts[-1], item) and len(pts) > 4:
-                        closed, end = True, "closed curve: it returns to its start"
-                        break
-                    reason = self._leaves(item)
-                    if reason:
-                        last = self._clip(cont, pts[-1] if pts else start, item, reason)
-                        pts.append(last)
-                        refs.append(cont.sys.reference)
-                        end = reason
-                        break
-                    pts.append(item)
-                    refs.append(cont.sys.reference)
-                    if self._creeps(pts):
-                        end = (f"continuation stalled ({CREEP[0]} steps of arclength "
-                               f"{CREEP[1]:g}): near a singular point of the branch")
-                        break
-                    report(f"{kind}: {len(pts)} points, {self.over} = "
-                           f"{item.values[self.over]:.5g}, h/d = {item.values['depth']:.4f}")
-                else:
-                    end = f"stopped after {MAX_CURVE_POINTS} points"
-            except ConvergenceError as err:
-                end = f"{err}: near a singular point of the branch"
+                        if self._creeps(pts[leg:]):
+                            stalled = (f"continuation creeps ({CREEP[0]} steps of arclength "
+                                       f"below {CREEP[1]:g})")
+                            creeping = True
+                            break
+                        report(f"{kind}: {len(pts)} points, {self.over} = "
+                               f"{item.values[self.over]:.5g}, h/d = {item.values['depth']:.4f}")
+                    else:
+                        end = f"stopped after {MAX_CURVE_POINTS} points"
+                except ConvergenceError as err:
+                    stalled = str(err)
+                if stalled is None:
+                    break
+                # a stuck march may sit at a corner; a creeping one is in a run of them, where
+                # passing one corner only leads to the next
+                turn = self._corner(cont, pts[-1]) \
+                    if pts and not creeping and passed < MAX_CORNERS else None
+                if turn is None:
+                    why = self._stall_reason(cont, pts[-1] if pts else start, creeping)
+                    end = f"{stalled}: {why}"
+                    break
+                point, turns = turn
+                corners.append(dict(self._row(pts[-1]), turns=turns))
+                passed += 1
+                pts.append(point)
+                refs.append(cont.sys.reference)
+                leg, leg_start, leg_direction, first = len(pts) - 1, point, 1.0, False
             if not pts:
                 pts, refs = [start], [start_reference]
             halves.append(list(zip(pts, refs)))
             ends.append(dict(self._row(pts[-1]), reason=end))
         both = halves[0] if len(halves) == 1 else halves[1][::-1] + halves[0]
         curve = Curve(kind, [self._row(p) for p, _ in both], cusps, ends,
-                      [(p.X, r) for p, r in both])
+                      [(p.X, r) for p, r in both], corners)
         self.curves.append(curve)
         return curve
+
+    def _one_sided(self, cont: CurveContinuation, p: Point, side: float) -> np.ndarray:
+        """The curve's tangent from the matrix at p + side * CORNER[0] * t (p's tangent t),
+        oriented along t: the direction of the curve just beyond (side 1) or before (-1) p."""
+        reference = cont.sys.reference
+        try:
+            return cont.tangent(p.X + side * CORNER[0] * p.tangent, p.tangent)
+        finally:
+            cont.sys.reference = reference
+
+    def _corner(self, cont: CurveContinuation, p: Point) -> tuple[Point, bool] | None:
+        """The curve continued beyond a corner at its last point ``p``, where the march
+        stalls: the matrix, hence the tangent, changes abruptly across it (a constitutive
+        threshold crossed at a quadrature point; docs/atlas.md), so no smooth predictor
+        reaches the other side.  The tangent from the matrix just beyond (either sign, but not
+        back along the curve) is the predictor of a short step (CORNER[1]); None if p is no
+        corner (the tangents before and after agree) or neither step converges.  ``turns``:
+        the curve reverses in over there (a pair is born at the corner)."""
+        try:
+            after = self._one_sided(cont, p, 1.0)
+            before = self._one_sided(cont, p, -1.0)
+        except ConvergenceError:
+            return None
+        w = cont.weight
+        if not (np.all(np.isfinite(after)) and np.all(np.isfinite(before))) \
+                or float(np.sum(w * after * before)) > CORNER[2]:
+            return None
+        plain = cont.control
+        cont.control = StepControl(ds=CORNER[1], ds_min=CORNER[1] / 8, ds_max=CORNER[1])
+        try:
+            for sign in (1.0, -1.0):
+                t = sign * after
+                if float(np.sum(w * t * p.tangent)) < -CORNER[2]:
+                    continue                               # back along the curve
+                try:
+                    for q in cont.march(Point(p.X, t, p.s, 0, p.values), lambda q: True,
+                                        max_points=1, include_start=False, events=False):
+                        if self._leaves(q) is None:
+                            return q, bool(t[-1] * p.tangent[-1] < 0)
+                except ConvergenceError:
+                    continue
+        finally:
+            cont.control = plain
+        return None
+
+    def _stall_reason(self, cont: CurveContinuation, p: Point, creeps: bool) -> str:
+        """Why the curve stops at ``p``: a corner it cannot pass, many closely spaced corners
+        (``creeps``: the march still advances, in tiny steps), or a singular point."""
+        try:
+            before, after = (self._one_sided(cont, p, side) for side in (-1.0, 1.0))
+            corner = float(np.sum(cont.weight * before * after)) <= CORNER[2]
+        except ConvergenceError:
+            corner = False
+        if corner:
+            return ("at a corner of the curve (the tangent turns abruptly there)" if creeps else
+                    "a corner of the curve it cannot pass (the tangent turns abruptly there)")
+        if creeps:
+            return ("the extended Newton converges on tiny steps only (a run of closely spaced "
+                    "corners of the curve)")
+        return "near a singular point of the branch"
 
     def _row(self, p: Point) -> dict:
         v = p.values
@@ -339,16 +446,23 @@ class Atlas:
                    key=lambda ci: abs(ci[0].points[ci[1]][self.over] - point[self.over])
                    + abs(ci[0].points[ci[1]]["depth"] - point["depth"]) / (1 + point["depth"]))
 
-    def branch_near(self, point: dict, value: float, window: float) -> dict[str, list[float]]:
-        """The depths of the folds and extrema on the one-parameter branch at ``over`` = value,
-        h/d within ``window`` of ``point``: traced both ways by plain continuation in h/d from
-        the state of the nearest curve point.  An independent check of a cusp: a pair on one
-        side, none on the other."""
+    def branch_near(self, point: dict, value: float, window: float, fine: float | None = None
+                    ) -> dict[str, list[dict]]:
+        """The folds and extrema (rows of depth, mdot, holdup) on the one-parameter
+        branch at ``over`` = value, h/d within ``window`` of ``point``: traced both ways by
+        plain continuation in h/d from the state of the nearest curve point.  An independent
+        check of a cusp: a pair on one side, none on the other.
+
+        ``fine``: the arclength steps are at most ``fine`` within VERIFY_FINE[1] / VERIFY_FINE[0]
+        times ``fine`` of the start (where a pair born at the cusp lies), so that no pair of
+        folds or extrema narrower than a plain step is stepped over; the default steps beyond.
+        Hold-up extrema (sign changes of dH/ds between points) are located like the others.
+        """
         curve, index = self.nearest(point)
         Y, reference = curve.states[index]
         self._set_over(value)
         lo, hi = point["depth"] - window, point["depth"] + window
-        found: dict[str, list[float]] = {k: [] for k in KINDS}
+        found: dict[str, list[dict]] = {k: [] for k in KINDS}
         # the branch point across the kernel direction from the curve state: regular at a fold
         b, cont = self.base, self.branch_cont
         t = reference / cont.weight
@@ -358,33 +472,111 @@ class Atlas:
         X = b.get()
         start = Point(X, cont.tangent(X, t), 0.0, 0)
         k = self.holdup_index
-        for direction in (1.0, -1.0):
-            prev = start
-            for item in self.chute.trace("depth", start, lambda p: not lo <= p.X[-1] <= hi,
-                                         direction=direction, include_start=False):
-                if isinstance(item, Event):
-                    if item.kind == "fold":
-                        found["depth_fold"].append(item.point.values["depth"])
-                    elif item.name == "mdot":
-                        found["mdot_extremum"].append(item.point.values["depth"])
-                    continue
-                if prev.tangent[k] * item.tangent[k] < 0:
-                    found["holdup_extremum"].append(0.5 * (prev.X[-1] + item.X[-1]))
-                prev = item
-        self._set_over(value)
+        plain = cont.control
+        stages = [(plain, lambda p: False)]
+        if fine is not None:
+            radius = fine * VERIFY_FINE[1] / VERIFY_FINE[0]
+            stages.insert(0, (StepControl(ds=fine, ds_min=1e-4 * fine, ds_max=fine),
+                              lambda p: p.s - start.s > radius))
+        try:
+            for direction in (1.0, -1.0):
+                prev, first = start, True
+                for control, far in stages:
+                    cont.control = control
+                    last = prev
+                    for item in self.chute.trace(
+                            "depth", prev, lambda p: far(p) or not lo <= p.X[-1] <= hi,
+                            direction=direction if first else 1.0, include_start=False):
+                        _finite(item.point if isinstance(item, Event) else item)
+                        if isinstance(item, Event):
+                            if item.kind == "fold":
+                                found["depth_fold"].append(_values(item.point))
+                            elif item.name == "mdot":
+                                found["mdot_extremum"].append(_values(item.point))
+                            continue
+                        if last.tangent[k] * item.tangent[k] < 0:
+                            at = cont.locate(last, item, lambda p: float(p.tangent[k]),
+                                             float(last.tangent[k]), float(item.tangent[k]))
+                            found["holdup_extremum"].append(_values(at))
+                        last = item
+                    if last is prev or not (lo <= last.X[-1] <= hi and far(last)):
+                        break                  # out of the window, or the branch ended
+                    prev, first = last, False
+        finally:
+            cont.control = plain
+            self._set_over(value)
         return found
+
+    def verify_offset(self, cusp: dict, window: float, delta: float
+                      ) -> tuple[float, float | None]:
+        """The offset from the cusp at which to count, at most ``delta``, and the expected
+        arclength width of the pair there, from the curve points next to the cusp: near it
+        over - over_c ~ sigma^2 and h/d - h/d_c ~ sigma (sigma the arclength from the cusp),
+        so the pair at over_c + delta spans about window / 2 in h/d at the offset chosen (a
+        cusp flat in over needs a small one) and lies 2 sigma(delta) apart.  No solve at fixed
+        over (ill-conditioned exactly where the curve is flat in over)."""
+        curve, i = self.nearest(cusp)
+        Xc = curve.states[i][0][:-1]
+        sides = []
+        for j in (i - 1, i + 1):
+            if 0 <= j < len(curve.points):
+                p = curve.points[j]
+                dmu = abs(p[self.over] - cusp[self.over])
+                if dmu > 0:
+                    sides.append((dmu, abs(p["depth"] - cusp["depth"]),
+                                  self.branch_cont.norm(curve.states[j][0][:-1] - Xc)))
+        if not sides:
+            return delta, None
+        for dmu, ddepth, _ in sides:
+            if ddepth > 0:
+                delta = min(delta, dmu * (0.25 * window / ddepth) ** 2)
+        width = 2.0 * sum(ds * math.sqrt(delta / dmu) for dmu, _, ds in sides) / len(sides)
+        return delta, width
 
     def verify(self, cusp: dict, kind: str, delta: float = VERIFY[0], window: float = VERIFY[1]
                ) -> dict:
-        """``branch_counts``: the number of points of ``kind`` within h/d +- window of the cusp
-        on the one-parameter branches at over = cusp -+ delta; ``verified``: they differ by
-        two (a pair is born at the cusp).  None (with ``verify_error``) if a branch failed."""
+        """Check a cusp on one-parameter branches in h/d near it (plain continuation, not the
+        extended system that found it).
+
+        ``branch_counts``: the points of ``kind`` within h/d +- window of the cusp on the
+        branches at over = cusp -+ ``delta``; ``verified``: they differ by two (a pair is born
+        at the cusp) and the pair closes up towards the cusp: on the branch at a quarter of the
+        offset the gap of the kind's quantity (h/d, mdot* or H) between the two points of the
+        pair (the two closest in h/d) is ``closing`` times smaller (4^(3/2) = 8 at a cusp;
+        below VERIFY_CLOSING the cusp is not verified).  None (with ``verify_error``) if a
+        branch failed.
+
+        The offset (at most ``delta``) and the step come from the curve (:meth:`verify_offset`),
+        the counts and gaps from the branches alone, which take steps of VERIFY_FINE[0] times
+        the expected pair width near the cusp state (``fine`` of :meth:`branch_near`): a pair
+        narrower than a plain continuation step is not stepped over.
+        """
+        value = cusp[self.over]
+        delta, width = self.verify_offset(cusp, window, delta)
+        fine = None if width is None else VERIFY_FINE[0] * width
+        out: dict = {"delta": delta, "pair_width": width, "branch_counts": None}
+        key = QUANTITY[kind]
+
+        def gap(rows: list[dict]) -> float:
+            pairs = sorted((abs(a["depth"] - b["depth"]), abs(a[key] - b[key]))
+                           for i, a in enumerate(rows) for b in rows[i + 1:])
+            return pairs[0][1] if pairs else math.nan
+
         try:
-            counts = [len(self.branch_near(cusp, cusp[self.over] + d, window)[kind])
-                      for d in (-delta, delta)]
+            found = [self.branch_near(cusp, value + d, window, fine)[kind]
+                     for d in (-delta, delta)]
+            out["branch_counts"] = counts = [len(f) for f in found]
+            if abs(counts[0] - counts[1]) != 2:
+                return dict(out, verified=False)
+            side = 1 if counts[1] > counts[0] else 0
+            closer = self.branch_near(cusp, value + (2 * side - 1) * delta / 4, window,
+                                      None if fine is None else fine / 2)[kind]
         except ConvergenceError as err:
-            return {"branch_counts": None, "verified": None, "verify_error": str(err)}
-        return {"branch_counts": counts, "verified": abs(counts[0] - counts[1]) == 2}
+            return dict(out, verified=None, verify_error=str(err))
+        wide, narrow = gap(found[side]), gap(closer)
+        closing = wide / narrow if narrow > 0 else math.nan
+        out["closing"] = closing if math.isfinite(closing) else None
+        return dict(out, verified=bool(math.isfinite(closing) and closing >= VERIFY_CLOSING))
 
     # --- the whole atlas ----------------------------------------------------------------------
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
@@ -420,7 +612,9 @@ class Atlas:
         return {"parameter": self.over, "range": [self.lower, self.upper],
                 "depth_range": list(self.depth_range),
                 "curves": [{"kind": c.kind, "points": c.points} for c in self.curves],
-                "cusps": cusps, "ends": ends, "seed_failures": self.seed_failures}
+                "cusps": cusps, "ends": ends, "seed_failures": self.seed_failures,
+                "corners": [dict(c, kind=curve.kind, curve=i) for i, curve in
+                            enumerate(self.curves) for c in curve.corners]}
 
 
 # --- sweeps over a third parameter, distributed over MPI ------------------------------------------
