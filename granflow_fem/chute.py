@@ -9,6 +9,7 @@ ends physically: the dense-limit asymptote where the layer locks.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import os
@@ -34,6 +35,13 @@ MAX_POINTS = 4000
 TOL_CELLS = (25, 10000)    # the cells a tolerance-driven solve starts from and never exceeds
 LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
 DEG = math.pi / 180.0
+# the coarse walk of a cold start (Chute._by_coarse_walk): its mesh, the least relative distance
+# of the target from the folds on it, the least slope of the crossing and the largest relative
+# difference of mdot* from the finer mesh's state
+COARSE_CELLS = 16
+FOLD_MARGIN = 0.02
+MIN_SLOPE = 0.05
+MESH_ERROR = 2e-3
 WALKS = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "granflow" / "walks"
 # the package source: a walk is valid only for the code that took it
 _SOURCE = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(
@@ -65,6 +73,26 @@ class Solution:
     index: int
     candidates: list[dict]
     error_estimate: float | None = None     # relative, of mdot* (solve_to_tolerance)
+
+
+@dataclass
+class Traced:
+    """The crossings of a target found on the depth branch from a thin layer (Chute.solve).
+
+    Attributes:
+        path: the points of the walk from its first point to where it stopped.
+        thin: the walk starts at a steady thin layer (False: at a released layer's state).
+        why: why the walk ended before its stop criterion (the branch ended, a step failed).
+        release_at: the hold-up of the layer to release from rest if there is no crossing.
+        search: the range (low, limit) of the hold-up or depth that ends the walk.
+    """
+
+    crossings: list[Point]
+    path: list[Point]
+    thin: bool
+    why: str | None
+    release_at: float
+    search: tuple[float, float]
 
 
 class Chute:
@@ -288,7 +316,7 @@ class Chute:
                      "vertical asymptote", values)
 
     def solve(self, parameter: str, target: float, near_mdot: float | None = None,
-              search_to: float | None = None) -> Solution:
+              search_to: float | None = None, walk: bool = False) -> Solution:
         """The steady state at ``parameter`` = target ("H" or "depth"), from a cold start.
 
         The depth branch is traced from a thin layer (:meth:`start`; or read, as far as an
@@ -302,16 +330,54 @@ class Chute:
         of the target's size is released from rest (:meth:`release`): for a hold-up target the
         state it settles in is returned, else NoSteadyState says what the branch and the
         released layer do instead (the layer locks, or accelerates without bound).
+
+        Unless ``walk`` is set or the walk table holds a walk of this chute, the branch is
+        first traced on a coarse mesh (:meth:`_by_coarse_walk`), whose crossings, solved again
+        on this mesh by Newton, are returned where the coarse branch shows that they are the
+        crossings the walk on this mesh finds; elsewhere this mesh's branch is traced.
         """
         if parameter not in ("H", "depth"):
             raise ValueError(f"solve at a depth or hold-up, not {parameter!r}")
         if not (math.isfinite(target) and target > 0):
             raise ValueError(f"{parameter} = {target} must be positive")
+        walks = {way: self._walk(way) for way in (1, -1)}     # walks of earlier runs
+        if not (walk or walks[1] or walks[-1]) and self.model.disc.cells >= 2 * COARSE_CELLS:
+            found = self._by_coarse_walk(parameter, target, near_mdot, search_to)
+            if found is not None:
+                return found
+        traced = self._trace_to(parameter, target, near_mdot, search_to, walks)
+        sys_, cont = self.system("depth")
+        crossings = traced.crossings
+        if not crossings:        # what the physics does instead: a layer released from rest
+            H = traced.release_at
+            steady, fate = self.release(H)
+            if steady and parameter == "H":   # a stable state off the thin-layer branch
+                self.model.set_scalar("depth", self.model.evaluate()["depth"])
+                crossings.append(cont.solve_at(sys_.get(), target, self.column(sys_, parameter)))
+            else:
+                raise NoSteadyState(f"no steady state at {branch_name(parameter)} = {target:g}: "
+                                    + self._fate(traced.path[-1], traced.why) + f"; a layer of "
+                                    f"hold-up {H:.4g} released from rest {fate}")
+        return self._chosen(crossings, near_mdot)
+
+    def _chosen(self, crossings: list[Point], near_mdot: float | None) -> Solution:
+        """The first crossing, or the one whose mdot* is nearest ``near_mdot``, set as the
+        model's state."""
+        pick = 0 if near_mdot is None else int(np.argmin(
+            [abs(c.values["mdot"] - near_mdot) for c in crossings]))
+        chosen = crossings[pick]
+        self.system("depth")[0].set(chosen.X)
+        return Solution(self.model.evaluate(), chosen.newton_its, pick,
+                        [c.values for c in crossings])
+
+    def _trace_to(self, parameter: str, target: float, near_mdot: float | None,
+                  search_to: float | None, walks: dict[int, list[Point] | None]) -> Traced:
+        """The crossings of ``parameter`` = target on the depth branch from a thin layer, found
+        as :meth:`solve` describes (``walks``: the walk table's walks of this chute, by way)."""
         sys_, cont = self.system("depth")
         col = self.column(sys_, parameter)
         # where no thin layer flows steadily, a layer of about the target size is released
         release_at = target if parameter == "H" else target * self.model.nu0
-        walks = {way: self._walk(way) for way in (1, -1)}     # walks of earlier runs
         known = walks[1] or walks[-1]
         if known:
             start, thin = known[0], True
@@ -358,14 +424,14 @@ class Chute:
                     walked.append(item)
                 yield item
 
-        recent: deque[Point] = deque([start], maxlen=3)
+        path = [start]
         why = None
         try:
             for item in points():
                 if isinstance(item, Event):
                     why = item.message
                     continue
-                prev = recent[-1]
+                prev = path[-1]
                 if f(prev) * f(item) < 0 or f(item) == 0.0:
                     add(prev, item)
                 elif rate(prev) * rate(item) < 0 and min(abs(f(prev)), abs(f(item))) < \
@@ -374,29 +440,83 @@ class Chute:
                     if f(turn) * f(item) < 0:
                         add(prev, turn)
                         add(turn, item)
-                recent.append(item)
+                path.append(item)
                 if stop(item):
                     break
         except ConvergenceError as err:
             why = str(err)
         if thin and len(walked) > len(walks[way] or ()):
             self._walk(way, walked)
-        if not crossings:        # what the physics does instead: a layer released from rest
-            H = release_at
-            steady, fate = self.release(H)
-            if steady and parameter == "H":   # a stable state off the thin-layer branch
-                self.model.set_scalar("depth", self.model.evaluate()["depth"])
-                crossings.append(cont.solve_at(sys_.get(), target, col))
-            else:
-                raise NoSteadyState(f"no steady state at {branch_name(parameter)} = {target:g}: "
-                                    + self._fate(list(recent), why) + f"; a layer of hold-up "
-                                    f"{H:.4g} released from rest {fate}")
-        pick = 0 if near_mdot is None else int(np.argmin(
-            [abs(c.values["mdot"] - near_mdot) for c in crossings]))
-        chosen = crossings[pick]
-        sys_.set(chosen.X)
-        return Solution(self.model.evaluate(), chosen.newton_its, pick,
-                        [c.values for c in crossings])
+        return Traced(crossings, path, thin, why, release_at, (low, limit))
+
+    def _by_coarse_walk(self, parameter: str, target: float, near_mdot: float | None,
+                        search_to: float | None) -> Solution | None:
+        """The state :meth:`solve` returns, from the walk of a coarse mesh (COARSE_CELLS cells
+        of the same elements and grading) and one Newton solve on this mesh per crossing
+        found there; None where the coarse walk cannot show that its crossings are those of
+        this mesh's walk.
+
+        The walk finds a crossing where q - target changes sign between two points (q: the
+        hold-up or depth), so the walks of two meshes whose branches differ by less than the
+        distance of the target from every turn of q (a fold) find the same crossings in the
+        same order; the same holds for the range [low, limit] that ends a search of several
+        crossings, and for the first point, which sets the way the walk goes.  The coarse walk
+        is accepted when these distances exceed FOLD_MARGIN (relative) on it, when q crosses
+        the target at a slope |dq/ds| of at least MIN_SLOPE there (no near-fold a finer mesh
+        could turn into one), when it ends by its own criterion, and when each crossing
+        solved on this mesh is distinct and has mdot* within MESH_ERROR (relative) of its
+        coarse state: the branches of COARSE_CELLS and of 200 P2 cells differ by 1e-3 of
+        the fold depths (6.8525 and 4.1853 against 6.8560 and 4.1844 at Fig 7a) and 5e-4 of
+        mdot* (at Table 3).
+        """
+        coarse = Chute(self.params, dataclasses.replace(self.model.disc, cells=COARSE_CELLS))
+        try:
+            traced = coarse._trace_to(parameter, target, near_mdot, search_to,
+                                      {way: coarse._walk(way) for way in (1, -1)})
+        except (NoSteadyState, ConvergenceError):
+            return None
+        if not (traced.crossings and traced.thin and traced.why is None
+                and coarse._clear_of_folds(traced, parameter, target)):
+            return None
+        sys_c, _ = coarse.system("depth")
+        sys_, cont = self.system("depth")
+        col = self.column(sys_, parameter)
+        crossings: list[Point] = []
+        for c in traced.crossings:
+            sys_c.set(c.X)
+            self.model.load_state(coarse.model)
+            self.model.set_scalar("depth", coarse.model.scalar("depth"))
+            try:
+                p = cont.solve_at(sys_.get(), target, col)
+            except ConvergenceError:
+                return None
+            if abs(p.values["mdot"] - c.values["mdot"]) > MESH_ERROR * abs(c.values["mdot"]) \
+                    or any(cont.norm(p.X - o.X) <= 1e-7 * (1.0 + cont.norm(o.X))
+                           for o in crossings):
+                return None
+            crossings.append(p)
+        return self._chosen(crossings, near_mdot)
+
+    def _clear_of_folds(self, traced: Traced, parameter: str, target: float) -> bool:
+        """Whether the target, and the ends of the search range, are more than FOLD_MARGIN
+        (relative) from the first point and from every turn of q (the hold-up or depth) on
+        the walk, and q crosses the target at a slope of at least MIN_SLOPE.  A turn lies
+        between two points a, b; as |dq/ds| <= 1 (the tangent has unit weighted norm, q is a
+        scalar of weight 1), its q is within (q_a + q_b -+ l)/2 for an arc of length l
+        between them, taken as twice their distance."""
+        sys_, cont = self.system("depth")
+        col = self.column(sys_, parameter)
+        levels = [target, *traced.search]
+        path = traced.path
+        spans = [(path[0].X[col], path[0].X[col])]
+        for a, b in zip(path, path[1:]):
+            if a.tangent[col] * b.tangent[col] < 0:
+                half = cont.norm(b.X - a.X)
+                mid = 0.5 * (a.X[col] + b.X[col])
+                spans.append((mid - half, mid + half))
+        clear = all(not lo - FOLD_MARGIN * q <= q <= hi + FOLD_MARGIN * q
+                    for q in levels for lo, hi in spans)
+        return clear and all(abs(c.tangent[col]) >= MIN_SLOPE for c in traced.crossings)
 
     def refined(self, coarse: "Chute", parameter: str, target: float) -> Solution:
         """The state of ``coarse`` (solved at ``parameter`` = target) on this chute's mesh:
@@ -451,9 +571,10 @@ class Chute:
             return math.inf
         return worst
 
-    def _fate(self, recent: list[Point], why: str | None) -> str:
-        """What the branch from a thin layer does where it ends without the target state."""
-        v = recent[-1].values
+    def _fate(self, last: Point, why: str | None) -> str:
+        """What the branch from a thin layer does where it ends without the target state
+        (``last``: its last point)."""
+        v = last.values
         where = (f"the branch from a thin layer ends at h/d {v['depth']:.4g}, hold-up "
                  f"{v['holdup']:.4g}, mdot* {v['mdot']:.3g}")
         return where + (f" ({why})" if why else "")
