@@ -21,7 +21,7 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import __version__, _interrupted_at_start_up
+from . import __version__, _interrupted_at_start_up, load_solver_stack
 
 _STOP = (signal.SIGINT, signal.SIGTERM)
 _SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
@@ -48,7 +48,8 @@ if Path(sys.argv[0]).name == "cli.py":     # python -m granflow_fem.cli (see __i
 import numpy as np  # noqa: E402
 
 from .io import (BRANCH_COLUMNS, BranchRecorder, CheckpointExport, CsvSeries, ProfileSeries,
-                 Progress, branch_growth, clean, emit, load_npz, output_path, read_csv_columns)
+                 Progress, branch_growth, clean, emit, load_h5py, load_npz, output_path,
+                 read_csv_columns)
 from .params import FRICTION_LAWS, THEORIES, UNITS, ParameterError, make_parameters  # noqa: E402
 
 # parameter overrides: option name -> (Parameters field, help)
@@ -959,6 +960,7 @@ def _start(argv: list[str]) -> argparse.Namespace:
     signal.signal(signal.SIGPIPE, signal.SIG_IGN)     # a closed pipe: BrokenPipeError
     argv, petsc = _petsc_options(argv)
     args = build_parser().parse_args(_negative_values(argv))
+    load_solver_stack()
     from mpi4py import MPI
 
     comm = MPI.COMM_WORLD
@@ -970,8 +972,12 @@ def _start(argv: list[str]) -> argparse.Namespace:
         from petsc4py import PETSc
         if petsc:
             PETSc.Options().insertString(" ".join(petsc))
-        if args.jit:
-            from . import chute, dynamics  # noqa: F401
+        if args.jit:      # the compiled modules of the subcommand (steady: dynamics only to
+            from . import chute  # noqa: F401        release a layer, rarely)
+            if args.command != "steady":
+                from . import dynamics  # noqa: F401
+            if getattr(args, "xdmf", None):
+                load_h5py()
     _READY = True
     return args
 

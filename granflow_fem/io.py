@@ -53,7 +53,6 @@ from pathlib import Path
 from typing import IO
 from xml.etree import ElementTree as ET
 
-import h5py
 import numpy as np
 
 from .params import ParameterError
@@ -273,7 +272,7 @@ class ProfileSeries:
         if keep is not None and self.path.is_file() and self.h5_path.is_file():
             self._continue(keep)
         else:
-            with h5py.File(self.h5_path, "w"):
+            with load_h5py().File(self.h5_path, "w"):
                 pass
         self._flush_xdmf()
 
@@ -289,7 +288,7 @@ class ProfileSeries:
                 break
             self._grids.append(grid)
             self.keys.append(key)
-        with h5py.File(self.h5_path, "a") as f:
+        with load_h5py().File(self.h5_path, "a") as f:
             for name in list(f):
                 if name.startswith("step_") and int(name[5:]) >= len(self.keys):
                     del f[name]
@@ -343,7 +342,7 @@ class ProfileSeries:
         geometry = np.zeros((n, 3))
         geometry[:, 0] = y
         topology = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1).astype(np.int64)
-        with h5py.File(self.h5_path, "a") as f:
+        with load_h5py().File(self.h5_path, "a") as f:
             if group in f:                   # left over from an interrupted write
                 del f[group]
             g = f.create_group(group)
@@ -399,6 +398,13 @@ class ProfileSeries:
             f.write("\n")
 
 
+def load_h5py():
+    """The h5py module, imported only where a profile series is written or read (its import
+    takes about 40 ms of every command's start-up otherwise)."""
+    import h5py
+
+    return h5py
+
 def read_profile_series(path: Path | str) -> list[tuple[float, dict]]:
     """Read a series written by :class:`ProfileSeries`: [(key, {name: array, "y": ...}), ...].
 
@@ -408,7 +414,7 @@ def read_profile_series(path: Path | str) -> list[tuple[float, dict]]:
     path = Path(path)
     root = ET.parse(path).getroot()
     out = []
-    with h5py.File(path.with_suffix(".h5"), "r") as f:
+    with load_h5py().File(path.with_suffix(".h5"), "r") as f:
         for grid in root.iter("Grid"):
             if grid.get("GridType") != "Uniform":
                 continue
