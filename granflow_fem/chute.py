@@ -81,7 +81,6 @@ class Traced:
 
     Attributes:
         path: the points of the walk from its first point to where it stopped.
-        thin: the walk starts at a steady thin layer (False: at a released layer's state).
         why: why the walk ended before its stop criterion (the branch ended, a step failed).
         release_at: the hold-up of the layer to release from rest if there is no crossing.
         search: the range (low, limit) of the hold-up or depth that ends the walk.
@@ -89,7 +88,6 @@ class Traced:
 
     crossings: list[Point]
     path: list[Point]
-    thin: bool
     why: str | None
     release_at: float
     search: tuple[float, float]
@@ -168,14 +166,15 @@ class Chute:
             return -1
         return sys_.n + next(j for j, c in enumerate(sys_.columns) if c is target)
 
-    def start(self, release_at: float = THIN_HOLDUPS[0]) -> tuple[Point, bool]:
+    def start(self, release_at: float | None = THIN_HOLDUPS[0]) -> tuple[Point, bool]:
         """A steady thin layer as a point of the depth branch, and whether it is one (False:
         the state a released layer settled in).
 
         Newton from uniform guesses at the hold-ups THIN_HOLDUPS; where none converges, a layer
         of hold-up ``release_at`` is released from rest (:meth:`release`) and its steady state,
         if it reaches one, is taken.  Raises NoSteadyState with what the released layer does
-        otherwise (it arrests or accelerates without bound).
+        otherwise (it arrests or accelerates without bound), or at once if ``release_at`` is
+        None.
         """
         m = self.model
         sys_, cont = self.system("depth")
@@ -192,6 +191,8 @@ class Chute:
                     return cont.solve_at(sys_.get(), H, col), True
                 except ConvergenceError:
                     pass
+        if release_at is None:
+            raise NoSteadyState("no steady thin layer")
         H = release_at
         steady, fate = self.release(H)
         if steady:
@@ -371,9 +372,11 @@ class Chute:
                         [c.values for c in crossings])
 
     def _trace_to(self, parameter: str, target: float, near_mdot: float | None,
-                  search_to: float | None, walks: dict[int, list[Point] | None]) -> Traced:
+                  search_to: float | None, walks: dict[int, list[Point] | None],
+                  release: bool = True) -> Traced:
         """The crossings of ``parameter`` = target on the depth branch from a thin layer, found
-        as :meth:`solve` describes (``walks``: the walk table's walks of this chute, by way)."""
+        as :meth:`solve` describes (``walks``: the walk table's walks of this chute, by way;
+        ``release=False``: NoSteadyState where no thin layer is steady, no released layer)."""
         sys_, cont = self.system("depth")
         col = self.column(sys_, parameter)
         # where no thin layer flows steadily, a layer of about the target size is released
@@ -384,7 +387,7 @@ class Chute:
             if not walks[1]:                                     # orient to depth increasing
                 start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
         else:
-            start, thin = self.start(release_at)
+            start, thin = self.start(release_at if release else None)
         limit = max(search_to if search_to is not None else 2.0 * target + 5.0,
                     2.0 * start.X[col])
         low = 0.5 * min(target, start.X[col])
@@ -447,7 +450,7 @@ class Chute:
             why = str(err)
         if thin and len(walked) > len(walks[way] or ()):
             self._walk(way, walked)
-        return Traced(crossings, path, thin, why, release_at, (low, limit))
+        return Traced(crossings, path, why, release_at, (low, limit))
 
     def _by_coarse_walk(self, parameter: str, target: float, near_mdot: float | None,
                         search_to: float | None) -> Solution | None:
@@ -472,10 +475,11 @@ class Chute:
         coarse = Chute(self.params, dataclasses.replace(self.model.disc, cells=COARSE_CELLS))
         try:
             traced = coarse._trace_to(parameter, target, near_mdot, search_to,
-                                      {way: coarse._walk(way) for way in (1, -1)})
+                                      {way: coarse._walk(way) for way in (1, -1)},
+                                      release=False)
         except (NoSteadyState, ConvergenceError):
             return None
-        if not (traced.crossings and traced.thin and traced.why is None
+        if not (traced.crossings and traced.why is None
                 and coarse._clear_of_folds(traced, parameter, target)):
             return None
         sys_c, _ = coarse.system("depth")
