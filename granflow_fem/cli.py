@@ -972,8 +972,9 @@ def _start(argv: list[str]) -> argparse.Namespace:
         from petsc4py import PETSc
         if petsc:
             PETSc.Options().insertString(" ".join(petsc))
-        if args.jit:      # the compiled modules of the subcommand (steady: dynamics only to
-            from . import chute  # noqa: F401        release a layer, rarely)
+        if args.jit:      # the compiled modules the subcommand needs, imported while a
+            # signal still ends the start-up (steady needs dynamics only to release a layer)
+            from . import chute  # noqa: F401
             if args.command != "steady":
                 from . import dynamics  # noqa: F401
             if getattr(args, "xdmf", None):
