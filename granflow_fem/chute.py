@@ -80,6 +80,7 @@ class Traced:
     """The crossings of a target found on the depth branch from a thin layer (Chute.solve).
 
     Attributes:
+        crossings: the distinct states at the target, in the order the walk met them.
         path: the points of the walk from its first point to where it stopped.
         why: why the walk ended before its stop criterion (the branch ended, a step failed).
         release_at: the hold-up of the layer to release from rest if there is no crossing.
