@@ -377,6 +377,8 @@ class Continuation:
         mult = A.multTranspose if transpose else A.mult
         b.array[:] = rhs
         apply(b, y)
+        if self._ksp.getConvergedReason() < 0:     # a zero pivot: no tangent, not a NaN one
+            raise ConvergenceError("singular bordered matrix (zero pivot in its LU)")
         for _ in range(refine):
             mult(y, r)
             r.aypx(-1.0, b)                                # r = b - A y
