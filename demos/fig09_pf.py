@@ -48,10 +48,10 @@ branches = {}
 t0 = time.perf_counter()
 for p_f in P_F:
     params = make_parameters("smooth", theta=THETA, p_f=p_f)
-    # at p_f = 1e-6 the two folds are 0.02 apart in h/d (11.506, 11.487): steps of at most
-    # 0.1 resolve them, the default steps (up to 1) can step over the pair
+    # at p_f = 1e-6 the two folds are 0.02 apart in h/d (11.506, 11.487): the step control
+    # resolves them by the branch's curvature there
     branches[p_f] = figures.trace_branch(Chute(params, DISC), 1.0, UPPER, marks=[2.0],
-                                         ds_max=0.1 if p_f == 1e-6 else DS_MAX)
+                                         ds_max=DS_MAX)
 elapsed = time.perf_counter() - t0
 
 coll = branches[0.0]

@@ -172,11 +172,13 @@ def test_sweep_on_two_ranks_and_resume(tmp_path) -> None:
     assert np.all(np.diff([t["value"] for t in resumed["tasks"]]) > 0)
 
 
-def test_curve_is_continued_across_the_corner_where_frictional_stress_sets_in() -> None:
-    """Rough plane, hold-up extrema: the curve stalled (steps below 1e-5) where nu at the base
-    reaches nu_min, the frictional stress (eq. 14, ~ max(nu - nu_min, 0)^2) sets in and the
-    Jacobian's derivative jumps: a corner.  Continued across it, the curve runs from one end of
-    the range to the other; both its cusps pass the one-parameter check."""
+def test_curve_is_continued_across_corners_and_the_onset_of_frictional_stress() -> None:
+    """Rough plane, hold-up extrema: near 19.37 deg the curve crosses the onset of the
+    frictional stress (eq. 14, ~ max(nu - nu_min, 0)^2: nu at the base passes nu_min, and the
+    Jacobian's derivative jumps there and at each quadrature point that passes it) and stalls
+    at corners of the inverse friction law.  Continued across them, every curve runs from one
+    end of the range to the other, the onset is crossed on the way (max nu - nu_min changes
+    sign between two of its states), and both cusps pass the one-parameter check."""
     params = make_parameters("rough", "frictional-collisional")
     atlas = Atlas(params, Discretization(cells=CELLS), "theta", 19.2, 20.5, seeds=1,
                   kinds=("holdup_extremum",))
@@ -184,7 +186,9 @@ def test_curve_is_continued_across_the_corner_where_frictional_stress_sets_in() 
     assert all("leaves the range" in e["reason"] for e in result["ends"]), result["ends"]
     assert result["corners"] and all(c["verified"] for c in result["cusps"])
     m = atlas.chute.model
-    curve, index = atlas.nearest(result["corners"][0])
-    atlas.curves_of[curve.kind].sys.set(curve.states[index][0])
-    nu = m.nu0 / (1.0 + np.exp(-m.w.x.array[m.dofs["z"]]))
-    assert nu.max() == pytest.approx(params.nu_min, abs=1e-5)
+    curve, _ = atlas.nearest(result["corners"][0])
+    excess = []
+    for state in curve.states:
+        atlas.curves_of[curve.kind].sys.set(state[0])
+        excess.append(np.max(m.nu0 / (1.0 + np.exp(-m.w.x.array[m.dofs["z"]]))) - params.nu_min)
+    assert min(excess) < 0.0 < max(excess)

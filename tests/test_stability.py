@@ -84,11 +84,8 @@ class Traced:
         return cont.solve_at(self.points[i].X, depth).values
 
 
-def _trace(plane: str, theory: str, theta: float, upper: float,
-           ds_max: float | None = None) -> Traced:
+def _trace(plane: str, theory: str, theta: float, upper: float) -> Traced:
     chute = Chute(make_parameters(plane, theory, theta=theta), Discretization(cells=CELLS))
-    if ds_max is not None:
-        chute.system("depth")[1].control.ds_max = ds_max
     points = [p for p in chute.branch(1.0, upper) if isinstance(p, Point)]
     closed, fed = ChuteFlow(chute.model), ChuteFlow(chute.model, fed=True)
     sigma = {}
@@ -115,10 +112,9 @@ def fig6a() -> Traced:
 
 @pytest.fixture(scope="module")
 def fig10() -> Traced:
-    """Rough plane, 19.5 deg, frictional-collisional, h/d 1 to 30; steps of at most 0.1 (as in
-    demos/fig10_rough.py) so that the narrow pair of hold-up turns at h/d 3.63/3.84 is sampled
-    (the default step control steps over it)."""
-    return _trace("rough", "frictional-collisional", 19.5, 30.0, ds_max=0.1)
+    """Rough plane, 19.5 deg, frictional-collisional, h/d 1 to 30, with the default step
+    control (its curvature limit samples the narrow pair of hold-up turns at h/d 3.63/3.84)."""
+    return _trace("rough", "frictional-collisional", 19.5, 30.0)
 
 
 @pytest.fixture(scope="module")
