@@ -64,7 +64,7 @@ sys.path.insert(0, str(HERE.parent))
 from benchmarks.auto07p import run as auto07p  # noqa: E402
 from benchmarks.peer_bvp import PeerBVP, PeerError, PeerState  # noqa: E402
 from granflow_fem import analytic  # noqa: E402
-from granflow_fem.chute import Chute, NoSteadyState  # noqa: E402
+from granflow_fem.chute import Chute, NoSteadyState, solve_to_tolerance  # noqa: E402
 from granflow_fem.continuation import Point  # noqa: E402
 from granflow_fem.model import Discretization  # noqa: E402
 from granflow_fem.params import make_parameters  # noqa: E402
@@ -469,6 +469,49 @@ def inprocess_row(rows: list[dict], cli: dict) -> dict | None:
         f"P{cli.get('degree', 2)} {cli.get('cells')} cells"
     return next((r for r in rows if r["solver"] == "FE" and r["friction"] == cli["friction"]
                  and r["setting"].startswith(want)), None)
+
+
+COLD_CASES = (("smooth", "frictional-collisional", 15.0), ("rough", "frictional-collisional", 28.0),
+              ("smooth", "collisional", 15.0), ("rough", "collisional", 20.0))
+
+
+def cold_steady(repeats: int, log) -> dict:
+    """Issue 12: a cold `granflow steady --depth 9.89` process (empty walk table, compiled
+    forms) against a bare `import dolfinx` process, on both planes and both theories; mdot*
+    against a tolerance-driven solve to 1e-9 of the same state."""
+    exe = Path(sys.executable).with_name("granflow")
+    bare = bare_import(repeats)
+    rows = []
+    for plane, theory, theta in COLD_CASES:
+        args = ["steady", "--depth", str(TABLE3), "--plane", plane, "--theory", theory,
+                "--theta", str(theta), "--json"]
+        cpus, out = [], None
+        for _ in range(repeats + 1):
+            with tempfile.TemporaryDirectory() as tmp:     # an empty walk table, the JIT cache
+                jit = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fenics"
+                if jit.is_dir():
+                    (Path(tmp) / "fenics").symlink_to(jit)
+                env = dict(os.environ, XDG_CACHE_HOME=tmp)
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
+                res = subprocess.run([str(exe), *args], capture_output=True, text=True, env=env)
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            if res.returncode != 0:
+                log(f"  cold steady {plane} {theory} failed: {res.stderr.strip()[-300:]}")
+                break
+            cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+            out = json.loads(res.stdout)
+        if out is None:
+            rows.append(dict(plane=plane, theory=theory, theta=theta, failed=True))
+            continue
+        _, ref = solve_to_tolerance(make_parameters(plane, theory, theta=theta), "depth",
+                                    TABLE3, 1e-9, near_mdot=out["mdot"])
+        row = dict(plane=plane, theory=theory, theta=theta, cpu_s=min(cpus[1:] or cpus),
+                   mdot=out["mdot"], error=abs(out["mdot"] / ref.values["mdot"] - 1))
+        row["ratio"] = row["cpu_s"] / bare["cpu_s"]
+        log(f"  cold steady {plane} {theory} {theta:g} deg: {row['cpu_s']:.2f} s cpu, "
+            f"{row['ratio']:.2f}x the bare import, mdot* error {row['error']:.1e}")
+        rows.append(row)
+    return dict(bare=bare, rows=rows)
 
 
 # --- 3. peer against FE along the branches ----------------------------------------------------
@@ -932,6 +975,21 @@ def write_report(R: dict, path: Path) -> None:
             w(f"| {c['setting'].split()[-1]} | {c['cells']} | {c['cpu_s']:.2f} / {c['wall_s']:.2f} | "
               f"{c['points']} | {fmt(c.get('error_estimate'), '.1e')} | "
               f"{fmt(c.get('fold_err'), '.1e')} | {fmt(c.get('extremum_err'), '.1e')} |")
+        cold = R.get("cold_steady")
+        if cold:
+            w(f"\nA cold `granflow steady --depth {TABLE3} --plane P --theory T --theta A` "
+              "process (an empty walk table, the compiled forms of the JIT cache; min of repeats "
+              "after one untimed run) against the bare `import dolfinx` process "
+              f"({cold['bare']['cpu_s']:.2f} s cpu); mdot* against a `--tol 1e-9` solve of the "
+              "same state (issue 12's goal: at most 2x, mdot* within 1e-6):\n")
+            w("| plane | theory | theta | cpu [s] | / bare import | mdot* | error |\n"
+              "|---|---|---|---|---|---|---|")
+            for c in cold["rows"]:
+                if c.get("failed"):
+                    w(f"| {c['plane']} | {c['theory']} | {c['theta']:g} | failed | | | |")
+                    continue
+                w(f"| {c['plane']} | {c['theory']} | {c['theta']:g} | {c['cpu_s']:.2f} | "
+                  f"{c['ratio']:.2f} | {c['mdot']:.8f} | {c['error']:.1e} |")
         w("\nAUTO-07p's NTST sweep (NCOL 4, one run each; folds and extrema against "
           f"{auto['reference_is']}, Table 3 against the exact peer):\n")
         w("| NTST | cpu / wall [s] | points (run 1 + run 2) | upper fold h/d | lower fold h/d | "
@@ -1135,6 +1193,9 @@ def main(argv=None) -> int:
     branch["tol"] = [granflow_cli_branch("inverse", ref_events, 0, log, ("--tol", f"{tol:g}"))
                      for tol in ((1e-3,) if quick else BRANCH_TOLS)]
     R["branch"] = branch
+
+    log("cold steady processes against the bare import")
+    R["cold_steady"] = cold_steady(1 if quick else 3, log)
 
     log("peer vs FE along Fig 6a and Fig 7a")
     _, res6 = fe_branch(co, Discretization())
