@@ -120,6 +120,7 @@ MAX_CELLS = 20000      # mesh cells accepted (a steady state on 8000 P2 cells: 0
 MAX_DEPTH = 1e4        # h/d, hold-up and feed bound: the transient calls deeper layers runaway
 MAX_STEPS = 100000     # time steps of one transient run
 CHECKPOINT_INTERVAL = 2.0    # s between checkpoints of a branch (and at every stop)
+CELLS, RTOL = 200, 1e-4      # transient --cells and --rtol without --tol
 RELAX_RANGE = (1e-3, 1e9)    # relaxation length L~ of the fed chute [particle diameters]
 
 
@@ -610,8 +611,14 @@ def _transient_checks(args: argparse.Namespace) -> None:
     from .timestep import StepPolicy
 
     _check(args.until_steady or args.t_final is not None, "give --until-steady and/or --t-final")
-    for name in ("t_final", "dt", "dt_max", "rtol", "steady_tol"):
+    for name in ("t_final", "dt", "dt_max", "rtol", "steady_tol", "tol"):
         _positive(name.replace("_", "-"), getattr(args, name))
+    if args.tol is not None:
+        _check(args.tol < 1, f"tol = {args.tol:g} must be below 1")
+        for option, given in (("--cells", args.cells), ("--rtol", args.rtol),
+                              ("--from CK.npz (its mesh)", args.start.endswith(".npz") or None),
+                              ("--perturb (noise on the mesh's nodes)", args.perturb or None)):
+            _check(given is None, f"--tol chooses the cells and rtol; {option} contradicts it")
     dt_min = StepPolicy.dt_min
     _check(args.dt >= dt_min, f"dt = {args.dt:g} is below the smallest step {dt_min:g}")
     _check(args.dt <= args.dt_max, f"dt = {args.dt:g} is above dt-max = {args.dt_max:g}")
@@ -650,6 +657,23 @@ def _transient_ok(args: argparse.Namespace, res, t: float) -> bool:
     return t >= args.t_final * (1 - 1e-12)
 
 
+def _transient_accuracy(args: argparse.Namespace, start):
+    """The cells and rtol of a --tol run (dynamics.run_to_tolerance); Failed when not met."""
+    from .dynamics import ToleranceNotMet, run_to_tolerance
+    from .solver import ConvergenceError
+    from .timestep import StepPolicy
+
+    try:
+        with Progress().ticking(f"transient: choosing cells and rtol for tol {args.tol:g}"):
+            return run_to_tolerance(start, args.tol, args.scheme, args.t_final or math.inf,
+                                    args.until_steady, args.steady_tol,
+                                    StepPolicy(dt=args.dt, dt_max=args.dt_max), MAX_STEPS)
+    except (ToleranceNotMet, ConvergenceError) as err:
+        if _interrupted(err):
+            raise KeyboardInterrupt from err
+        raise Failed(str(err), {"steady": False, "reason": str(err)}) from err
+
+
 def cmd_transient(args: argparse.Namespace) -> int:
     from .dynamics import ChuteFlow
     from .model import ChuteModel, Discretization
@@ -658,13 +682,24 @@ def cmd_transient(args: argparse.Namespace) -> int:
 
     _transient_checks(args)
     data = _read_start(args)
-    model = ChuteModel(_params(args), Discretization(cells=args.cells, degree=args.degree),
-                       normal_inertia=args.normal_inertia)
     fed = args.feed is not None
-    flow = ChuteFlow(model, fed=fed)
-    start = _initial_state(args, flow, data)
-    if fed:
-        flow.set_feed(args.feed, args.relax)
+
+    def start_on(cells: int) -> tuple[ChuteFlow, str]:
+        model = ChuteModel(_params(args), Discretization(cells=cells, degree=args.degree),
+                           normal_inertia=args.normal_inertia)
+        flow = ChuteFlow(model, fed=fed)
+        start = _initial_state(args, flow, data)
+        if fed:
+            flow.set_feed(args.feed, args.relax)
+        return flow, start
+
+    t0 = time.perf_counter()
+    accuracy = _transient_accuracy(args, lambda cells: start_on(cells)[0]) \
+        if args.tol is not None else None
+    args.cells = accuracy.cells if accuracy else args.cells or CELLS
+    args.rtol = accuracy.rtol if accuracy else args.rtol or RTOL
+    flow, start = start_on(args.cells)
+    model = flow.model
     restart = flow.integrator.t if args.start.endswith(".npz") else None
     policy = StepPolicy(dt=args.dt, dt_max=args.dt_max, rtol=args.rtol, atol=args.rtol)
     upto = float(f"{restart:.12g}") if restart is not None else None
@@ -675,7 +710,6 @@ def cmd_transient(args: argparse.Namespace) -> int:
         if args.checkpoint else None
     frames = _spacetime_frames(args.spacetime)
     progress = Progress()
-    t0 = time.perf_counter()
     steps = 0
 
     def write_profiles(t: float) -> None:
@@ -734,7 +768,11 @@ def cmd_transient(args: argparse.Namespace) -> int:
                holdup=obs["holdup"], mdot=obs["mdot"], T_base=obs["T_base"],
                steady=bool(res and res.steady), mass_error=obs["mass_error"],
                steady_residual=flow.steady_residual(), reason=reason, scheme=args.scheme,
-               start=start, fed=fed, friction=args.friction,
+               start=start, fed=fed, friction=args.friction, cells=args.cells,
+               degree=args.degree, rtol=args.rtol,
+               error_estimate=accuracy.estimate if accuracy else None,
+               error_estimate_space=accuracy.space if accuracy else None,
+               error_estimate_time=accuracy.time if accuracy else None,
                wall_time_s=time.perf_counter() - t0,
                xdmf=str(series.path) if series else None, csv=args.csv,
                checkpoint=args.checkpoint, spacetime=spacetime)
@@ -859,9 +897,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dt-max", type=float, default=1e6, help="largest time step (default 1e6); "
                    "keep it below 1/growth rate to see an instability grow: implicit steps much "
                    "longer than that damp a growing mode (backward Euler: 1/(1 - sigma dt))")
-    p.add_argument("--rtol", type=float, default=1e-4, help="local error tolerance (default 1e-4)")
+    p.add_argument("--rtol", type=float, help=f"local error tolerance (default {RTOL:g})")
     p.add_argument("--steady-tol", type=float, default=1e-9, help="steady when RMS |dX/dt~| "
                    "is below this (default 1e-9)")
+    p.add_argument("--tol", type=float, help="relative accuracy of mdot*(t~) over the run "
+                   "(max error / max mdot*): the cells (doubled from 25 until two meshes agree) "
+                   "and --rtol are chosen, instead of given, and the JSON reports "
+                   "error_estimate (space and time parts)")
+    p.set_defaults(cells=None)         # given or not: --tol chooses them
     p.add_argument("--feed", type=float, help="fed chute (docs/model.md §5c) with this mdot_feed*")
     p.add_argument("--relax", type=float, help="with --feed: relaxation length L~ of the fed "
                    "chute (default 10)")

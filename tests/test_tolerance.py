@@ -1,12 +1,18 @@
-"""A tolerance-driven steady solve (--tol): the reported error estimate of mdot* bounds the
-true error against a much finer solve, and a looser tolerance takes fewer cells (issue 12)."""
+"""Tolerance-driven solves (--tol, issue 12): the reported error estimate of mdot* bounds the
+true error against a much finer solve, and a looser tolerance costs less.  Steady: the cells;
+transient: the cells and the time stepper's rtol, for mdot*(t~) over the run."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
+from granflow_fem import cli
 from granflow_fem.chute import solve_to_tolerance
+from granflow_fem.dynamics import ChuteFlow, series_difference, run_to_tolerance
+from granflow_fem.model import ChuteModel, Discretization
 from granflow_fem.params import make_parameters
+from granflow_fem.timestep import StepPolicy
 
 TABLE3_DEPTH = 9.89
 
@@ -38,3 +44,58 @@ def test_holdup_target_and_bad_tolerance():
     assert sol.values["holdup"] == pytest.approx(0.5, rel=1e-10) and sol.error_estimate <= 1e-4
     with pytest.raises(ValueError, match="tol"):
         solve_to_tolerance(params, "H", 0.5, 0.0)
+
+
+# --- transient --tol -----------------------------------------------------------------------------
+TABLE3_HOLDUP = 5.6107      # h/d = 9.89
+
+
+def _from_rest(cells: int) -> ChuteFlow:
+    flow = ChuteFlow(ChuteModel(make_parameters("smooth", None, "cgs"),
+                                Discretization(cells=cells)))
+    flow.rest(TABLE3_HOLDUP)
+    return flow
+
+
+@pytest.fixture(scope="module")
+def transient_reference():
+    """mdot*(t~) from rest to steady at the Table 3 hold-up on 200 cells at rtol 1e-8: its
+    error, 1.5e-6 in time and 1e-7 in space relative to max mdot* (docs/performance.md), is a
+    tenth of the smallest estimate below."""
+    flow = _from_rest(200)
+    times, mdot = [0.0], [flow.model.evaluate()["mdot"]]
+
+    def record(rec):
+        times.append(rec.t)
+        mdot.append(flow.model.evaluate()["mdot"])
+
+    res = flow.run(policy=StepPolicy(rtol=1e-8, atol=1e-8), on_step=record)
+    assert res.steady
+    return np.array(times), np.array(mdot)
+
+
+def test_transient_estimate_bounds_the_true_error(transient_reference):
+    ref = transient_reference
+    scale = np.max(np.abs(ref[1]))
+    work = []
+    for tol in (1e-2, 1e-3, 1e-4):
+        acc = run_to_tolerance(_from_rest, tol)
+        true = series_difference(acc.series, ref) / scale
+        assert acc.estimate <= tol
+        assert true <= acc.estimate, (tol, true, acc)
+        assert acc.series[1][-1] == pytest.approx(ref[1][-1], rel=tol)   # the steady mdot*
+        work.append(acc.cells * len(acc.series[0]))
+    assert work[0] < work[1] < work[2]         # cells x steps of the run asked for
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--tol", "1e-3", "--cells", "50"], "--cells contradicts it"),
+    (["--tol", "1e-3", "--rtol", "1e-6"], "--rtol contradicts it"),
+    (["--tol", "1e-3", "--perturb", "0.1"], "--perturb"),
+    (["--tol", "1"], "tol = 1 must be below 1"),
+    (["--tol", "-1e-3"], "tol = -0.001 must be positive"),
+])
+def test_transient_tol_refuses_contradictions(extra, words, capsys):
+    argv = ["transient", "--holdup", str(TABLE3_HOLDUP), "--until-steady", *extra]
+    assert cli.main(argv) == cli.EXIT_INPUT
+    assert words in capsys.readouterr().err.strip().splitlines()[-1]
