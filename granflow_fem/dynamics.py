@@ -34,14 +34,16 @@ from .timestep import Integrator, Record, RunResult, StepPolicy
 T_REST = 1e-3        # T* of the "rest" initial state (a still, barely agitated layer)
 RUNAWAY_DEPTH = 1e4  # h/d beyond which a run is reported as running away
 BALANCE_TOL = 1e-6   # a start whose normal balance is off by more is made consistent
-# run_to_tolerance: the share of the tolerance given to the time error, and the rtol that
-# meets it by the measured law max_t |mdot* error| / max mdot* ~ 0.4 rtol^(2/3) (BDF2 from rest
-# at the Table 3 hold-up, rtol 1e-2 ... 1e-8; docs/performance.md); the law only picks the
-# first rtol, the estimate of each run decides.
+# run_to_tolerance: the share of the tolerance given to the time error; the measured law
+# max_t |mdot* error| / max mdot* ~ 0.4 rtol^(2/3) (BDF2 from rest at the Table 3 hold-up, rtol
+# 1e-2 ... 1e-8; docs/performance.md), which only picks the first rtol (the estimate of each
+# run decides); the time companion's rtol factor and the least order q of the time error in
+# rtol that its estimate assumes (measured: 0.4 over 20-35 steps, 2/3 asymptotically)
 TIME_SHARE = 0.25
 RTOL_LAW = (0.4, 2.0 / 3.0)
+LOOSER = 8.0
+TIME_ORDER_MIN = 1.0 / 3.0
 RTOL_MIN = 1e-12     # tighter local error tolerances meet the Newton solves' round-off
-LOOSER = 8.0         # the time companion's rtol factor
 
 
 class ChuteFlow:
@@ -265,21 +267,24 @@ def run_to_tolerance(start: Callable[[int], ChuteFlow], tol: float, scheme: str 
     """The cells and local error tolerance rtol for which mdot*(t~) of the run (``ChuteFlow.run``
     with these arguments) is accurate to ``tol`` relative to max |mdot*| over the run.
 
-    ``start(cells)`` is the flow on that many cells in its initial state.  rtol is first set so
-    that the time error is TIME_SHARE of tol by the law RTOL_LAW; the mesh is doubled from
+    ``start(cells)`` is the flow on that many cells in its initial state.  The time error is
+    estimated against the same mesh at LOOSER times the rtol: with a global error ~ rtol^q,
+    q >= TIME_ORDER_MIN (per-step error control of an order-p scheme gives p/(p + 1) once
+    asymptotic), ``time`` = difference / (LOOSER^q_min - 1) bounds it.  rtol is first set so
+    that this estimate is TIME_SHARE of tol by the law RTOL_LAW; the mesh is doubled from
     TOL_CELLS[0] cells at that rtol until two successive meshes agree to the rest of tol (the
     estimate ``space`` is their difference, as in ``chute.solve_to_tolerance``: it bounds the
     finer error when the mesh sequence converges monotonically at any order >= 1; it also holds
-    the difference of the two runs' time errors).  The time error is estimated against the same
-    mesh at LOOSER times the rtol: with a global error ~ rtol^q, q >= 1/2 (per-step error control
-    of an order-p scheme gives q = p/(p + 1)), ``time`` = difference / (LOOSER^(1/2) - 1) bounds
-    it; rtol is divided by LOOSER until space + time <= tol.
+    the difference of the two runs' time errors); then rtol is divided by LOOSER until
+    space + time <= tol.
     """
     if not (math.isfinite(tol) and 0 < tol < 1):
         raise ValueError(f"tol = {tol} must be in (0, 1)")
     base = policy or StepPolicy()
     coeff, order = RTOL_LAW
-    rtol = max(RTOL_MIN, (TIME_SHARE * tol / coeff) ** (1.0 / order))
+    gain = LOOSER ** TIME_ORDER_MIN - 1.0    # error(LOOSER rtol) - error(rtol) >= gain error(rtol)
+    rtol = max(RTOL_MIN, (TIME_SHARE * tol * gain / (coeff * (LOOSER ** order - 1.0)))
+               ** (1.0 / order))
     runs = 0
 
     def series(cells: int, rtol: float) -> tuple[np.ndarray, np.ndarray]:
@@ -316,7 +321,7 @@ def run_to_tolerance(start: Callable[[int], ChuteFlow], tol: float, scheme: str 
         coarse = fine
     loose = series(cells, LOOSER * rtol)
     while True:
-        time = difference(loose, fine) / (math.sqrt(LOOSER) - 1.0)
+        time = difference(loose, fine) / gain
         if space + time <= tol:
             return Accuracy(cells, rtol, space, time, runs, fine)
         if rtol / LOOSER < RTOL_MIN:

@@ -4,8 +4,11 @@ transient: the cells and the time stepper's rtol, for mdot*(t~) over the run."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
+from scipy.interpolate import CubicSpline
 
 from granflow_fem import cli
 from granflow_fem.chute import solve_to_tolerance
@@ -99,3 +102,19 @@ def test_transient_tol_refuses_contradictions(extra, words, capsys):
     argv = ["transient", "--holdup", str(TABLE3_HOLDUP), "--until-steady", *extra]
     assert cli.main(argv) == cli.EXIT_INPUT
     assert words in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+def test_transient_tol_on_the_command_line(transient_reference, capsys):
+    """To a fixed t~ = 20 (the layer still accelerating): the JSON's mdot* is within its
+    error_estimate of the reference at that time, and the estimate is the sum of its parts."""
+    argv = ["transient", "--holdup", str(TABLE3_HOLDUP), "--t-final", "20", "--tol", "1e-2",
+            "--json"]
+    assert cli.main(argv) == cli.EXIT_DONE
+    out = json.loads(capsys.readouterr().out)
+    ref_t, ref_mdot = transient_reference
+    ref = CubicSpline(ref_t, ref_mdot)(20.0)
+    assert out["t_final"] == pytest.approx(20.0, rel=1e-12)
+    assert out["error_estimate"] == out["error_estimate_space"] + out["error_estimate_time"]
+    scale = max(np.max(ref_mdot[ref_t <= 20.0]), ref)      # max mdot* of the run to t~ = 20
+    assert abs(out["mdot"] - ref) / scale <= out["error_estimate"] <= 1e-2
+    assert out["cells"] in (50, 100, 200) and 0 < out["rtol"] < 1e-2
