@@ -617,7 +617,9 @@ def _transient_checks(args: argparse.Namespace) -> None:
         _check(args.tol < 1, f"tol = {args.tol:g} must be below 1")
         for option, given in (("--cells", args.cells), ("--rtol", args.rtol),
                               ("--from CK.npz (its mesh)", args.start.endswith(".npz") or None),
-                              ("--perturb (noise on the mesh's nodes)", args.perturb or None)):
+                              ("--perturb (noise on the mesh's nodes)", args.perturb or None),
+                              ("--scheme ts-pseudo (not time-accurate)",
+                               args.scheme == "ts-pseudo" or None)):
             _check(given is None, f"--tol chooses the cells and rtol; {option} contradicts it")
     dt_min = StepPolicy.dt_min
     _check(args.dt >= dt_min, f"dt = {args.dt:g} is below the smallest step {dt_min:g}")

@@ -95,6 +95,7 @@ def test_transient_estimate_bounds_the_true_error(transient_reference):
     (["--tol", "1e-3", "--cells", "50"], "--cells contradicts it"),
     (["--tol", "1e-3", "--rtol", "1e-6"], "--rtol contradicts it"),
     (["--tol", "1e-3", "--perturb", "0.1"], "--perturb"),
+    (["--tol", "1e-3", "--scheme", "ts-pseudo"], "not time-accurate"),
     (["--tol", "1"], "tol = 1 must be below 1"),
     (["--tol", "-1e-3"], "tol = -0.001 must be positive"),
 ])
