@@ -283,8 +283,10 @@ def run_to_tolerance(start: Callable[[int], ChuteFlow], tol: float, scheme: str 
     base = policy or StepPolicy()
     coeff, order = RTOL_LAW
     gain = LOOSER ** TIME_ORDER_MIN - 1.0    # error(LOOSER rtol) - error(rtol) >= gain error(rtol)
-    rtol = max(RTOL_MIN, (TIME_SHARE * tol * gain / (coeff * (LOOSER ** order - 1.0)))
-               ** (1.0 / order))
+    rtol = (TIME_SHARE * tol * gain / (coeff * (LOOSER ** order - 1.0))) ** (1.0 / order)
+    if rtol < RTOL_MIN:
+        raise ToleranceNotMet(f"tol = {tol:g} is beyond the time stepper: it needs rtol "
+                              f"{rtol:.2g}, below {RTOL_MIN:g}")
     runs = 0
 
     def series(cells: int, rtol: float) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,8 @@ from scipy.interpolate import CubicSpline
 
 from granflow_fem import cli
 from granflow_fem.chute import solve_to_tolerance
-from granflow_fem.dynamics import ChuteFlow, series_difference, run_to_tolerance
+from granflow_fem.dynamics import (ChuteFlow, ToleranceNotMet, run_to_tolerance,
+                                   series_difference)
 from granflow_fem.model import ChuteModel, Discretization
 from granflow_fem.params import make_parameters
 from granflow_fem.timestep import StepPolicy
@@ -89,6 +90,15 @@ def test_transient_estimate_bounds_the_true_error(transient_reference):
         assert acc.series[1][-1] == pytest.approx(ref[1][-1], rel=tol)   # the steady mdot*
         work.append(acc.cells * len(acc.series[0]))
     assert work[0] < work[1] < work[2]         # cells x steps of the run asked for
+
+
+def test_transient_tol_beyond_the_time_stepper():
+    """1e-8 over a whole transient needs an rtol below RTOL_MIN: refused before any run."""
+    def start(cells):
+        raise AssertionError("no run expected")
+
+    with pytest.raises(ToleranceNotMet, match="beyond the time stepper"):
+        run_to_tolerance(start, 1e-8)
 
 
 @pytest.mark.parametrize("extra, words", [
