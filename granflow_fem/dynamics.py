@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from dolfinx import fem
 
@@ -254,6 +253,8 @@ def series_difference(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.
                        ) -> float:
     """max |mdot*_a - mdot*_b| over the step times of both runs (t~, mdot*), each run's series
     a cubic spline through its steps and, after its last step (steady), its last value."""
+    from scipy.interpolate import CubicSpline     # a transient without --tol needs no scipy
+
     t = np.union1d(a[0], b[0])
     at = [CubicSpline(*s)(np.minimum(t, s[0][-1])) if len(s[0]) > 1 else np.full_like(t, s[1][0])
           for s in (a, b)]
