@@ -771,7 +771,7 @@ def cmd_transient(args: argparse.Namespace) -> int:
                steady=bool(res and res.steady), mass_error=obs["mass_error"],
                steady_residual=flow.steady_residual(), reason=reason, scheme=args.scheme,
                start=start, fed=fed, friction=args.friction, cells=args.cells,
-               degree=args.degree, rtol=args.rtol,
+               degree=args.degree, rtol=args.rtol, tol=args.tol,
                error_estimate=accuracy.estimate if accuracy else None,
                error_estimate_space=accuracy.space if accuracy else None,
                error_estimate_time=accuracy.time if accuracy else None,

@@ -128,4 +128,4 @@ def test_transient_tol_on_the_command_line(transient_reference, capsys):
     assert out["error_estimate"] == out["error_estimate_space"] + out["error_estimate_time"]
     scale = max(np.max(ref_mdot[ref_t <= 20.0]), ref)      # max mdot* of the run to t~ = 20
     assert abs(out["mdot"] - ref) / scale <= out["error_estimate"] <= 1e-2
-    assert out["cells"] in (50, 100, 200) and 0 < out["rtol"] < 1e-2
+    assert out["cells"] in (50, 100, 200) and 0 < out["rtol"] < 1e-2 and out["tol"] == 1e-2
