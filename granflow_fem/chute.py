@@ -39,6 +39,10 @@ DEG = math.pi / 180.0
 # of the target from the folds on it, the least slope of the crossing and the largest relative
 # difference of mdot* from the finer mesh's state
 COARSE_CELLS = 16
+# targets this close to the thin layer (h/d, H; it starts at H = 0.5, h/d about 1.7) are a few
+# steps of the walk away: building and walking the coarse chute costs more (h/d 2: 0.46 s
+# against 0.37 s for the walk, 200 cells)
+THIN_TARGETS = {"depth": 3.0, "H": 1.0}
 FOLD_MARGIN = 0.02
 MIN_SLOPE = 0.05
 MESH_ERROR = 2e-3
@@ -333,8 +337,8 @@ class Chute:
         state it settles in is returned, else NoSteadyState says what the branch and the
         released layer do instead (the layer locks, or accelerates without bound).
 
-        Unless ``walk`` is set or the walk table holds a walk of this chute, the branch is
-        first traced on a coarse mesh (:meth:`_by_coarse_walk`), whose crossings, solved again
+        Unless ``walk`` is set, the walk table holds a walk of this chute or the target is
+        next to the thin layer (THIN_TARGETS), the branch is first traced on a coarse mesh (:meth:`_by_coarse_walk`), whose crossings, solved again
         on this mesh by Newton, are returned where the coarse branch shows that they are the
         crossings the walk on this mesh finds; elsewhere this mesh's branch is traced.
         """
@@ -343,7 +347,8 @@ class Chute:
         if not (math.isfinite(target) and target > 0):
             raise ValueError(f"{parameter} = {target} must be positive")
         walks = {way: self._walk(way) for way in (1, -1)}     # walks of earlier runs
-        if not (walk or walks[1] or walks[-1]) and self.model.disc.cells >= 2 * COARSE_CELLS:
+        if not (walk or walks[1] or walks[-1] or target <= THIN_TARGETS[parameter]) \
+                and self.model.disc.cells >= 2 * COARSE_CELLS:
             found = self._by_coarse_walk(parameter, target, near_mdot, search_to)
             if found is not None:
                 return found

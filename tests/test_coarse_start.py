@@ -71,7 +71,10 @@ def test_coarse_start_returns_the_walks_state(fresh_walks, plane, theory, theta,
                                               target, near_mdot):
     params = make_parameters(plane, theory, "cgs", theta=theta)
     fast, walked = both(params, MESH, parameter, target, near_mdot)
-    assert fresh_walks[0], "the coarse start declined"
+    if target <= chute_module.THIN_TARGETS[parameter]:      # next to the thin layer: a walk
+        assert fresh_walks == []
+    else:
+        assert fresh_walks[0], "the coarse start declined"
     for key in ("mdot", "depth", "holdup", "T_base"):
         assert fast.values[key] == pytest.approx(walked.values[key], rel=SAME)
     assert fast.index == walked.index
