@@ -503,10 +503,16 @@ def cold_steady(repeats: int, log) -> dict:
         if out is None:
             rows.append(dict(plane=plane, theory=theory, theta=theta, failed=True))
             continue
-        _, ref = solve_to_tolerance(make_parameters(plane, theory, theta=theta), "depth",
-                                    TABLE3, 1e-9, near_mdot=out["mdot"])
+        try:                               # the reference: 1e-8 (the rough plane's mesh
+            _, ref = solve_to_tolerance(    # sequence stalls near 1.6e-9 at 6400 cells)
+                make_parameters(plane, theory, theta=theta), "depth", TABLE3, 1e-8,
+                near_mdot=out["mdot"])
+            error = abs(out["mdot"] / ref.values["mdot"] - 1)
+        except NoSteadyState as err:
+            log(f"  cold steady {plane} {theory}: no reference ({err})")
+            error = math.nan
         row = dict(plane=plane, theory=theory, theta=theta, cpu_s=min(cpus[1:] or cpus),
-                   mdot=out["mdot"], error=abs(out["mdot"] / ref.values["mdot"] - 1))
+                   mdot=out["mdot"], error=error)
         row["ratio"] = row["cpu_s"] / bare["cpu_s"]
         log(f"  cold steady {plane} {theory} {theta:g} deg: {row['cpu_s']:.2f} s cpu, "
             f"{row['ratio']:.2f}x the bare import, mdot* error {row['error']:.1e}")
@@ -980,7 +986,7 @@ def write_report(R: dict, path: Path) -> None:
             w(f"\nA cold `granflow steady --depth {TABLE3} --plane P --theory T --theta A` "
               "process (an empty walk table, the compiled forms of the JIT cache; min of repeats "
               "after one untimed run) against the bare `import dolfinx` process "
-              f"({cold['bare']['cpu_s']:.2f} s cpu); mdot* against a `--tol 1e-9` solve of the "
+              f"({cold['bare']['cpu_s']:.2f} s cpu); mdot* against a `--tol 1e-8` solve of the "
               "same state (issue 12's goal: at most 2x, mdot* within 1e-6):\n")
             w("| plane | theory | theta | cpu [s] | / bare import | mdot* | error |\n"
               "|---|---|---|---|---|---|---|")
