@@ -172,9 +172,11 @@ def test_walk_table_gives_the_continuation_state(tmp_path, monkeypatch, plane, t
     corrections.clear()
     table = Chute(params, COARSE).solve(parameter, target)
     assert len(corrections) < cold / 2
-    assert table.values["mdot"] == marched.values["mdot"]
-    assert table.values["depth"] == marched.values["depth"]
+    # the same points; the Newton solves at the target differ only in round-off (measured
+    # 2.5e-15: the LU factorizations before them are not the same ones)
+    assert table.values["mdot"] == pytest.approx(marched.values["mdot"], rel=1e-13)
+    assert table.values["depth"] == pytest.approx(marched.values["depth"], rel=1e-13)
     deeper = Chute(params, COARSE).solve(parameter, 2.0 * target)
     monkeypatch.setattr(chute_module, "WALKS", tmp_path / "none")
     assert Chute(params, COARSE).solve(parameter, 2.0 * target).values["mdot"] == \
-        deeper.values["mdot"]
+        pytest.approx(deeper.values["mdot"], rel=1e-13)
