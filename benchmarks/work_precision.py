@@ -503,16 +503,17 @@ def cold_steady(repeats: int, log) -> dict:
         if out is None:
             rows.append(dict(plane=plane, theory=theory, theta=theta, failed=True))
             continue
-        try:                               # the reference: 1e-8 (the rough plane's mesh
-            _, ref = solve_to_tolerance(    # sequence stalls near 1.6e-9 at 6400 cells)
-                make_parameters(plane, theory, theta=theta), "depth", TABLE3, 1e-8,
-                near_mdot=out["mdot"])
-            error = abs(out["mdot"] / ref.values["mdot"] - 1)
-        except NoSteadyState as err:
-            log(f"  cold steady {plane} {theory}: no reference ({err})")
-            error = math.nan
+        error, ref_tol = math.nan, None
+        for ref_tol in (1e-8, 1e-7):       # rough collisional stalls at 2.5e-8 on 6400 cells
+            try:
+                _, ref = solve_to_tolerance(make_parameters(plane, theory, theta=theta),
+                                            "depth", TABLE3, ref_tol, near_mdot=out["mdot"])
+                error = abs(out["mdot"] / ref.values["mdot"] - 1)
+                break
+            except NoSteadyState as err:
+                log(f"  cold steady {plane} {theory}: no reference at tol {ref_tol:g} ({err})")
         row = dict(plane=plane, theory=theory, theta=theta, cpu_s=min(cpus[1:] or cpus),
-                   mdot=out["mdot"], error=error)
+                   mdot=out["mdot"], error=error, reference_tol=ref_tol)
         row["ratio"] = row["cpu_s"] / bare["cpu_s"]
         log(f"  cold steady {plane} {theory} {theta:g} deg: {row['cpu_s']:.2f} s cpu, "
             f"{row['ratio']:.2f}x the bare import, mdot* error {row['error']:.1e}")
@@ -978,7 +979,8 @@ def write_report(R: dict, path: Path) -> None:
             if "failed" in c:
                 w(f"| {c['setting']} | failed: {c['failed']} | | | | | |")
                 continue
-            w(f"| {c['setting'].split()[-1]} | {c['cells']} | {c['cpu_s']:.2f} / {c['wall_s']:.2f} | "
+            w(f"| {c['setting'].split()[-1]} | {c['cells']} | "
+              f"{c['cpu_s']:.2f} / {c['wall_s']:.2f} | "
               f"{c['points']} | {fmt(c.get('error_estimate'), '.1e')} | "
               f"{fmt(c.get('fold_err'), '.1e')} | {fmt(c.get('extremum_err'), '.1e')} |")
         cold = R.get("cold_steady")
@@ -986,8 +988,8 @@ def write_report(R: dict, path: Path) -> None:
             w(f"\nA cold `granflow steady --depth {TABLE3} --plane P --theory T --theta A` "
               "process (an empty walk table, the compiled forms of the JIT cache; min of repeats "
               "after one untimed run) against the bare `import dolfinx` process "
-              f"({cold['bare']['cpu_s']:.2f} s cpu); mdot* against a `--tol 1e-8` solve of the "
-              "same state (issue 12's goal: at most 2x, mdot* within 1e-6):\n")
+              f"({cold['bare']['cpu_s']:.2f} s cpu); mdot* against a `--tol` solve (1e-8, else "
+              "1e-7) of the same state (issue 12's goal: at most 2x, mdot* within 1e-6):\n")
             w("| plane | theory | theta | cpu [s] | / bare import | mdot* | error |\n"
               "|---|---|---|---|---|---|---|")
             for c in cold["rows"]:
@@ -995,7 +997,8 @@ def write_report(R: dict, path: Path) -> None:
                     w(f"| {c['plane']} | {c['theory']} | {c['theta']:g} | failed | | | |")
                     continue
                 w(f"| {c['plane']} | {c['theory']} | {c['theta']:g} | {c['cpu_s']:.2f} | "
-                  f"{c['ratio']:.2f} | {c['mdot']:.8f} | {c['error']:.1e} |")
+                  f"{c['ratio']:.2f} | {c['mdot']:.8f} | {c['error']:.1e} (tol "
+                  f"{c.get('reference_tol') or 1e-8:g}) |")
         w("\nAUTO-07p's NTST sweep (NCOL 4, one run each; folds and extrema against "
           f"{auto['reference_is']}, Table 3 against the exact peer):\n")
         w("| NTST | cpu / wall [s] | points (run 1 + run 2) | upper fold h/d | lower fold h/d | "

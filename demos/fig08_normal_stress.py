@@ -145,7 +145,8 @@ print(f"wrote {png}, fig08_points.csv, fig08_collisional.xdmf, fig08_frictional.
 # +
 assert worst_balance < 1e-3, "(a): the normal stress does not balance the overburden"
 deep_share = rows[-1][6] / (rows[-1][5] + rows[-1][6])
-assert deep.values["depth"] > 20.0 - 1e-6 and deep_share > 0.95, "locked block not carried by friction"
+assert deep.values["depth"] > 20.0 - 1e-6 and deep_share > 0.95, \
+    "locked block not carried by friction"
 assert linearity < 0.03, "the frictional stress of the block is not linear in depth"
 assert nf[0] < nf.max() and nc[0] > 5 * nc[block][0], "no collisional shear layer at the plane"
 assert all(r[4] == 0.0 and r[6] == 0.0 for r in rows[:2]), "friction in the thin, loose layers"

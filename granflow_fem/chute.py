@@ -338,9 +338,10 @@ class Chute:
         released layer do instead (the layer locks, or accelerates without bound).
 
         Unless ``walk`` is set, the walk table holds a walk of this chute or the target is
-        next to the thin layer (THIN_TARGETS), the branch is first traced on a coarse mesh (:meth:`_by_coarse_walk`), whose crossings, solved again
-        on this mesh by Newton, are returned where the coarse branch shows that they are the
-        crossings the walk on this mesh finds; elsewhere this mesh's branch is traced.
+        next to the thin layer (THIN_TARGETS), the branch is first traced on a coarse mesh
+        (:meth:`_by_coarse_walk`), whose crossings, solved again on this mesh by Newton, are
+        returned where the coarse branch shows that they are the crossings the walk on this
+        mesh finds; elsewhere this mesh's branch is traced.
         """
         if parameter not in ("H", "depth"):
             raise ValueError(f"solve at a depth or hold-up, not {parameter!r}")

@@ -120,7 +120,7 @@ MAX_CELLS = 20000      # mesh cells accepted (a steady state on 8000 P2 cells: 0
 MAX_DEPTH = 1e4        # h/d, hold-up and feed bound: the transient calls deeper layers runaway
 MAX_STEPS = 100000     # time steps of one transient run
 CHECKPOINT_INTERVAL = 2.0    # s between checkpoints of a branch (and at every stop)
-CELLS, RTOL = 200, 1e-4      # transient --cells and --rtol without --tol
+CELLS, RTOL = 200, 1e-4      # --cells of every mesh subcommand; transient --rtol
 RELAX_RANGE = (1e-3, 1e9)    # relaxation length L~ of the fed chute [particle diameters]
 
 
@@ -803,8 +803,8 @@ def _subcommand(sub, func, name: str, help: str, description: str, theory: bool 
     p = sub.add_parser(name, help=help, description=description)
     _parameter_options(p, theory)
     if mesh:
-        p.add_argument("--cells", type=int, default=200, help="cells in the mass coordinate "
-                       f"(default 200, at most {MAX_CELLS})")
+        p.add_argument("--cells", type=int, default=CELLS, help="cells in the mass coordinate "
+                       f"(default {CELLS}, at most {MAX_CELLS})")
         p.add_argument("--degree", type=int, default=2, choices=[1, 2, 3], help="Lagrange degree")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=func, jit=mesh)
@@ -840,9 +840,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "depth or a parameter", "The steady branch from --from to --to through its "
                     "folds, in depth h/d (default: from h/d = FROM upward until h/d leaves "
                     "[FROM, TO]), hold-up or a physical parameter at fixed depth or hold-up; each "
-                    "point is written to the CSV as it is found; OUT.state.npz is checkpointed every "
-                    "2 s and at every stop (an interrupted run keeps the points, and --resume "
-                    "continues it).", mesh=True)
+                    "point is written to the CSV as it is found; OUT.state.npz is checkpointed "
+                    "every 2 s and at every stop (an interrupted run keeps the points, and "
+                    "--resume continues it).", mesh=True)
     p.add_argument("--parameter", default="depth",
                    choices=["depth", "holdup", "theta", "pf", "e", "e_w", "specularity", "phi",
                             "delta"],

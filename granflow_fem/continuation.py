@@ -427,7 +427,7 @@ class ExtendedSystem:
     same difference in mu, dotted with t.  The residual g, hence the located curve, is exact.
     All solves are sparse LU with partial pivoting (SuperLU): the bordered matrices turn
     singular in their leading blocks along the curve.  (scipy is imported by this class
-    only: its import costs a process that traces a branch as much as the trace.)
+    only: a process that traces a branch need not pay its import, 0.1-0.4 s.)
     """
 
     def __init__(self, base: BorderedSystem, mu, gradient: Callable[[], np.ndarray] | None = None,
