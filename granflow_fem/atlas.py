@@ -26,6 +26,7 @@ reached by continuing its curves from a mu where it was still connected.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import sys
@@ -61,6 +62,8 @@ VERIFY_CLOSING = 4.0      # the pair's gap must shrink at least 4 times from del
 CORNER = (1e-4, 1e-3, 0.99)  # probe, step across, |cos| of the tangents' angle at a corner
 MAX_CORNERS = 10          # corners passed per direction of a curve
 QUANTITY = {"depth_fold": "depth", "mdot_extremum": "mdot", "holdup_extremum": "holdup"}
+CHECK = (1e-4, 12)        # a cusp is found again on another mesh from the curve's point at least
+                          # 1e-4 of the range away, within 12 curve steps either way
 
 
 def _finite(p: Point) -> Point:
@@ -101,17 +104,18 @@ class Atlas:
         depth_range: the window of h/d the atlas covers (seed branches run over it).
         seeds: number of one-parameter branches that seed the curves.
         kinds: the kinds of curves traced (default all of KINDS).
+        chute: the chute of params and disc to use (default a new one).
     """
 
     def __init__(self, params: Parameters, disc: Discretization, over: str, lower: float,
                  upper: float, depth_range: tuple[float, float] = (1.0, 40.0), seeds: int = 8,
-                 kinds: tuple[str, ...] = KINDS) -> None:
+                 kinds: tuple[str, ...] = KINDS, chute: "Chute | None" = None) -> None:
         _load_solvers()
         self.check(params, over, lower, upper, depth_range, seeds, kinds)
         self.kinds = tuple(kinds)
         self.params, self.over, self.lower, self.upper = params, over, lower, upper
         self.depth_range, self.nseeds = depth_range, seeds
-        self.chute = Chute(params, disc)
+        self.chute = chute or Chute(params, disc)
         self.name, self.scale = PARAMETERS[over]
         self.base, self.branch_cont = self.chute.system("depth")
         m = self.chute.model
@@ -579,6 +583,80 @@ class Atlas:
         return dict(out, verified=bool(math.isfinite(closing) and closing >= VERIFY_CLOSING))
 
     # --- the whole atlas ----------------------------------------------------------------------
+    # --- mesh convergence of the cusps --------------------------------------------------------
+    def cusp_on(self, curve: Curve, cusp: dict, disc: Discretization, fit: bool) -> dict:
+        """``cusp`` of ``curve`` located again on the mesh ``disc``, with a vertex on the yield
+        surface of the locked plug if ``fit`` (:meth:`Chute.fitted`; ValueError if the state
+        has no single yield surface): the state of the curve's point next to the cusp is
+        carried to that mesh and solved onto its curve there at the point's ``over`` (the first
+        point CHECK[0] of the range away from the cusp: closer, ``over`` is near its turn and
+        Newton at fixed ``over`` fails), and that curve is marched (CHECK[1] steps either way)
+        to its turn in ``over``; the turn nearest the cusp is returned (ConvergenceError if
+        there is none)."""
+        i = curve.points.index(cusp)
+        way = -1 if i > 0 else 1
+        j = i + way
+        while 0 < j < len(curve.points) - 1 and abs(curve.points[j][self.over] - cusp[self.over]) \
+                < CHECK[0] * (self.upper - self.lower):
+            j += way
+        Y, _ = curve.states[j]
+        value = float(Y[-1]) / self.scale
+        self._set_over(value)
+        self.base.set(Y[:-1])
+        chute = self.chute.fitted(disc) if fit else Chute(self.chute.params, disc)
+        if not fit:
+            chute.model.load_state(self.chute.model)
+        other = Atlas(self.params, disc, self.over, self.lower, self.upper, self.depth_range,
+                      1, (curve.kind,), chute=chute)
+        other._set_over(value)
+        X = other.base.get()
+        if curve.kind == "depth_fold":     # the depth is at a turn there: hold the hold-up
+            seed = other.branch_cont.solve_at(X, X[other.holdup_index], other.holdup_index)
+        else:
+            seed = other.branch_cont.solve_at(X, float(Y[-2]))
+        start = other._start(curve.kind, seed, value)
+        cont = other.curves_of[curve.kind]
+        start_reference = cont.sys.reference
+        turns = []
+        for direction in (1.0, -1.0):
+            cont.sys.reference = start_reference
+            for item in cont.march(start, lambda p: False, max_points=CHECK[1],
+                                   direction=direction):
+                if isinstance(item, Event):
+                    turns.append(other._row(item.point))
+                    break
+        if not turns:
+            raise ConvergenceError(f"no turn in {self.over} within {CHECK[1]} steps")
+        return min(turns, key=lambda row: abs(row[self.over] - cusp[self.over]))
+
+    def mesh_check(self, cells: int) -> list[dict]:
+        """Per cusp (in the order of :meth:`result`) its location on ``cells`` and 2 ``cells``
+        cells (same elements; a vertex on the yield surface where the state has one) and the
+        relative changes of ``over``, h/d and mdot* between the two: the mesh error of the
+        cusp on the coarser of the two meshes."""
+        checks = []
+        for curve in self.curves:
+            for cusp in curve.cusps:
+                fit, rows = True, []
+                try:
+                    for n in (cells, 2 * cells):
+                        mesh = dataclasses.replace(self.chute.model.disc, cells=n)
+                        try:
+                            rows.append(self.cusp_on(curve, cusp, mesh, fit))
+                        except ValueError:      # no single yield surface: plain meshes
+                            fit = False
+                            rows.append(self.cusp_on(curve, cusp, mesh, fit))
+                except ConvergenceError as err:
+                    checks.append({"cells": [cells, 2 * cells], "fitted": fit,
+                                   "error": str(err)})
+                    continue
+                keys = (self.over, "depth", "mdot")
+                checks.append({"cells": [cells, 2 * cells], "fitted": fit,
+                               **{k: [r[k] for r in rows] for k in keys},
+                               "change": {k: abs(rows[0][k] - rows[1][k]) / abs(rows[1][k])
+                                          for k in keys}})
+        return checks
+
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
         """Seed, trace every curve, and collect cusps (verified) and ends (JSON-ready)."""
         self.seed_failures.clear()
@@ -712,6 +790,9 @@ def add_arguments(p) -> None:
     p.add_argument("--kinds", default=",".join(KINDS), help="comma-separated kinds of curves "
                    f"to trace (default all: {','.join(KINDS)})")
     p.add_argument("--out", default="atlas", help="output folder (default atlas/)")
+    p.add_argument("--mesh-check", type=int, metavar="CELLS", help="locate every cusp again "
+                   "on CELLS and 2 CELLS cells, with vertices on the yield surfaces of the "
+                   "locked parts, and report the change (each cusp's mesh_check)")
     p.add_argument("--sweep", help="NAME=FROM:TO:COUNT: one atlas per value of e, e_w, "
                    "specularity, phi, delta or pf (run under mpiexec to use several ranks)")
     p.add_argument("--resume", action="store_true", help="with --sweep: skip the tasks already "
@@ -727,6 +808,11 @@ def _run_atlas(atlas: Atlas, args, report) -> dict:
     """The atlas's result with its sections at the Fig 7 inclination and the run's facts."""
     t0 = time.perf_counter()
     result = atlas.run(report)
+    if args.mesh_check:
+        report(f"mesh check of {len(result['cusps'])} cusps on {args.mesh_check} and "
+               f"{2 * args.mesh_check} cells")
+        for cusp, check in zip(result["cusps"], atlas.mesh_check(args.mesh_check)):
+            cusp["mesh_check"] = check
     disc = atlas.chute.model.disc
     sections = [s for c in atlas.curves for s in atlas.section(c, FIG7_THETA)] \
         if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper else []
@@ -750,6 +836,8 @@ def command(args, params: Parameters) -> int:
     disc = Discretization(cells=args.cells, degree=args.degree)
     if args.lower >= args.upper:
         raise ValueError(f"need --from < --to, got {args.lower} and {args.upper}")
+    if args.mesh_check is not None and args.mesh_check < 4:
+        raise ValueError(f"--mesh-check {args.mesh_check}: need at least 4 cells")
     if args.sweep:
         return _sweep_command(args, params, disc)
     if args.resume:

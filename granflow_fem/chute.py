@@ -23,7 +23,7 @@ import numpy as np
 
 from . import closures as cl
 from .continuation import Continuation, Event, Point, StepControl, load_points, save_points
-from .model import ChuteModel, Discretization
+from .model import ChuteModel, Discretization, graded_points
 from .params import Parameters
 from .solver import BorderedSystem, ConvergenceError
 
@@ -101,10 +101,39 @@ class Traced:
 class Chute:
     """One chute configuration (parameters + discretization) and its steady states."""
 
-    def __init__(self, params: Parameters, disc: Discretization = Discretization()) -> None:
-        self.model = ChuteModel(params, disc)
+    def __init__(self, params: Parameters, disc: Discretization = Discretization(),
+                 yield_vertices: tuple[int, ...] = ()) -> None:
+        self.model = ChuteModel(params, disc, yield_vertices=yield_vertices)
         self.params = params
         self._systems: dict[str, tuple[BorderedSystem, Continuation]] = {}
+
+    def fitted(self, disc: Discretization | None = None) -> "Chute":
+        """A chute of the same parameters on ``disc`` (default this mesh) whose vertices nearest
+        the yield surfaces of this chute's state follow them (ChuteModel ``yield_vertices``),
+        loaded with this state.  Its steady systems (depth, hold-up and parameter branches)
+        have the vertex positions as unknowns; the time stepper does not take them.
+
+        ValueError if the state has no yield surface, S = N_f* sin(phi), inside the layer, or
+        two of them nearest to one vertex."""
+        m = self.model
+        prof = m.profiles()
+        excess = prof["shear_stress"] - prof["normal_stress_frictional"] * \
+            math.sin(m.scalar("phi"))
+        xi = prof["xi"]
+        i = np.nonzero(np.diff(np.sign(excess)))[0]
+        roots = xi[i] - excess[i] * (xi[i + 1] - xi[i]) / (excess[i + 1] - excess[i])
+        disc = disc or m.disc
+        eta = graded_points(disc)
+        vertices = np.clip(np.argmin(np.abs(eta[None, :] - roots[:, None]), axis=1), 1,
+                           disc.cells - 1)
+        if len(roots) == 0 or len(set(vertices)) < len(roots):
+            raise ValueError(f"{len(roots)} yield surfaces on {len(set(vertices))} vertices: "
+                             "no vertex to fit" if len(roots) else "no yield surface to fit")
+        chute = Chute(self.params, disc, yield_vertices=tuple(int(k) for k in vertices))
+        for name, root in zip(chute.model.yield_names, roots):
+            chute.model.set_scalar(name, float(root))
+        chute.model.load_state(m)
+        return chute
 
     # --- systems --------------------------------------------------------------------------
     def system(self, parameter: str, hold: str = "depth") -> tuple[BorderedSystem, Continuation]:

@@ -28,6 +28,15 @@ the yield stress the layer locks (the wall sticks) up to O(eps^2).  ``friction="
 is the forward law S = S_c + N_f* sin(phi) gamma/sqrt(gamma^2 + eps^2) with S_w from (17) in
 the same form, which biases every result at O(eps).
 
+With ``yield_vertices`` set, mesh vertices follow the yield surfaces of the locked parts (where
+the shear stress S meets the yield stress N_f* sin(phi)): the mesh lives in eta in [0, 1] and
+xi = X(eta) is piecewise linear with X(eta_kj) = xi_Yj, the scalar unknowns "xi_yield<j>" each
+closed by the yield condition S = N_f* sin(phi) at its vertex.  With a fixed mesh the kink of
+the shear rate crosses quadrature points as the state moves, so the discrete steady states are
+only piecewise smooth in the parameters (slope jumps of mdot*(h/d) of 0.4 % at h/d 30) and
+mdot* converges irregularly; with a vertex on each yield surface they are smooth and converge
+at the regular order (docs/model.md §5a).
+
 With ``normal_inertia=True`` the normal balance is the full normal momentum of docs/model.md §5b:
 a normal velocity v~ (v~(0) = 0, its multiplier the base normal stress "reaction"), the
 kinematics d(1/nu)/dt~ = (1/H) dv~/dxi, dv~/dt~ = -1 - (1/H) dSigma/dxi with Sigma = f1 T* + N_f*
@@ -57,7 +66,7 @@ from dolfinx import fem, mesh
 from . import closures as cl
 from .params import ParameterError, Parameters
 
-BASE, SURFACE = 1, 2
+BASE, SURFACE, YIELD = 1, 2, 3
 
 # parameters that are R-space functions (continuable); angles in radians inside the forms
 _SCALAR_PARAMS = ("theta", "e", "e_w", "phi", "delta", "specularity", "p_f", "eps",
@@ -116,6 +125,17 @@ def invert_increasing(f, target: np.ndarray, lo: float, hi: float) -> np.ndarray
     return 0.5 * (a + b)
 
 
+class _MappedMeasure:
+    """dxi = J deta for the mapped coordinate xi = X(eta): ``integrand * dx`` is the form of
+    integrand * J on the mesh."""
+
+    def __init__(self, measure: ufl.Measure, J) -> None:
+        self.measure, self.J = measure, J
+
+    def __rmul__(self, integrand) -> ufl.Form:
+        return (integrand * self.J) * self.measure
+
+
 class ChuteModel:
     """Fields, scalars and the UFL residual of one chute configuration.
 
@@ -132,10 +152,19 @@ class ChuteModel:
     """
 
     def __init__(self, params: Parameters, disc: Discretization = Discretization(),
-                 comm: MPI.Comm = MPI.COMM_SELF, normal_inertia: bool = False) -> None:
+                 comm: MPI.Comm = MPI.COMM_SELF, normal_inertia: bool = False,
+                 yield_vertices: tuple[int, ...] = ()) -> None:
         self.disc = disc
         self.normal_inertia = normal_inertia
         x = graded_points(disc)
+        if list(yield_vertices) != sorted(set(yield_vertices)) or \
+                any(not 0 < k < disc.cells for k in yield_vertices):
+            raise ValueError(f"yield_vertices {yield_vertices} must be increasing interior "
+                             f"vertices (1 ... {disc.cells - 1})")
+        if yield_vertices and normal_inertia:
+            raise ValueError("yield vertices are for the quasi-static model (5a) only")
+        self.yield_vertices = tuple(yield_vertices)
+        self.vertices = x                       # eta of the mesh vertices, increasing
         cells = np.stack([np.arange(disc.cells), np.arange(1, disc.cells + 1)], axis=1)
         coord = basix.ufl.element("Lagrange", "interval", 1, shape=(1,))
         self.mesh = mesh.create_mesh(comm, cells.astype(np.int64), ufl.Mesh(coord),
@@ -153,7 +182,16 @@ class ChuteModel:
         # error (Table 3, graded 200 cells 1.59e-7 -> 1.56e-7; 3k + 2 is no better)
         dx = ufl.Measure("dx", domain=self.mesh,
                          metadata={"quadrature_degree": 2 * disc.degree + 2})
-        self.ds, self.dx = ds, dx
+        self.ds, self._dx_eta = ds, dx
+        if yield_vertices:                    # the vertices as interior facets YIELD + j
+            self.mesh.topology.create_connectivity(fdim, 1)
+            found = [mesh.locate_entities(self.mesh, fdim, lambda p, e=x[k]: np.isclose(p[0], e))
+                     for k in yield_vertices]
+            idx = np.concatenate(found).astype(np.int32)
+            val = np.concatenate([np.full(len(f), YIELD + j) for j, f in enumerate(found)])
+            order = np.argsort(idx)
+            self.dS = ufl.Measure("dS", domain=self.mesh, subdomain_data=mesh.meshtags(
+                self.mesh, fdim, idx[order], val[order].astype(np.int32)))
 
         el = basix.ufl.element("Lagrange", "interval", disc.degree)
         flux_el = basix.ufl.element("DG", "interval", disc.degree - 1)   # the space of u~'
@@ -175,8 +213,12 @@ class ChuteModel:
         self.w = fem.Function(self.V, name="state")
         self.w_dot = fem.Function(self.V, name="rate")
         self.scalars: dict[str, fem.Function] = {}
-        for name in ("H", "nu_s", "depth", "reaction", "S_wall") + _SCALAR_PARAMS:
+        self.yield_names = tuple(f"xi_yield{j}" for j in range(len(yield_vertices)))
+        for name in ("H", "nu_s", "depth", "reaction", "S_wall") + self.yield_names \
+                + _SCALAR_PARAMS:
             self.scalars[name] = fem.Function(self.R, name=name)
+        for name, k in zip(self.yield_names, yield_vertices):
+            self.set_scalar(name, x[k])          # the identity map to start from
         # per field: its dofs in w sorted by xi ("z", "u", "s", ["v"], ["S"])
         names = ["z", "u", "s"] + ["v"] * normal_inertia + ["S"] * self.inverse
         self.dofs: dict[str, np.ndarray] = {}
@@ -212,6 +254,16 @@ class ChuteModel:
     def scalar(self, name: str) -> float:
         return float(self.scalars[name].x.array[0])
 
+    def _knots(self, scalar, vertex=float) -> tuple[list, list]:
+        """The knots (eta, xi) of the map X: the ends and the yield vertices (``scalar`` gives a
+        yield position from its name, ``vertex`` wraps a vertex position)."""
+        return ([0.0] + [vertex(self.vertices[k]) for k in self.yield_vertices] + [1.0],
+                [0.0] + [scalar(name) for name in self.yield_names] + [1.0])
+
+    def mapped(self, eta: np.ndarray) -> np.ndarray:
+        """xi = X(eta) of mesh points (the identity without yield vertices)."""
+        return np.interp(eta, *self._knots(self.scalar)) if self.yield_vertices else eta
+
     def set_scalar(self, name: str, value: float) -> None:
         self.scalars[name].x.array[:] = value
 
@@ -222,8 +274,22 @@ class ChuteModel:
         H, nu_s = c["H"], c["nu_s"]
         B, cos_t = ufl.tan(c["theta"]), ufl.cos(c["theta"])
         eps = c["eps"]
-        xi = ufl.SpatialCoordinate(self.mesh)[0]
-        dx, ds = self.dx, self.ds
+        eta = ufl.SpatialCoordinate(self.mesh)[0]
+        ds = self.ds
+        xi, J = eta, None
+        if self.yield_vertices:   # xi = X(eta), piecewise linear through the knots
+            # the vertices as constants: one compiled form for any choice of them
+            e, X = self._knots(lambda name: c[name], lambda v: fem.Constant(self.mesh, v))
+            for j in range(len(e) - 1, 0, -1):      # segment j - 1 below knot j, built downward
+                slope = (X[j] - X[j - 1]) / (e[j] - e[j - 1])
+                piece = X[j - 1] + (eta - e[j - 1]) * slope
+                xi, J = (piece, slope) if J is None else \
+                    (ufl.conditional(ufl.lt(eta, e[j]), piece, xi),
+                     ufl.conditional(ufl.lt(eta, e[j]), slope, J))
+        self.dx = dx = self._dx_eta if J is None else _MappedMeasure(self._dx_eta, J)
+
+        def d(f):                 # d/dxi
+            return f.dx(0) if J is None else f.dx(0) / J
 
         z, u, s, *rest = ufl.split(self.w)
         zd, ud, sd, *rest_d = ufl.split(self.w_dot)
@@ -236,7 +302,7 @@ class ChuteModel:
 
         P_c, Nf = self._normal_stresses(nu, T, c)
         W = cl.surface_load(nu_s, nu0, k)
-        gamma = nu / H * u.dx(0)                       # du~/dy~
+        gamma = nu / H * d(u)                       # du~/dy~
         S_c = cl.f2(nu, nu0) * sqT * gamma             # collisional + kinetic shear stress
         collisions = cl.wall_coefficient(nu, nu0)
         wall = collisions * c["specularity"]
@@ -252,29 +318,29 @@ class ChuteModel:
             S = S_c + Nf * ufl.sin(c["phi"]) * cl.regularized_sign(gamma, eps)
             S_wall = wall * sqT * u + Nf * ufl.tan(c["delta"]) * cl.regularized_sign(u, eps)  # (17)
         Q_in = (wall * u**2 - 1.5 * collisions * (1.0 - c["e_w"]**2) * T) * sqT             # (18)
-        flux = cl.f3(nu, nu0) * sqT * nu / H * T * s.dx(0)     # f3 sqrt(T) dT/dy~
+        flux = cl.f3(nu, nu0) * sqT * nu / H * T * d(s)     # f3 sqrt(T) dT/dy~
 
         if self.normal_inertia:   # 5b: kinematics d(1/nu)/dt~ = v~'/H, normal momentum for v~
             (v,), (vd,), (q_v,) = rest, rest_d, q_rest
             sigma_v = (4.0 / 3.0 * cl.f2(nu, nu0) + cl.bulk_viscosity(nu, nu0)) * sqT * nu / H \
-                * v.dx(0)                                          # viscous normal stress
+                * d(v)                                          # viscous normal stress
             Sigma = P_c + Nf - sigma_v
-            F_normal = (-H * nu_dot / nu**2 - v.dx(0)) * q_n * dx \
-                + (H * vd * q_v + H * q_v - Sigma * q_v.dx(0)) * dx \
+            F_normal = (-H * nu_dot / nu**2 - d(v)) * q_n * dx \
+                + (H * vd * q_v + H * q_v - Sigma * d(q_v)) * dx \
                 + W * q_v * ds(SURFACE) - c["reaction"] * q_v * ds(BASE)
-            work = (P_c - sigma_v) * v.dx(0)                      # -p dv/dy + viscous work
+            work = (P_c - sigma_v) * d(v)                      # -p dv/dy + viscous work
         else:                     # 5a: quasi-static normal balance
             F_normal = (P_c + Nf - H * (1.0 - xi) - W) * q_n * dx        # (A1)
             work = -H * P_c / nu**2 * nu_dot                      # pressure work, -p dv/dy
-        F_momentum = (H * ud * q_u + S * q_u.dx(0) - H * B * q_u) * dx \
+        F_momentum = (H * ud * q_u + S * d(q_u) - H * B * q_u) * dx \
             + S_wall * q_u * ds(BASE) - B * W * q_u * ds(SURFACE)
         if self.inverse:
             F_momentum += F_friction
         # the pseudo-thermal energy terms; F_energy tested with q_T = 1 is the budget
         # d/dt int (3/2) nu T* dy~ = production - dissipation + wall_flux + work (pressure work)
-        rate, production = 1.5 * H * T_dot, S_c * u.dx(0)
+        rate, production = 1.5 * H * T_dot, S_c * d(u)
         dissipation = H * cl.f5(nu, nu0, c["e"]) * T * sqT / nu
-        F_energy = ((rate - production + dissipation + work) * q_T + flux * q_T.dx(0)) * dx \
+        F_energy = ((rate - production + dissipation + work) * q_T + flux * d(q_T)) * dx \
             - Q_in * q_T * ds(BASE)
         self.F = F_normal + F_momentum + F_energy
         self._nodal_exprs = {"z": z, "S": S}
@@ -284,7 +350,7 @@ class ChuteModel:
         # F_momentum tested with q_u = u~: d/dt int nu u~^2/2 dy~ = gravity - dissipation
         # - wall + surface (the work of gravity, of the shear stress, at the plane, at the top)
         self.kinetic_budget = {"rate": H * u * ud * dx, "gravity": H * B * u * dx,
-                               "dissipation": S * u.dx(0) * dx, "wall": S_wall * u * ds(BASE),
+                               "dissipation": S * d(u) * dx, "wall": S_wall * u * ds(BASE),
                                "surface": B * W * u * ds(SURFACE)}
         zero = ufl.as_vector([0.0] * self.V.num_sub_spaces)
         self.F_steady = ufl.replace(self.F, {self.w_dot: zero})
@@ -298,6 +364,9 @@ class ChuteModel:
         if self.inverse:          # the wall shear stress, closed by the inverse wall law (17)
             self.constraints["wall"] = wall_law
             self.closure.append(("S_wall", "wall"))
+        for j, name in enumerate(self.yield_names):   # the yield condition at its vertex
+            self.constraints[name] = ufl.avg(S - Nf * ufl.sin(c["phi"])) * self.dS(YIELD + j)
+            self.closure.append((name, name))
         if self.normal_inertia:   # v~(0) = 0, with the base normal stress as its multiplier
             self.constraints["v_base"] = v * ds(BASE)
             self.closure.append(("reaction", "v_base"))
@@ -364,7 +433,7 @@ class ChuteModel:
     def profiles(self) -> dict:
         """Nodal profiles ordered in xi: xi, y/h, nu, u~, u*, T*, the shear stress S and the
         normal stress parts (and the normal velocity v~ with normal inertia)."""
-        xs = self.xi
+        xs = self.mapped(self.xi)
         z, u, s = (self.w.x.array[self.dofs[k]] for k in "zus")
         if self.normal_inertia:          # z is discontinuous: nu at the nodes of u, T, v
             z = self._nodal("z")
@@ -403,7 +472,8 @@ class ChuteModel:
         for name in ("H", "nu_s"):
             self.set_scalar(name, other.scalar(name))
         if (other.disc, other.normal_inertia, other.inverse) == \
-                (self.disc, self.normal_inertia, self.inverse):
+                (self.disc, self.normal_inertia, self.inverse) \
+                and np.array_equal(other.mapped(other.xi), self.mapped(self.xi)):
             self.w.x.array[:] = other.w.x.array
             for name in ("reaction", "S_wall"):
                 self.set_scalar(name, other.scalar(name))
@@ -423,6 +493,6 @@ class ChuteModel:
         funcs += [lambda x: 0.0 * x] * self.normal_inertia
         funcs += [lambda x: B * (load + H * (1.0 - x))] * self.inverse
         for i, f in enumerate(funcs):
-            self.w.sub(i).interpolate(lambda x, f=f: f(x[0]) + 0.0 * x[0])
+            self.w.sub(i).interpolate(lambda x, f=f: f(self.mapped(x[0])) + 0.0 * x[0])
         self.w.x.scatter_forward()
         self.set_scalar("S_wall", B * (load + H))

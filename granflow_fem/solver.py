@@ -99,7 +99,10 @@ def compile_form(form):
 def stacked(forms: Sequence[ufl.Form], q) -> ufl.Form:
     """The functionals G_i as one linear form sum_i q[i] G_i (q a test function of R^k): its
     vector is (G_1, ..., G_k)."""
-    return sum((ufl.Form([itg.reconstruct(integrand=q[i] * itg.integrand())
+    def test(itg, i):         # on an interior facet the (continuous) R test function is restricted
+        return q[i]("+") if itg.integral_type() == "interior_facet" else q[i]
+
+    return sum((ufl.Form([itg.reconstruct(integrand=test(itg, i) * itg.integrand())
                           for itg in g.integrals()]) for i, g in enumerate(forms)),
                start=ufl.Form([]))
 

@@ -1,0 +1,105 @@
+"""Vertices on the yield surfaces of the locked parts (ChuteModel ``yield_vertices``).
+
+On a fixed mesh the kink of the shear rate at a yield surface crosses quadrature points as the
+state moves, so the discrete steady states are only piecewise smooth in the parameters: the
+slope of mdot*(h/d) jumps, and mdot* converges irregularly.  With a vertex on each yield
+surface (its position an unknown closed by S = N_f sin(phi) there) they are smooth and converge
+at the order of the elements.  Deep layers at 15 deg (h/d 30: a thin shear layer under a locked
+plug) show both; the cusps of the atlas use it for their mesh check.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from granflow_fem.atlas import Atlas
+from granflow_fem.chute import Chute
+from granflow_fem.model import ChuteModel, Discretization
+from granflow_fem.params import make_parameters
+
+PARAMS = make_parameters("smooth", "frictional-collisional")
+DEPTH = 30.0
+
+
+def _solved(cells: int, fit: bool) -> Chute:
+    chute = Chute(PARAMS, Discretization(cells=cells))
+    chute.solve("depth", DEPTH)
+    if fit:
+        chute = chute.fitted()
+        sys_, cont = chute.system("depth")
+        cont.solve_at(sys_.get(), DEPTH)
+    return chute
+
+
+def _mdot(chute: Chute) -> float:
+    return chute.model.evaluate()["mdot"]
+
+
+def test_fitted_vertex_sits_on_the_yield_surface():
+    chute = _solved(100, fit=True)
+    m = chute.model
+    assert len(m.yield_vertices) == 1
+    prof = m.profiles()
+    k = 2 * m.yield_vertices[0]               # P2: the vertex's node among the nodes of u~
+    xi_Y = m.scalar("xi_yield0")
+    assert prof["xi"][k] == pytest.approx(xi_Y, abs=1e-15)
+    excess = prof["shear_stress"] - prof["normal_stress_frictional"] * math.sin(m.scalar("phi"))
+    assert np.all(excess[:k] > 0) and np.all(excess[k + 1:] < 0)   # shear layer, locked plug
+    # the map keeps the mass coordinate: int dxi = 1, and the depth is the one asked for
+    assert m.evaluate()["depth"] == pytest.approx(DEPTH, rel=1e-12)
+
+
+def test_fitted_mesh_converges_at_order_three_to_the_same_limit():
+    cells = (200, 400, 800, 1600)
+    fitted = {n: _mdot(_solved(n, fit=True)) for n in cells}
+    changes = np.array([fitted[a] - fitted[b] for a, b in zip(cells, cells[1:])])
+    orders = np.log2(changes[:-1] / changes[1:])      # measured: 3.3, 2.9 (one sign: regular)
+    assert np.all((orders > 2.7) & (orders < 3.5)), orders       # P2: mdot* at order 3
+    # the same limit as the plain mesh (a discretization, not a model, change): 1600 cells of
+    # either agree within their errors there (plain: 7e-8 against 3200 cells)
+    assert _mdot(_solved(1600, fit=False)) == pytest.approx(fitted[1600], rel=1e-7)
+
+
+def test_fitted_branch_is_smooth_where_the_plain_one_has_slope_jumps():
+    depths = np.linspace(29.5, 30.5, 51)
+    spread = {}
+    for fit in (False, True):
+        chute = _solved(200, fit)
+        sys_, cont = chute.system("depth")
+        X, mdot = sys_.get(), []
+        for d in depths:
+            X = cont.solve_at(X, d).X
+            mdot.append(_mdot(chute))
+        curvature = np.diff(mdot, 2) / (depths[1] - depths[0]) ** 2
+        spread[fit] = curvature.max() / curvature.min()
+    assert spread[False] > 3.0               # kinks: slope jumps where a quadrature point crosses
+    assert spread[True] < 1.1                # smooth
+
+
+def test_yield_vertices_are_checked():
+    with pytest.raises(ValueError, match="interior"):
+        ChuteModel(PARAMS, Discretization(cells=10), yield_vertices=(0,))
+    with pytest.raises(ValueError, match="increasing"):
+        ChuteModel(PARAMS, Discretization(cells=10), yield_vertices=(5, 3))
+    thin = Chute(PARAMS, Discretization(cells=40))
+    thin.solve("depth", 3.0)                 # a thin layer shears throughout
+    with pytest.raises(ValueError, match="yield surface"):
+        thin.fitted()
+
+
+def test_cusp_mesh_check_converges():
+    """The two cusps of the fold curve at e = 0.9133 (docs/atlas.md), located again on fitted
+    meshes: the change N -> 2N falls with N in h/d and in theta (measured from 40/80 to
+    80/160: 8.1 and 8.1 times at 15.438 deg, the order 3 of mdot*; 2.4 and 1.9 times at 15.447
+    deg, still pre-asymptotic: against 400 cells its errors fall 11-14 times from 80 to 160)."""
+    atlas = Atlas(PARAMS.replace(e=0.9133), Discretization(cells=40), "theta", 15.42, 15.46,
+                  seeds=1, kinds=("depth_fold",))
+    atlas.run()
+    assert len(atlas.result()["cusps"]) == 2
+    coarse, fine = atlas.mesh_check(40), atlas.mesh_check(80)
+    for a, b in zip(coarse, fine):
+        assert a["fitted"] and b["fitted"]
+        assert b["cells"] == [80, 160]
+        for key in ("theta", "depth"):
+            assert b["change"][key] < a["change"][key] / 1.5, (key, a, b)
