@@ -85,7 +85,8 @@ def _values(p: Point) -> dict:
 class Curve:
     """One continued curve: its points (values with the parameter under its name), the cusps
     on it and its two ends (each with ``reason``); ``states`` the unknowns Y and the kernel
-    reference of each point (to solve on the curve again)."""
+    reference of each point (to solve on the curve again) in the systems of its ``owners``
+    entry, the atlas that traced it (the atlas itself or a copy on a fitted mesh)."""
 
     kind: str
     points: list[dict] = field(default_factory=list)
@@ -93,6 +94,7 @@ class Curve:
     ends: list[dict] = field(default_factory=list)
     states: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list, repr=False)
     corners: list[dict] = field(default_factory=list)
+    owners: list["Atlas"] = field(default_factory=list, repr=False)
 
 
 class Atlas:
@@ -105,17 +107,22 @@ class Atlas:
         seeds: number of one-parameter branches that seed the curves.
         kinds: the kinds of curves traced (default all of KINDS).
         chute: the chute of params and disc to use (default a new one).
+        fit: trace each curve whose start state has yield surfaces on a copy of the mesh with
+            vertices on them (:meth:`Chute.fitted`): no corners where they cross quadrature
+            points, and cusps that converge at the elements' order.
     """
 
     def __init__(self, params: Parameters, disc: Discretization, over: str, lower: float,
                  upper: float, depth_range: tuple[float, float] = (1.0, 40.0), seeds: int = 8,
-                 kinds: tuple[str, ...] = KINDS, chute: "Chute | None" = None) -> None:
+                 kinds: tuple[str, ...] = KINDS, chute: "Chute | None" = None,
+                 fit: bool = False) -> None:
         _load_solvers()
         self.check(params, over, lower, upper, depth_range, seeds, kinds)
         self.kinds = tuple(kinds)
         self.params, self.over, self.lower, self.upper = params, over, lower, upper
         self.depth_range, self.nseeds = depth_range, seeds
         self.chute = chute or Chute(params, disc)
+        self.fit = fit
         self.name, self.scale = PARAMETERS[over]
         self.base, self.branch_cont = self.chute.system("depth")
         m = self.chute.model
@@ -235,53 +242,71 @@ class Atlas:
 
     def _solve_on(self, curve: Curve, index: int, value: float) -> Point:
         """The point of ``curve`` at ``over`` = value, by Newton from its point ``index``."""
-        cont = self.curves_of[curve.kind]
+        cont = curve.owners[index].curves_of[curve.kind]
         Y, cont.sys.reference = curve.states[index]
         return cont.solve_at(Y, value * self.scale)
 
     def trace(self, kind: str, start: Point, report: Callable[[str], None] = lambda s: None
               ) -> Curve:
         """The curve through ``start`` continued both ways until its ends, across the corners
-        where it stalls (:meth:`_corner`, at most MAX_CORNERS per direction)."""
-        cont = self.curves_of[kind]
+        where it stalls (:meth:`_corner`, at most MAX_CORNERS per direction).  With ``fit`` it
+        is traced on copies of the mesh with vertices on the yield surfaces of its states
+        (:meth:`_carry`): from the start, and again from each point where a yield surface has
+        moved far from its vertex (:meth:`_stretched`; on the plain mesh once there is none)."""
+        disc = self.chute.model.disc
+        begin = self
+        if self.fit:
+            try:
+                begin, start = self._carry(kind, start.X, disc, True)
+            except (ValueError, ConvergenceError):
+                begin = self              # no yield surface, or the fitted solve failed
+        start_reference = begin.curves_of[kind].sys.reference
         halves = []
         ends = []
         cusps: list[dict] = []
         corners: list[dict] = []
         closed = False
-        start_reference = cont.sys.reference
         for direction in (1.0, -1.0):
             if closed:
                 break
+            atlas = begin
+            cont = atlas.curves_of[kind]
             cont.sys.reference = start_reference
             pts: list[Point] = []
             refs: list[np.ndarray] = []
+            owners: list[Atlas] = []
+
+            def keep(p: Point) -> None:
+                pts.append(p)
+                refs.append(cont.sys.reference)
+                owners.append(atlas)
+
             end = None
             leg, leg_start, leg_direction, first = 0, start, direction, direction > 0
             passed = 0
             while end is None:
-                stalled, creeping = None, False
+                stalled, creeping, refit = None, False, None
                 try:
                     for item in cont.march(leg_start, lambda p: False,
                                            max_points=MAX_CURVE_POINTS - len(pts),
                                            direction=leg_direction, include_start=first):
                         if isinstance(item, Event):      # a turn in mu: a cusp, kept as a point
-                            cusps.append(self._row(item.point))
-                            pts.append(item.point)
-                            refs.append(cont.sys.reference)
+                            cusps.append(atlas._row(item.point))
+                            keep(item.point)
                             continue
-                        if pts and self._closes(start, pts[-1], item) and len(pts) > 4:
+                        if pts and atlas is begin and owners[-1] is begin and len(pts) > 4 \
+                                and begin._closes(start, pts[-1], item):
                             closed, end = True, "closed curve: it returns to its start"
                             break
-                        reason = self._leaves(item)
+                        reason = atlas._leaves(item)
                         if reason:
-                            last = self._clip(cont, pts[-1] if pts else start, item, reason)
-                            pts.append(last)
-                            refs.append(cont.sys.reference)
+                            keep(atlas._clip(cont, pts[-1] if pts else leg_start, item, reason))
                             end = reason
                             break
-                        pts.append(item)
-                        refs.append(cont.sys.reference)
+                        keep(item)
+                        if self.fit and atlas._stretched():
+                            refit = item
+                            break
                         if self._creeps(pts[leg:]):
                             stalled = (f"continuation creeps ({CREEP[0]} steps of arclength "
                                        f"below {CREEP[1]:g})")
@@ -293,31 +318,62 @@ class Atlas:
                         end = f"stopped after {MAX_CURVE_POINTS} points"
                 except ConvergenceError as err:
                     stalled = str(err)
+                if refit is not None:             # the same point on a mesh fitted anew
+                    way = (refit.X[-2:] - pts[-2].X[-2:]) if len(pts) > 1 \
+                        else leg_direction * refit.tangent[-2:]
+                    # hold what changes most along the curve here: h/d, or over (relative to
+                    # the windows)
+                    hold_depth = abs(way[0]) / (self.depth_range[1] - self.depth_range[0]) > \
+                        abs(way[1]) / (self.scale * (self.upper - self.lower))
+                    try:
+                        carried = None
+                        for fit in (True, False):   # the plain mesh if no yield surface is left
+                            try:
+                                carried = atlas._carry(kind, refit.X, disc, fit, hold_depth)
+                                break
+                            except (ValueError, ConvergenceError) as err:
+                                failure = err
+                        if carried is None:
+                            raise ConvergenceError(str(failure))
+                    except ConvergenceError as err:
+                        end = f"no state on a mesh fitted anew or the plain one there: {err}"
+                        break
+                    atlas, leg_start = carried
+                    cont = atlas.curves_of[kind]
+                    leg_direction = 1.0 if float(leg_start.tangent[-2:] @ way) >= 0 else -1.0
+                    leg, first = len(pts), False
+                    keep(leg_start)
+                    continue
                 if stalled is None:
                     break
                 # a stuck march may sit at a corner; a creeping one is in a run of them, where
                 # passing one corner only leads to the next
-                turn = self._corner(cont, pts[-1]) \
+                turn = atlas._corner(cont, pts[-1]) \
                     if pts and not creeping and passed < MAX_CORNERS else None
                 if turn is None:
-                    why = self._stall_reason(cont, pts[-1] if pts else start, creeping)
+                    why = atlas._stall_reason(cont, pts[-1] if pts else leg_start, creeping)
                     end = f"{stalled}: {why}"
                     break
                 point, turns = turn
-                corners.append(dict(self._row(pts[-1]), turns=turns))
+                corners.append(dict(atlas._row(pts[-1]), turns=turns))
                 passed += 1
-                pts.append(point)
-                refs.append(cont.sys.reference)
+                keep(point)
                 leg, leg_start, leg_direction, first = len(pts) - 1, point, 1.0, False
             if not pts:
-                pts, refs = [start], [start_reference]
-            halves.append(list(zip(pts, refs)))
+                pts, refs, owners = [start], [start_reference], [begin]
+            halves.append(list(zip(pts, refs, owners)))
             ends.append(dict(self._row(pts[-1]), reason=end))
         both = halves[0] if len(halves) == 1 else halves[1][::-1] + halves[0]
-        curve = Curve(kind, [self._row(p) for p, _ in both], cusps, ends,
-                      [(p.X, r) for p, r in both], corners)
+        curve = Curve(kind, [self._row(p) for p, _, _ in both], cusps, ends,
+                      [(p.X, r) for p, r, _ in both], corners, [a for _, _, a in both])
         self.curves.append(curve)
         return curve
+
+    def _stretched(self) -> bool:
+        """True if a yield surface of this (fitted) atlas's state has moved far from its vertex:
+        a segment of the map is stretched or compressed more than 3 times."""
+        stretch = self.chute.model.stretches()
+        return bool(np.any((stretch < 1 / 3) | (stretch > 3.0)))
 
     def _one_sided(self, cont: CurveContinuation, p: Point, side: float) -> np.ndarray:
         """The curve's tangent from the matrix at p + side * CORNER[0] * t (p's tangent t),
@@ -463,7 +519,15 @@ class Atlas:
         Hold-up extrema (sign changes of dH/ds between points) are located like the others.
         """
         curve, index = self.nearest(point)
-        Y, reference = curve.states[index]
+        if curve.owners[index] is not self:
+            return curve.owners[index]._branch_from(curve.states[index], point, value, window,
+                                                    fine)
+        return self._branch_from(curve.states[index], point, value, window, fine)
+
+    def _branch_from(self, state: tuple[np.ndarray, np.ndarray], point: dict, value: float,
+                     window: float, fine: float | None) -> dict[str, list[dict]]:
+        """:meth:`branch_near` from a curve state (Y, kernel reference) of this atlas."""
+        Y, reference = state
         self._set_over(value)
         lo, hi = point["depth"] - window, point["depth"] + window
         found: dict[str, list[dict]] = {k: [] for k in KINDS}
@@ -521,14 +585,15 @@ class Atlas:
         over (ill-conditioned exactly where the curve is flat in over)."""
         curve, i = self.nearest(cusp)
         Xc = curve.states[i][0][:-1]
+        norm = curve.owners[i].branch_cont.norm
         sides = []
         for j in (i - 1, i + 1):
-            if 0 <= j < len(curve.points):
+            if 0 <= j < len(curve.points) and curve.owners[j] is curve.owners[i]:
                 p = curve.points[j]
                 dmu = abs(p[self.over] - cusp[self.over])
                 if dmu > 0:
                     sides.append((dmu, abs(p["depth"] - cusp["depth"]),
-                                  self.branch_cont.norm(curve.states[j][0][:-1] - Xc)))
+                                  norm(curve.states[j][0][:-1] - Xc)))
         if not sides:
             return delta, None
         for dmu, ddepth, _ in sides:
@@ -582,8 +647,36 @@ class Atlas:
         out["closing"] = closing if math.isfinite(closing) else None
         return dict(out, verified=bool(math.isfinite(closing) and closing >= VERIFY_CLOSING))
 
-    # --- the whole atlas ----------------------------------------------------------------------
-    # --- mesh convergence of the cusps --------------------------------------------------------
+    # --- other meshes -------------------------------------------------------------------------
+    def _carry(self, kind: str, Y: np.ndarray, disc: Discretization, fit: bool,
+               hold_depth: bool = False) -> tuple["Atlas", Point]:
+        """An atlas of this chute's parameters on the mesh ``disc`` (vertices on the yield
+        surfaces if ``fit``: ValueError if the state has none) and the point of its ``kind``
+        curve at the ``over`` (or with ``hold_depth`` the h/d) of Y, a state of this atlas's
+        ``kind`` curve carried over."""
+        value = float(Y[-1]) / self.scale
+        self._set_over(value)
+        self.base.set(Y[:-1])
+        chute = self.chute.fitted(disc) if fit else Chute(self.chute.params, disc)
+        if not fit:
+            chute.model.load_state(self.chute.model)
+        other = Atlas(self.params, disc, self.over, self.lower, self.upper, self.depth_range,
+                      1, self.kinds, chute=chute)
+        other._set_over(value)
+        X = other.base.get()
+        if kind == "depth_fold":     # the depth is at a turn there: hold the hold-up
+            seed = other.branch_cont.solve_at(X, X[other.holdup_index], other.holdup_index)
+        else:
+            seed = other.branch_cont.solve_at(X, float(Y[-2]))
+        if not hold_depth:
+            return other, other._start(kind, seed, value)
+        cont = other.curves_of[kind]
+        cont.sys.reference = other.branch_cont.weight * seed.tangent / \
+            other.branch_cont.norm(seed.tangent)
+        depth = len(seed.X) - 1
+        return other, cont.solve_at(np.concatenate([seed.X, [value * self.scale]]),
+                                    float(Y[-2]), depth)
+
     def cusp_on(self, curve: Curve, cusp: dict, disc: Discretization, fit: bool) -> dict:
         """``cusp`` of ``curve`` located again on the mesh ``disc``, with a vertex on the yield
         surface of the locked plug if ``fit`` (:meth:`Chute.fitted`; ValueError if the state
@@ -599,22 +692,7 @@ class Atlas:
         while 0 < j < len(curve.points) - 1 and abs(curve.points[j][self.over] - cusp[self.over]) \
                 < CHECK[0] * (self.upper - self.lower):
             j += way
-        Y, _ = curve.states[j]
-        value = float(Y[-1]) / self.scale
-        self._set_over(value)
-        self.base.set(Y[:-1])
-        chute = self.chute.fitted(disc) if fit else Chute(self.chute.params, disc)
-        if not fit:
-            chute.model.load_state(self.chute.model)
-        other = Atlas(self.params, disc, self.over, self.lower, self.upper, self.depth_range,
-                      1, (curve.kind,), chute=chute)
-        other._set_over(value)
-        X = other.base.get()
-        if curve.kind == "depth_fold":     # the depth is at a turn there: hold the hold-up
-            seed = other.branch_cont.solve_at(X, X[other.holdup_index], other.holdup_index)
-        else:
-            seed = other.branch_cont.solve_at(X, float(Y[-2]))
-        start = other._start(curve.kind, seed, value)
+        other, start = curve.owners[j]._carry(curve.kind, curve.states[j][0], disc, fit)
         cont = other.curves_of[curve.kind]
         start_reference = cont.sys.reference
         turns = []
@@ -625,11 +703,14 @@ class Atlas:
                 if isinstance(item, Event):
                     turns.append(other._row(item.point))
                     break
+            if turns:                 # found on the way towards it: the other way leads off
+                break
         if not turns:
             raise ConvergenceError(f"no turn in {self.over} within {CHECK[1]} steps")
         return min(turns, key=lambda row: abs(row[self.over] - cusp[self.over]))
 
-    def mesh_check(self, cells: int) -> list[dict]:
+    def mesh_check(self, cells: int, report: Callable[[str], None] = lambda s: None
+                   ) -> list[dict]:
         """Per cusp (in the order of :meth:`result`) its location on ``cells`` and 2 ``cells``
         cells (same elements; a vertex on the yield surface where the state has one) and the
         relative changes of ``over``, h/d and mdot* between the two: the mesh error of the
@@ -637,6 +718,8 @@ class Atlas:
         checks = []
         for curve in self.curves:
             for cusp in curve.cusps:
+                report(f"mesh check of cusp {len(checks) + 1}: {curve.kind} at {self.over} "
+                       f"{cusp[self.over]:.6g}, on {cells} and {2 * cells} cells")
                 fit, rows = True, []
                 try:
                     for n in (cells, 2 * cells):
@@ -657,6 +740,7 @@ class Atlas:
                                           for k in keys}})
         return checks
 
+    # --- the whole atlas ----------------------------------------------------------------------
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
         """Seed, trace every curve, and collect cusps (verified) and ends (JSON-ready)."""
         self.seed_failures.clear()
@@ -790,6 +874,8 @@ def add_arguments(p) -> None:
     p.add_argument("--kinds", default=",".join(KINDS), help="comma-separated kinds of curves "
                    f"to trace (default all: {','.join(KINDS)})")
     p.add_argument("--out", default="atlas", help="output folder (default atlas/)")
+    p.add_argument("--fit", action="store_true", help="trace curves whose states have locked "
+                   "parts on meshes with vertices on their yield surfaces (smooth curves)")
     p.add_argument("--mesh-check", type=int, metavar="CELLS", help="locate every cusp again "
                    "on CELLS and 2 CELLS cells, with vertices on the yield surfaces of the "
                    "locked parts, and report the change (each cusp's mesh_check)")
@@ -801,7 +887,8 @@ def add_arguments(p) -> None:
 
 def _atlas(params: Parameters, disc: Discretization, args) -> Atlas:
     return Atlas(params, disc, args.over, args.lower, args.upper,
-                 (args.depth_min, args.depth_max), args.seeds, tuple(args.kinds.split(",")))
+                 (args.depth_min, args.depth_max), args.seeds, tuple(args.kinds.split(",")),
+                 fit=args.fit)
 
 
 def _run_atlas(atlas: Atlas, args, report) -> dict:
@@ -809,9 +896,7 @@ def _run_atlas(atlas: Atlas, args, report) -> dict:
     t0 = time.perf_counter()
     result = atlas.run(report)
     if args.mesh_check:
-        report(f"mesh check of {len(result['cusps'])} cusps on {args.mesh_check} and "
-               f"{2 * args.mesh_check} cells")
-        for cusp, check in zip(result["cusps"], atlas.mesh_check(args.mesh_check)):
+        for cusp, check in zip(result["cusps"], atlas.mesh_check(args.mesh_check, report)):
             cusp["mesh_check"] = check
     disc = atlas.chute.model.disc
     sections = [s for c in atlas.curves for s in atlas.section(c, FIG7_THETA)] \

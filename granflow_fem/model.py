@@ -260,6 +260,14 @@ class ChuteModel:
         return ([0.0] + [vertex(self.vertices[k]) for k in self.yield_vertices] + [1.0],
                 [0.0] + [scalar(name) for name in self.yield_names] + [1.0])
 
+    def stretches(self) -> np.ndarray:
+        """dxi/deta on each segment between the knots of the map (empty without yield
+        vertices)."""
+        if not self.yield_vertices:
+            return np.zeros(0)
+        e, X = self._knots(self.scalar)
+        return np.diff(X) / np.diff(e)
+
     def mapped(self, eta: np.ndarray) -> np.ndarray:
         """xi = X(eta) of mesh points (the identity without yield vertices)."""
         return np.interp(eta, *self._knots(self.scalar)) if self.yield_vertices else eta

@@ -8,13 +8,14 @@ at the order of the elements.  Deep layers at 15 deg (h/d 30: a thin shear layer
 plug) show both; the cusps of the atlas use it for their mesh check.
 """
 
+import json
 import math
 
 import numpy as np
 import pytest
 
-from granflow_fem.atlas import Atlas
 from granflow_fem.chute import Chute
+from granflow_fem.cli import main
 from granflow_fem.model import ChuteModel, Discretization
 from granflow_fem.params import make_parameters
 
@@ -88,18 +89,25 @@ def test_yield_vertices_are_checked():
         thin.fitted()
 
 
-def test_cusp_mesh_check_converges():
+def test_cusp_mesh_check_converges(tmp_path, capsys):
     """The two cusps of the fold curve at e = 0.9133 (docs/atlas.md), located again on fitted
-    meshes: the change N -> 2N falls with N in h/d and in theta (measured from 40/80 to
-    80/160: 8.1 and 8.1 times at 15.438 deg, the order 3 of mdot*; 2.4 and 1.9 times at 15.447
-    deg, still pre-asymptotic: against 400 cells its errors fall 11-14 times from 80 to 160)."""
-    atlas = Atlas(PARAMS.replace(e=0.9133), Discretization(cells=40), "theta", 15.42, 15.46,
-                  seeds=1, kinds=("depth_fold",))
-    atlas.run()
-    assert len(atlas.result()["cusps"]) == 2
-    coarse, fine = atlas.mesh_check(40), atlas.mesh_check(80)
-    for a, b in zip(coarse, fine):
-        assert a["fitted"] and b["fitted"]
-        assert b["cells"] == [80, 160]
+    meshes (``atlas --mesh-check``): the change N -> 2N falls with N in h/d and in theta
+    (measured from 40/80 to 80/160: 8.1 and 8.1 times at 15.438 deg, the order 3 of mdot*; 2.4
+    and 1.9 times at 15.447 deg, still pre-asymptotic: against 400 cells its errors fall 11-14
+    times from 80 to 160)."""
+    args = ["atlas", "--e", "0.9133", "--from", "15.42", "--to", "15.46", "--seeds", "1",
+            "--kinds", "depth_fold", "--cells", "40", "--out", str(tmp_path), "--json"]
+    checks = {}
+    for cells in (40, 80):
+        assert main(args + ["--mesh-check", str(cells)]) == 0
+        cusps = json.loads(capsys.readouterr().out)["cusps"]
+        assert len(cusps) == 2
+        checks[cells] = [c["mesh_check"] for c in cusps]
+    for a, b in zip(checks[40], checks[80]):
+        assert a["fitted"] and b["fitted"] and b["cells"] == [80, 160]
+        assert a["theta"][1] == b["theta"][0]            # 80 cells, the same cusp both times
         for key in ("theta", "depth"):
+            assert a["change"][key] == abs(a[key][0] - a[key][1]) / abs(a[key][1])
             assert b["change"][key] < a["change"][key] / 1.5, (key, a, b)
+    assert main(args + ["--mesh-check", "2"]) == 2
+    assert "--mesh-check" in capsys.readouterr().err
