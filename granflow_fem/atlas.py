@@ -62,6 +62,7 @@ VERIFY_CLOSING = 4.0      # the pair's gap must shrink at least 4 times from del
 CORNER = (1e-4, 1e-3, 0.99)  # probe, step across, |cos| of the tangents' angle at a corner
 MAX_CORNERS = 10          # corners passed per direction of a curve
 QUANTITY = {"depth_fold": "depth", "mdot_extremum": "mdot", "holdup_extremum": "holdup"}
+REFIT_PAUSE = 10          # points on the plain mesh before fitting is tried again after a failure
 CHECK = (1e-4, 12)        # a cusp is found again on another mesh from the curve's point at least
                           # 1e-4 of the range away, within 12 curve steps either way
 
@@ -218,9 +219,10 @@ class Atlas:
 
     def covered(self, kind: str, point: Point, tol: float = 1e-6) -> bool:
         """True if ``point`` lies on a traced curve of this kind: the curve solved exactly at
-        the point's parameter value (from its nearest point) has the same depth to ``tol``."""
+        the point's parameter value (from its nearest point) has the same depth to ``tol``.
+        Where the curve's point is on another mesh (a fitted one), ``point`` is first carried
+        onto that mesh's curve (:meth:`_onto`), so that like is compared with like."""
         value = point.values[self.over]
-        depth = point.values["depth"]
         for curve in self.curves:
             if curve.kind != kind:
                 continue
@@ -230,15 +232,33 @@ class Atlas:
                 if (a - value) * (b - value) > 0:
                     continue
                 near = i if abs(a - value) <= abs(b - value) else i + 1
-                if abs(pts[near]["depth"] - depth) > 0.2 * (1.0 + depth):
+                if abs(pts[near]["depth"] - point.values["depth"]) > \
+                        0.2 * (1.0 + point.values["depth"]):
                     continue
                 try:
                     on = self._solve_on(curve, near, value)
+                    here = point if curve.owners[near] is self else \
+                        self._onto(curve.owners[near], kind, point, curve.states[near][1])
                 except ConvergenceError:
                     continue
+                depth = here.values["depth"]
                 if abs(on.values["depth"] - depth) <= tol * (1.0 + depth):
                     return True
         return False
+
+    def _onto(self, other: "Atlas", kind: str, point: Point, reference: np.ndarray) -> Point:
+        """``point`` of this atlas's ``kind`` curve carried onto that curve of ``other`` (an
+        atlas of the same parameters on another mesh) at the same ``over``: its state loaded
+        into ``other``'s chute, then Newton on ``other``'s extended system."""
+        value = float(point.X[-1]) / self.scale
+        self._set_over(value)
+        self.base.set(point.X[:-1])
+        other._set_over(value)
+        other.chute.model.load_state(self.chute.model)
+        other.base.set(np.concatenate([other.base.get()[:-1], [point.X[-2]]]))
+        cont = other.curves_of[kind]
+        cont.sys.reference = reference
+        return cont.solve_at(np.concatenate([other.base.get(), [point.X[-1]]]), point.X[-1])
 
     def _solve_on(self, curve: Curve, index: int, value: float) -> Point:
         """The point of ``curve`` at ``over`` = value, by Newton from its point ``index``."""
@@ -252,7 +272,8 @@ class Atlas:
         where it stalls (:meth:`_corner`, at most MAX_CORNERS per direction).  With ``fit`` it
         is traced on copies of the mesh with vertices on the yield surfaces of its states
         (:meth:`_carry`): from the start, and again from each point where a yield surface has
-        moved far from its vertex (:meth:`_stretched`; on the plain mesh once there is none)."""
+        moved far from its vertex or yield surfaces appear (:meth:`_refit_due`); on the plain
+        mesh where there is none."""
         disc = self.chute.model.disc
         begin = self
         if self.fit:
@@ -284,6 +305,7 @@ class Atlas:
             end = None
             leg, leg_start, leg_direction, first = 0, start, direction, direction > 0
             passed = 0
+            fit_from = 0                   # no refit before this point (after a failed one)
             while end is None:
                 stalled, creeping, refit = None, False, None
                 try:
@@ -304,7 +326,7 @@ class Atlas:
                             end = reason
                             break
                         keep(item)
-                        if self.fit and atlas._stretched():
+                        if self.fit and len(pts) >= fit_from and atlas._refit_due():
                             refit = item
                             break
                         if self._creeps(pts[leg:]):
@@ -333,6 +355,7 @@ class Atlas:
                                 break
                             except (ValueError, ConvergenceError) as err:
                                 failure = err
+                                fit_from = len(pts) + REFIT_PAUSE
                         if carried is None:
                             raise ConvergenceError(str(failure))
                     except ConvergenceError as err:
@@ -369,11 +392,19 @@ class Atlas:
         self.curves.append(curve)
         return curve
 
-    def _stretched(self) -> bool:
-        """True if a yield surface of this (fitted) atlas's state has moved far from its vertex:
-        a segment of the map is stretched or compressed more than 3 times."""
+    def _refit_due(self) -> bool:
+        """True if the mesh of this atlas should be fitted anew at its current state: on a
+        fitted mesh a yield surface has moved far from its vertex (a segment of the map
+        stretched or compressed more than 3 times), on the plain mesh the state has yield
+        surfaces a fitted mesh can take."""
         stretch = self.chute.model.stretches()
-        return bool(np.any((stretch < 1 / 3) | (stretch > 3.0)))
+        if len(stretch):
+            return bool(np.any((stretch < 1 / 3) | (stretch > 3.0)))
+        try:
+            self.chute.yield_fit()
+            return True
+        except ValueError:
+            return False
 
     def _one_sided(self, cont: CurveContinuation, p: Point, side: float) -> np.ndarray:
         """The curve's tangent from the matrix at p + side * CORNER[0] * t (p's tangent t),
@@ -683,9 +714,9 @@ class Atlas:
         has no single yield surface): the state of the curve's point next to the cusp is
         carried to that mesh and solved onto its curve there at the point's ``over`` (the first
         point CHECK[0] of the range away from the cusp: closer, ``over`` is near its turn and
-        Newton at fixed ``over`` fails), and that curve is marched (CHECK[1] steps either way)
-        to its turn in ``over``; the turn nearest the cusp is returned (ConvergenceError if
-        there is none)."""
+        Newton at fixed ``over`` fails), and that curve is marched towards the cusp (CHECK[1]
+        steps; the other way if that finds none) to its turn in ``over``, which is returned
+        (ConvergenceError if there is none)."""
         i = curve.points.index(cusp)
         way = -1 if i > 0 else 1
         j = i + way
@@ -695,19 +726,15 @@ class Atlas:
         other, start = curve.owners[j]._carry(curve.kind, curve.states[j][0], disc, fit)
         cont = other.curves_of[curve.kind]
         start_reference = cont.sys.reference
-        turns = []
-        for direction in (1.0, -1.0):
+        toward = curve.states[i][0][-2:] - curve.states[j][0][-2:]      # (h/d, over)
+        first = 1.0 if float(start.tangent[-2:] @ toward) >= 0 else -1.0
+        for direction in (first, -first):   # towards the cusp; the other way if not found
             cont.sys.reference = start_reference
             for item in cont.march(start, lambda p: False, max_points=CHECK[1],
                                    direction=direction):
                 if isinstance(item, Event):
-                    turns.append(other._row(item.point))
-                    break
-            if turns:                 # found on the way towards it: the other way leads off
-                break
-        if not turns:
-            raise ConvergenceError(f"no turn in {self.over} within {CHECK[1]} steps")
-        return min(turns, key=lambda row: abs(row[self.over] - cusp[self.over]))
+                    return other._row(item.point)
+        raise ConvergenceError(f"no turn in {self.over} within {CHECK[1]} steps")
 
     def mesh_check(self, cells: int, report: Callable[[str], None] = lambda s: None
                    ) -> list[dict]:

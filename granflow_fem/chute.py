@@ -107,14 +107,12 @@ class Chute:
         self.params = params
         self._systems: dict[str, tuple[BorderedSystem, Continuation]] = {}
 
-    def fitted(self, disc: Discretization | None = None) -> "Chute":
-        """A chute of the same parameters on ``disc`` (default this mesh) whose vertices nearest
-        the yield surfaces of this chute's state follow them (ChuteModel ``yield_vertices``),
-        loaded with this state.  Its steady systems (depth, hold-up and parameter branches)
-        have the vertex positions as unknowns; the time stepper does not take them.
-
-        ValueError if the state has no yield surface, S = N_f* sin(phi), inside the layer, or
-        two of them nearest to one vertex."""
+    def yield_fit(self, disc: Discretization | None = None
+                  ) -> tuple[tuple[int, ...], np.ndarray]:
+        """The yield surfaces of this chute's state, S = N_f* sin(phi) (sign changes of the
+        nodal S - N_f* sin(phi), interpolated linearly), as positions xi and the vertices of
+        ``disc`` (default this mesh) nearest them; ValueError if there is none, or two share a
+        vertex."""
         m = self.model
         prof = m.profiles()
         excess = prof["shear_stress"] - prof["normal_stress_frictional"] * \
@@ -126,13 +124,23 @@ class Chute:
         eta = graded_points(disc)
         vertices = np.clip(np.argmin(np.abs(eta[None, :] - roots[:, None]), axis=1), 1,
                            disc.cells - 1)
-        if len(roots) == 0 or len(set(vertices)) < len(roots):
-            raise ValueError(f"{len(roots)} yield surfaces on {len(set(vertices))} vertices: "
-                             "no vertex to fit" if len(roots) else "no yield surface to fit")
-        chute = Chute(self.params, disc, yield_vertices=tuple(int(k) for k in vertices))
+        if len(roots) == 0:
+            raise ValueError("no yield surface to fit")
+        if len(set(vertices)) < len(roots):
+            raise ValueError(f"{len(roots)} yield surfaces on {len(set(vertices))} vertices")
+        return tuple(int(k) for k in vertices), roots
+
+    def fitted(self, disc: Discretization | None = None) -> "Chute":
+        """A chute of the same parameters on ``disc`` (default this mesh) whose vertices nearest
+        the yield surfaces of this chute's state follow them (ChuteModel ``yield_vertices``;
+        :meth:`yield_fit`, whose ValueError it raises), loaded with this state.  Its steady
+        systems (depth, hold-up and parameter branches) have the vertex positions as unknowns;
+        the time stepper does not take them."""
+        vertices, roots = self.yield_fit(disc)
+        chute = Chute(self.params, disc or self.model.disc, yield_vertices=vertices)
         for name, root in zip(chute.model.yield_names, roots):
             chute.model.set_scalar(name, float(root))
-        chute.model.load_state(m)
+        chute.model.load_state(self.model)
         return chute
 
     # --- systems --------------------------------------------------------------------------

@@ -396,14 +396,47 @@ class Continuation:
 
 
 
-def _factor(A: "sp.csc_matrix"):
-    """Sparse LU with partial pivoting; ConvergenceError if A is singular."""
-    from scipy.sparse.linalg import splu
+class _Factor:
+    """Sparse LU of a scipy matrix by MUMPS (threshold partial pivoting, its own fill-reducing
+    ordering), with one step of iterative refinement per solve; ConvergenceError if singular.
 
-    try:
-        return splu(A)
-    except RuntimeError as err:                  # "Factor is exactly singular"
-        raise ConvergenceError(f"singular matrix ({err})") from None
+    Measured on an 800-cell extended matrix (6409 unknowns, 6 dense border rows and columns):
+    10-20 ms per factorization, against 0.7-1.1 s for SuperLU in any of its orderings."""
+
+    def __init__(self, A: "sp.spmatrix") -> None:
+        csr = A.tocsr()
+        self.A = csr
+        self.M = PETSc.Mat().createAIJ(size=csr.shape, comm=PETSc.COMM_SELF, csr=(
+            csr.indptr.astype(PETSc.IntType), csr.indices.astype(PETSc.IntType), csr.data))
+        self.M.assemble()
+        self.ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+        self.ksp.setType("preonly")
+        pc = self.ksp.getPC()
+        pc.setType("lu")
+        pc.setFactorSolverType("mumps")
+        mumps_workspace(pc, self.M, "granflow_extended_")
+        self.ksp.setOperators(self.M)
+        try:
+            self.ksp.setUp()
+        except PETSc.Error as err:
+            raise ConvergenceError(f"singular matrix (MUMPS factorization failed: {err})") \
+                from None
+        if pc.getFailedReason() != 0:
+            raise ConvergenceError("singular matrix (zero pivot in its LU)")
+        self.b, self.x = self.M.createVecs()
+
+    def _apply(self, rhs: np.ndarray, transpose: bool) -> np.ndarray:
+        self.b.array[:] = rhs
+        (self.ksp.solveTranspose if transpose else self.ksp.solve)(self.b, self.x)
+        if self.ksp.getConvergedReason() < 0:
+            raise ConvergenceError("singular matrix (zero pivot in its LU)")
+        return self.x.array_r.copy()
+
+    def solve(self, rhs: np.ndarray, trans: str = "N") -> np.ndarray:
+        transpose = trans == "T"
+        y = self._apply(rhs, transpose)
+        r = rhs - (self.A.T @ y if transpose else self.A @ y)
+        return y + self._apply(r, transpose)
 
 
 class ExtendedSystem:
@@ -472,7 +505,7 @@ class ExtendedSystem:
         """t with [dR/dX; row] t = e_last, and the LU of that matrix."""
         self.base.arclength[:] = row
         J = self._base_matrix(X)
-        lu = _factor(J.tocsc())
+        lu = _Factor(J)
         t = lu.solve(self._e)
         if not np.all(np.isfinite(t)):
             raise ConvergenceError("no kernel direction of dR/dX (singular bordered matrix)")
@@ -535,7 +568,7 @@ class ExtendedSystem:
     def solve_linear(self, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
         """Solve A y = rhs (or A^T y = rhs) with the last assembled matrix."""
         if self._lu is None:
-            self._lu = _factor(self.A)
+            self._lu = _Factor(self.A)
         return self._lu.solve(rhs, trans="T" if transpose else "N")
 
     def solve(self, Y0: np.ndarray | None = None, max_it: int | None = None) -> int:

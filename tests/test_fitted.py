@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 
+from granflow_fem.atlas import Atlas, Curve
 from granflow_fem.chute import Chute
 from granflow_fem.cli import main
 from granflow_fem.model import ChuteModel, Discretization
@@ -111,3 +112,32 @@ def test_cusp_mesh_check_converges(tmp_path, capsys):
             assert b["change"][key] < a["change"][key] / 1.5, (key, a, b)
     assert main(args + ["--mesh-check", "2"]) == 2
     assert "--mesh-check" in capsys.readouterr().err
+
+
+def _lower_extremum(fit: bool) -> tuple[Atlas, Curve]:
+    atlas = Atlas(PARAMS, Discretization(cells=60), "theta", 13.55, 13.9, seeds=1,
+                  kinds=("mdot_extremum",), fit=fit)
+    atlas.run()
+    return atlas, min(atlas.curves, key=lambda c: min(p["depth"] for p in c.points))
+
+
+def test_fitted_atlas_traces_through_the_run_of_corners():
+    """The lower mdot* extremum curve near 13.7 deg (h/d 1.6-2.0: a locked layer at the plane
+    under a shearing one, docs/atlas.md): on the plain mesh the yield surface crossing
+    quadrature points makes a run of corners in which the march creeps (40 steps for 0.1 of
+    arclength) and stops after 0.05 deg; fitted, the curve is smooth and crosses the whole
+    range in a few steps (24 against 82), through the same points."""
+    plain, creeping = _lower_extremum(False)
+    assert all("creeps" in e["reason"] for e in creeping.ends)
+    fitted, smooth = _lower_extremum(True)
+    assert all("leaves the range" in e["reason"] for e in smooth.ends)
+    assert len(smooth.points) < len(creeping.points) / 3 and not smooth.corners
+    # fitted while the plane's locked layer lasts; where it vanishes (13.864 deg, h/d 1.95)
+    # the curve goes on on the plain mesh
+    fit = [bool(o.chute.model.yield_vertices) for o in smooth.owners]
+    thetas = [p["theta"] for p in smooth.points]
+    assert all(f for f, t in zip(fit, thetas) if t < 13.85) and not fit[-1]
+    theta = 13.72                          # inside the plain curve's reach
+    a, b = plain.section(creeping, theta), fitted.section(smooth, theta)
+    assert len(a) == len(b) == 1
+    assert b[0]["depth"] == pytest.approx(a[0]["depth"], rel=2e-3)   # the 60-cell mesh error
