@@ -62,6 +62,10 @@ VERIFY_CLOSING = 4.0      # the pair's gap must shrink at least 4 times from del
 CORNER = (1e-4, 1e-3, 0.99)  # probe, step across, |cos| of the tangents' angle at a corner
 MAX_CORNERS = 10          # corners passed per direction of a curve
 QUANTITY = {"depth_fold": "depth", "mdot_extremum": "mdot", "holdup_extremum": "holdup"}
+PAIR = (1e-5, 1e-2, (1e-11, 1e-10, 1e-9), 40)  # the pairs a cusp is located from: at 1e-5
+    # relative in over from it (and a quarter of that), its curvature from a probe step of
+    # 1e-2, solved to the first of these tolerances reached in 40 Newton steps (the extended
+    # Newton's floor grows with the mesh: 1e-11 on 800 cells, 1e-8 on 1600 at a flat cusp)
 REFIT_PAUSE = 10          # points on the plain mesh before fitting is tried again after a failure
 CHECK = (1e-4, 12)        # a cusp is found again on another mesh from the curve's point at least
                           # 1e-4 of the range away, within 12 curve steps either way
@@ -313,7 +317,7 @@ class Atlas:
                                            max_points=MAX_CURVE_POINTS - len(pts),
                                            direction=leg_direction, include_start=first):
                         if isinstance(item, Event):      # a turn in mu: a cusp, kept as a point
-                            cusps.append(atlas._row(item.point))
+                            cusps.append(atlas._cusp_row(kind, item.point))
                             keep(item.point)
                             continue
                         if pts and atlas is begin and owners[-1] is begin and len(pts) > 4 \
@@ -465,6 +469,64 @@ class Atlas:
             return ("the extended Newton converges on tiny steps only (a run of closely spaced "
                     "corners of the curve)")
         return "near a singular point of the branch"
+
+    def _cusp_row(self, kind: str, turn: Point) -> dict:
+        """The cusp at a turn of ``over`` on a ``kind`` curve, from the pairs of curve points
+        born there.  The turn is where d over/ds changes sign: over - over_c ~ a s^2 along the
+        curve, so its h/d carries the noise of the curve's points in over divided by 2 a
+        times the step (at 17.178 deg, docs/atlas.md: 4.8e-6 in h/d from 400 to 800 cells;
+        from the pairs 4e-9).  At over_c + delta (the side of the pair) the curve has two
+        points, reached by marching both ways from the turn and solved at that fixed over
+        (regular there) to the tightest tolerance of PAIR[2] that Newton reaches; the mean of
+        their h/d (mdot*, H) is the cusp's plus O(delta), and two offsets, delta = PAIR[0]
+        |over_c| and delta / 4, extrapolate that away.  over_c is the turn's.  The turn's own
+        values if a solve fails."""
+        cont = self.curves_of[kind]
+        reference, control = cont.sys.reference, cont.control
+        tol, max_its = cont.sys.tol, cont.sys.max_its
+        mu_c, keys = float(turn.X[-1]), ("depth", "mdot", "holdup")
+        try:
+            cont.control = StepControl(ds=PAIR[1], ds_min=PAIR[1] / 8, ds_max=PAIR[1])
+            probe = next(iter(cont.march(turn, lambda p: True, max_points=1,
+                                         include_start=False, events=False)))
+            bend = (float(probe.X[-1]) - mu_c) / PAIR[1] ** 2      # a, in arclength
+            if bend == 0.0:
+                return self._row(turn)
+            delta = PAIR[0] * abs(mu_c)
+            s = math.sqrt(delta / abs(bend))     # the arclength out to the pair at delta
+            cont.control = StepControl(ds=s / 4, ds_min=s / 64, ds_max=s / 4)
+            sides = []
+            for way in (1.0, -1.0):              # along the curve past over_c + delta
+                cont.sys.reference = reference
+                pts = [turn] + list(cont.march(
+                    turn, lambda p: abs(float(p.X[-1]) - mu_c) >= delta, max_points=40,
+                    direction=way, include_start=False, events=False))
+                sides.append((pts, cont.sys.reference))
+            cont.sys.max_its, means = PAIR[3], []
+            for offset in (delta, 0.25 * delta):
+                target = mu_c + math.copysign(offset, bend)
+                pair = []
+                for pts, ref in sides:           # Newton at fixed over from the nearest point
+                    near = min(pts, key=lambda p: abs(float(p.X[-1]) - target))
+                    for k, pair_tol in enumerate(PAIR[2]):   # as tight as this mesh allows
+                        cont.sys.tol, cont.sys.reference = pair_tol, ref
+                        try:
+                            pair.append(cont.solve_at(near.X, target))
+                            break
+                        except ConvergenceError:
+                            if k == len(PAIR[2]) - 1:
+                                raise
+                if cont.norm(pair[0].X - pair[1].X) < 1e-3 * s:    # the same point twice
+                    return self._row(turn)
+                means.append(np.array([0.5 * (pair[0].values[k] + pair[1].values[k])
+                                       for k in keys]))
+        except (ConvergenceError, StopIteration):
+            return self._row(turn)
+        finally:
+            cont.sys.reference, cont.control = reference, control
+            cont.sys.tol, cont.sys.max_its = tol, max_its
+        cusp = (4.0 * means[1] - means[0]) / 3.0
+        return {self.over: mu_c / self.scale, **dict(zip(keys, map(float, cusp)))}
 
     def _row(self, p: Point) -> dict:
         v = p.values
@@ -717,7 +779,8 @@ class Atlas:
         Newton at fixed ``over`` fails), and that curve is marched towards the cusp (CHECK[1]
         steps; the other way if that finds none) to its turn in ``over``, which is returned
         (ConvergenceError if there is none)."""
-        i = curve.points.index(cusp)
+        i = min(range(len(curve.points)), key=lambda k: abs(curve.points[k][self.over] -
+                cusp[self.over]) + abs(curve.points[k]["depth"] - cusp["depth"]))
         way = -1 if i > 0 else 1
         j = i + way
         while 0 < j < len(curve.points) - 1 and abs(curve.points[j][self.over] - cusp[self.over]) \
@@ -733,7 +796,7 @@ class Atlas:
             for item in cont.march(start, lambda p: False, max_points=CHECK[1],
                                    direction=direction):
                 if isinstance(item, Event):
-                    return other._row(item.point)
+                    return other._cusp_row(curve.kind, item.point)
         raise ConvergenceError(f"no turn in {self.over} within {CHECK[1]} steps")
 
     def mesh_check(self, cells: int, report: Callable[[str], None] = lambda s: None
