@@ -458,8 +458,8 @@ class ExtendedSystem:
     (Hess phi t - psi^T d(dR/dX t)/dX)/||t|| with [dR/dX; l_t]^T psi = c (rows of R only), a
     central difference along t of c(X) - (dR/dX)^T psi as in Continuation.fold_newton; g_mu the
     same difference in mu, dotted with t.  The residual g, hence the located curve, is exact.
-    All solves are sparse LU with partial pivoting (SuperLU): the bordered matrices turn
-    singular in their leading blocks along the curve.  (scipy is imported by this class
+    All solves are sparse LU with threshold partial pivoting (:class:`_Factor`, MUMPS): the
+    bordered matrices turn singular in their leading blocks along the curve.  (scipy is imported by this class
     only: a process that traces a branch need not pay its import, 0.1-0.4 s.)
     """
 
