@@ -900,6 +900,21 @@ def write_atomic(path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def ends_first(tasks: list) -> list:
+    """The tasks from both ends of the list inwards (first, last, second, second last, ...).
+    The cost of an atlas tends to change steadily along a swept parameter, so the costliest
+    tasks sit at one end; handing them out early keeps them from forming the tail of a sweep
+    (16 tasks, e = 0.88-0.92 on 60 cells: the two last cost 5.0 and 5.7 s against about 2 s)."""
+    out = []
+    lo, hi = 0, len(tasks) - 1
+    while lo <= hi:
+        out.append(tasks[lo])
+        if hi != lo:
+            out.append(tasks[hi])
+        lo, hi = lo + 1, hi - 1
+    return out
+
+
 def distribute(tasks: list, run: Callable[[object], None], comm=None, poll: float = 0.02) -> None:
     """Run ``run(task)`` for every task over the ranks of ``comm`` (default COMM_WORLD) with
     dynamic load balancing: rank 0 holds the queue and serves requests from a thread (polling,
@@ -1129,8 +1144,9 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
             raise ValueError(error)
         return 2
     names = [f"{field_name}={v:.10g}" for v in values]
-    todo = comm.bcast([i for i, n in enumerate(names)
-                       if not (tasks_dir / f"{n}.json").exists()] if rank == 0 else None, root=0)
+    todo = comm.bcast(ends_first([i for i, n in enumerate(names)
+                                  if not (tasks_dir / f"{n}.json").exists()])
+                      if rank == 0 else None, root=0)
     t0 = time.perf_counter()
 
     def run(i: int) -> None:
