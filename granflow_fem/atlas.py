@@ -66,6 +66,8 @@ PAIR = (1e-5, 1e-2, (1e-11, 1e-10, 1e-9), 40)  # the pairs a cusp is located fro
     # relative in over from it (and a quarter of that), its curvature from a probe step of
     # 1e-2, solved to the first of these tolerances reached in 40 Newton steps (the extended
     # Newton's floor grows with the mesh: 1e-11 on 800 cells, 1e-8 on 1600 at a flat cusp)
+FIT_GAP = (4, 6)          # fitted meshes keep yield surfaces 4 cells apart; the plain mesh is
+                          # fitted where they are 6 apart (hysteresis against refit cycles)
 REFIT_PAUSE = 10          # points on the plain mesh before fitting is tried again after a failure
 CHECK = (1e-4, 12)        # a cusp is found again on another mesh from the curve's point at least
                           # 1e-4 of the range away, within 12 curve steps either way
@@ -345,8 +347,8 @@ class Atlas:
                 except ConvergenceError as err:
                     stalled = str(err)
                 if refit is not None:             # the same point on a mesh fitted anew
-                    way = (refit.X[-2:] - pts[-2].X[-2:]) if len(pts) > 1 \
-                        else leg_direction * refit.tangent[-2:]
+                    # the way the march went (h/d, over): its last step
+                    way = refit.X[-2:] - (pts[-2] if len(pts) > 1 else leg_start).X[-2:]
                     # hold what changes most along the curve here: h/d, or over (relative to
                     # the windows)
                     hold_depth = abs(way[0]) / (self.depth_range[1] - self.depth_range[0]) > \
@@ -399,16 +401,20 @@ class Atlas:
     def _refit_due(self) -> bool:
         """True if the mesh of this atlas should be fitted anew at its current state: on a
         fitted mesh a yield surface has moved far from its vertex (a segment of the map
-        stretched or compressed more than 3 times), on the plain mesh the state has yield
-        surfaces a fitted mesh can take."""
-        stretch = self.chute.model.stretches()
-        if len(stretch):
-            return bool(np.any((stretch < 1 / 3) | (stretch > 3.0)))
-        try:
-            self.chute.yield_fit()
-            return True
-        except ValueError:
-            return False
+        stretched or compressed more than 3 times) or two of them have come within FIT_GAP[0]
+        cells (a locked part or shear band about to vanish, where the fitted map degenerates);
+        on the plain mesh the state has yield surfaces at least FIT_GAP[1] cells apart."""
+        m = self.chute.model
+        stretch = m.stretches()
+        if not len(stretch):
+            try:
+                self.chute.yield_fit(gap=FIT_GAP[1])
+                return True
+            except ValueError:
+                return False
+        cells = np.diff([0, *m.yield_vertices, m.disc.cells]) * stretch   # segments, in cells
+        return bool(np.any((stretch < 1 / 3) | (stretch > 3.0))
+                    or np.any(cells[1:-1] < FIT_GAP[0]))
 
     def _one_sided(self, cont: CurveContinuation, p: Point, side: float) -> np.ndarray:
         """The curve's tangent from the matrix at p + side * CORNER[0] * t (p's tangent t),
@@ -750,7 +756,7 @@ class Atlas:
         value = float(Y[-1]) / self.scale
         self._set_over(value)
         self.base.set(Y[:-1])
-        chute = self.chute.fitted(disc) if fit else Chute(self.chute.params, disc)
+        chute = self.chute.fitted(disc, FIT_GAP[0]) if fit else Chute(self.chute.params, disc)
         if not fit:
             chute.model.load_state(self.chute.model)
         other = Atlas(self.params, disc, self.over, self.lower, self.upper, self.depth_range,

@@ -107,12 +107,12 @@ class Chute:
         self.params = params
         self._systems: dict[str, tuple[BorderedSystem, Continuation]] = {}
 
-    def yield_fit(self, disc: Discretization | None = None
+    def yield_fit(self, disc: Discretization | None = None, gap: int = 1
                   ) -> tuple[tuple[int, ...], np.ndarray]:
         """The yield surfaces of this chute's state, S = N_f* sin(phi) (sign changes of the
         nodal S - N_f* sin(phi), interpolated linearly), as positions xi and the vertices of
-        ``disc`` (default this mesh) nearest them; ValueError if there is none, or two share a
-        vertex."""
+        ``disc`` (default this mesh) nearest them; ValueError if there is none, or two are
+        fewer than ``gap`` cells apart (a locked part or shear band thinner than that)."""
         m = self.model
         prof = m.profiles()
         excess = prof["shear_stress"] - prof["normal_stress_frictional"] * \
@@ -126,17 +126,18 @@ class Chute:
                            disc.cells - 1)
         if len(roots) == 0:
             raise ValueError("no yield surface to fit")
-        if len(set(vertices)) < len(roots):
-            raise ValueError(f"{len(roots)} yield surfaces on {len(set(vertices))} vertices")
+        if np.any(np.diff(vertices) < gap):
+            raise ValueError(f"{len(roots)} yield surfaces, two of them fewer than {gap} cells "
+                             "apart")
         return tuple(int(k) for k in vertices), roots
 
-    def fitted(self, disc: Discretization | None = None) -> "Chute":
+    def fitted(self, disc: Discretization | None = None, gap: int = 1) -> "Chute":
         """A chute of the same parameters on ``disc`` (default this mesh) whose vertices nearest
         the yield surfaces of this chute's state follow them (ChuteModel ``yield_vertices``;
         :meth:`yield_fit`, whose ValueError it raises), loaded with this state.  Its steady
         systems (depth, hold-up and parameter branches) have the vertex positions as unknowns;
         the time stepper does not take them."""
-        vertices, roots = self.yield_fit(disc)
+        vertices, roots = self.yield_fit(disc, gap)
         chute = Chute(self.params, disc or self.model.disc, yield_vertices=vertices)
         for name, root in zip(chute.model.yield_names, roots):
             chute.model.set_scalar(name, float(root))
