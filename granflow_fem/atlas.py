@@ -31,7 +31,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -227,7 +227,7 @@ class Atlas:
         """True if ``point`` lies on a traced curve of this kind: the curve solved exactly at
         the point's parameter value (from its nearest point) has the same depth to ``tol``.
         Where the curve's point is on another mesh (a fitted one), ``point`` is first carried
-        onto that mesh's curve (:meth:`_onto`), so that like is compared with like."""
+        onto that mesh's curve (:meth:`_carry`), so that like is compared with like."""
         value = point.values[self.over]
         for curve in self.curves:
             if curve.kind != kind:
@@ -244,27 +244,13 @@ class Atlas:
                 try:
                     on = self._solve_on(curve, near, value)
                     here = point if curve.owners[near] is self else \
-                        self._onto(curve.owners[near], kind, point, curve.states[near][1])
+                        self._carry(kind, point.X, curve.owners[near])
                 except ConvergenceError:
                     continue
                 depth = here.values["depth"]
                 if abs(on.values["depth"] - depth) <= tol * (1.0 + depth):
                     return True
         return False
-
-    def _onto(self, other: "Atlas", kind: str, point: Point, reference: np.ndarray) -> Point:
-        """``point`` of this atlas's ``kind`` curve carried onto that curve of ``other`` (an
-        atlas of the same parameters on another mesh) at the same ``over``: its state loaded
-        into ``other``'s chute, then Newton on ``other``'s extended system."""
-        value = float(point.X[-1]) / self.scale
-        self._set_over(value)
-        self.base.set(point.X[:-1])
-        other._set_over(value)
-        other.chute.model.load_state(self.chute.model)
-        other.base.set(np.concatenate([other.base.get()[:-1], [point.X[-2]]]))
-        cont = other.curves_of[kind]
-        cont.sys.reference = reference
-        return cont.solve_at(np.concatenate([other.base.get(), [point.X[-1]]]), point.X[-1])
 
     def _solve_on(self, curve: Curve, index: int, value: float) -> Point:
         """The point of ``curve`` at ``over`` = value, by Newton from its point ``index``."""
@@ -284,9 +270,11 @@ class Atlas:
         begin = self
         if self.fit:
             try:
-                begin, start = self._carry(kind, start.X, disc, True)
+                self._load(start.X)
+                fitted = self._on(disc, True)
+                start, begin = self._carry(kind, start.X, fitted), fitted
             except (ValueError, ConvergenceError):
-                begin = self              # no yield surface, or the fitted solve failed
+                pass                      # no yield surface, or the fitted solve failed
         start_reference = begin.curves_of[kind].sys.reference
         halves = []
         ends = []
@@ -355,9 +343,11 @@ class Atlas:
                         abs(way[1]) / (self.scale * (self.upper - self.lower))
                     try:
                         carried = None
-                        for fit in (True, False):   # the plain mesh if no yield surface is left
+                        for fit in (True, False):   # this plain atlas if no yield surface is left
                             try:
-                                carried = atlas._carry(kind, refit.X, disc, fit, hold_depth)
+                                atlas._load(refit.X)
+                                other = atlas._on(disc, True) if fit else self
+                                carried = other, atlas._carry(kind, refit.X, other, hold_depth)
                                 break
                             except (ValueError, ConvergenceError) as err:
                                 failure = err
@@ -747,36 +737,46 @@ class Atlas:
         return dict(out, verified=bool(math.isfinite(closing) and closing >= VERIFY_CLOSING))
 
     # --- other meshes -------------------------------------------------------------------------
-    def _carry(self, kind: str, Y: np.ndarray, disc: Discretization, fit: bool,
-               hold_depth: bool = False) -> tuple["Atlas", Point]:
-        """An atlas of this chute's parameters on the mesh ``disc`` (vertices on the yield
-        surfaces if ``fit``: ValueError if the state has none) and the point of its ``kind``
-        curve at the ``over`` (or with ``hold_depth`` the h/d) of Y, a state of this atlas's
-        ``kind`` curve carried over."""
+    def _load(self, Y: np.ndarray) -> float:
+        """Load a curve state Y = (X, over) into this atlas's chute; ``over`` in user units."""
         value = float(Y[-1]) / self.scale
         self._set_over(value)
         self.base.set(Y[:-1])
+        return value
+
+    def _on(self, disc: Discretization, fit: bool) -> "Atlas":
+        """An atlas of these parameters on the mesh ``disc``: plain, or (``fit``) with vertices
+        on the yield surfaces of this chute's current state (ValueError if it has none, or two
+        fewer than FIT_GAP[0] cells apart)."""
         chute = self.chute.fitted(disc, FIT_GAP[0]) if fit else Chute(self.chute.params, disc)
-        if not fit:
-            chute.model.load_state(self.chute.model)
-        other = Atlas(self.params, disc, self.over, self.lower, self.upper, self.depth_range,
-                      1, self.kinds, chute=chute)
+        return Atlas(self.params, disc, self.over, self.lower, self.upper, self.depth_range, 1,
+                     self.kinds, chute=chute)
+
+    def _carry(self, kind: str, Y: np.ndarray, other: "Atlas", hold_depth: bool = False
+               ) -> Point:
+        """The point of ``other``'s ``kind`` curve at the ``over`` (or with ``hold_depth`` the
+        h/d) of Y, a state of this atlas's ``kind`` curve: the state loaded into ``other``'s
+        chute, a one-parameter branch point solved there as the seed, then Newton on the
+        extended system."""
+        value = self._load(Y)
         other._set_over(value)
+        other.chute.model.load_state(self.chute.model)
         X = other.base.get()
         if kind == "depth_fold":     # the depth is at a turn there: hold the hold-up
             seed = other.branch_cont.solve_at(X, X[other.holdup_index], other.holdup_index)
         else:
             seed = other.branch_cont.solve_at(X, float(Y[-2]))
         if not hold_depth:
-            return other, other._start(kind, seed, value)
+            return other._start(kind, seed, value)
         cont = other.curves_of[kind]
         cont.sys.reference = other.branch_cont.weight * seed.tangent / \
             other.branch_cont.norm(seed.tangent)
         depth = len(seed.X) - 1
-        return other, cont.solve_at(np.concatenate([seed.X, [value * self.scale]]),
-                                    float(Y[-2]), depth)
+        return cont.solve_at(np.concatenate([seed.X, [value * self.scale]]), float(Y[-2]),
+                             depth)
 
-    def cusp_on(self, curve: Curve, cusp: dict, disc: Discretization, fit: bool) -> dict:
+    def cusp_on(self, curve: Curve, cusp: dict, disc: Discretization, fit: bool,
+                plain: "Atlas | None" = None) -> dict:
         """``cusp`` of ``curve`` located again on the mesh ``disc``, with a vertex on the yield
         surface of the locked plug if ``fit`` (:meth:`Chute.fitted`; ValueError if the state
         has no single yield surface): the state of the curve's point next to the cusp is
@@ -784,7 +784,8 @@ class Atlas:
         point CHECK[0] of the range away from the cusp: closer, ``over`` is near its turn and
         Newton at fixed ``over`` fails), and that curve is marched towards the cusp (CHECK[1]
         steps; the other way if that finds none) to its turn in ``over``, which is returned
-        (ConvergenceError if there is none)."""
+        (ConvergenceError if there is none).  ``plain``: an atlas on ``disc`` to reuse when not
+        ``fit``."""
         i = min(range(len(curve.points)), key=lambda k: abs(curve.points[k][self.over] -
                 cusp[self.over]) + abs(curve.points[k]["depth"] - cusp["depth"]))
         way = -1 if i > 0 else 1
@@ -792,7 +793,10 @@ class Atlas:
         while 0 < j < len(curve.points) - 1 and abs(curve.points[j][self.over] - cusp[self.over]) \
                 < CHECK[0] * (self.upper - self.lower):
             j += way
-        other, start = curve.owners[j]._carry(curve.kind, curve.states[j][0], disc, fit)
+        owner, Y = curve.owners[j], curve.states[j][0]
+        owner._load(Y)
+        other = owner._on(disc, True) if fit else plain or owner._on(disc, False)
+        start = owner._carry(curve.kind, Y, other)
         cont = other.curves_of[curve.kind]
         start_reference = cont.sys.reference
         toward = curve.states[i][0][-2:] - curve.states[j][0][-2:]      # (h/d, over)
@@ -806,35 +810,40 @@ class Atlas:
         raise ConvergenceError(f"no turn in {self.over} within {CHECK[1]} steps")
 
     def mesh_check(self, cells: int, report: Callable[[str], None] = lambda s: None
-                   ) -> list[dict]:
-        """Per cusp (in the order of :meth:`result`) its location on ``cells`` and 2 ``cells``
-        cells (same elements; a vertex on the yield surface where the state has one) and the
-        relative changes of ``over``, h/d and mdot* between the two: the mesh error of the
-        cusp on the coarser of the two meshes."""
-        checks = []
+                   ) -> Iterator[dict]:
+        """Per cusp (in the order of :meth:`result`, one at a time) its location on ``cells``
+        and 2 ``cells`` cells (same elements; vertices on the yield surfaces where the state
+        has them) and the relative changes of ``over``, h/d and mdot* between the two: the
+        mesh error of the cusp on the coarser of the two meshes.  The plain atlases of the two
+        meshes are built once and serve every cusp."""
+        meshes = [dataclasses.replace(self.chute.model.disc, cells=n) for n in (cells, 2 * cells)]
+        plain: dict[Discretization, Atlas] = {}
+        done = 0
         for curve in self.curves:
             for cusp in curve.cusps:
-                report(f"mesh check of cusp {len(checks) + 1}: {curve.kind} at {self.over} "
+                done += 1
+                report(f"mesh check of cusp {done}: {curve.kind} at {self.over} "
                        f"{cusp[self.over]:.6g}, on {cells} and {2 * cells} cells")
                 fit, rows = True, []
                 try:
-                    for n in (cells, 2 * cells):
-                        mesh = dataclasses.replace(self.chute.model.disc, cells=n)
-                        try:
-                            rows.append(self.cusp_on(curve, cusp, mesh, fit))
-                        except ValueError:      # no single yield surface: plain meshes
-                            fit = False
-                            rows.append(self.cusp_on(curve, cusp, mesh, fit))
+                    for mesh in meshes:
+                        if fit:
+                            try:
+                                rows.append(self.cusp_on(curve, cusp, mesh, True))
+                                continue
+                            except ValueError:  # no yield surface to fit: plain meshes
+                                fit = False
+                        if mesh not in plain:
+                            plain[mesh] = self._on(mesh, False)
+                        rows.append(self.cusp_on(curve, cusp, mesh, False, plain[mesh]))
                 except ConvergenceError as err:
-                    checks.append({"cells": [cells, 2 * cells], "fitted": fit,
-                                   "error": str(err)})
+                    yield {"cells": [cells, 2 * cells], "fitted": fit, "error": str(err)}
                     continue
                 keys = (self.over, "depth", "mdot")
-                checks.append({"cells": [cells, 2 * cells], "fitted": fit,
-                               **{k: [r[k] for r in rows] for k in keys},
-                               "change": {k: abs(rows[0][k] - rows[1][k]) / abs(rows[1][k])
-                                          for k in keys}})
-        return checks
+                yield {"cells": [cells, 2 * cells], "fitted": fit,
+                       **{k: [r[k] for r in rows] for k in keys},
+                       "change": {k: abs(rows[0][k] - rows[1][k]) / abs(rows[1][k])
+                                  for k in keys}}
 
     # --- the whole atlas ----------------------------------------------------------------------
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
@@ -1002,13 +1011,26 @@ def _atlas(params: Parameters, disc: Discretization, args) -> Atlas:
                  fit=args.fit)
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during the mesh check of an atlas: ``result`` holds the verified atlas and the
+    checks finished so far."""
+
+    def __init__(self, result: dict) -> None:
+        super().__init__()
+        self.result = result
+
+
 def _run_atlas(atlas: Atlas, args, report) -> dict:
     """The atlas's result with its sections at the Fig 7 inclination and the run's facts."""
     t0 = time.perf_counter()
     result = atlas.run(report)
     if args.mesh_check:
-        for cusp, check in zip(result["cusps"], atlas.mesh_check(args.mesh_check, report)):
-            cusp["mesh_check"] = check
+        try:
+            checks = atlas.mesh_check(args.mesh_check, report)
+            for cusp, check in zip(result["cusps"], checks):
+                cusp["mesh_check"] = check
+        except KeyboardInterrupt as err:      # the verified cusps and the checks so far stay
+            raise Interrupted(result) from err
     disc = atlas.chute.model.disc
     sections = [s for c in atlas.curves for s in atlas.section(c, FIG7_THETA)] \
         if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper else []
@@ -1048,12 +1070,15 @@ def command(args, params: Parameters) -> int:
     try:
         result = _run_atlas(atlas, args, lambda s: progress(
             f"atlas: {s} ({time.perf_counter() - t0:.0f} s)"))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         progress("")
-        write_atomic(out / "atlas.json", json.dumps(atlas.result(), indent=1))
-        write_tables(atlas.result(), out)
+        kept = err.result if isinstance(err, Interrupted) else atlas.result()
+        write_atomic(out / "atlas.json", json.dumps(kept, indent=1))
+        write_tables(kept, out)
+        what = "cusps verified, mesh check cut short" if isinstance(err, Interrupted) \
+            else "cusps not verified"
         print(f"granflow atlas: interrupted; the {len(atlas.curves)} curves traced so far "
-              f"are in {out}/ (cusps not verified)", file=sys.stderr)
+              f"are in {out}/ ({what})", file=sys.stderr)
         return 130
     progress("")
     if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper \

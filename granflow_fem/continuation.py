@@ -459,8 +459,9 @@ class ExtendedSystem:
     central difference along t of c(X) - (dR/dX)^T psi as in Continuation.fold_newton; g_mu the
     same difference in mu, dotted with t.  The residual g, hence the located curve, is exact.
     All solves are sparse LU with threshold partial pivoting (:class:`_Factor`, MUMPS): the
-    bordered matrices turn singular in their leading blocks along the curve.  (scipy is imported by this class
-    only: a process that traces a branch need not pay its import, 0.1-0.4 s.)
+    bordered matrices turn singular in their leading blocks along the curve.  (scipy is
+    imported by this class only: a process that traces a branch need not pay its import,
+    0.1-0.4 s.)
     """
 
     def __init__(self, base: BorderedSystem, mu, gradient: Callable[[], np.ndarray] | None = None,
