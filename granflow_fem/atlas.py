@@ -65,7 +65,8 @@ QUANTITY = {"depth_fold": "depth", "mdot_extremum": "mdot", "holdup_extremum": "
 PAIR = (1e-5, 1e-2, (1e-11, 1e-10, 1e-9), 40)  # the pairs a cusp is located from: at 1e-5
     # relative in over from it (and a quarter of that), its curvature from a probe step of
     # 1e-2, solved to the first of these tolerances reached in 40 Newton steps (the extended
-    # Newton's floor grows with the mesh: 1e-11 on 800 cells, 1e-8 on 1600 at a flat cusp)
+    # Newton's floor grows with the mesh: at the flat cusp of docs/atlas.md 1e-11 is reached on
+    # 800 cells, corrections stall near 1e-8 on 1600 and 3200; its h/d moves by 6e-8 relative)
 FIT_GAP = (4, 6)          # fitted meshes keep yield surfaces 4 cells apart; the plain mesh is
                           # fitted where they are 6 apart (hysteresis against refit cycles)
 REFIT_PAUSE = 10          # points on the plain mesh before fitting is tried again after a failure
