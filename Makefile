@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test demos bench constraints clean
+.PHONY: venv demo test demos bench bench-sweep constraints clean
 
 venv: $(STAMP)
 
@@ -38,6 +38,11 @@ bench: venv
 	  || echo "make bench: could not apt-get install auto-07p gfortran; the AUTO-07p part is skipped"; \
 	fi
 	AUTO_DIR=$(AUTO_DIR) $(BIN)/python benchmarks/work_precision.py
+
+# the atlas sweep's speed-up on 2 MPI ranks against 1 in the same run (issue 13):
+# benchmarks/SWEEP.md and benchmarks/sweep.json (about 6 minutes)
+bench-sweep: venv
+	$(BIN)/python benchmarks/sweep_scaling.py
 
 # pin what the working .venv has (every package but this one) for make venv and the Dockerfile
 constraints: venv

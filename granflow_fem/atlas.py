@@ -916,38 +916,64 @@ def write_atomic(path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def ends_first(tasks: list) -> list:
-    """The tasks from both ends of the list inwards (first, last, second, second last, ...).
-    The cost of an atlas tends to change steadily along a swept parameter, so the costliest
-    tasks sit at one end; handing them out early keeps them from forming the tail of a sweep
-    (16 tasks, e = 0.88-0.92 on 60 cells: the two last cost 5.0 and 5.7 s against about 2 s)."""
-    out = []
-    lo, hi = 0, len(tasks) - 1
-    while lo <= hi:
-        out.append(tasks[lo])
-        if hi != lo:
-            out.append(tasks[hi])
-        lo, hi = lo + 1, hi - 1
-    return out
+class CostlyEndFirst:
+    """The tasks of a sweep, in the order of the swept parameter, handed out from its costlier
+    end: the two ends first, then always the next task from the end that looks costlier.  An
+    end's cost is the time of its task that finished last, or the time so far of its newest
+    task while that has run longer; on a tie, the end with a task still running.  The cost of an
+    atlas tends to change steadily along a swept parameter, so this hands the tasks out longest
+    first, the order that keeps the tail of a sweep short, without knowing their costs in
+    advance.
+
+    Args:
+        clock: the time in seconds (a test passes its own).
+    """
+
+    def __init__(self, tasks: list, clock: Callable[[], float] = time.perf_counter) -> None:
+        import threading
+        from collections import deque
+
+        self._tasks, self._clock, self._lock = deque(tasks), clock, threading.Lock()
+        self._newest: dict[int, list] = {}      # end (0: low, 1: high) -> [start, finished]
+        self._last: dict[int, float] = {0: 0.0, 1: 0.0}   # end -> time of its last finished
+        self._running: dict[int, tuple] = {}    # rank -> (end, [start, finished]) of its task
+
+    def _cost(self, end: int, now: float) -> tuple[float, bool]:
+        start, finished = self._newest[end]
+        running = not finished
+        return max(self._last[end], now - start if running else 0.0), running
+
+    def take(self, rank: int):
+        """The next task for ``rank``, which has finished its previous one; None when none is
+        left."""
+        with self._lock:
+            now = self._clock()
+            if rank in self._running:
+                end, record = self._running.pop(rank)
+                record[1] = True
+                self._last[end] = now - record[0]
+            if not self._tasks:
+                return None
+            end = (0 if 0 not in self._newest else 1 if 1 not in self._newest else
+                   int(self._cost(1, now) > self._cost(0, now)))
+            task = self._tasks.pop() if end else self._tasks.popleft()
+            self._newest[end] = record = [now, False]
+            self._running[rank] = (end, record)
+            return task
 
 
-def distribute(tasks: list, run: Callable[[object], None], comm=None, poll: float = 0.02) -> None:
+def distribute(tasks: CostlyEndFirst, run: Callable[[object], None], comm=None,
+               poll: float = 0.02) -> None:
     """Run ``run(task)`` for every task over the ranks of ``comm`` (default COMM_WORLD) with
     dynamic load balancing: rank 0 holds the queue and serves requests from a thread (polling,
     so it does not spin a core) while it runs tasks itself; every rank asks for the next task
     when it is free.  Returns on every rank when all tasks are done."""
     import threading
-    from collections import deque
 
     from mpi4py import MPI
 
     comm = MPI.COMM_WORLD if comm is None else comm
     rank, size = comm.Get_rank(), comm.Get_size()
-    queue, lock = deque(tasks), threading.Lock()
-
-    def take():
-        with lock:
-            return queue.popleft() if queue else None
 
     if rank == 0:
         def serve() -> None:
@@ -959,13 +985,13 @@ def distribute(tasks: list, run: Callable[[object], None], comm=None, poll: floa
                     if ready:
                         break
                     time.sleep(poll)
-                task = take()
+                task = tasks.take(source)
                 comm.send(task, dest=source, tag=2)
                 finished += task is None
 
         server = threading.Thread(target=serve, daemon=True)
         server.start()
-        while (task := take()) is not None:
+        while (task := tasks.take(0)) is not None:
             run(task)
         server.join()
     else:
@@ -1176,8 +1202,7 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
             raise ValueError(error)
         return 2
     names = [f"{field_name}={v:.10g}" for v in values]
-    todo = comm.bcast(ends_first([i for i, n in enumerate(names)
-                                  if not (tasks_dir / f"{n}.json").exists()])
+    todo = comm.bcast([i for i, n in enumerate(names) if not (tasks_dir / f"{n}.json").exists()]
                       if rank == 0 else None, root=0)
     t0 = time.perf_counter()
 
@@ -1197,7 +1222,7 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
               f"{time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
     try:
-        distribute(todo, run, comm)
+        distribute(CostlyEndFirst(todo), run, comm)
     except KeyboardInterrupt:
         kept = sum(1 for _ in tasks_dir.glob("*.json"))
         print(f"granflow atlas: interrupted on rank {rank}; {kept} of {len(names)} tasks kept "

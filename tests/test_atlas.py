@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granflow_fem.atlas import KINDS, Atlas
+from granflow_fem.atlas import KINDS, Atlas, CostlyEndFirst
 from granflow_fem.chute import Chute
 from granflow_fem.cli import main
 from granflow_fem.continuation import Event
@@ -170,6 +170,37 @@ def test_sweep_on_two_ranks_and_resume(tmp_path) -> None:
     assert {f.name: f.stat().st_mtime_ns for f in (tmp_path / "cut" / "tasks").glob("*.json")
             if f.name in kept} == kept
     assert np.all(np.diff([t["value"] for t in resumed["tasks"]]) > 0)
+
+
+def _makespan(costs: list[float], ranks: int) -> tuple[float, list[int]]:
+    """Simulated sweep: ``ranks`` workers take tasks (their costs) from a CostlyEndFirst queue
+    driven by a simulated clock; the wall time and the order handed out."""
+    now = [0.0]
+    queue = CostlyEndFirst(list(range(len(costs))), clock=lambda: now[0])
+    free = {r: 0.0 for r in range(ranks)}          # rank -> when it asks next
+    order = []
+    while free:
+        rank = min(free, key=lambda r: (free[r], r))
+        now[0] = free.pop(rank)
+        task = queue.take(rank)
+        if task is not None:
+            order.append(task)
+            free[rank] = now[0] + costs[task]
+    return now[0], order
+
+
+def test_sweep_tasks_go_out_longest_first() -> None:
+    """Costs rising along the sweep (8 tasks, the last 24 s): after the two ends the tasks go
+    out from the costly end, longest first, and 2 ranks finish within the cheapest task of
+    the even split (36 s of 71; from both ends inwards it was 39 s); the same with the costly
+    end first, and every task runs once."""
+    costs = [5.0, 5.5, 6.0, 6.5, 7.0, 8.0, 9.0, 24.0]
+    wall, order = _makespan(costs, 2)
+    assert order == [0, 7, 6, 5, 4, 3, 2, 1]
+    assert wall <= sum(costs) / 2 + min(costs) / 2 + 1e-12
+    wall_rev, order_rev = _makespan(costs[::-1], 2)
+    assert sorted(order_rev) == list(range(8)) and wall_rev == wall
+    assert _makespan(costs, 1)[0] == sum(costs)
 
 
 def test_curve_is_continued_across_corners_and_the_onset_of_frictional_stress() -> None:
