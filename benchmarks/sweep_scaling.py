@@ -17,8 +17,8 @@ folder.  Alternating the two keeps the drift of a shared machine's speed (measur
 
 Run:  make bench-sweep, or .venv/bin/python benchmarks/sweep_scaling.py [--rounds 3]
       [--sweep e=0.88:0.92:8] [--cells 200]   (about 6 minutes)
-Writes benchmarks/SWEEP.md and benchmarks/sweep.json (the raw runs, after each run) and prints
-the report.
+Writes benchmarks/SWEEP.md and benchmarks/sweep.json (the raw runs; while it runs, and if it is
+interrupted, sweep.partial.json) and prints the report.
 Exits 1 if any run fails or two runs disagree.
 """
 
@@ -131,16 +131,23 @@ def main() -> int:
         print(f"sweep_scaling: no mpiexec in {BIN}", file=sys.stderr)
         return 2
     load0, runs = os.getloadavg()[0], []
-    with tempfile.TemporaryDirectory(prefix="granflow_sweep_") as tmp:
-        for k in range(args.rounds):
-            for ranks in (1, 2):
-                r = run(ranks, args.sweep, args.cells, Path(tmp) / f"r{k}n{ranks}")
-                runs.append(r)
-                args.out.with_name("sweep.json").write_text(json.dumps(runs, indent=1))
-                print(f"round {k + 1}, {ranks} rank(s): {r['wall_s']:.1f} s", file=sys.stderr,
-                      flush=True)
+    raw, partial = args.out.with_name("sweep.json"), args.out.with_name("sweep.partial.json")
+    try:
+        with tempfile.TemporaryDirectory(prefix="granflow_sweep_") as tmp:
+            for k in range(args.rounds):
+                for ranks in (1, 2):
+                    r = run(ranks, args.sweep, args.cells, Path(tmp) / f"r{k}n{ranks}")
+                    runs.append(r)
+                    partial.write_text(json.dumps(runs, indent=1))
+                    print(f"round {k + 1}, {ranks} rank(s): {r['wall_s']:.1f} s",
+                          file=sys.stderr, flush=True)
+    except KeyboardInterrupt:
+        print(f"sweep_scaling: interrupted; the {len(runs)} finished runs are in {partial}, "
+              f"{args.out} and {raw} are unchanged", file=sys.stderr)
+        return 130
     text = report(runs, args, (load0, os.getloadavg()[0]))
     args.out.write_text(text)
+    partial.replace(raw)
     print(text)
     return 0 if agree(runs) else 1
 
