@@ -102,8 +102,9 @@ def report(runs: list[dict], args, load: tuple[float, float]) -> str:
             f"{two['task_s'] / (2 * two['wall_s']):.2f} | "
             f"{one['steal_s']:.1f} / {two['steal_s']:.1f} |")
     speedups = sorted(one["wall_s"] / two["wall_s"] for one, two in pairs)
-    lines += ["", f"Speed-up over {len(pairs)} rounds: median **{statistics.median(speedups):.2f}**, "
-              f"range {speedups[0]:.2f}-{speedups[-1]:.2f}.", "",
+    lines += ["", f"Speed-up over {len(pairs)} rounds: median "
+              f"**{statistics.median(speedups):.2f}**, range {speedups[0]:.2f}-{speedups[-1]:.2f}.",
+              "",
               f"Results of all {len(runs)} runs identical (every task's curves, cusps and "
               f"ends, rank and times aside): **{'yes' if agree(runs) else 'NO'}** "
               f"({runs[0]['tasks']} tasks, {len(runs[0]['cusps'])} cusps).", "",
