@@ -607,12 +607,22 @@ class Atlas:
         times ``fine`` of the start (where a pair born at the cusp lies), so that no pair of
         folds or extrema narrower than a plain step is stepped over; the default steps beyond.
         Hold-up extrema (sign changes of dH/ds between points) are located like the others.
+
+        The branch is traced on this atlas's mesh: the state of a point on a fitted mesh is
+        carried to it first (on the fitted one if that fails).  A fitted mesh keeps a vertex on
+        each yield surface of the state it was fitted to, and a one-parameter branch through a
+        window of h/d can pass where a locked part is born or vanishes, which it cannot follow
+        (e = 0.9133, 40 cells: spurious folds, 5 against 1 where the plain mesh counts 3).
         """
         curve, index = self.nearest(point)
-        if curve.owners[index] is not self:
-            return curve.owners[index]._branch_from(curve.states[index], point, value, window,
-                                                    fine)
-        return self._branch_from(curve.states[index], point, value, window, fine)
+        owner, state = curve.owners[index], curve.states[index]
+        if owner is not self:
+            try:
+                carried = owner._carry(curve.kind, state[0], self)
+                state = (carried.X, self.curves_of[curve.kind].sys.reference.copy())
+            except ConvergenceError:
+                return owner._branch_from(state, point, value, window, fine)
+        return self._branch_from(state, point, value, window, fine)
 
     def _branch_from(self, state: tuple[np.ndarray, np.ndarray], point: dict, value: float,
                      window: float, fine: float | None) -> dict[str, list[dict]]:

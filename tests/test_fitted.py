@@ -114,6 +114,26 @@ def test_cusp_mesh_check_converges(tmp_path, capsys):
     assert "--mesh-check" in capsys.readouterr().err
 
 
+def test_fitted_cusps_are_verified_on_the_plain_mesh(tmp_path, capsys):
+    """A cusp found on a fitted stretch of a curve is verified on one-parameter branches of
+    the plain mesh: at e = 0.9133 (40 cells) the branches on the fitted mesh pass where the
+    plug between two yield surfaces vanishes and counted 5 folds against 1 at 15.4468 deg;
+    carried to the plain mesh they count the pair that the plain atlas counts, 3 against 1,
+    and both cusps are verified, at the plain atlas's inclinations to within the mesh error."""
+    args = ["atlas", "--e", "0.9133", "--from", "15.42", "--to", "15.46", "--seeds", "1",
+            "--kinds", "depth_fold", "--cells", "40", "--json"]
+    found = {}
+    for fit in (False, True):
+        assert main(args + ["--out", str(tmp_path / str(fit))] + ["--fit"] * fit) == 0
+        found[fit] = json.loads(capsys.readouterr().out)["cusps"]
+    assert len(found[True]) == len(found[False]) == 2
+    for plain, fitted in zip(found[False], found[True]):
+        assert fitted["verified"] and plain["verified"]
+        assert fitted["branch_counts"] == plain["branch_counts"]
+        assert sorted(fitted["branch_counts"]) == [1, 3]
+        assert fitted["theta"] == pytest.approx(plain["theta"], abs=1e-5)
+
+
 def _lower_extremum(fit: bool) -> tuple[Atlas, Curve]:
     atlas = Atlas(PARAMS, Discretization(cells=60), "theta", 13.55, 13.9, seeds=1,
                   kinds=("mdot_extremum",), fit=fit)
