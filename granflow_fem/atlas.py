@@ -70,6 +70,7 @@ PAIR = (1e-5, 1e-2, (1e-11, 1e-10, 1e-9), 40)  # the pairs a cusp is located fro
 FIT_GAP = (4, 6)          # fitted meshes keep yield surfaces 4 cells apart; the plain mesh is
                           # fitted where they are 6 apart (hysteresis against refit cycles)
 REFIT_PAUSE = 10          # points on the plain mesh before fitting is tried again after a failure
+MEET = 1e-3               # a curve runs into another where their states agree to this
 CHECK = (1e-4, 12)        # a cusp is found again on another mesh from the curve's point at least
                           # 1e-4 of the range away, within 12 curve steps either way
 
@@ -253,6 +254,27 @@ class Atlas:
                     return True
         return False
 
+    def _meets(self, kind: str, row: dict) -> int | None:
+        """The index of a curve of ``kind`` traced before whose polyline passes within MEET of
+        ``row`` in ``over`` (relative to the range), h/d, mdot* and H (relative), or None.  A
+        curve that stopped short of a seed lying on its continuation (a failed refit, a
+        corner) is met again by the curve traced from that seed, which would otherwise retrace
+        it."""
+        here = np.array([row[self.over] / (self.upper - self.lower),
+                         *(row[k] / (1.0 + abs(row[k])) for k in ("depth", "mdot", "holdup"))])
+        for k, curve in enumerate(self.curves):
+            if curve.kind != kind or len(curve.points) < 2:
+                continue
+            pts = np.array([[p[self.over] / (self.upper - self.lower),
+                             *(p[q] / (1.0 + abs(row[q])) for q in ("depth", "mdot", "holdup"))]
+                            for p in curve.points])
+            a, d = pts[:-1], np.diff(pts, axis=0)
+            length2 = np.maximum(np.sum(d * d, axis=1), 1e-300)
+            s = np.clip(np.sum((here - a) * d, axis=1) / length2, 0.0, 1.0)
+            if np.min(np.linalg.norm(a + s[:, None] * d - here, axis=1)) <= MEET:
+                return k
+        return None
+
     def _solve_on(self, curve: Curve, index: int, value: float) -> Point:
         """The point of ``curve`` at ``over`` = value, by Newton from its point ``index``."""
         cont = curve.owners[index].curves_of[curve.kind]
@@ -321,6 +343,11 @@ class Atlas:
                             end = reason
                             break
                         keep(item)
+                        joined = self._meets(kind, atlas._row(item))
+                        if joined is not None:
+                            end = (f"runs into curve {joined} (the same curve, traced from "
+                                   "another seed)")
+                            break
                         if self.fit and len(pts) >= fit_from and atlas._refit_due():
                             refit = item
                             break

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granflow_fem.atlas import KINDS, Atlas, CostlyEndFirst
+from granflow_fem.atlas import KINDS, Atlas, CostlyEndFirst, Curve
 from granflow_fem.chute import Chute
 from granflow_fem.cli import main
 from granflow_fem.continuation import Event
@@ -170,6 +170,32 @@ def test_sweep_on_two_ranks_and_resume(tmp_path) -> None:
     assert {f.name: f.stat().st_mtime_ns for f in (tmp_path / "cut" / "tasks").glob("*.json")
             if f.name in kept} == kept
     assert np.all(np.diff([t["value"] for t in resumed["tasks"]]) > 0)
+
+
+def test_a_curve_traced_again_from_its_continuation_stops_where_it_meets_the_first() -> None:
+    """A fold curve cut short (as by a failed refit or a corner) and a seed further along it:
+    the curve traced from the seed goes on past the seed one way and, the other way, stops
+    where it meets the cut curve instead of retracing it."""
+    atlas = Atlas(make_parameters("smooth", "frictional-collisional"),
+                  Discretization(cells=CELLS), "theta", 14.9, 15.1, seeds=1,
+                  kinds=("depth_fold",))
+    atlas.run()
+    full = atlas.curves[0]
+    n = len(full.points)
+    start = atlas._solve_on(full, 3 * n // 4, full.points[3 * n // 4]["theta"])
+    cut = n // 2
+    atlas.curves[:] = [Curve(full.kind, full.points[:cut], [], full.ends[:1],
+                             full.states[:cut], [], full.owners[:cut])]
+    again = atlas.trace("depth_fold", start)
+    met = [e for e in again.ends if e["reason"].startswith("runs into curve 0")]
+    assert len(met) == 1 and len(again.ends) == 2
+    # it stops within a step of the cut end, and its other end is the full curve's
+    theta_cut = full.points[cut - 1]["theta"]
+    steps = np.abs(np.diff([p["theta"] for p in full.points]))
+    assert abs(met[0]["theta"] - theta_cut) <= 2 * steps.max()
+    other = next(e for e in again.ends if e is not met[0])
+    assert any(other["theta"] == pytest.approx(e["theta"], abs=1e-9) and
+               other["depth"] == pytest.approx(e["depth"], rel=1e-6) for e in full.ends)
 
 
 def _makespan(costs: list[float], ranks: int) -> tuple[float, list[int]]:
