@@ -29,12 +29,16 @@ import hashlib
 import json
 import os
 import shlex
+import shutil
+import signal
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from granflow_fem.atlas import parse_sweep
 
 HERE = Path(__file__).resolve().parent
 BIN = Path(sys.executable).parent
@@ -52,17 +56,36 @@ def steal() -> float:
         return 0.0
 
 
+class Failed(Exception):
+    """A sweep run that did not give its JSON summary."""
+
+
 def run(ranks: int, sweep: str, cells: int, out: Path) -> dict:
-    """One sweep on ``ranks`` ranks into ``out``: its summary plus the process wall time."""
+    """One sweep on ``ranks`` ranks into ``out``: its summary plus the process wall time.
+    mpiexec and its ranks run in their own process group, which a Ctrl-C here interrupts
+    (SIGINT, then SIGKILL after 30 s), so that no rank is left running."""
     cmd = [str(BIN / "mpiexec"), "-n", str(ranks), str(BIN / "granflow"), *ATLAS,
            "--cells", str(cells), "--sweep", sweep, "--out", str(out)]
     start, stolen = time.perf_counter(), steal()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate()
+    except KeyboardInterrupt:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+        raise
     wall, stolen = time.perf_counter() - start, steal() - stolen
     if proc.returncode != 0:
-        raise SystemExit(f"sweep_scaling: {shlex.join(cmd)} exited {proc.returncode}:\n"
-                         f"{proc.stderr[-2000:]}")
-    summary = json.loads(proc.stdout)
+        raise Failed(f"{shlex.join(cmd)} exited {proc.returncode} (its output is kept in "
+                     f"{out}):\n{stderr[-2000:]}")
+    try:
+        summary = json.loads(stdout)
+    except json.JSONDecodeError:
+        raise Failed(f"{shlex.join(cmd)} printed no JSON summary:\n{stdout[:2000]}") from None
     tasks = summary["tasks"]
     results = {f.name: {k: v for k, v in json.loads(f.read_text()).items()
                         if k not in ("rank", "task_time_s", "wall_time_s", "out")}
@@ -128,24 +151,36 @@ def main() -> int:
     args = ap.parse_args()
     if args.rounds < 1 or args.cells < 4:
         ap.error("--rounds must be at least 1 and --cells at least 4")
+    raw, partial = args.out.with_name("sweep.json"), args.out.with_name("sweep.partial.json")
+    try:
+        parse_sweep(args.sweep)
+    except ValueError as err:
+        ap.error(str(err))
+    if args.out.suffix != ".md" or not args.out.parent.is_dir():
+        ap.error(f"--out {args.out}: a .md file in an existing folder")
     if not (BIN / "mpiexec").exists():
         print(f"sweep_scaling: no mpiexec in {BIN}", file=sys.stderr)
         return 2
+    partial.unlink(missing_ok=True)
     load0, runs = os.getloadavg()[0], []
-    raw, partial = args.out.with_name("sweep.json"), args.out.with_name("sweep.partial.json")
+    tmp = Path(tempfile.mkdtemp(prefix="granflow_sweep_"))
     try:
-        with tempfile.TemporaryDirectory(prefix="granflow_sweep_") as tmp:
-            for k in range(args.rounds):
-                for ranks in (1, 2):
-                    r = run(ranks, args.sweep, args.cells, Path(tmp) / f"r{k}n{ranks}")
-                    runs.append(r)
-                    partial.write_text(json.dumps(runs, indent=1))
-                    print(f"round {k + 1}, {ranks} rank(s): {r['wall_s']:.1f} s",
-                          file=sys.stderr, flush=True)
-    except KeyboardInterrupt:
-        print(f"sweep_scaling: interrupted; the {len(runs)} finished runs are in {partial}, "
-              f"{args.out} and {raw} are unchanged", file=sys.stderr)
-        return 130
+        for k in range(args.rounds):
+            for ranks in (1, 2):
+                r = run(ranks, args.sweep, args.cells, tmp / f"r{k}n{ranks}")
+                runs.append(r)
+                partial.write_text(json.dumps(runs, indent=1))
+                print(f"round {k + 1}, {ranks} rank(s): {r['wall_s']:.1f} s",
+                      file=sys.stderr, flush=True)
+    except (KeyboardInterrupt, Failed) as err:
+        kept = f"the {len(runs)} finished runs are in {partial}" if runs else "no run finished"
+        why = "interrupted" if isinstance(err, KeyboardInterrupt) else f"failed: {err}"
+        print(f"sweep_scaling: {why}\n{kept}; {args.out} and {raw} are unchanged",
+              file=sys.stderr)
+        if isinstance(err, KeyboardInterrupt):   # a failed run's output stays, to be read
+            shutil.rmtree(tmp, ignore_errors=True)
+        return 130 if isinstance(err, KeyboardInterrupt) else 1
+    shutil.rmtree(tmp)
     text = report(runs, args, (load0, os.getloadavg()[0]))
     args.out.write_text(text)
     partial.replace(raw)

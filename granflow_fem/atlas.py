@@ -70,7 +70,9 @@ PAIR = (1e-5, 1e-2, (1e-11, 1e-10, 1e-9), 40)  # the pairs a cusp is located fro
 FIT_GAP = (4, 6)          # fitted meshes keep yield surfaces 4 cells apart; the plain mesh is
                           # fitted where they are 6 apart (hysteresis against refit cycles)
 REFIT_PAUSE = 10          # points on the plain mesh before fitting is tried again after a failure
-MEET = 1e-3               # a curve runs into another where their states agree to this
+MEET = 5e-4               # a curve runs into another where their states agree to this (the
+                          # same curve on two fitted meshes: within 1.6e-4; the two sides of a
+                          # cusp one step from it: 1.2e-3 apart)
 CHECK = (1e-4, 12)        # a cusp is found again on another mesh from the curve's point at least
                           # 1e-4 of the range away, within 12 curve steps either way
 
@@ -623,33 +625,50 @@ class Atlas:
                    key=lambda ci: abs(ci[0].points[ci[1]][self.over] - point[self.over])
                    + abs(ci[0].points[ci[1]]["depth"] - point["depth"]) / (1 + point["depth"]))
 
-    def branch_near(self, point: dict, value: float, window: float, fine: float | None = None
-                    ) -> dict[str, list[dict]]:
+    def branch_starts(self, point: dict) -> list[tuple["Atlas", tuple, str]]:
+        """Where to trace the one-parameter branches that check ``point`` (a cusp) from: the
+        state of the nearest curve point as (atlas, (Y, kernel reference), mesh), first on this
+        atlas's plain mesh and then, for a point of a fitted stretch, on its fitted mesh.
+
+        A fitted state is carried to the plain mesh from the nearest point it can be carried
+        from, stepping away from the cusp (at the cusp itself Newton at fixed ``over`` may
+        have no solution on the other mesh).  The plain mesh comes first because a fitted mesh
+        keeps a vertex on each yield surface of the state it was fitted to, and a branch
+        through a window of h/d can pass where a locked part is born or vanishes, which it
+        cannot follow (e = 0.9133, 40 cells: spurious folds, 5 against 1 where the plain mesh
+        counts 3)."""
+        curve, index = self.nearest(point)
+        owner, state = curve.owners[index], curve.states[index]
+        if owner is self:
+            return [(self, state, "plain")]
+        starts = [(owner, state, "fitted")]
+        order = sorted(range(max(index - CHECK[1], 0), min(index + CHECK[1] + 1,
+                                                           len(curve.points))),
+                       key=lambda k: abs(k - index))
+        for k in order:
+            try:
+                carried = curve.owners[k]._carry(curve.kind, curve.states[k][0], self)
+            except ConvergenceError:
+                continue
+            return [(self, (carried.X, self.curves_of[curve.kind].sys.reference.copy()),
+                     "plain")] + starts
+        return starts
+
+    def branch_near(self, point: dict, value: float, window: float, fine: float | None = None,
+                    start: tuple["Atlas", tuple, str] | None = None) -> dict[str, list[dict]]:
         """The folds and extrema (rows of depth, mdot, holdup) on the one-parameter
         branch at ``over`` = value, h/d within ``window`` of ``point``: traced both ways by
-        plain continuation in h/d from the state of the nearest curve point.  An independent
-        check of a cusp: a pair on one side, none on the other.
+        plain continuation in h/d from the state of the nearest curve point (``start``, one of
+        :meth:`branch_starts`; default the first).  An independent check of a cusp: a pair on
+        one side, none on the other.
 
         ``fine``: the arclength steps are at most ``fine`` within VERIFY_FINE[1] / VERIFY_FINE[0]
         times ``fine`` of the start (where a pair born at the cusp lies), so that no pair of
         folds or extrema narrower than a plain step is stepped over; the default steps beyond.
         Hold-up extrema (sign changes of dH/ds between points) are located like the others.
-
-        The branch is traced on this atlas's mesh: the state of a point on a fitted mesh is
-        carried to it first (on the fitted one if that fails).  A fitted mesh keeps a vertex on
-        each yield surface of the state it was fitted to, and a one-parameter branch through a
-        window of h/d can pass where a locked part is born or vanishes, which it cannot follow
-        (e = 0.9133, 40 cells: spurious folds, 5 against 1 where the plain mesh counts 3).
         """
-        curve, index = self.nearest(point)
-        owner, state = curve.owners[index], curve.states[index]
-        if owner is not self:
-            try:
-                carried = owner._carry(curve.kind, state[0], self)
-                state = (carried.X, self.curves_of[curve.kind].sys.reference.copy())
-            except ConvergenceError:
-                return owner._branch_from(state, point, value, window, fine)
-        return self._branch_from(state, point, value, window, fine)
+        atlas, state, _ = start or self.branch_starts(point)[0]
+        return atlas._branch_from(state, point, value, window, fine)
 
     def _branch_from(self, state: tuple[np.ndarray, np.ndarray], point: dict, value: float,
                      window: float, fine: float | None) -> dict[str, list[dict]]:
@@ -734,8 +753,10 @@ class Atlas:
         """Check a cusp on one-parameter branches in h/d near it (plain continuation, not the
         extended system that found it).
 
-        ``branch_counts``: the points of ``kind`` within h/d +- window of the cusp on the
-        branches at over = cusp -+ ``delta``; ``verified``: they differ by two (a pair is born
+        ``verify_mesh``: "plain", or "fitted" where the branches on the plain mesh failed
+        (:meth:`branch_starts`).  ``branch_counts``: the points of ``kind`` within h/d +-
+        window of the cusp on the branches at over = cusp -+ ``delta``; ``verified``: they
+        differ by two (a pair is born
         at the cusp) and the pair closes up towards the cusp: on the branch at a quarter of the
         offset the gap of the kind's quantity (h/d, mdot* or H) between the two points of the
         pair (the two closest in h/d) is ``closing`` times smaller (4^(3/2) = 8 at a cusp;
@@ -758,17 +779,22 @@ class Atlas:
                            for i, a in enumerate(rows) for b in rows[i + 1:])
             return pairs[0][1] if pairs else math.nan
 
-        try:
-            found = [self.branch_near(cusp, value + d, window, fine)[kind]
-                     for d in (-delta, delta)]
-            out["branch_counts"] = counts = [len(f) for f in found]
-            if abs(counts[0] - counts[1]) != 2:
-                return dict(out, verified=False)
-            side = 1 if counts[1] > counts[0] else 0
-            closer = self.branch_near(cusp, value + (2 * side - 1) * delta / 4, window,
-                                      None if fine is None else fine / 2)[kind]
-        except ConvergenceError as err:
-            return dict(out, verified=None, verify_error=str(err))
+        starts = self.branch_starts(cusp)
+        for n, start in enumerate(starts):      # the plain mesh; a fitted one if that fails
+            out["verify_mesh"] = start[2]
+            try:
+                found = [self.branch_near(cusp, value + d, window, fine, start)[kind]
+                         for d in (-delta, delta)]
+                out["branch_counts"] = counts = [len(f) for f in found]
+                if abs(counts[0] - counts[1]) != 2:
+                    return dict(out, verified=False)
+                side = 1 if counts[1] > counts[0] else 0
+                closer = self.branch_near(cusp, value + (2 * side - 1) * delta / 4, window,
+                                          None if fine is None else fine / 2, start)[kind]
+                break
+            except ConvergenceError as err:
+                if n == len(starts) - 1:
+                    return dict(out, verified=None, verify_error=str(err))
         wide, narrow = gap(found[side]), gap(closer)
         closing = wide / narrow if narrow > 0 else math.nan
         out["closing"] = closing if math.isfinite(closing) else None
@@ -903,7 +929,9 @@ class Atlas:
                     start = self._start(kind, seed, value)
                 except ConvergenceError:
                     continue
+                reference = self.curves_of[kind].sys.reference   # covered() solves on others
                 if not self.covered(kind, start):
+                    self.curves_of[kind].sys.reference = reference
                     self.trace(kind, start, report)
         return self.result(verify=True)
 
@@ -956,8 +984,8 @@ def write_atomic(path, text: str) -> None:
 class CostlyEndFirst:
     """The tasks of a sweep, in the order of the swept parameter, handed out from its costlier
     end: the two ends first, then always the next task from the end that looks costlier.  An
-    end's cost is the time of its task that finished last, or the time so far of its newest
-    task while that has run longer; on a tie, the end with a task still running.  The cost of an
+    end's cost is the time of its newest finished task, or the time so far of its newest task
+    while that has run longer; on a tie, the end with a task still running.  The cost of an
     atlas tends to change steadily along a swept parameter, so this hands the tasks out longest
     first, the order that keeps the tail of a sweep short, without knowing their costs in
     advance.
@@ -972,13 +1000,14 @@ class CostlyEndFirst:
 
         self._tasks, self._clock, self._lock = deque(tasks), clock, threading.Lock()
         self._newest: dict[int, list] = {}      # end (0: low, 1: high) -> [start, finished]
-        self._last: dict[int, float] = {0: 0.0, 1: 0.0}   # end -> time of its last finished
+        # end -> (start, time) of its newest finished task
+        self._last: dict[int, tuple[float, float]] = {0: (-math.inf, 0.0), 1: (-math.inf, 0.0)}
         self._running: dict[int, tuple] = {}    # rank -> (end, [start, finished]) of its task
 
     def _cost(self, end: int, now: float) -> tuple[float, bool]:
         start, finished = self._newest[end]
         running = not finished
-        return max(self._last[end], now - start if running else 0.0), running
+        return max(self._last[end][1], now - start if running else 0.0), running
 
     def take(self, rank: int):
         """The next task for ``rank``, which has finished its previous one; None when none is
@@ -988,7 +1017,8 @@ class CostlyEndFirst:
             if rank in self._running:
                 end, record = self._running.pop(rank)
                 record[1] = True
-                self._last[end] = now - record[0]
+                if record[0] > self._last[end][0]:   # an older task of that end says less
+                    self._last[end] = (record[0], now - record[0])
             if not self._tasks:
                 return None
             end = (0 if 0 not in self._newest else 1 if 1 not in self._newest else

@@ -129,6 +129,7 @@ def test_fitted_cusps_are_verified_on_the_plain_mesh(tmp_path, capsys):
     assert len(found[True]) == len(found[False]) == 2
     for plain, fitted in zip(found[False], found[True]):
         assert fitted["verified"] and plain["verified"]
+        assert fitted["verify_mesh"] == plain["verify_mesh"] == "plain"
         assert fitted["branch_counts"] == plain["branch_counts"]
         assert sorted(fitted["branch_counts"]) == [1, 3]
         assert fitted["theta"] == pytest.approx(plain["theta"], abs=1e-5)
