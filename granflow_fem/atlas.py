@@ -262,14 +262,14 @@ class Atlas:
         curve that stopped short of a seed lying on its continuation (a failed refit, a
         corner) is met again by the curve traced from that seed, which would otherwise retrace
         it."""
-        here = np.array([row[self.over] / (self.upper - self.lower),
-                         *(row[k] / (1.0 + abs(row[k])) for k in ("depth", "mdot", "holdup"))])
+        keys = (self.over, "depth", "mdot", "holdup")
+        here = np.array([row[q] for q in keys])
+        scale = np.array([self.upper - self.lower, *(1.0 + np.abs(here[1:]))])
+        here = here / scale
         for k, curve in enumerate(self.curves):
             if curve.kind != kind or len(curve.points) < 2:
                 continue
-            pts = np.array([[p[self.over] / (self.upper - self.lower),
-                             *(p[q] / (1.0 + abs(row[q])) for q in ("depth", "mdot", "holdup"))]
-                            for p in curve.points])
+            pts = np.array([[p[q] for q in keys] for p in curve.points]) / scale
             a, d = pts[:-1], np.diff(pts, axis=0)
             length2 = np.maximum(np.sum(d * d, axis=1), 1e-300)
             s = np.clip(np.sum((here - a) * d, axis=1) / length2, 0.0, 1.0)

@@ -476,7 +476,7 @@ class ExtendedSystem:
         self.reference: np.ndarray | None = None
         self._e = np.zeros(base.m)
         self._e[-1] = 1.0
-        self.A: "sp.csc_matrix | None" = None
+        self.A: "sp.csr_matrix | None" = None
         self._lu = None
 
     def norm(self, v: np.ndarray) -> float:
@@ -544,7 +544,7 @@ class ExtendedSystem:
         self.reference = self.weight[: b.m] * t / scale
         rows = sp.hstack([J[:-1], sp.csr_matrix(R_mu[:, None])])
         border = np.vstack([np.concatenate([g_X, [g_mu]]), self.arclength])
-        self.A = sp.vstack([rows, sp.csr_matrix(border)]).tocsc()
+        self.A = sp.vstack([rows, sp.csr_matrix(border)]).tocsr()
         self._lu = None
         return np.concatenate([R, [g, self.arclength @ Y - self.arclength_rhs]])
 
@@ -562,7 +562,7 @@ class ExtendedSystem:
     def residual(self, Y: np.ndarray | None = None) -> np.ndarray:
         return self._assemble(self.get() if Y is None else Y)
 
-    def jacobian(self, Y: np.ndarray | None = None) -> "sp.csc_matrix":
+    def jacobian(self, Y: np.ndarray | None = None) -> "sp.csr_matrix":
         self._assemble(self.get() if Y is None else Y)
         return self.A
 
