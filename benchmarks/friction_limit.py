@@ -30,10 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow_fem.chute import Chute
-from granflow_fem.continuation import Event, Point
-from granflow_fem.model import Discretization
-from granflow_fem.params import DEFAULT_EPS, make_parameters
+from granflow_fem.chute.steady import Chute
+from granflow_fem.solvers.continuation import Event, Point
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.core.parameters import DEFAULT_EPS, make_parameters
 
 HERE = Path(__file__).parent
 DEPTH = 9.89

@@ -57,8 +57,8 @@ import numpy as np
 from scipy.integrate import solve_bvp
 from scipy.optimize import minimize_scalar
 
-from granflow_fem import closures as cl
-from granflow_fem.params import Parameters
+from granflow_fem.physics import closures as cl
+from granflow_fem.core.parameters import Parameters
 
 
 class PeerError(RuntimeError):

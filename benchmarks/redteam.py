@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow_fem import cli
+from granflow_fem.app import cli
 
 HERE = Path(__file__).parent
 SEED = 20261215

@@ -108,9 +108,11 @@ def solve_point(pt: dict, timeout: float) -> dict:
     """One API solve; returns status converged | failed | defect with details."""
     import signal
 
-    from granflow_fem.chute import Chute, NoSteadyState
-    from granflow_fem.params import ParameterError, make_parameters
-    from granflow_fem.solver import ConvergenceError
+    from granflow_fem.chute.steady import Chute
+    from granflow_fem.core.errors import NoSteadyState
+    from granflow_fem.core.errors import ParameterError
+    from granflow_fem.core.parameters import make_parameters
+    from granflow_fem.core.errors import ConvergenceError
 
     t0 = time.perf_counter()
     signal.signal(signal.SIGALRM, _alarm)

@@ -63,12 +63,13 @@ sys.path.insert(0, str(HERE.parent))
 
 from benchmarks.auto07p import run as auto07p  # noqa: E402
 from benchmarks.peer_bvp import PeerBVP, PeerError, PeerState  # noqa: E402
-from granflow_fem import analytic  # noqa: E402
-from granflow_fem.chute import Chute, NoSteadyState, solve_to_tolerance  # noqa: E402
-from granflow_fem.continuation import Point  # noqa: E402
-from granflow_fem.model import Discretization  # noqa: E402
-from granflow_fem.params import make_parameters  # noqa: E402
-from granflow_fem.solver import ConvergenceError  # noqa: E402
+from granflow_fem.physics import analytic  # noqa: E402
+from granflow_fem.chute.steady import Chute, solve_to_tolerance
+from granflow_fem.core.errors import NoSteadyState  # noqa: E402
+from granflow_fem.solvers.continuation import Point  # noqa: E402
+from granflow_fem.discretize.model import Discretization  # noqa: E402
+from granflow_fem.core.parameters import make_parameters  # noqa: E402
+from granflow_fem.core.errors import ConvergenceError  # noqa: E402
 
 TABLE3 = 9.89
 NEIGHBOUR = 9.79                 # a nearby state: Newton from it takes 4 iterations
@@ -639,9 +640,9 @@ def transient_section(quick: bool, log=print) -> dict | None:
     1e-9) and the steady mdot* against the steady solver.  Returns None without the module.
     """
     try:
-        from granflow_fem.dynamics import ChuteFlow
-        from granflow_fem.model import ChuteModel
-        from granflow_fem.timestep import StepPolicy
+        from granflow_fem.chute.transient import ChuteFlow
+        from granflow_fem.discretize.model import ChuteModel
+        from granflow_fem.solvers.timestep import StepPolicy
     except ImportError:
         return None
     T_FIXED = 100.0

@@ -33,12 +33,12 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from granflow_fem.chute import Chute
-from granflow_fem.continuation import Point
-from granflow_fem.dynamics import ChuteFlow, branch_stability
-from granflow_fem.model import Discretization
-from granflow_fem.params import make_parameters
-from granflow_fem.timestep import StepPolicy
+from granflow_fem.chute.steady import Chute
+from granflow_fem.solvers.continuation import Point
+from granflow_fem.chute.transient import ChuteFlow, branch_stability
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.core.parameters import make_parameters
+from granflow_fem.solvers.timestep import StepPolicy
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 CI = bool(os.environ.get("CI"))

@@ -37,9 +37,9 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from granflow_fem import figures
-from granflow_fem.analytic import haff, haff_depth_curve
-from granflow_fem.params import make_parameters
+from granflow_fem.io import figures
+from granflow_fem.physics.analytic import haff, haff_depth_curve
+from granflow_fem.core.parameters import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 N = 200

@@ -40,10 +40,10 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow_fem import figures
-from granflow_fem.chute import Chute
-from granflow_fem.model import Discretization
-from granflow_fem.params import make_parameters
+from granflow_fem.io import figures
+from granflow_fem.chute.steady import Chute
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.core.parameters import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 CI = bool(os.environ.get("CI"))

@@ -35,12 +35,12 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from granflow_fem import figures
-from granflow_fem.analytic import locked_flow, locked_temperature
-from granflow_fem.chute import Chute
-from granflow_fem.model import Discretization
-from granflow_fem.io import ProfileSeries
-from granflow_fem.params import make_parameters
+from granflow_fem.io import figures
+from granflow_fem.physics.analytic import locked_flow, locked_temperature
+from granflow_fem.chute.steady import Chute
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.io.xdmf import ProfileSeries
+from granflow_fem.core.parameters import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 CI = bool(os.environ.get("CI"))

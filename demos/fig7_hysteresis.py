@@ -60,14 +60,16 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from granflow_fem.chute import Chute
-from granflow_fem.dynamics import ChuteFlow
-from granflow_fem.figures import plot_branch
-from granflow_fem.io import BranchRecorder, ProfileSeries, branch_growth, write_csv
-from granflow_fem.model import Discretization
-from granflow_fem.params import make_parameters
-from granflow_fem.spacetime import render_spacetime, write_spacetime
-from granflow_fem.timestep import StepPolicy
+from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.io.figures import plot_branch
+from granflow_fem.chute.branch import BranchRecorder, branch_growth
+from granflow_fem.io.xdmf import ProfileSeries
+from granflow_fem.io.tables import write_csv
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.core.parameters import make_parameters
+from granflow_fem.io.spacetime import render_spacetime, write_spacetime
+from granflow_fem.solvers.timestep import StepPolicy
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 CI = bool(os.environ.get("CI"))

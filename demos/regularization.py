@@ -43,10 +43,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from granflow_fem.chute import Chute
-from granflow_fem.dynamics import ChuteFlow
-from granflow_fem.params import DEFAULT_EPS, make_parameters
-from granflow_fem.timestep import StepPolicy
+from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.core.parameters import DEFAULT_EPS, make_parameters
+from granflow_fem.solvers.timestep import StepPolicy
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 CI = bool(os.environ.get("CI"))

@@ -17,9 +17,9 @@ import os
 import time
 from pathlib import Path
 
-from granflow_fem.analytic import locked_flow
-from granflow_fem.chute import Chute
-from granflow_fem.params import make_parameters
+from granflow_fem.physics.analytic import locked_flow
+from granflow_fem.chute.steady import Chute
+from granflow_fem.core.parameters import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
 DEPTH = 9.89

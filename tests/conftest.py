@@ -29,9 +29,9 @@ class Steady:
 
 def _solve(theory: str, parameter: str, target: float, cells: int | None = None,
            near_mdot: float | None = None) -> Steady:
-    from granflow_fem.chute import Chute
-    from granflow_fem.model import Discretization
-    from granflow_fem.params import make_parameters
+    from granflow_fem.chute.steady import Chute
+    from granflow_fem.discretize.model import Discretization
+    from granflow_fem.core.parameters import make_parameters
 
     params = make_parameters("smooth", theory, theta=15.0)
     disc = Discretization() if cells is None else Discretization(cells=cells)
@@ -73,7 +73,7 @@ def coarse(steady) -> Steady:
 @pytest.fixture(scope="session")
 def table3_fine(steady) -> Steady:
     """The Table 3 point at twice the default number of cells."""
-    from granflow_fem.model import Discretization
+    from granflow_fem.discretize.model import Discretization
 
     return steady("frictional-collisional", "depth", TABLE3_DEPTH,
                   cells=2 * Discretization().cells)
@@ -86,9 +86,9 @@ def settled_flow():
     by Newton on the steady problem."""
     import numpy as np
 
-    from granflow_fem import closures as cl
-    from granflow_fem.dynamics import ChuteFlow
-    from granflow_fem.model import ChuteModel, Discretization
+    from granflow_fem.physics import closures as cl
+    from granflow_fem.chute.transient import ChuteFlow
+    from granflow_fem.discretize.model import ChuteModel, Discretization
 
     def make(state: Steady, cells: int | None = None, normal_inertia: bool = False):
         disc = state.disc if cells is None else Discretization(cells=cells)

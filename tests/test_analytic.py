@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from granflow_fem import analytic
-from granflow_fem.params import make_parameters
+from granflow_fem.physics import analytic
+from granflow_fem.core.parameters import make_parameters
 
 TABLE3_EXPLICIT = {"nu_mean": (0.566, 3), "T_base": (0.1195, 4), "u_slip": (0.4236, 4),
                    "Y_L": (0.0744, 4), "u_surface": (0.4445, 4), "mdot": (3.980, 3)}

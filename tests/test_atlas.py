@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granflow_fem.atlas import KINDS, Atlas, CostlyEndFirst, Curve
-from granflow_fem.chute import Chute
-from granflow_fem.cli import main
-from granflow_fem.continuation import Event
-from granflow_fem.model import Discretization
-from granflow_fem.params import make_parameters
+from granflow_fem.chute.atlas import KINDS, Atlas, CostlyEndFirst, Curve
+from granflow_fem.chute.steady import Chute
+from granflow_fem.app.cli import main
+from granflow_fem.solvers.continuation import Event
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.core.parameters import make_parameters
 
 CELLS = 40
 MPIEXEC = Path(sys.executable).parent / "mpiexec"

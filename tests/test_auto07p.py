@@ -28,7 +28,7 @@ KEYS = ("mdot", "u_surface", "u_slip", "T_base", "holdup", "nu_surface")
 
 @pytest.fixture(scope="module")
 def auto_fig7a(tmp_path_factory):
-    from granflow_fem.params import make_parameters
+    from granflow_fem.core.parameters import make_parameters
 
     params = make_parameters("smooth", "frictional-collisional", theta=15.0)
     return auto07p.fig7a(params, auto07p.Settings(ntst=50), tmp_path_factory.mktemp("auto07p"))

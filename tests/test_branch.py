@@ -14,12 +14,12 @@ import math
 
 import pytest
 
-from granflow_fem.analytic import haff
-from granflow_fem.chute import Chute
-from granflow_fem.cli import main
-from granflow_fem.continuation import Event, Point
-from granflow_fem.model import Discretization
-from granflow_fem.params import make_parameters
+from granflow_fem.physics.analytic import haff
+from granflow_fem.chute.steady import Chute
+from granflow_fem.app.cli import main
+from granflow_fem.solvers.continuation import Event, Point
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.core.parameters import make_parameters
 
 COLUMNS = ("depth", "holdup", "mdot", "T_base", "u_slip", "u_surface", "nu_mean", "nu_surface")
 

@@ -9,10 +9,10 @@ import json
 
 import pytest
 
-from granflow_fem.chute import Chute
-from granflow_fem.cli import main
-from granflow_fem.model import Discretization
-from granflow_fem.params import make_parameters
+from granflow_fem.chute.steady import Chute
+from granflow_fem.app.cli import main
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.core.parameters import make_parameters
 
 LOWER, UPPER = 3.5, 8.0          # the S of Fig 7a: both folds and both mdot* extrema
 REFERENCE_CELLS = 800

@@ -19,8 +19,8 @@ from mpi4py import MPI
 import basix.ufl
 from dolfinx import fem, mesh
 
-from granflow_fem.continuation import Continuation, Event, Point, StepControl
-from granflow_fem.solver import BorderedSystem
+from granflow_fem.solvers.continuation import Continuation, Event, Point, StepControl
+from granflow_fem.solvers.bordered import BorderedSystem
 
 
 def bratu_fold() -> tuple[float, float]:

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from granflow_fem import analytic, cli
-from granflow_fem.params import make_parameters
+from granflow_fem.physics import analytic
+from granflow_fem.app import cli
+from granflow_fem.core.parameters import make_parameters
 
 STEADY_ARGS = ["steady", "--plane", "smooth", "--theta", "15", "--theory",
                "frictional-collisional", "--depth", "9.89", "--json"]

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 import granflow_fem.io
-from granflow_fem import cli
-from granflow_fem.dynamics import ChuteFlow
-from granflow_fem.io import read_profile_series
-from granflow_fem.model import ChuteModel
-from granflow_fem.timestep import StepPolicy
+from granflow_fem.app import cli
+from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.io.xdmf import read_profile_series
+from granflow_fem.discretize.model import ChuteModel
+from granflow_fem.solvers.timestep import StepPolicy
 
 CELLS = ["--cells", "60"]
 TRANSIENT_KEYS = {"t_final", "steps", "rejected_steps", "depth", "mdot", "steady", "mass_error"}

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granflow_fem import cli
-from granflow_fem.io import read_profile_series
+from granflow_fem.app import cli
+from granflow_fem.io.xdmf import read_profile_series
 
 FAST = ["--cells", "40"]
 
@@ -158,9 +158,11 @@ def test_failure_json_has_the_reason(capsys) -> None:
 # suite is near that), Ctrl-C raised at the given call of an io method when one is named
 _RUN = """
 import sys
-from granflow_fem import cli, io
+from granflow_fem.app import cli
+from granflow_fem.io import console, tables, xdmf
 if sys.argv[1]:
-    cls, name = getattr(io, sys.argv[1].split(".")[0]), sys.argv[1].split(".")[1]
+    owner, name = sys.argv[1].split(".")
+    cls = next(getattr(m, owner) for m in (console, tables, xdmf) if hasattr(m, owner))
     original, count = getattr(cls, name), [0]
     def wrapper(self, *args, **kwargs):
         count[0] += 1

@@ -11,10 +11,10 @@ import sys
 
 import pytest
 
-import granflow_fem.chute as chute_module
-from granflow_fem.chute import Chute
-from granflow_fem.model import Discretization
-from granflow_fem.params import make_parameters
+import granflow_fem.chute.steady as chute_module
+from granflow_fem.chute.steady import Chute
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.core.parameters import make_parameters
 
 MESH = Discretization(cells=60)
 # mdot* at Table 3 (smooth plane, 15 deg, h/d 9.89, inverse friction law) of the exact model:

@@ -7,10 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granflow_fem.chute import Chute, NoSteadyState
-from granflow_fem.dynamics import ChuteFlow
-from granflow_fem.model import Discretization
-from granflow_fem.params import make_parameters
+from granflow_fem.chute.steady import Chute
+from granflow_fem.core.errors import NoSteadyState
+from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.core.parameters import make_parameters
 
 COARSE = Discretization(cells=60)
 
@@ -98,7 +99,7 @@ def test_three_distinct_states_at_one_holdup():
 def test_nonphysical_corrector_is_a_rejected_step():
     """A state with H <= 0 (where the depth would be negative) is refused by the evaluator
     with a ConvergenceError, which the continuation treats as a failed corrector."""
-    from granflow_fem.solver import ConvergenceError
+    from granflow_fem.core.errors import ConvergenceError
 
     c = chute(disc=COARSE)
     c.solve("depth", 1.0)
@@ -157,8 +158,8 @@ def test_walk_table_gives_the_continuation_state(tmp_path, monkeypatch, plane, t
                                                  parameter, target):
     """A solve that reads the walk table of an earlier solve returns the state the march
     returns, with far fewer Newton solves; a deeper target extends the table."""
-    import granflow_fem.chute as chute_module
-    from granflow_fem.continuation import Continuation
+    import granflow_fem.chute.steady as chute_module
+    from granflow_fem.solvers.continuation import Continuation
 
     monkeypatch.setattr(chute_module, "WALKS", tmp_path)
     params = make_parameters(plane, theory, "cgs", theta=theta)

@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from granflow_fem import figures
-from granflow_fem.io import read_profile_series
+from granflow_fem.io import figures
+from granflow_fem.io.xdmf import read_profile_series
 
 
 def synthetic_branch() -> figures.Branch:

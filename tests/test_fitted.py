@@ -14,11 +14,11 @@ import math
 import numpy as np
 import pytest
 
-from granflow_fem.atlas import Atlas, Curve
-from granflow_fem.chute import Chute
-from granflow_fem.cli import main
-from granflow_fem.model import ChuteModel, Discretization
-from granflow_fem.params import make_parameters
+from granflow_fem.chute.atlas import Atlas, Curve
+from granflow_fem.chute.steady import Chute
+from granflow_fem.app.cli import main
+from granflow_fem.discretize.model import ChuteModel, Discretization
+from granflow_fem.core.parameters import make_parameters
 
 PARAMS = make_parameters("smooth", "frictional-collisional")
 DEPTH = 30.0

@@ -21,12 +21,12 @@ from decimal import Decimal, getcontext
 import numpy as np
 import pytest
 
-from granflow_fem import closures as cl
-from granflow_fem.chute import Chute
-from granflow_fem.continuation import Point
-from granflow_fem.dynamics import ChuteFlow
-from granflow_fem.model import Discretization
-from granflow_fem.params import DEFAULT_EPS, make_parameters
+from granflow_fem.physics import closures as cl
+from granflow_fem.chute.steady import Chute
+from granflow_fem.solvers.continuation import Point
+from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.core.parameters import DEFAULT_EPS, make_parameters
 
 DEPTH = 9.89                                  # Table 3
 KEYS = ("mdot", "u_surface", "u_slip", "T_base")

@@ -64,9 +64,9 @@ from scipy import special
 import basix.ufl
 import granflow_fem  # noqa: F401  (first: it loads the wheel's MPI/PETSc libraries for dolfinx)
 from dolfinx import fem, mesh
-from granflow_fem import analytic
-from granflow_fem.params import Parameters, make_parameters
-from granflow_fem.solver import BorderedSystem
+from granflow_fem.physics import analytic
+from granflow_fem.core.parameters import Parameters, make_parameters
+from granflow_fem.solvers.bordered import BorderedSystem
 
 SURFACE, BASE = 1, 2                  # x = 0 (free surface), x = 1 (the plane)
 # smooth 15 deg: Case 1, h/d = 17.10, v rises 9x from the surface to the plane;

@@ -13,7 +13,8 @@ import meshio
 import numpy as np
 import pytest
 
-from granflow_fem.io import ProfileSeries, Progress, read_profile_series
+from granflow_fem.io.xdmf import ProfileSeries, read_profile_series
+from granflow_fem.io.console import Progress
 
 KEYS = (0.0, 0.5, 2.25)
 
@@ -77,7 +78,7 @@ def test_partial_series_readable(tmp_path: Path) -> None:
         import os, sys
         sys.path.insert(0, {str(Path(__file__).parent)!r})
         from test_io import fake_profiles
-        from granflow_fem.io import ProfileSeries
+        from granflow_fem.io.xdmf import ProfileSeries
         series = ProfileSeries({str(path)!r})
         series.write(1, fake_profiles(0))
         series.write(2, fake_profiles(1))

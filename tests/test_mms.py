@@ -50,10 +50,10 @@ import ufl
 
 import granflow_fem  # noqa: F401  (first: it loads the wheel's MPI/PETSc libraries for dolfinx)
 from dolfinx import fem
-from granflow_fem import closures as cl
-from granflow_fem.model import ChuteModel, Discretization
-from granflow_fem.params import make_parameters
-from granflow_fem.solver import BorderedSystem
+from granflow_fem.physics import closures as cl
+from granflow_fem.discretize.model import ChuteModel, Discretization
+from granflow_fem.core.parameters import make_parameters
+from granflow_fem.solvers.bordered import BorderedSystem
 
 PARAMS = make_parameters("rough", theta=19.5)
 HOLDUP = 5.0
@@ -189,7 +189,7 @@ STEPS = (8, 16, 32, 64)
 
 
 def transient_mms_error(scheme: str, steps: int) -> np.ndarray:
-    from granflow_fem.timestep import Integrator, StepPolicy
+    from granflow_fem.solvers.timestep import Integrator, StepPolicy
 
     model = make_model(64, 2)
     xi = ufl.SpatialCoordinate(model.mesh)[0]

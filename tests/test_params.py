@@ -4,7 +4,8 @@ import math
 
 import pytest
 
-from granflow_fem.params import Parameters, ParameterError, make_parameters
+from granflow_fem.core.parameters import Parameters, make_parameters
+from granflow_fem.core.errors import ParameterError
 
 # paper Table 1 (cgs, angles in degrees); nu_min = 0.5 from JNJ90 / MFIX (docs/model.md §1)
 TABLE1 = {

@@ -16,7 +16,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.peer_bvp import PeerBVP  # noqa: E402
-from granflow_fem.params import make_parameters  # noqa: E402
+from granflow_fem.core.parameters import make_parameters  # noqa: E402
 
 TABLE3_DEPTH = 9.89
 KEYS = ("holdup", "mdot", "T_base", "u_slip", "u_surface", "nu_mean", "nu_surface")
@@ -43,7 +43,7 @@ def test_table3_point_agrees(table3, peer_fc) -> None:
 
 def test_thin_layer_start_agrees(peer_fc) -> None:
     """The first point of both branches (h/d = 1), each from its own cold start."""
-    from granflow_fem.chute import Chute
+    from granflow_fem.chute.steady import Chute
 
     peer, branch = peer_fc
     chute = Chute(make_parameters("smooth", "frictional-collisional", theta=15.0))

@@ -19,8 +19,9 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from granflow_fem import closures as cl
-from granflow_fem.params import Parameters, ParameterError, make_parameters
+from granflow_fem.physics import closures as cl
+from granflow_fem.core.parameters import Parameters, make_parameters
+from granflow_fem.core.errors import ParameterError
 
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True)
 
@@ -225,8 +226,8 @@ def test_dense_limit_at_table3_nu():
 def test_specularity_zero_needs_the_regularized_wall_law():
     """phi' = 0: no collisional wall drag, so the inverse wall law cannot give the slip; the
     model refuses it by name; the regularized law takes it."""
-    from granflow_fem.chute import Chute
-    from granflow_fem.model import Discretization
+    from granflow_fem.chute.steady import Chute
+    from granflow_fem.discretize.model import Discretization
 
     with pytest.raises(ParameterError, match="specularity = 0.*--friction regularized"):
         Chute(make_parameters("smooth", specularity=0.0), Discretization(cells=40))
@@ -249,9 +250,10 @@ def test_steady_solve_converges_or_fails_cleanly(plane, theta, e, e_w, speculari
                                                   log_depth):
     """Any parameters in range: a steady state with a small residual and finite outputs, or a
     one-line NoSteadyState/ConvergenceError -- never another exception or a NaN."""
-    from granflow_fem.chute import Chute, NoSteadyState
-    from granflow_fem.model import Discretization
-    from granflow_fem.solver import ConvergenceError
+    from granflow_fem.chute.steady import Chute
+    from granflow_fem.core.errors import NoSteadyState
+    from granflow_fem.discretize.model import Discretization
+    from granflow_fem.core.errors import ConvergenceError
 
     params = make_parameters(plane, theta=theta, e=e, e_w=e_w, specularity=specularity,
                              p_f=p_f)

@@ -10,16 +10,16 @@ import meshio
 import numpy as np
 import pytest
 
-from granflow_fem.spacetime import render_spacetime, spacetime_mesh, write_spacetime
+from granflow_fem.io.spacetime import render_spacetime, spacetime_mesh, write_spacetime
 
 
 @pytest.fixture(scope="module")
 def frames(coarse) -> list:
     """(t~, profiles) of a closed chute at the Table 3 hold-up, relaxing from rest (60 cells):
     the layer dilates and deepens, so y~ and every field change with time."""
-    from granflow_fem.dynamics import ChuteFlow
-    from granflow_fem.model import ChuteModel
-    from granflow_fem.timestep import StepPolicy
+    from granflow_fem.chute.transient import ChuteFlow
+    from granflow_fem.discretize.model import ChuteModel
+    from granflow_fem.solvers.timestep import StepPolicy
 
     flow = ChuteFlow(ChuteModel(coarse.params, coarse.disc))
     flow.rest(coarse.values["holdup"])
@@ -79,7 +79,7 @@ def test_render_off_screen(frames, tmp_path) -> None:
 
 
 def test_cli_spacetime(coarse, capsys, tmp_path) -> None:
-    from granflow_fem.cli import main
+    from granflow_fem.app.cli import main
 
     path = tmp_path / "run.vtu"
     status = main(["transient", "--holdup", f"{coarse.values['holdup']}", "--cells", "60",
@@ -95,7 +95,7 @@ def test_cli_spacetime(coarse, capsys, tmp_path) -> None:
 
 
 def test_cli_spacetime_bad_format_exits_2(capsys, tmp_path) -> None:
-    from granflow_fem.cli import main
+    from granflow_fem.app.cli import main
 
     status = main(["transient", "--holdup", "3", "--t-final", "1",
                    "--spacetime", str(tmp_path / "run.abc")])
@@ -105,7 +105,7 @@ def test_cli_spacetime_bad_format_exits_2(capsys, tmp_path) -> None:
 
 
 def test_cli_run_without_a_step_writes_no_spacetime(coarse, capsys, tmp_path) -> None:
-    from granflow_fem.cli import main
+    from granflow_fem.app.cli import main
 
     path = tmp_path / "run.vtu"        # a start so rough that no step is taken
     main(["transient", "--holdup", f"{coarse.values['holdup']}", "--cells", "60", "--t-final",

@@ -29,13 +29,13 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from granflow_fem.chute import Chute
-from granflow_fem.continuation import Point
-from granflow_fem.dynamics import ChuteFlow
-from granflow_fem.model import Discretization
-from granflow_fem.params import make_parameters
-from granflow_fem.stability import rightmost
-from granflow_fem.timestep import StepPolicy
+from granflow_fem.chute.steady import Chute
+from granflow_fem.solvers.continuation import Point
+from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.discretize.model import Discretization
+from granflow_fem.core.parameters import make_parameters
+from granflow_fem.solvers.stability import rightmost
+from granflow_fem.solvers.timestep import StepPolicy
 
 CELLS = 60
 GROWTH_RTOL = 0.03       # measured growth vs sigma (measured: within 0.1 %)

@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from granflow_fem import closures as cl
-from granflow_fem.model import Discretization
+from granflow_fem.physics import closures as cl
+from granflow_fem.discretize.model import Discretization
 
 TABLE3_DEPTH = 9.89                      # h/d of Table 3 (also in conftest.py)
 

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from granflow_fem import cli
-from granflow_fem.chute import solve_to_tolerance
-from granflow_fem.dynamics import (ChuteFlow, ToleranceNotMet, run_to_tolerance,
-                                   series_difference)
-from granflow_fem.model import ChuteModel, Discretization
-from granflow_fem.params import make_parameters
-from granflow_fem.timestep import StepPolicy
+from granflow_fem.app import cli
+from granflow_fem.chute.steady import solve_to_tolerance
+from granflow_fem.chute.transient import ChuteFlow, run_to_tolerance, series_difference
+from granflow_fem.core.errors import ToleranceNotMet
+from granflow_fem.discretize.model import ChuteModel, Discretization
+from granflow_fem.core.parameters import make_parameters
+from granflow_fem.solvers.timestep import StepPolicy
 
 TABLE3_DEPTH = 9.89
 

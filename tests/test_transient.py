@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granflow_fem.dynamics import ChuteFlow
-from granflow_fem.model import ChuteModel, Discretization
-from granflow_fem.timestep import SCHEMES, StepPolicy
+from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.discretize.model import ChuteModel, Discretization
+from granflow_fem.solvers.timestep import SCHEMES, StepPolicy
 
 COARSE = 60
 

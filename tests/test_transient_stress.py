@@ -22,11 +22,11 @@ import time
 import numpy as np
 import pytest
 
-from granflow_fem import closures as cl
-from granflow_fem.dynamics import ChuteFlow
-from granflow_fem.model import ChuteModel, Discretization
-from granflow_fem.params import make_parameters
-from granflow_fem.timestep import StepPolicy
+from granflow_fem.physics import closures as cl
+from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.discretize.model import ChuteModel, Discretization
+from granflow_fem.core.parameters import make_parameters
+from granflow_fem.solvers.timestep import StepPolicy
 
 from dolfinx import fem
 

@@ -40,7 +40,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent.parent))
 
-from granflow_fem.params import Parameters, make_parameters  # noqa: E402
+from granflow_fem.core.parameters import Parameters, make_parameters  # noqa: E402
 
 MODEL = HERE / "granflow.f90"
 TABLE3 = 9.89

@@ -39,7 +39,8 @@ from petsc4py import PETSc
 
 from dolfinx import fem
 
-from .solver import BorderedSystem, ConvergenceError
+from ..core.errors import ConvergenceError
+from .bordered import BorderedSystem
 
 SCHEMES = ("be", "bdf2", "ts-bdf", "ts-arkimex", "ts-pseudo")
 STEADY_DISTANCE = 1e-9      # RMS distance to the steady state (transformed unknowns) for "steady"

@@ -23,12 +23,12 @@ import numpy as np
 
 from dolfinx import fem
 
-from . import closures as cl
-from .chute import TOL_CELLS
-from .io import atomic_savez
-from .model import ChuteModel
-from .stability import rightmost
-from .timestep import Integrator, Record, RunResult, StepPolicy
+from ..core.errors import ToleranceNotMet
+from ..core.files import atomic_savez
+from ..discretize.model import TOL_CELLS, ChuteModel
+from ..physics import closures as cl
+from ..solvers.stability import rightmost
+from ..solvers.timestep import Integrator, Record, RunResult, StepPolicy
 
 T_REST = 1e-3        # T* of the "rest" initial state (a still, barely agitated layer)
 RUNAWAY_DEPTH = 1e4  # h/d beyond which a run is reported as running away
@@ -224,12 +224,6 @@ def branch_stability(flow: ChuteFlow, set_state: Callable[[np.ndarray], None],
 def growth_rate(flow: ChuteFlow, set_state: Callable[[np.ndarray], None], X: np.ndarray) -> float:
     """The growth rate (rightmost Re sigma) of the branch point X, loaded by ``set_state``."""
     return float(branch_stability(flow, set_state, [X], nev=3)[0][0].real)
-
-
-# --- tolerance-driven runs ----------------------------------------------------------------
-class ToleranceNotMet(RuntimeError):
-    """A run to a tolerance stopped early, or the tolerance needs more cells or a tighter rtol
-    than the limits allow; the message says which."""
 
 
 @dataclass

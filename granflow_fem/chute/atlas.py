@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import Parameters
+from ..core.parameters import Parameters
 
 
 def _load_solvers() -> None:
@@ -46,10 +46,10 @@ def _load_solvers() -> None:
     PETSc starts it), so this module imports nothing of it at load time."""
     global Chute, LOCKED, PARAMETERS, CurveContinuation, Event, ExtendedSystem, Point
     global StepControl, Discretization, ConvergenceError
-    from .chute import LOCKED, PARAMETERS, Chute
-    from .continuation import CurveContinuation, Event, ExtendedSystem, Point, StepControl
-    from .model import Discretization
-    from .solver import ConvergenceError
+    from .steady import LOCKED, PARAMETERS, Chute
+    from ..solvers.continuation import CurveContinuation, Event, ExtendedSystem, Point, StepControl
+    from ..discretize.model import Discretization
+    from ..core.errors import ConvergenceError
 
 KINDS = ("depth_fold", "mdot_extremum", "holdup_extremum")
 OVER = ("theta", "pf", "e", "e_w", "specularity", "phi", "delta")
@@ -1137,7 +1137,7 @@ def command(args, params: Parameters) -> int:
     """``granflow atlas``: one atlas, or with --sweep one per value (over MPI ranks)."""
     import json
 
-    from .io import Progress
+    from ..io.console import Progress
 
     line = Progress()
 

@@ -63,10 +63,12 @@ from mpi4py import MPI
 import basix.ufl
 from dolfinx import fem, mesh
 
-from . import closures as cl
-from .params import ParameterError, Parameters
+from ..core.errors import ParameterError
+from ..core.parameters import Parameters
+from ..physics import closures as cl
 
 BASE, SURFACE, YIELD = 1, 2, 3
+TOL_CELLS = (25, 10000)    # the cells a tolerance-driven solve starts from and never exceeds
 
 # parameters that are R-space functions (continuable); angles in radians inside the forms
 _SCALAR_PARAMS = ("theta", "e", "e_w", "phi", "delta", "specularity", "p_f", "eps",

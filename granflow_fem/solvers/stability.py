@@ -16,7 +16,7 @@ import numpy as np
 from petsc4py import PETSc
 from slepc4py import SLEPc
 
-from .solver import MUMPS_WORKSPACE
+from .bordered import MUMPS_WORKSPACE
 
 
 def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,

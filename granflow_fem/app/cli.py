@@ -21,7 +21,9 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import __version__, _interrupted_at_start_up, load_solver_stack
+from .. import __version__
+from .. import _interrupted_at_start_up
+from .. import load_solver_stack
 
 _STOP = (signal.SIGINT, signal.SIGTERM)
 _SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
@@ -47,10 +49,14 @@ if Path(sys.argv[0]).name == "cli.py":     # python -m granflow_fem.cli (see __i
 
 import numpy as np  # noqa: E402
 
-from .io import (BRANCH_COLUMNS, BranchRecorder, CheckpointExport, CsvSeries, ProfileSeries,
-                 Progress, branch_growth, clean, emit, load_h5py, load_npz, output_path,
-                 read_csv_columns)
-from .params import FRICTION_LAWS, THEORIES, UNITS, ParameterError, make_parameters  # noqa: E402
+from ..core.errors import (ConvergenceError, NoSteadyState, ParameterError,  # noqa: E402
+                           ToleranceNotMet)
+from ..core.files import load_npz, output_path  # noqa: E402
+from ..core.parameters import (BRANCH_COLUMNS, FRICTION_LAWS, THEORIES, UNITS,  # noqa: E402
+                               make_parameters)
+from ..io.console import Progress, clean, emit  # noqa: E402
+from ..io.tables import CheckpointExport, CsvSeries, read_csv_columns  # noqa: E402
+from ..io.xdmf import ProfileSeries, load_h5py  # noqa: E402
 
 # parameter overrides: option name -> (Parameters field, help)
 _OVERRIDES = {
@@ -180,9 +186,8 @@ def _finite(out: dict, keys: Sequence[str], what: str) -> None:
 def _steady_state(args: argparse.Namespace, check: tuple = ()):
     """The chute and its steady state at --depth or --holdup (exactly one), from a cold start;
     ``check`` are extra (condition, message) input checks.  Raises Failed when not found."""
-    from .chute import Chute, NoSteadyState, solve_to_tolerance
-    from .model import Discretization
-    from .solver import ConvergenceError
+    from ..chute.steady import Chute, solve_to_tolerance
+    from ..discretize.model import Discretization
 
     _check((args.depth is None) != (args.holdup is None), "give exactly one of --depth and "
            "--holdup")
@@ -243,7 +248,7 @@ def _growth_rates(flow, nev: int) -> np.ndarray:
 
 def _spacetime_frames(path: str | None) -> list | None:
     """The list that collects (t~, profiles) for --spacetime, after checking the format."""
-    from .spacetime import check_format
+    from ..io.spacetime import check_format
 
     if path is None:
         return None
@@ -256,8 +261,8 @@ def _spacetime_frames(path: str | None) -> list | None:
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
-    from .dynamics import ChuteFlow
-    from .model import ChuteModel
+    from ..chute.transient import ChuteFlow
+    from ..discretize.model import ChuteModel
 
     chute, sol = _steady_state(args, check=((args.nev < 1, f"nev = {args.nev} must be at least 1"),))
     fed = args.relax is not None
@@ -319,7 +324,7 @@ BRANCH_STATE_KEYS = ("X", "tangent", "s", "newton_its", "step", "meta")
 
 def _branch_resume(state: str, run: dict):
     """The checkpoint point and meta of --resume, checked against this run's arguments."""
-    from .continuation import load_checkpoint
+    from ..solvers.continuation import load_checkpoint
 
     _check(Path(state).is_file(), f"--resume: no checkpoint {state} (from an earlier run with "
            f"--out {state.removesuffix('.state.npz')})")
@@ -358,10 +363,10 @@ def _next_cells(history: list[tuple[int, float]], cells: int, estimate: float, t
 def cmd_branch(args: argparse.Namespace) -> int:
     from petsc4py import PETSc
 
-    from .chute import TOL_CELLS, BranchMarks, Chute, NoSteadyState
-    from .continuation import save_checkpoint
-    from .model import Discretization
-    from .solver import ConvergenceError
+    from ..chute.branch import BranchRecorder, branch_growth
+    from ..chute.steady import BranchMarks, Chute
+    from ..discretize.model import TOL_CELLS, Discretization
+    from ..solvers.continuation import save_checkpoint
 
     kw, run = _branch_setup(args)
     params = _params(args)
@@ -490,7 +495,7 @@ def cmd_branch(args: argparse.Namespace) -> int:
 
 # --- analytic ------------------------------------------------------------------------------------
 def cmd_haff(args: argparse.Namespace) -> int:
-    from .analytic import haff
+    from ..physics.analytic import haff
 
     p = _params(args)
     _check(p.specularity > 0, "specularity = 0: Haff's wall condition (eq. 28) divides by the "
@@ -513,7 +518,7 @@ def cmd_haff(args: argparse.Namespace) -> int:
 
 
 def cmd_locked(args: argparse.Namespace) -> int:
-    from .analytic import locked_flow
+    from ..physics.analytic import locked_flow
 
     _check(args.depth is not None, "give --depth")
     try:
@@ -574,7 +579,7 @@ def _read_start(args: argparse.Namespace) -> dict | None:
 def _initial_state(args: argparse.Namespace, flow, data: dict | None) -> str:
     """Load the initial state named by --from (its arrays ``data`` from _read_start) into the
     flow; returns its description."""
-    from .chute import Chute, NoSteadyState
+    from ..chute.steady import Chute
 
     source, m = args.start, flow.model
     if source.endswith(".npz"):
@@ -608,7 +613,7 @@ def _initial_state(args: argparse.Namespace, flow, data: dict | None) -> str:
 
 
 def _transient_checks(args: argparse.Namespace) -> None:
-    from .timestep import StepPolicy
+    from ..solvers.timestep import StepPolicy
 
     _check(args.until_steady or args.t_final is not None, "give --until-steady and/or --t-final")
     for name in ("t_final", "dt", "dt_max", "rtol", "steady_tol", "tol"):
@@ -661,9 +666,8 @@ def _transient_ok(args: argparse.Namespace, res, t: float) -> bool:
 
 def _transient_accuracy(args: argparse.Namespace, start):
     """The cells and rtol of a --tol run (dynamics.run_to_tolerance); Failed when not met."""
-    from .dynamics import ToleranceNotMet, run_to_tolerance
-    from .solver import ConvergenceError
-    from .timestep import StepPolicy
+    from ..chute.transient import run_to_tolerance
+    from ..solvers.timestep import StepPolicy
 
     try:
         with Progress().ticking(f"transient: choosing cells and rtol for tol {args.tol:g}"):
@@ -677,10 +681,10 @@ def _transient_accuracy(args: argparse.Namespace, start):
 
 
 def cmd_transient(args: argparse.Namespace) -> int:
-    from .dynamics import ChuteFlow
-    from .model import ChuteModel, Discretization
-    from .spacetime import write_spacetime
-    from .timestep import StepPolicy
+    from ..chute.transient import ChuteFlow
+    from ..discretize.model import ChuteModel, Discretization
+    from ..io.spacetime import write_spacetime
+    from ..solvers.timestep import StepPolicy
 
     _transient_checks(args)
     data = _read_start(args)
@@ -936,7 +940,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
                    "(docs/model.md §5b): adds the normal (compaction) modes")
 
-    from . import atlas
+    from ..chute import atlas
     atlas.add_arguments(_subcommand(
         sub, lambda a: atlas.command(a, _params(a)), "atlas", "regime atlas: fold and extremum "
         "curves in two parameters", "Curves of the folds in h/d, the mdot* extrema and the "
@@ -1019,9 +1023,7 @@ def _start(argv: list[str]) -> argparse.Namespace:
             PETSc.Options().insertString(" ".join(petsc))
         if args.jit:      # the compiled modules the subcommand needs, imported while a
             # signal still ends the start-up (steady needs dynamics only to release a layer)
-            from . import chute  # noqa: F401
-            if args.command != "steady":
-                from . import dynamics  # noqa: F401
+            from ..chute import steady  # noqa: F401  (compiled while a signal ends the start-up)
             if getattr(args, "xdmf", None):
                 load_h5py()
     _READY = True

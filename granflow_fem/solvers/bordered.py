@@ -24,9 +24,7 @@ from petsc4py import PETSc
 
 from dolfinx import fem
 
-
-class ConvergenceError(RuntimeError):
-    """Newton failed; the message gives the reason in one line."""
+from ..core.errors import ConvergenceError
 
 
 # MUMPS with numerical pivoting (zero diagonals) may need far more fill than its analysis of

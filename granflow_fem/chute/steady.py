@@ -21,18 +21,20 @@ from pathlib import Path
 
 import numpy as np
 
-from . import closures as cl
-from .continuation import Continuation, Event, Point, StepControl, load_points, save_points
-from .model import ChuteModel, Discretization, graded_points
-from .params import Parameters
-from .solver import BorderedSystem, ConvergenceError
+from ..core.errors import ConvergenceError, NoSteadyState
+from ..core.parameters import Parameters
+from ..discretize.model import TOL_CELLS, ChuteModel, Discretization, graded_points
+from ..physics import closures as cl
+from ..solvers.bordered import BorderedSystem
+from ..solvers.continuation import Continuation, Event, Point, StepControl, load_points, save_points
+from ..solvers.timestep import StepPolicy
+from .transient import T_REST, ChuteFlow
 
 THIN_HOLDUPS = (0.5, 0.1)  # hold-ups of the cold-start layer (up to about two diameters deep)
 RELEASE_TIME = 1e4         # t~ a layer released from rest is followed when Newton fails,
 RELEASE_STEPS = 1000       # in at most this many steps,
 RELEASE_DT_MIN = 1e-6      # none shorter than this (else it cannot be followed)
 MAX_POINTS = 4000
-TOL_CELLS = (25, 10000)    # the cells a tolerance-driven solve starts from and never exceeds
 LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
 DEG = math.pi / 180.0
 # the coarse walk of a cold start (Chute._by_coarse_walk): its mesh, the least relative distance
@@ -49,7 +51,7 @@ MESH_ERROR = 2e-3
 WALKS = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "granflow" / "walks"
 # the package source: a walk is valid only for the code that took it
 _SOURCE = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(
-    Path(__file__).parent.glob("*.py")))).hexdigest()
+    Path(__file__).parents[1].rglob("*.py")))).hexdigest()
 
 # continuation parameters: branch name (CLI, CSV, JSON) -> (model scalar, model units per unit)
 PARAMETERS = {
@@ -62,10 +64,6 @@ PARAMETERS = {
 def branch_name(scalar: str) -> str:
     """The branch name of a model scalar ("H" -> "holdup", "p_f" -> "pf"); itself if none."""
     return next((k for k, (name, _) in PARAMETERS.items() if name == scalar), scalar)
-
-
-class NoSteadyState(RuntimeError):
-    """No steady state was found; the message says what the branch did instead."""
 
 
 @dataclass
@@ -268,9 +266,6 @@ class Chute:
     def release(self, H: float, t_final: float = RELEASE_TIME) -> tuple[bool, str]:
         """Run the transient (MODEL.md 5a) from rest at hold-up H until steady or t_final:
         whether it became steady, and what it did (the state is left in the model)."""
-        from .dynamics import T_REST, ChuteFlow          # the transient solver only here
-        from .timestep import StepPolicy
-
         flow = ChuteFlow(self.model)
         flow.rest(H)
         peak = [0.0]

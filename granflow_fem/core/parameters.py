@@ -12,6 +12,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from .errors import ParameterError
+
 THEORIES = {"collisional": 0.0, "frictional-collisional": 1.0}
 FRICTION_LAWS = ("inverse", "regularized")
 # default width eps of each friction law: the inverse law's error is O(eps^2) with a large
@@ -25,10 +27,6 @@ UNITS = {
     "cgs": {"rho_p": "g/cm^3", "d": "cm", "Fr": "g/(cm s^2)", "g": "cm/s^2"},
     "si": {"rho_p": "kg/m^3", "d": "m", "Fr": "Pa", "g": "m/s^2"},
 }
-
-
-class ParameterError(ValueError):
-    """A parameter outside its physical range; the message names it and the range."""
 
 
 @dataclass(frozen=True)
@@ -134,6 +132,11 @@ class Parameters:
                 and self.eps == DEFAULT_EPS[self.friction]:
             changes["eps"] = None
         return dataclasses.replace(self, **changes)
+
+
+# the values of a steady state that every branch point, CSV row and JSON summary reports
+BRANCH_COLUMNS = ("depth", "holdup", "mdot", "T_base", "u_slip", "u_surface", "nu_mean",
+                  "nu_surface")
 
 
 PLANES = {

@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike
 from scipy import integrate, optimize, special
 
 from . import closures
-from .params import Parameters
+from ..core.parameters import Parameters
 
 J0_FIRST_ZERO = float(special.jn_zeros(0, 1)[0])
 

@@ -34,8 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from petsc4py import PETSc
 
-from .io import atomic_savez
-from .solver import BorderedSystem, ConvergenceError, mumps_workspace
+from ..core.errors import ConvergenceError
+from ..core.files import atomic_savez
+from .bordered import BorderedSystem, mumps_workspace
 
 
 @dataclass
