@@ -47,7 +47,8 @@ def _load_solvers() -> None:
     global Chute, LOCKED, PARAMETERS, CurveContinuation, Event, ExtendedSystem, Point
     global StepControl, Discretization, ConvergenceError
     from .steady import LOCKED, PARAMETERS, Chute
-    from ..solvers.continuation import CurveContinuation, Event, ExtendedSystem, Point, StepControl
+    from ..solvers.continuation import Event, Point, StepControl
+    from ..solvers.extended import CurveContinuation, ExtendedSystem
     from ..discretize.model import Discretization
     from ..core.errors import ConvergenceError
 

@@ -10,7 +10,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..core.errors import ConvergenceError
-from ..core.parameters import BRANCH_COLUMNS  # noqa: F401  (the columns of a point)
 from ..solvers.continuation import Event
 from .steady import PARAMETERS
 from .transient import ChuteFlow, growth_rate

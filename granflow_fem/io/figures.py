@@ -29,7 +29,8 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from ..chute.branch import BRANCH_COLUMNS, Branch, Mark
+from ..chute.branch import Branch, Mark
+from ..core.parameters import BRANCH_COLUMNS
 from .tables import write_csv
 from .xdmf import ProfileSeries
 
