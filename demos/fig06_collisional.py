@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from granflow_fem.chute.branch import trace_branch
 from granflow_fem.io import figures
 from granflow_fem.physics.analytic import haff
 from granflow_fem.chute.steady import Chute
@@ -60,7 +61,7 @@ MARKS = [1.5, 4.0, 8.0, "max", 14.0, 16.0, "end"]     # the numbered points of p
 params = make_parameters("smooth", "collisional", theta=THETA)
 t0 = time.perf_counter()
 chute = Chute(params, DISC)
-branch = figures.trace_branch(chute, 1.0, 30.0, marks=MARKS, ds_max=0.3,
+branch = trace_branch(chute, 1.0, 30.0, marks=MARKS, ds_max=0.3,
                               stability=True)
 elapsed = time.perf_counter() - t0
 haff_depth = haff(params)["depth"]

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from granflow_fem.chute.branch import trace_branch
 from granflow_fem.io import figures
 from granflow_fem.chute.steady import Chute
 from granflow_fem.discretize.model import Discretization
@@ -52,9 +53,9 @@ UPPER_7 = 21.0 if CI else 30.0
 # +
 t0 = time.perf_counter()
 coll_params = make_parameters("smooth", "collisional", theta=THETA)
-coll = figures.trace_branch(Chute(coll_params, DISC), 1.0, 30.0, marks=MARKS_6, ds_max=0.3)
+coll = trace_branch(Chute(coll_params, DISC), 1.0, 30.0, marks=MARKS_6, ds_max=0.3)
 fric_params = make_parameters("smooth", "frictional-collisional", theta=THETA)
-fric = figures.trace_branch(Chute(fric_params, DISC), 1.0, UPPER_7, marks=MARKS_7, ds_max=0.3)
+fric = trace_branch(Chute(fric_params, DISC), 1.0, UPPER_7, marks=MARKS_7, ds_max=0.3)
 elapsed = time.perf_counter() - t0
 nu0 = fric_params.nu0
 

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from granflow_fem.chute.branch import trace_branch
 from granflow_fem.io import figures
 from granflow_fem.physics.analytic import haff
 from granflow_fem.chute.steady import Chute
@@ -46,7 +47,7 @@ MARKS = [2.0, 5.0, 10.0, 15.0, 20.0] + ([] if CI else [30.0, 40.0])
 params = make_parameters("smooth", "collisional", theta=THETA)
 t0 = time.perf_counter()
 chute = Chute(params, DISC)
-branch = figures.trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.5)
+branch = trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.5)
 elapsed = time.perf_counter() - t0
 h = haff(params)
 

@@ -138,7 +138,7 @@ def _sweep(out: Path, ranks: int, *extra: str) -> dict:
     cmd = ["atlas", "--from", "14.9", "--to", "15.1", "--cells", str(CELLS), "--seeds", "1",
            "--kinds", "depth_fold", "--sweep", "e=0.9:0.91:3", "--out", str(out), "--json",
            *extra]
-    granflow = [sys.executable, "-m", "granflow_fem.cli"]
+    granflow = [sys.executable, "-m", "granflow_fem"]
     run = subprocess.run([str(MPIEXEC), "-n", str(ranks), *granflow, *cmd] if ranks > 1
                          else granflow + cmd, capture_output=True, text=True, timeout=600,
                          env=dict(os.environ, OMP_NUM_THREADS="1"))

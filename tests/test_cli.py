@@ -26,7 +26,7 @@ def granflow_command() -> list[str]:
     script = Path(sys.executable).parent / "granflow"
     if script.is_file() and os.access(script, os.X_OK):
         return [str(script)]
-    return [sys.executable, "-m", "granflow_fem.cli"]
+    return [sys.executable, "-m", "granflow_fem"]
 
 
 def run_main(capsys, argv):

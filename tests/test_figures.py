@@ -5,11 +5,12 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from granflow_fem.chute.branch import Branch, Mark
 from granflow_fem.io import figures
 from granflow_fem.io.xdmf import read_profile_series
 
 
-def synthetic_branch() -> figures.Branch:
+def synthetic_branch() -> Branch:
     s = np.linspace(0.0, 1.0, 41)
     depth = 1.0 + 20 * s - 8 * np.sin(2 * np.pi * s) * (s < 0.5)     # folds back and forth
     values = {k: np.linspace(0.1, 1.0, s.size) for k in figures.BRANCH_COLUMNS}
@@ -20,8 +21,8 @@ def synthetic_branch() -> figures.Branch:
         prof = dict(xi=xi, y_over_h=xi, y=xi * depth[i], nu=0.5 - 0.1 * xi, u_star=1 + xi,
                     T=0.2 * np.exp(-xi), normal_stress_collisional=1 - xi,
                     normal_stress_frictional=0.5 * (1 - xi))
-        marks.append(figures.Mark(n, {k: float(v[i]) for k, v in values.items()}, prof))
-    return figures.Branch(values, np.full(s.size, 3), [], marks, "left the range")
+        marks.append(Mark(n, {k: float(v[i]) for k, v in values.items()}, prof))
+    return Branch(values, np.full(s.size, 3), [], marks, "left the range")
 
 
 def test_runs_split_the_stable_mask() -> None:
