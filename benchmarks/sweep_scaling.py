@@ -38,7 +38,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from granflow_fem.chute.atlas import parse_sweep
+from granflow_fem.chute.sweep import parse_sweep
 
 HERE = Path(__file__).resolve().parent
 BIN = Path(sys.executable).parent

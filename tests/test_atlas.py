@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granflow_fem.chute.atlas import KINDS, Atlas, CostlyEndFirst, Curve
+from granflow_fem.chute.atlas import KINDS, Atlas, Curve
+from granflow_fem.chute.sweep import CostlyEndFirst
 from granflow_fem.chute.steady import Chute
 from granflow_fem.app.cli import main
 from granflow_fem.solvers.continuation import Event

@@ -940,7 +940,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--normal-inertia", action="store_true", help="the full normal momentum "
                    "(docs/model.md §5b): adds the normal (compaction) modes")
 
-    from ..chute import atlas
+    from . import atlas
     atlas.add_arguments(_subcommand(
         sub, lambda a: atlas.command(a, _params(a)), "atlas", "regime atlas: fold and extremum "
         "curves in two parameters", "Curves of the folds in h/d, the mdot* extrema and the "

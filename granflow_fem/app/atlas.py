@@ -1,0 +1,252 @@
+"""``granflow atlas``: the regime atlas of one chute configuration (fold and extremum curves
+over a second parameter, their cusps and ends), or with --sweep one atlas per value of a third
+parameter, distributed over MPI ranks.
+
+The parser is built before PETSc starts (on which communicator depends on the subcommand), so
+this module imports nothing of the solver stack: :func:`command` and the functions it calls
+import the atlas, the chute and the discretization when they run.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..chute.regimes import KINDS, OVER
+from ..chute.sweep import CostlyEndFirst, distribute, parse_sweep
+from ..core.errors import ConvergenceError
+from ..core.parameters import Parameters
+from ..io.atlas import (FIG7_THETA, TABLE3_DEPTH, regime_map, sweep_plot, write_atlas,
+                        write_json, write_rows)
+from ..io.console import Progress
+
+if TYPE_CHECKING:
+    from ..chute.atlas import Atlas
+    from ..discretize.model import Discretization
+
+
+def add_arguments(p) -> None:
+    """The options of ``granflow atlas`` (the parameter and mesh options come from the CLI)."""
+    p.add_argument("--over", default="theta", choices=list(OVER),
+                   help="the second parameter of the curves (default theta; angles in degrees)")
+    p.add_argument("--from", dest="lower", type=float, required=True, help="lower end of --over")
+    p.add_argument("--to", dest="upper", type=float, required=True, help="upper end of --over")
+    p.add_argument("--depth-min", type=float, default=1.0, help="h/d window: lower end (1)")
+    p.add_argument("--depth-max", type=float, default=40.0, help="h/d window: upper end (40)")
+    p.add_argument("--seeds", type=int, default=8, help="one-parameter branches from a thin "
+                   "layer that seed the curves, spread over the range (default 8)")
+    p.add_argument("--kinds", default=",".join(KINDS), help="comma-separated kinds of curves "
+                   f"to trace (default all: {','.join(KINDS)})")
+    p.add_argument("--out", default="atlas", help="output folder (default atlas/)")
+    p.add_argument("--fit", action="store_true", help="trace curves whose states have locked "
+                   "parts on meshes with vertices on their yield surfaces (smooth curves)")
+    p.add_argument("--mesh-check", type=int, metavar="CELLS", help="locate every cusp again "
+                   "on CELLS and 2 CELLS cells, with vertices on the yield surfaces of the "
+                   "locked parts, and report the change (each cusp's mesh_check)")
+    p.add_argument("--sweep", help="NAME=FROM:TO:COUNT: one atlas per value of e, e_w, "
+                   "specularity, phi, delta or pf (run under mpiexec to use several ranks)")
+    p.add_argument("--resume", action="store_true", help="with --sweep: skip the tasks already "
+                   "written to OUT/tasks by an interrupted run of the same arguments")
+
+
+def _atlas(params: Parameters, disc: Discretization, args) -> Atlas:
+    from ..chute.atlas import Atlas
+
+    return Atlas(params, disc, args.over, args.lower, args.upper,
+                 (args.depth_min, args.depth_max), args.seeds, tuple(args.kinds.split(",")),
+                 fit=args.fit)
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during the mesh check of an atlas: ``result`` holds the verified atlas and the
+    checks finished so far."""
+
+    def __init__(self, result: dict) -> None:
+        super().__init__()
+        self.result = result
+
+
+def _run_atlas(atlas: Atlas, args, report) -> dict:
+    """The atlas's result with its sections at the Fig 7 inclination and the run's facts."""
+    t0 = time.perf_counter()
+    result = atlas.run(report)
+    if args.mesh_check:
+        try:
+            checks = atlas.mesh_check(args.mesh_check, report)
+            for cusp, check in zip(result["cusps"], checks):
+                cusp["mesh_check"] = check
+        except KeyboardInterrupt as err:      # the verified cusps and the checks so far stay
+            raise Interrupted(result) from err
+    disc = atlas.chute.model.disc
+    sections = [s for c in atlas.curves for s in atlas.section(c, FIG7_THETA)] \
+        if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper else []
+    result.update(sections=sections, cells=disc.cells, degree=disc.degree,
+                  wall_time_s=time.perf_counter() - t0)
+    return result
+
+
+def command(args, params: Parameters) -> int:
+    """``granflow atlas``: one atlas, or with --sweep one per value (over MPI ranks)."""
+    from ..discretize.model import Discretization
+
+    line = Progress()
+
+    def progress(message: str) -> None:
+        line.update(message) if message else line.done()
+
+    disc = Discretization(cells=args.cells, degree=args.degree)
+    if args.lower >= args.upper:
+        raise ValueError(f"need --from < --to, got {args.lower} and {args.upper}")
+    if args.mesh_check is not None and args.mesh_check < 4:
+        raise ValueError(f"--mesh-check {args.mesh_check}: need at least 4 cells")
+    if args.sweep:
+        return _sweep_command(args, params, disc)
+    if args.resume:
+        raise ValueError("--resume continues a --sweep")
+    from mpi4py import MPI
+    if MPI.COMM_WORLD.Get_rank() != 0:          # one atlas is one task: rank 0 solves it
+        return 0
+    t0 = time.perf_counter()
+    atlas = _atlas(params, disc, args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        result = _run_atlas(atlas, args, lambda s: progress(
+            f"atlas: {s} ({time.perf_counter() - t0:.0f} s)"))
+    except KeyboardInterrupt as err:
+        progress("")
+        kept = err.result if isinstance(err, Interrupted) else atlas.result()
+        write_atlas(kept, out)
+        what = "cusps verified, mesh check cut short" if isinstance(err, Interrupted) \
+            else "cusps not verified"
+        print(f"granflow atlas: interrupted; the {len(atlas.curves)} curves traced so far "
+              f"are in {out}/ ({what})", file=sys.stderr)
+        return 130
+    progress("")
+    if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper \
+            and args.plane == "smooth" and params.p_f == 1.0:
+        result["table3"] = _table3(params, disc)
+    write_atlas(result, out)
+    regime_map(result, out / "regime_map.png", title=f"{args.plane} plane, {args.theory}")
+    summary = dict(result, out=str(out))
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    else:
+        where = ", ".join(f"{c['kind']} at {args.over} {c[args.over]:.5f}"
+                          for c in result["cusps"])
+        print(f"{len(result['curves'])} curves, {len(result['cusps'])} cusps ({where}); "
+              f"written to {out}/")
+    if not result["curves"]:
+        print(f"granflow atlas: no fold or extremum found on the seed branches in "
+              f"{args.over} [{args.lower:g}, {args.upper:g}]", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _table3(params: Parameters, disc: Discretization) -> dict:
+    """The paper's Table 3 point (15 deg, h/d = 9.89), the first state from a thin layer."""
+    from ..chute.steady import Chute
+
+    chute = Chute(params.replace(theta=FIG7_THETA), disc)
+    v = chute.solve("depth", TABLE3_DEPTH).values
+    return {"theta": FIG7_THETA, "depth": v["depth"], "mdot": v["mdot"], "holdup": v["holdup"]}
+
+
+def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
+    from mpi4py import MPI
+
+    from ..chute.atlas import Atlas
+    from ..chute.steady import PARAMETERS
+
+    comm = MPI.COMM_WORLD
+    rank, size = comm.Get_rank(), comm.Get_size()
+    field_name, values = parse_sweep(args.sweep)
+    if field_name == PARAMETERS[args.over][0]:
+        raise ValueError(f"--sweep {args.sweep}: the swept parameter is --over itself")
+    for value in values:                       # every task's parameters, checked up front
+        params.replace(**{field_name: float(value)})
+    Atlas.check(params, args.over, args.lower, args.upper, (args.depth_min, args.depth_max),
+                args.seeds, tuple(args.kinds.split(",")))
+    out = Path(args.out)
+    tasks_dir = out / "tasks"
+    defining = {k: v for k, v in vars(args).items()
+                if k not in ("func", "json", "resume", "out")}
+    meta_path = out / "sweep.json"
+    error = None
+    if rank == 0:
+        tasks_dir.mkdir(parents=True, exist_ok=True)
+        if args.resume and meta_path.exists():
+            old = json.loads(meta_path.read_text())
+            if old != json.loads(json.dumps(defining)):
+                diff = ", ".join(f"{k} {old.get(k)!r} -> {defining.get(k)!r}"
+                                 for k in sorted(set(old) | set(defining))
+                                 if old.get(k) != defining.get(k))
+                error = f"--resume with other arguments than the run in {out}: {diff}"
+        elif args.resume:
+            error = f"--resume: no sweep in {out} (sweep.json missing)"
+        else:
+            for f in tasks_dir.glob("*.json"):
+                f.unlink()
+        if error is None:
+            write_json(meta_path, defining)
+    error = comm.bcast(error, root=0)
+    if error:                                  # reported once, by rank 0
+        if rank == 0:
+            raise ValueError(error)
+        return 2
+    names = [f"{field_name}={v:.10g}" for v in values]
+    todo = comm.bcast([i for i, n in enumerate(names) if not (tasks_dir / f"{n}.json").exists()]
+                      if rank == 0 else None, root=0)
+    t0 = time.perf_counter()
+
+    def run(i: int) -> None:
+        start = time.perf_counter()
+        record = {"value": float(values[i]), "parameter": field_name, "rank": rank}
+        try:
+            atlas = _atlas(params.replace(**{field_name: float(values[i])}), disc, args)
+            record.update(_run_atlas(atlas, args, lambda s: None), status="done")
+        except (ConvergenceError, ValueError) as err:
+            record.update(status="failed", reason=str(err))
+        record["task_time_s"] = time.perf_counter() - start
+        write_json(tasks_dir / f"{names[i]}.json", record)
+        done = sum(1 for _ in tasks_dir.glob("*.json"))
+        print(f"granflow atlas: {names[i]} {record['status']} on rank {rank} in "
+              f"{record['task_time_s']:.1f} s ({done}/{len(names)} tasks written, "
+              f"{time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+
+    try:
+        distribute(CostlyEndFirst(todo), run, comm)
+    except KeyboardInterrupt:
+        kept = sum(1 for _ in tasks_dir.glob("*.json"))
+        print(f"granflow atlas: interrupted on rank {rank}; {kept} of {len(names)} tasks kept "
+              f"in {tasks_dir} (--resume continues)", file=sys.stderr)
+        return 130
+    if rank != 0:
+        return 0
+    records = [json.loads((tasks_dir / f"{n}.json").read_text()) for n in names]
+    table = [dict(c, **{field_name: r["value"]}) for r in records if r["status"] == "done"
+             for c in r["cusps"]]
+    over = args.over
+    keys = (field_name, "kind", over, "depth", "mdot", "holdup")
+    write_rows(out / "sweep_cusps.csv", keys, [[c[k] for k in keys] for c in table])
+    sweep_plot(table, field_name, over, out / "sweep_cusps.png")
+    summary = {"sweep": {"parameter": field_name, "values": values.tolist()},
+               "ranks": size, "wall_time_s": time.perf_counter() - t0,
+               "tasks": [{"value": r["value"], "status": r["status"], "rank": r["rank"],
+                          "task_time_s": r["task_time_s"], "cusps": r.get("cusps", []),
+                          "curves": len(r.get("curves", [])), "reason": r.get("reason")}
+                         for r in records],
+               "cusps": table, "out": str(out)}
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    else:
+        print(f"{len(records)} atlases ({field_name} = {values[0]:g} ... {values[-1]:g}) on "
+              f"{size} ranks in {summary['wall_time_s']:.1f} s; cusp table {out}/sweep_cusps.csv")
+    failed = [r for r in records if r["status"] != "done"]
+    for r in failed:
+        print(f"granflow atlas: {field_name} = {r['value']:g} failed: {r['reason']}",
+              file=sys.stderr)
+    return 1 if failed else 0

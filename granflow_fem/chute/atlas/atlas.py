@@ -1,0 +1,216 @@
+"""The atlas: seeds on one-parameter branches across the range, a curve traced from every seed
+not yet on a curve of its kind, and the cusps on the curves (see the package's docstring)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+
+import numpy as np
+
+from ...core.errors import ConvergenceError
+from ...core.parameters import Parameters
+from ...discretize.model import Discretization
+from ...solvers.continuation import Event, Point
+from ..regimes import KINDS, OVER
+from ..steady import PARAMETERS, Chute
+from . import cusps, tracing
+from .cusps import VERIFY
+from .systems import Curve, CurveSystems, finite
+
+SEED_SHIFTS = np.array([0.0, 1e-3, -1e-3])   # tries of a seed branch, in units of the range
+
+
+class Atlas(CurveSystems):
+    """The curves of one chute configuration over ``over`` in [lower, upper], traced in the
+    systems of its plain mesh (and of fitted copies of it, with ``fit``).
+
+    Args:
+        params, disc: the chute (``over`` is overridden along the curves).
+        over: the second parameter, one of OVER (angles in degrees).
+        depth_range: the window of h/d the atlas covers (seed branches run over it).
+        seeds: number of one-parameter branches that seed the curves.
+        kinds: the kinds of curves traced (default all of KINDS).
+        chute: the chute of params and disc to use (default a new one).
+        fit: trace each curve whose start state has yield surfaces on a copy of the mesh with
+            vertices on them (:meth:`Chute.fitted`): no corners where they cross quadrature
+            points, and cusps that converge at the elements' order.
+    """
+
+    def __init__(self, params: Parameters, disc: Discretization, over: str, lower: float,
+                 upper: float, depth_range: tuple[float, float] = (1.0, 40.0), seeds: int = 8,
+                 kinds: tuple[str, ...] = KINDS, chute: Chute | None = None,
+                 fit: bool = False) -> None:
+        self.check(params, over, lower, upper, depth_range, seeds, kinds)
+        self.kinds = tuple(kinds)
+        self.nseeds = seeds
+        super().__init__(params, over, lower, upper, depth_range, chute or Chute(params, disc))
+        self.fit = fit
+        self.curves: list[Curve] = []
+        self.seed_failures: list[dict] = []
+
+    @staticmethod
+    def check(params: Parameters, over: str, lower: float, upper: float,
+              depth_range: tuple[float, float], seeds: int, kinds: tuple[str, ...]) -> None:
+        """ValueError naming the first bad argument of an Atlas."""
+        if over not in OVER:
+            raise ValueError(f"unknown atlas parameter {over!r}; one of {list(OVER)}")
+        if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
+            raise ValueError(f"need finite from < to, got from = {lower}, to = {upper}")
+        for bound in (lower, upper):
+            params.replace(**{PARAMETERS[over][0]: bound})
+        if not (0 < depth_range[0] < depth_range[1]):
+            raise ValueError(f"need 0 < depth-min < depth-max, got {depth_range}")
+        if seeds < 1:
+            raise ValueError(f"seeds = {seeds} must be at least 1")
+        if not kinds or set(kinds) - set(KINDS):
+            raise ValueError(f"kinds {list(kinds)}: choose from {list(KINDS)}")
+
+    # --- seeds ------------------------------------------------------------------------------
+    def seed_values(self) -> np.ndarray:
+        return np.linspace(self.lower, self.upper, self.nseeds + 2)[1:-1] if self.nseeds > 1 \
+            else np.array([0.5 * (self.lower + self.upper)])
+
+    def seeds_at(self, value: float) -> tuple[list[tuple[str, Point]], str | None]:
+        """(kind, branch point) of every fold and extremum on the branch from a thin layer at
+        ``over`` = value, h/d over depth_range, and why the branch stopped early (None if it
+        did not).  Hold-up extrema are bracketed by sign changes of dH/ds between branch points
+        (the nearer point is the seed)."""
+        self._set_over(value)
+        found: list[tuple[str, Point]] = []
+        prev: Point | None = None
+        lo, hi = self.depth_range
+        failure = None
+        try:
+            for item in self.chute.branch(lo, hi):
+                finite(item.point if isinstance(item, Event) else item)
+                if isinstance(item, Event):
+                    if item.kind == "fold":
+                        found.append(("depth_fold", item.point))
+                    elif item.name == "mdot":
+                        found.append(("mdot_extremum", item.point))
+                    continue
+                k = self.holdup_index
+                if prev is not None and prev.tangent[k] * item.tangent[k] < 0:
+                    near = min((prev, item), key=lambda p: abs(p.tangent[k]))
+                    found.append(("holdup_extremum", near))
+                prev = item
+        except ConvergenceError as err:
+            failure = str(err)         # the seeds found before the branch stalled are kept
+        finally:
+            self._set_over(value)
+        return found, failure
+
+
+    # --- curves -----------------------------------------------------------------------------
+    def covered(self, kind: str, point: Point, tol: float = 1e-6) -> bool:
+        """True if ``point`` lies on a traced curve of this kind: the curve solved exactly at
+        the point's parameter value (from its nearest point) has the same depth to ``tol``.
+        Where the curve's point is on another mesh (a fitted one), ``point`` is first carried
+        onto that mesh's curve (:meth:`_carry`), so that like is compared with like."""
+        value = point.values[self.over]
+        for curve in self.curves:
+            if curve.kind != kind:
+                continue
+            pts = curve.points
+            for i in range(len(pts) - 1):
+                a, b = pts[i][self.over], pts[i + 1][self.over]
+                if (a - value) * (b - value) > 0:
+                    continue
+                near = i if abs(a - value) <= abs(b - value) else i + 1
+                if abs(pts[near]["depth"] - point.values["depth"]) > \
+                        0.2 * (1.0 + point.values["depth"]):
+                    continue
+                try:
+                    on = self._solve_on(curve, near, value)
+                    here = point if curve.owners[near] is self else \
+                        self._carry(kind, point.X, curve.owners[near])
+                except ConvergenceError:
+                    continue
+                depth = here.values["depth"]
+                if abs(on.values["depth"] - depth) <= tol * (1.0 + depth):
+                    return True
+        return False
+
+
+    def trace(self, kind: str, start: Point, report: Callable[[str], None] = lambda s: None
+              ) -> Curve:
+        """The curve of ``kind`` through ``start`` (:func:`tracing.trace`), added to the
+        curves."""
+        curve = tracing.trace(self, kind, start, self.curves, self.fit, report)
+        self.curves.append(curve)
+        return curve
+
+    def section(self, curve: Curve, value: float) -> list[dict]:
+        """The curve's points at ``over`` = value exactly (one per crossing)."""
+        out = []
+        pts = curve.points
+        for i in range(len(pts) - 1):
+            a, b = pts[i][self.over], pts[i + 1][self.over]
+            if (a - value) * (b - value) > 0 or a == b:
+                continue
+            if a == value and i > 0:
+                continue
+            near = i if abs(a - value) <= abs(b - value) else i + 1
+            try:
+                out.append(dict(self._row(self._solve_on(curve, near, value)), kind=curve.kind))
+            except ConvergenceError:
+                pass
+        return out
+
+
+    # --- cusps --------------------------------------------------------------------------------
+    def nearest(self, point: dict) -> tuple[Curve, int]:
+        """The curve and index of the stored point nearest ``point`` (:func:`cusps.nearest`)."""
+        return cusps.nearest(self, self.curves, point)
+
+    def verify(self, cusp: dict, kind: str, delta: float = VERIFY[0], window: float = VERIFY[1]
+               ) -> dict:
+        """The check of ``cusp`` on one-parameter branches near it (:func:`cusps.verify`)."""
+        return cusps.verify(self, self.curves, cusp, kind, delta, window)
+
+    def mesh_check(self, cells: int, report: Callable[[str], None] = lambda s: None
+                   ) -> Iterator[dict]:
+        """Every cusp located again on ``cells`` and 2 ``cells`` cells
+        (:func:`cusps.mesh_check`)."""
+        return cusps.mesh_check(self, self.curves, cells, report)
+
+    def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
+        """Seed, trace every curve, and collect cusps (verified) and ends (JSON-ready)."""
+        self.seed_failures.clear()
+        for planned in self.seed_values():
+            # a seed branch that fails (a Newton failure while locating a fold) is traced
+            # again a little off, where the same breakdown is unlikely
+            for value in planned + SEED_SHIFTS * (self.upper - self.lower):
+                report(f"seeding at {self.over} = {value:.6g}")
+                seeds, failure = self.seeds_at(value)
+                if failure is None:
+                    break
+                self.seed_failures.append({self.over: float(value), "reason": failure})
+            for kind, seed in seeds:
+                if kind not in self.kinds:
+                    continue
+                try:
+                    start = self._start(kind, seed, value)
+                except ConvergenceError:
+                    continue
+                reference = self.curves_of[kind].sys.reference   # covered() solves on others
+                if not self.covered(kind, start):
+                    self.curves_of[kind].sys.reference = reference
+                    self.trace(kind, start, report)
+        return self.result(verify=True)
+
+    def result(self, verify: bool = False) -> dict:
+        """The curves traced so far, their cusps (checked on one-parameter branches if
+        ``verify``) and ends (JSON-ready)."""
+        cusps = [dict(c, kind=curve.kind, **(self.verify(c, curve.kind) if verify else {}))
+                 for curve in self.curves for c in curve.cusps]
+        ends = [dict(e, kind=curve.kind, curve=i) for i, curve in enumerate(self.curves)
+                for e in curve.ends]
+        return {"parameter": self.over, "range": [self.lower, self.upper],
+                "depth_range": list(self.depth_range),
+                "curves": [{"kind": c.kind, "points": c.points} for c in self.curves],
+                "cusps": cusps, "ends": ends, "seed_failures": self.seed_failures,
+                "corners": [dict(c, kind=curve.kind, curve=i) for i, curve in
+                            enumerate(self.curves) for c in curve.corners]}
+

@@ -1,0 +1,21 @@
+"""The vocabulary of the regime atlas (:mod:`granflow_fem.chute.atlas`): the kinds of curves it
+traces and the parameters it varies.  Plain constants, importable without the solver stack: the
+command line lists them in its options before it starts PETSc.
+
+The kinds are the codimension-one points of the steady branch in h/d (docs/model.md §5c), each
+the zero set of the derivative along the branch of one quantity (QUANTITY):
+
+    depth_fold        dA/ds = 0     A = h/d
+    mdot_extremum     dmdot*/ds = 0
+    holdup_extremum   dH/ds = 0
+"""
+
+from __future__ import annotations
+
+KINDS = ("depth_fold", "mdot_extremum", "holdup_extremum")
+QUANTITY = {"depth_fold": "depth", "mdot_extremum": "mdot", "holdup_extremum": "holdup"}
+# the second parameter of the curves (names of chute.steady.PARAMETERS; angles in degrees)
+OVER = ("theta", "pf", "e", "e_w", "specularity", "phi", "delta")
+# the third parameter of a sweep, one atlas per value: option name -> Parameters field
+SWEEPABLE = {"e": "e", "e_w": "e_w", "specularity": "specularity", "phi": "phi",
+             "delta": "delta", "pf": "p_f", "p_f": "p_f"}
