@@ -68,6 +68,8 @@ class Atlas(CurveSystems):
 
     # --- seeds ------------------------------------------------------------------------------
     def seed_values(self) -> np.ndarray:
+        """The values of ``over`` the seed branches run at: ``seeds`` spread evenly inside the
+        range (its middle for one)."""
         return np.linspace(self.lower, self.upper, self.nseeds + 2)[1:-1] if self.nseeds > 1 \
             else np.array([0.5 * (self.lower + self.upper)])
 
@@ -101,7 +103,6 @@ class Atlas(CurveSystems):
             self._set_over(value)
         return found, failure
 
-
     # --- curves -----------------------------------------------------------------------------
     def covered(self, kind: str, point: Point, tol: float = 1e-6) -> bool:
         """True if ``point`` lies on a traced curve of this kind: the curve solved exactly at
@@ -132,7 +133,6 @@ class Atlas(CurveSystems):
                     return True
         return False
 
-
     def trace(self, kind: str, start: Point, report: Callable[[str], None] = lambda s: None
               ) -> Curve:
         """The curve of ``kind`` through ``start`` (:func:`tracing.trace`), added to the
@@ -158,7 +158,6 @@ class Atlas(CurveSystems):
                 pass
         return out
 
-
     # --- cusps --------------------------------------------------------------------------------
     def nearest(self, point: dict) -> tuple[Curve, int]:
         """The curve and index of the stored point nearest ``point`` (:func:`cusps.nearest`)."""
@@ -175,6 +174,7 @@ class Atlas(CurveSystems):
         (:func:`cusps.mesh_check`)."""
         return cusps.mesh_check(self, self.curves, cells, report)
 
+    # --- the whole atlas ----------------------------------------------------------------------
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
         """Seed, trace every curve, and collect cusps (verified) and ends (JSON-ready)."""
         self.seed_failures.clear()
@@ -203,14 +203,14 @@ class Atlas(CurveSystems):
     def result(self, verify: bool = False) -> dict:
         """The curves traced so far, their cusps (checked on one-parameter branches if
         ``verify``) and ends (JSON-ready)."""
-        cusps = [dict(c, kind=curve.kind, **(self.verify(c, curve.kind) if verify else {}))
-                 for curve in self.curves for c in curve.cusps]
+        checked = [dict(c, kind=curve.kind, **(self.verify(c, curve.kind) if verify else {}))
+                   for curve in self.curves for c in curve.cusps]
         ends = [dict(e, kind=curve.kind, curve=i) for i, curve in enumerate(self.curves)
                 for e in curve.ends]
         return {"parameter": self.over, "range": [self.lower, self.upper],
                 "depth_range": list(self.depth_range),
                 "curves": [{"kind": c.kind, "points": c.points} for c in self.curves],
-                "cusps": cusps, "ends": ends, "seed_failures": self.seed_failures,
+                "cusps": checked, "ends": ends, "seed_failures": self.seed_failures,
                 "corners": [dict(c, kind=curve.kind, curve=i) for i, curve in
                             enumerate(self.curves) for c in curve.corners]}
 

@@ -124,7 +124,7 @@ def trace(home: CurveSystems, kind: str, start: Point, traced: list[Curve], fitt
                     abs(way[1]) / (home.scale * (home.upper - home.lower))
                 try:
                     carried = None
-                    for fit in (True, False):   # this plain atlas if no yield surface is left
+                    for fit in (True, False):   # the plain mesh if no yield surface is left
                         try:
                             atlas._load(refit.X)
                             other = atlas._on(disc, True) if fit else home
