@@ -244,8 +244,8 @@ def verify(atlas: CurveSystems, curves: list[Curve], cusp: dict, kind: str,
     differ by two (a pair is born at the cusp) and the pair closes up towards the cusp: on
     the branch at a quarter of the offset the gap of the kind's quantity (h/d, mdot* or H)
     between the two points of the pair (the two closest in h/d) is ``closing`` times smaller
-    (4^(3/2) = 8 at a cusp; below VERIFY_CLOSING the cusp is not verified).  None (with ``verify_error``) if a
-    branch failed.
+    (4^(3/2) = 8 at a cusp; below VERIFY_CLOSING the cusp is not verified).  None (with
+    ``verify_error``) if a branch failed.
 
     The offset (at most ``delta``) and the step come from the curve (:func:`verify_offset`),
     the counts and gaps from the branches alone, which take steps of VERIFY_FINE[0] times

@@ -60,8 +60,8 @@ def trace(home: CurveSystems, kind: str, start: Point, traced: list[Curve], fitt
     for direction in (1.0, -1.0):
         if closed:
             break
-        atlas = begin
-        cont = atlas.curves_of[kind]
+        systems = begin
+        cont = systems.curves_of[kind]
         cont.sys.reference = start_reference
         pts: list[Point] = []
         refs: list[np.ndarray] = []
@@ -70,7 +70,7 @@ def trace(home: CurveSystems, kind: str, start: Point, traced: list[Curve], fitt
         def keep(p: Point) -> None:
             pts.append(p)
             refs.append(cont.sys.reference)
-            owners.append(atlas)
+            owners.append(systems)
 
         end = None
         leg, leg_start, leg_direction, first = 0, start, direction, direction > 0
@@ -83,25 +83,25 @@ def trace(home: CurveSystems, kind: str, start: Point, traced: list[Curve], fitt
                                        max_points=MAX_CURVE_POINTS - len(pts),
                                        direction=leg_direction, include_start=first):
                     if isinstance(item, Event):      # a turn in mu: a cusp, kept as a point
-                        cusps.append(cusp_at(atlas, kind, item.point))
+                        cusps.append(cusp_at(systems, kind, item.point))
                         keep(item.point)
                         continue
-                    if pts and atlas is begin and owners[-1] is begin and len(pts) > 4 \
+                    if pts and systems is begin and owners[-1] is begin and len(pts) > 4 \
                             and _closes(begin, start, pts[-1], item):
                         closed, end = True, "closed curve: it returns to its start"
                         break
-                    reason = atlas._leaves(item)
+                    reason = systems._leaves(item)
                     if reason:
-                        keep(atlas._clip(cont, pts[-1] if pts else leg_start, item, reason))
+                        keep(systems._clip(cont, pts[-1] if pts else leg_start, item, reason))
                         end = reason
                         break
                     keep(item)
-                    joined = _meets(home, traced, kind, atlas._row(item))
+                    joined = _meets(home, traced, kind, systems._row(item))
                     if joined is not None:
                         end = (f"runs into curve {joined} (the same curve, traced from "
                                "another seed)")
                         break
-                    if fitting and len(pts) >= fit_from and _refit_due(atlas):
+                    if fitting and len(pts) >= fit_from and _refit_due(systems):
                         refit = item
                         break
                     if _creeps(pts[leg:]):
@@ -126,9 +126,9 @@ def trace(home: CurveSystems, kind: str, start: Point, traced: list[Curve], fitt
                     carried = None
                     for fit in (True, False):   # the plain mesh if no yield surface is left
                         try:
-                            atlas._load(refit.X)
-                            other = atlas._on(disc, True) if fit else home
-                            carried = other, atlas._carry(kind, refit.X, other, hold_depth)
+                            systems._load(refit.X)
+                            other = systems._on(disc, True) if fit else home
+                            carried = other, systems._carry(kind, refit.X, other, hold_depth)
                             break
                         except (ValueError, ConvergenceError) as err:
                             failure = err
@@ -138,8 +138,8 @@ def trace(home: CurveSystems, kind: str, start: Point, traced: list[Curve], fitt
                 except ConvergenceError as err:
                     end = f"no state on a mesh fitted anew or the plain one there: {err}"
                     break
-                atlas, leg_start = carried
-                cont = atlas.curves_of[kind]
+                systems, leg_start = carried
+                cont = systems.curves_of[kind]
                 leg_direction = 1.0 if float(leg_start.tangent[-2:] @ way) >= 0 else -1.0
                 leg, first = len(pts), False
                 keep(leg_start)
@@ -148,14 +148,14 @@ def trace(home: CurveSystems, kind: str, start: Point, traced: list[Curve], fitt
                 break
             # a stuck march may sit at a corner; a creeping one is in a run of them, where
             # passing one corner only leads to the next
-            turn = _corner(atlas, cont, pts[-1]) \
+            turn = _corner(systems, cont, pts[-1]) \
                 if pts and not creeping and passed < MAX_CORNERS else None
             if turn is None:
                 why = _stall_reason(cont, pts[-1] if pts else leg_start, creeping)
                 end = f"{stalled}: {why}"
                 break
             point, turns = turn
-            corners.append(dict(atlas._row(pts[-1]), turns=turns))
+            corners.append(dict(systems._row(pts[-1]), turns=turns))
             passed += 1
             keep(point)
             leg, leg_start, leg_direction, first = len(pts) - 1, point, 1.0, False
