@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 from ..chute.regimes import KINDS, OVER
 from ..chute.sweep import CostlyEndFirst, distribute, parse_sweep
 from ..core.errors import ConvergenceError
-from ..core.parameters import Parameters
+from ..core.parameters import CONTINUATION, Parameters
 from ..io.atlas import (FIG7_THETA, TABLE3_DEPTH, regime_map, sweep_plot, write_atlas,
                         write_json, write_rows)
 from ..io.console import Progress
@@ -159,12 +159,11 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
     from mpi4py import MPI
 
     from ..chute.atlas import Atlas
-    from ..chute.steady import PARAMETERS
 
     comm = MPI.COMM_WORLD
     rank, size = comm.Get_rank(), comm.Get_size()
     field_name, values = parse_sweep(args.sweep)
-    if field_name == PARAMETERS[args.over][0]:
+    if field_name == CONTINUATION[args.over].field:
         raise ValueError(f"--sweep {args.sweep}: the swept parameter is --over itself")
     for value in values:                       # every task's parameters, checked up front
         params.replace(**{field_name: float(value)})

@@ -10,8 +10,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..core.errors import ConvergenceError
+from ..core.parameters import CONTINUATION
 from ..solvers.continuation import Event
-from .steady import PARAMETERS
 from .transient import ChuteFlow, growth_rate
 
 
@@ -77,7 +77,7 @@ def branch_growth(chute, parameter: str = "depth", hold: str | None = None,
     flow = ChuteFlow(chute.model, fed=relax is not None)
     if relax is not None:
         flow.set_feed(0.0, relax)
-    system, _ = chute.system(PARAMETERS[parameter][0], hold or "depth")
+    system, _ = chute.system(CONTINUATION[parameter].scalar, hold or "depth")
 
     def growth(X: np.ndarray) -> dict:
         sigma = growth_rate(flow, system.set, X)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 KINDS = ("depth_fold", "mdot_extremum", "holdup_extremum")
 QUANTITY = {"depth_fold": "depth", "mdot_extremum": "mdot", "holdup_extremum": "holdup"}
-# the second parameter of the curves (names of chute.steady.PARAMETERS; angles in degrees)
+# the second parameter of the curves (labels of core.parameters.CONTINUATION; angles in degrees)
 OVER = ("theta", "pf", "e", "e_w", "specularity", "phi", "delta")
 # the third parameter of a sweep, one atlas per value: option name -> Parameters field
 SWEEPABLE = {"e": "e", "e_w": "e_w", "specularity": "specularity", "phi": "phi",

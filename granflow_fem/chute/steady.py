@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import ConvergenceError, NoSteadyState
-from ..core.parameters import Parameters
+from ..core.parameters import CONTINUATION, REGISTRY, Parameters, continuation
 from ..discretize.model import TOL_CELLS, ChuteModel, Discretization, graded_points
 from ..physics import closures as cl
 from ..solvers.bordered import BorderedSystem
@@ -36,7 +36,6 @@ RELEASE_STEPS = 1000       # in at most this many steps,
 RELEASE_DT_MIN = 1e-6      # none shorter than this (else it cannot be followed)
 MAX_POINTS = 4000
 LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
-DEG = math.pi / 180.0
 # the coarse walk of a cold start (Chute._by_coarse_walk): its mesh, the least relative distance
 # of the target from the folds on it, the least slope of the crossing and the largest relative
 # difference of mdot* from the finer mesh's state
@@ -52,18 +51,6 @@ WALKS = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gran
 # the package source: a walk is valid only for the code that took it
 _SOURCE = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(
     Path(__file__).parents[1].rglob("*.py")))).hexdigest()
-
-# continuation parameters: branch name (CLI, CSV, JSON) -> (model scalar, model units per unit)
-PARAMETERS = {
-    "depth": ("depth", 1.0), "holdup": ("H", 1.0),
-    "theta": ("theta", DEG), "pf": ("p_f", 1.0), "e": ("e", 1.0), "e_w": ("e_w", 1.0),
-    "specularity": ("specularity", 1.0), "phi": ("phi", DEG), "delta": ("delta", DEG),
-}
-
-
-def branch_name(scalar: str) -> str:
-    """The branch name of a model scalar ("H" -> "holdup", "p_f" -> "pf"); itself if none."""
-    return next((k for k, (name, _) in PARAMETERS.items() if name == scalar), scalar)
 
 
 @dataclass
@@ -102,8 +89,17 @@ class Chute:
     def __init__(self, params: Parameters, disc: Discretization = Discretization(),
                  yield_vertices: tuple[int, ...] = ()) -> None:
         self.model = ChuteModel(params, disc, yield_vertices=yield_vertices)
-        self.params = params
         self._systems: dict[str, tuple[BorderedSystem, Continuation]] = {}
+
+    @property
+    def params(self) -> Parameters:
+        """The parameters in use: those loaded in the model (a parameter branch loads those of
+        its first point while it runs); setting them loads them."""
+        return self.model.params
+
+    @params.setter
+    def params(self, params: Parameters) -> None:
+        self.model.set_parameters(params)
 
     def yield_fit(self, disc: Discretization | None = None, gap: int = 1
                   ) -> tuple[tuple[int, ...], np.ndarray]:
@@ -147,9 +143,9 @@ class Chute:
         """The bordered system and its continuation in the model scalar ``parameter``.
 
         Args:
-            parameter: "H", "depth" or a physical parameter held in an R-space scalar of the
-                model ("theta", "p_f", "e", "e_w", "specularity", "phi", "delta", ...; angles in
-                radians there).
+            parameter: the model scalar of a continuation quantity (CONTINUATION): "H",
+                "depth" or a parameter's R-space scalar ("theta", "p_f", "Fr_star", ...; angles
+                in radians there).
             hold: for a physical parameter, which of "depth" and "H" stays fixed.
 
         The unknown scalars are the model's algebraic scalars (the surface volume fraction nu_s,
@@ -158,7 +154,7 @@ class Chute:
         """
         if parameter in ("H", "depth"):
             hold = None
-        elif parameter not in self.model.scalars or parameter == "nu_s":
+        elif parameter not in {c.scalar for c in CONTINUATION.values()}:
             raise ValueError(f"unknown continuation parameter {parameter!r}")
         elif hold not in ("depth", "H"):
             raise ValueError(f"hold must be 'depth' or 'H', got {hold!r}")
@@ -185,8 +181,7 @@ class Chute:
     def _evaluator(self, parameter: str) -> Callable[[], dict]:
         """model.evaluate() plus the parameter's value under its branch name, in user units."""
         m = self.model
-        label = branch_name(parameter)
-        scale = PARAMETERS.get(label, (parameter, 1.0))[1]
+        c = continuation(parameter)
 
         def evaluate() -> dict:
             H = m.scalar("H")
@@ -194,7 +189,7 @@ class Chute:
                 # a corrector that left the physical states (no layer, or a diverged state)
                 raise ConvergenceError(f"no physical state (hold-up {H:.3g})")
             values = m.evaluate()
-            values.setdefault(label, m.scalar(parameter) / scale)
+            values.setdefault(c.label, m.scalar(parameter) / c.scale(self.params))
             return values
 
         return evaluate
@@ -337,7 +332,7 @@ class Chute:
 
     def _end_event(self, kind: str, parameter: str, recent: list[Point]) -> Event:
         last = recent[-1]
-        label = branch_name(parameter)
+        label = continuation(parameter).label
         where = {"depth": "h/d", "holdup": "H"}.get(label, label)
         if kind == "end":
             what = "T* at the plane" if last.values["T_base"] < 1e-12 else "mdot*"
@@ -396,7 +391,7 @@ class Chute:
                 self.model.set_scalar("depth", self.model.evaluate()["depth"])
                 crossings.append(cont.solve_at(sys_.get(), target, self.column(sys_, parameter)))
             else:
-                raise NoSteadyState(f"no steady state at {branch_name(parameter)} = {target:g}: "
+                raise NoSteadyState(f"no steady state at {continuation(parameter).label} = {target:g}: "
                                     + self._fate(traced.path[-1], traced.why) + f"; a layer of "
                                     f"hold-up {H:.4g} released from rest {fate}")
         return self._chosen(crossings, near_mdot)
@@ -579,7 +574,7 @@ class Chute:
         each extremum mdot* (each located anew on this mesh between its two neighbours, carried
         over by interpolation), and mdot* at the first and last points.  inf where an event
         is not found again or Newton fails on this mesh."""
-        name = PARAMETERS[label][0]
+        name = CONTINUATION[label].scalar
         fine_sys, fine = self.system(name, hold or "depth")
         coarse_sys, _ = coarse.system(name, hold or "depth")
         m, c = self.model, coarse.model
@@ -629,61 +624,70 @@ class Chute:
         """The steady branch in ``parameter`` from ``lower`` until it leaves [lower, upper].
 
         Args:
-            lower, upper: the bounds, in the units of the branch name (angles in degrees);
-                lower is the first point, and upper < lower traces downward.
-            parameter: a name of PARAMETERS ("depth", "holdup", "theta", "pf", "e", "e_w",
-                "specularity", "phi", "delta") or of a model scalar ("H", "p_f").
+            lower, upper: the bounds, in the units of the branch name (the parameter's field:
+                cgs, angles in degrees); lower is the first point, and upper < lower traces
+                downward.
+            parameter: a label of CONTINUATION ("depth", "holdup", "theta", "pf", "Fr", ...),
+                a model scalar ("H", "p_f", "Fr_star") or a Parameters field ("p_f").
             hold, at: for a physical parameter, "depth" or "H" and the value it is held at.
             resume: a point of an earlier run of this branch with its ``step`` (a checkpoint):
                 the march continues after it as that run would have.
 
         A depth or hold-up branch starts from a thin layer and moves to ``lower``; a parameter
-        branch solves at hold = at with the parameter at ``lower`` (the first state met from a
-        thin layer).  Yields points (in branch order) and located folds/extrema as they are
-        found, and last an "asymptote"/"end" Event if the branch ends before leaving the range.
-        Each point's values include the parameter under its branch name.  Invalid arguments
-        raise ValueError at the call, before anything is computed.
+        branch starts from the state :meth:`solve` finds at hold = at for the parameters with
+        this one at ``lower`` (the first state met from a thin layer), which are the
+        parameters in use (:attr:`params`) while it runs.  Yields points (in branch order)
+        and located folds/extrema as they are found, and last an "asymptote"/"end" Event if
+        the branch ends before leaving the range.  Each point's values include the parameter
+        under its branch name.  Invalid arguments raise ValueError at the call, before
+        anything is computed.
         """
-        label = parameter if parameter in PARAMETERS else branch_name(parameter)
-        if label not in PARAMETERS:
-            raise ValueError(f"unknown continuation parameter {parameter!r}; one of "
-                             f"{sorted(PARAMETERS)}")
-        name = PARAMETERS[label][0]
+        c = continuation(parameter)
         if not (math.isfinite(lower) and math.isfinite(upper) and lower != upper):
             raise ValueError(f"need finite from != to, got from = {lower}, to = {upper}")
-        if name in ("depth", "H"):
+        if c.field is None:
             if hold is not None or at is not None:
-                raise ValueError(f"a {label} branch holds neither depth nor hold-up fixed")
+                raise ValueError(f"a {c.label} branch holds neither depth nor hold-up fixed")
             if not (lower > 0 and upper > 0):
-                raise ValueError(f"need 0 < from, to for {label}, got from = {lower}, to = {upper}")
+                raise ValueError(f"need 0 < from, to for {c.label}, got from = {lower}, "
+                                 f"to = {upper}")
         else:
             if hold not in ("depth", "H") or at is None or not (math.isfinite(at) and at > 0):
-                raise ValueError(f"a {label} branch needs a positive fixed depth or hold-up")
+                raise ValueError(f"a {c.label} branch needs a positive fixed depth or hold-up")
             for bound in (lower, upper):           # validated by the parameter set's own checks
-                self.params.replace(**{name: bound})
-        return self._branch(label, lower, upper, max_points, hold, at, resume)
+                c.at(self.params, bound)
+        return self._branch(c.label, lower, upper, max_points, hold, at, resume)
 
     def _branch(self, label: str, lower: float, upper: float, max_points: int, hold: str | None,
                 at: float | None, resume: Point | None) -> Iterator[Point | Event]:
-        name, scale = PARAMETERS[label]
-        sys_, cont = self.system(name, hold or "depth")
+        c = CONTINUATION[label]
+        scale = c.scale(self.params)
+        sys_, cont = self.system(c.scalar, hold or "depth")
+        given = self.params
         try:
-            if name not in ("depth", "H"):
-                self.model.set_parameters(self.params.replace(**{name: lower}))
+            if c.field is not None:
+                self.params = c.at(given, lower)
             if resume is not None:
                 if hold is not None:
                     self.model.set_scalar(hold, at)
                 point, ds = resume, resume.step
             else:
-                self.solve(name if hold is None else hold, lower if hold is None else at)
+                try:
+                    self.solve(c.scalar if hold is None else hold, lower if hold is None else at)
+                except NoSteadyState as err:
+                    if c.field is None:                    # solve names the depth or hold-up
+                        raise
+                    unit = " deg" if REGISTRY[c.field].unit == "deg" else ""
+                    raise NoSteadyState(f"no first point of the {label} branch at {label} = "
+                                        f"{lower:g}{unit}: {err}") from err
                 point, ds = cont.solve_at(sys_.get(), lower * scale), None
             lo, hi = sorted((lower * scale, upper * scale))
-            yield from self.trace(name, point, lambda p: not (lo <= p.X[-1] <= hi),
+            yield from self.trace(c.scalar, point, lambda p: not (lo <= p.X[-1] <= hi),
                                   direction=1.0 if upper > lower or resume is not None else -1.0,
                                   max_points=max_points, hold=hold or "depth", ds=ds,
                                   include_start=resume is None)
         finally:
-            self.model.set_parameters(self.params)
+            self.params = given
 
 
 class BranchMarks:

@@ -64,15 +64,14 @@ import basix.ufl
 from dolfinx import fem, mesh
 
 from ..core.errors import ParameterError
-from ..core.parameters import Parameters
+from ..core.parameters import REGISTRY, Parameters
 from ..physics import closures as cl
 
 BASE, SURFACE, YIELD = 1, 2, 3
 TOL_CELLS = (25, 10000)    # the cells a tolerance-driven solve starts from and never exceeds
 
-# parameters that are R-space functions (continuable); angles in radians inside the forms
-_SCALAR_PARAMS = ("theta", "e", "e_w", "phi", "delta", "specularity", "p_f", "eps",
-                  "Fr_star", "nu_min")
+# the R-space scalars of the parameters that have one (continuable; angles in radians)
+_SCALAR_PARAMS = tuple(p.scalar for p in REGISTRY.values() if p.to_model is not None)
 
 
 @dataclass(frozen=True)
@@ -246,11 +245,7 @@ class ChuteModel:
         if changed:
             raise ValueError(f"{sorted(changed)} change the compiled forms; build a new model")
         self.params = params
-        values = dict(theta=math.radians(params.theta), e=params.e, e_w=params.e_w,
-                      phi=math.radians(params.phi), delta=math.radians(params.delta),
-                      specularity=params.specularity, p_f=params.p_f, eps=params.eps,
-                      Fr_star=params.Fr_star, nu_min=params.nu_min)
-        for name, value in values.items():
+        for name, value in params.model_scalars().items():
             self.scalars[name].x.array[:] = value
 
     def scalar(self, name: str) -> float:

@@ -8,7 +8,7 @@ three kinds of codimension-one points matter (docs/model.md §5c):
     holdup_extremum   dH/ds = 0     a closed chute (H fixed) changes stability there
 
 Each is the zero set of g = grad(phi) . t (phi = A, mdot*, H; t the kernel direction of the
-Jacobian) on the branch, so with a second parameter mu (theta or any other of PARAMETERS) promoted
+Jacobian) on the branch, so with a second parameter mu (theta or any other of OVER) promoted
 to an unknown, [R = 0; g = 0] is a curve in (state, A, mu), continued by pseudo-arclength
 (:class:`granflow_fem.solvers.extended.ExtendedSystem`).  Where a curve turns back in mu two
 points of its kind merge: a cusp, where the S-shape (or the pair of extrema) is born.  A curve

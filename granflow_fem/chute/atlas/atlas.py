@@ -9,11 +9,11 @@ from collections.abc import Callable, Iterator
 import numpy as np
 
 from ...core.errors import ConvergenceError
-from ...core.parameters import Parameters
+from ...core.parameters import CONTINUATION, Parameters
 from ...discretize.model import Discretization
 from ...solvers.continuation import Event, Point
 from ..regimes import KINDS, OVER
-from ..steady import PARAMETERS, Chute
+from ..steady import Chute
 from . import cusps, tracing
 from .cusps import VERIFY
 from .systems import Curve, CurveSystems, finite
@@ -58,7 +58,7 @@ class Atlas(CurveSystems):
         if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
             raise ValueError(f"need finite from < to, got from = {lower}, to = {upper}")
         for bound in (lower, upper):
-            params.replace(**{PARAMETERS[over][0]: bound})
+            CONTINUATION[over].at(params, bound)
         if not (0 < depth_range[0] < depth_range[1]):
             raise ValueError(f"need 0 < depth-min < depth-max, got {depth_range}")
         if seeds < 1:

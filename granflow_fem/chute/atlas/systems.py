@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...core.errors import ConvergenceError
-from ...core.parameters import Parameters
+from ...core.parameters import CONTINUATION, Parameters
 from ...discretize.model import Discretization
 from ...solvers.continuation import Point, StepControl
 from ...solvers.extended import CurveContinuation, ExtendedSystem
-from ..steady import LOCKED, PARAMETERS, Chute
+from ..steady import LOCKED, Chute
 
 FIT_GAP = (4, 6)          # fitted meshes keep yield surfaces 4 cells apart; the plain mesh is
                           # fitted where they are 6 apart (hysteresis against refit cycles)
@@ -64,7 +64,7 @@ class CurveSystems:
         self.params, self.over, self.lower, self.upper = params, over, lower, upper
         self.depth_range = depth_range
         self.chute = chute
-        self.name, self.scale = PARAMETERS[over]
+        self.name, self.scale = CONTINUATION[over].scalar, CONTINUATION[over].scale(params)
         self.base, self.branch_cont = self.chute.system("depth")
         m = self.chute.model
         mu = m.scalars[self.name]
