@@ -391,9 +391,9 @@ class Chute:
                 self.model.set_scalar("depth", self.model.evaluate()["depth"])
                 crossings.append(cont.solve_at(sys_.get(), target, self.column(sys_, parameter)))
             else:
-                raise NoSteadyState(f"no steady state at {continuation(parameter).label} = {target:g}: "
-                                    + self._fate(traced.path[-1], traced.why) + f"; a layer of "
-                                    f"hold-up {H:.4g} released from rest {fate}")
+                raise NoSteadyState(f"no steady state at {continuation(parameter).label} = "
+                                    f"{target:g}: " + self._fate(traced.path[-1], traced.why)
+                                    + f"; a layer of hold-up {H:.4g} released from rest {fate}")
         return self._chosen(crossings, near_mdot)
 
     def _chosen(self, crossings: list[Point], near_mdot: float | None) -> Solution:
