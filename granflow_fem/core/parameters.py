@@ -97,6 +97,7 @@ class Param:
 
     @property
     def type(self) -> Any:
+        """The type of its Parameters field."""
         return str if self.choices else (float | None) if self.default is None else float
 
     def _ends(self) -> list[str]:
@@ -124,12 +125,13 @@ class Param:
 
     def help_text(self) -> str:
         """The command-line help: ``help``, the unit and the option's default."""
-        unit = f" [{self.unit}, or {self.si_unit} with --units si]" if self.si_unit \
-            else f" [{self.unit}]" if self.unit else ""
+        unit = (f" [{self.unit}, or {self.si_unit} with --units si]" if self.si_unit
+                else f" [{self.unit}]" if self.unit else "")
+        if not self.option_default:
+            return self.help + unit
         default = self.value(PLANE_NAMES[0])
-        shown = "" if not self.option_default else f" (default {default})" \
-            if isinstance(default, str) else f" (default {_short(default)})"
-        return self.help + unit + shown
+        return self.help + unit + \
+            f" (default {default if isinstance(default, str) else _short(default)})"
 
 
 def _radians(_: Any, degrees: float) -> float:
