@@ -12,10 +12,13 @@ the zero set of the derivative along the branch of one quantity (QUANTITY):
 
 from __future__ import annotations
 
+from ..core.parameters import CONTINUATION
+
 KINDS = ("depth_fold", "mdot_extremum", "holdup_extremum")
 QUANTITY = {"depth_fold": "depth", "mdot_extremum": "mdot", "holdup_extremum": "holdup"}
-# the second parameter of the curves (labels of core.parameters.CONTINUATION; angles in degrees)
-OVER = ("theta", "pf", "e", "e_w", "specularity", "phi", "delta")
-# the third parameter of a sweep, one atlas per value: option name -> Parameters field
-SWEEPABLE = {"e": "e", "e_w": "e_w", "specularity": "specularity", "phi": "phi",
-             "delta": "delta", "pf": "p_f", "p_f": "p_f"}
+# the second parameter of the curves: every continuable physical parameter (its branch label;
+# angles in degrees)
+OVER = tuple(label for label, c in CONTINUATION.items() if c.field is not None)
+# the third parameter of a sweep, one atlas per value: its label or field -> Parameters field
+SWEEPABLE = {key: c.field for c in CONTINUATION.values() if c.field is not None
+             for key in (c.label, c.field)}

@@ -89,8 +89,7 @@ class CurveSystems:
 
     def _set_over(self, value: float) -> None:
         """Load the parameter set with ``over`` = value into the chute (user units)."""
-        self.chute.params = self.params.replace(**{self.name: value})
-        self.chute.model.set_parameters(self.chute.params)
+        self.chute.params = CONTINUATION[self.over].at(self.params, value)
 
     def _row(self, p: Point) -> dict:
         v = p.values
