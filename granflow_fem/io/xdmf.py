@@ -1,16 +1,38 @@
-"""XDMF 3 + HDF5 series of 1-D profiles, one line mesh per step (ParaView, meshio, h5py).
+"""XDMF 3 + HDF5 series of 1-D profiles on one mesh, read alike by meshio, ParaView, pyvista, h5py.
 
 Layout::
 
-    series.xdmf                   Domain / Grid (Collection, Temporal) / Grid step_<i> ...
-    series.h5                     /step_<i>/geometry (n, 3), /step_<i>/topology (n-1, 2),
-                                  /step_<i>/<name> (n,) for every profile
+    series.xdmf   Domain / Grid "profiles" (Collection, Temporal) / Grid step_<i> (Uniform):
+                  Time, Topology and Geometry (the shared mesh), one Attribute (Center="Node")
+                  per profile and per step value
+    series.h5     /mesh/geometry (n, 3)   float64, node j at (j, 0, 0)
+                  /mesh/topology (n-1, 2) int64, the segments (j, j+1)
+                  /step_<i>/<name> (n,)   float64, every profile and every step value
+                  /step_<i> attributes    time and every step value
 
-Each step is a 1-D line mesh whose vertices are the physical depth coordinate y~ = y/d of that
-profile, stored as 3-D points (y~, 0, 0) (the depth runs along x).  Every 1-D array of the
-profiles with as many entries as ``profiles["y"]`` becomes point data (float64, so values
-round-trip exactly); plain numbers (depth, mdot*, t~, ...) become ``Center="Grid"`` attributes
-(one value per step: ParaView shows them as field data) and HDF5 attributes of the step group.
+The geometry is a fixed reference coordinate, the node number j = 0 ... n-1 counted from the
+plane, the same for every step; the physical depth y~ = y/d of each step (which moves with the
+layer, and the mass coordinate xi too on a yield-fitted mesh) is the point field "y".  This is
+what meshio needs: its ``TimeSeriesReader`` reads the points and cells of the first grid once
+and only the Attributes of the others, so a series whose points moved from step to step would
+come back with step 0's points for every step.  Every 1-D array of the profiles with as many
+entries as ``profiles["y"]`` is point data (float64, so values round-trip exactly).  Plain
+numbers (t~, depth, mdot*, hold-up, ...) are per-step values: an attribute of the step's HDF5
+group and a constant point field of the same name, since meshio refuses Center="Grid"
+attributes (ReadError).  A series is on one mesh: every step has the node count of the first.
+
+Reading:
+    meshio  ``meshio.xdmf.TimeSeriesReader(path)``: ``read_points_cells()`` once, then
+            ``read_data(k)`` -> (t, point_data, cell_data) of step k ("y" is y~).
+            ``meshio.read`` reads single meshes only (one Grid in the Domain): on any time
+            series its XDMF reader raises ReadError, which ``meshio.read`` turns into an exit.
+    ParaView  Xdmf3ReaderT, Xdmf3ReaderS or XDMFReader (File > Open, "Xdmf3 Reader (T)" etc.);
+            the time steps are the Time values.  Plot Data with X Array "y" draws the profiles
+            against y~; a Calculator with "Coordinate Results" and ``y*iHat`` moves the line to
+            x = y~.  From pvpython name the .xdmf with a directory (./run.xdmf or an absolute
+            path): the Xdmf3 readers glue a bare file name to the .h5's name.
+    pyvista ``pv.XdmfReader(path)`` (time_values, set_active_time_value).
+    h5py    the groups above; :func:`read_profile_series` returns every step's profiles.
 DataItems name the HDF5 file by its bare name, which readers resolve next to the .xdmf.
 """
 
@@ -30,7 +52,7 @@ from ..core.files import atomic_open
 
 # --- profile series ---------------------------------------------------------------------------
 class ProfileSeries:
-    """Write a series of 1-D profiles (one line mesh per step) to ``path`` (.xdmf) + .h5.
+    """Write a series of 1-D profiles on one mesh to ``path`` (.xdmf) + .h5 (the layout above).
 
     Args:
         path: the .xdmf file; the data go to the .h5 file of the same name next to it.
@@ -45,6 +67,7 @@ class ProfileSeries:
     Attributes:
         path, h5_path: the two files.
         keys: the Time values written so far.
+        nodes: the node count of the series' mesh (None before the first step).
     """
 
     def __init__(self, path: Path | str, keep: float | None = None) -> None:
@@ -54,6 +77,7 @@ class ProfileSeries:
         self.h5_path = self.path.with_suffix(".h5")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.keys: list[float] = []
+        self.nodes: int | None = None
         self._grids: list[ET.Element] = []
         self._closed = False
         if keep is not None and self.path.is_file() and self.h5_path.is_file():
@@ -79,6 +103,10 @@ class ProfileSeries:
             for name in list(f):
                 if name.startswith("step_") and int(name[5:]) >= len(self.keys):
                     del f[name]
+            if not self.keys and "mesh" in f:
+                del f["mesh"]                    # no step kept: the next one sets the mesh
+            if "mesh" in f:
+                self.nodes = len(f["mesh/geometry"])
 
     # --- context manager --------------------------------------------------------------------
     def __enter__(self) -> "ProfileSeries":
@@ -99,9 +127,10 @@ class ProfileSeries:
 
         Args:
             key: the Time value of the step (a time, or a point number along a branch).
-            profiles: a dict like :meth:`granflow_fem.model.ChuteModel.profiles` returns; it
-                needs "y" (the depth coordinate y~, increasing, at least two nodes).  Every other
-                1-D array of the same length is written as point data; numbers as Grid values.
+            profiles: a dict like :meth:`granflow_fem.discretize.model.ChuteModel.profiles`
+                returns; it needs "y" (the depth coordinate y~, at least two nodes, as many as
+                every earlier step).  Every other 1-D array of the same length is written as
+                point data; numbers as per-step values.
         """
         if self._closed:
             raise ValueError(f"{self.path} is closed")
@@ -114,6 +143,9 @@ class ProfileSeries:
         if y.ndim != 1 or y.size < 2:
             raise ValueError(f'profiles["y"] must be a 1-D array of 2 or more nodes, not {y.shape}')
         n = y.size
+        if self.nodes is not None and n != self.nodes:
+            raise ValueError(f"{self.path}: a step of {n} nodes on a series of {self.nodes} "
+                             "(a series is on one mesh; write another series)")
         fields = {}
         scalars = {}
         for name, value in profiles.items():
@@ -126,22 +158,27 @@ class ProfileSeries:
 
         step = len(self.keys)
         group = f"step_{step}"
-        geometry = np.zeros((n, 3))
-        geometry[:, 0] = y
-        topology = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1).astype(np.int64)
         with load_h5py().File(self.h5_path, "a") as f:
+            if self.nodes is None:
+                if "mesh" in f:                  # left over from an interrupted first write
+                    del f["mesh"]
+                geometry = np.zeros((n, 3))
+                geometry[:, 0] = np.arange(n)
+                f.create_dataset("mesh/geometry", data=geometry)
+                f.create_dataset("mesh/topology", data=np.stack(
+                    [np.arange(n - 1), np.arange(1, n)], axis=1).astype(np.int64))
             if group in f:                   # left over from an interrupted write
                 del f[group]
             g = f.create_group(group)
             g.attrs["time"] = key
             for name, value in scalars.items():
                 g.attrs[name] = value
-            g.create_dataset("geometry", data=geometry)
-            g.create_dataset("topology", data=topology)
+                g.create_dataset(name, data=np.full(n, value))
             for name, arr in fields.items():
                 g.create_dataset(name, data=arr)
 
-        self._grids.append(self._grid(step, key, n, fields, scalars))
+        self.nodes = n
+        self._grids.append(self._grid(step, key, [*fields, *scalars]))
         self.keys.append(key)
         self._flush_xdmf()
 
@@ -152,24 +189,19 @@ class ProfileSeries:
                              NumberType=number_type, Precision=str(precision), Format="HDF")
         item.text = f"{self.h5_path.name}:/{dataset}"
 
-    def _grid(self, step: int, key: float, n: int, fields: dict, scalars: dict) -> ET.Element:
+    def _grid(self, step: int, key: float, names: list[str]) -> ET.Element:
+        n = self.nodes
         grid = ET.Element("Grid", Name=f"step_{step}", GridType="Uniform")
         ET.SubElement(grid, "Time", Value=repr(key))
         topo = ET.SubElement(grid, "Topology", TopologyType="Polyline", NodesPerElement="2",
                              NumberOfElements=str(n - 1))
-        self._item(topo, (n - 1, 2), f"step_{step}/topology", "Int", 8)
+        self._item(topo, (n - 1, 2), "mesh/topology", "Int", 8)
         geo = ET.SubElement(grid, "Geometry", GeometryType="XYZ")
-        self._item(geo, (n, 3), f"step_{step}/geometry")
-        for name in fields:
+        self._item(geo, (n, 3), "mesh/geometry")
+        for name in names:
             att = ET.SubElement(grid, "Attribute", Name=name, AttributeType="Scalar",
                                 Center="Node")
             self._item(att, (n,), f"step_{step}/{name}")
-        for name, value in scalars.items():
-            att = ET.SubElement(grid, "Attribute", Name=name, AttributeType="Scalar",
-                                Center="Grid")
-            item = ET.SubElement(att, "DataItem", Dimensions="1", NumberType="Float",
-                                 Precision="8", Format="XML")
-            item.text = repr(value)
         return grid
 
     def _flush_xdmf(self) -> None:
@@ -196,8 +228,8 @@ def load_h5py():
 def read_profile_series(path: Path | str) -> list[tuple[float, dict]]:
     """Read a series written by :class:`ProfileSeries`: [(key, {name: array, "y": ...}), ...].
 
-    Uses h5py and the XDMF index only (no meshio), so each step keeps its own geometry; the
-    per-step numbers come back as floats.
+    Uses h5py and the XDMF index only: each step's profiles (y~ among them) as arrays, its
+    per-step values as floats.
     """
     path = Path(path)
     root = ET.parse(path).getroot()
@@ -208,8 +240,8 @@ def read_profile_series(path: Path | str) -> list[tuple[float, dict]]:
                 continue
             key = float(grid.find("Time").get("Value"))
             g = f[grid.get("Name")]
-            data = {name: g[name][()] for name in g if name not in ("geometry", "topology")}
-            data["y"] = g["geometry"][:, 0]
-            data.update({k: float(v) for k, v in g.attrs.items() if k != "time"})
+            values = {k: float(v) for k, v in g.attrs.items() if k != "time"}
+            data = {name: g[name][()] for name in g if name not in values}
+            data.update(values)
             out.append((key, data))
     return out
