@@ -26,11 +26,12 @@ Reading:
             ``read_data(k)`` -> (t, point_data, cell_data) of step k ("y" is y~).
             ``meshio.read`` reads single meshes only (one Grid in the Domain): on any time
             series its XDMF reader raises ReadError, which ``meshio.read`` turns into an exit.
-    ParaView  Xdmf3ReaderT, Xdmf3ReaderS or XDMFReader (File > Open, "Xdmf3 Reader (T)" etc.);
-            the time steps are the Time values.  Plot Data with X Array "y" draws the profiles
-            against y~; a Calculator with "Coordinate Results" and ``y*iHat`` moves the line to
-            x = y~.  From pvpython name the .xdmf with a directory (./run.xdmf or an absolute
-            path): the Xdmf3 readers glue a bare file name to the .h5's name.
+    ParaView  File > Open, then Xdmf3ReaderT, Xdmf3ReaderS or XDMF Reader (pvpython:
+            ``XDMFReader``); the time steps are the Time values.  Plot Data with X Array "y"
+            draws the profiles against y~; a Calculator with "Coordinate Results" and
+            ``y*iHat`` moves the line to x = y~; a Python Annotation ``'%g' % mdot[0]`` shows
+            a step value.  From pvpython name the .xdmf with a directory (./run.xdmf or an
+            absolute path): the Xdmf3 readers glue a bare file name to the .h5's name.
     pyvista ``pv.XdmfReader(path)`` (time_values, set_active_time_value).
     h5py    the groups above; :func:`read_profile_series` returns every step's profiles.
 DataItems name the HDF5 file by its bare name, which readers resolve next to the .xdmf.
