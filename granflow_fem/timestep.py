@@ -24,6 +24,25 @@ F(w, 0) = 0: its Newton correction -J^-1 F (an estimate of the distance to the s
 an RMS below ``STEADY_DISTANCE``.  A slowly creeping state can have a tiny rate far from steady,
 and a small residual does not mean a small distance along slow (nearly singular) directions;
 the residual itself has a round-off floor that grows as the Coulomb regularization eps shrinks.
+
+Round-off floor of a step.  The rows that carry a ~ 1/dt have entries a dF/dw_dot: rounding X to
+doubles alone changes the residual by up to ``roundoff_floor`` = eps_mach |||J| |X|||_2 (J the
+step's Jacobian, a dF/dw_dot included), and no Newton iterate can be held below that.  Measured
+(Table 3 point, 60 P2 cells, first BE step, Newton without tolerances): the least residual norm
+reached is 0.16-0.27 of it at every dt from 1e-4 to 1e-10, from rest and from a steady state
+whose H was changed by 2 % (floor 1.30e-16/dt there, least residual 2.8e-17/dt: 2.8e-9 at
+dt = 1e-8, above Newton's atol 1e-9 below dt = 3e-8).  Below that step a Newton iterate at the
+floor wanders in the noise: its line search fails (a failed step; every retry, smaller, has a
+higher floor) or ends on a tiny step that passes the step-length test, and which one depended on
+the last bits of the start (25 of 60 first steps of 1e-8 accepted, none of 1e-9).  A step's
+Newton solve therefore stops at a residual norm of max(atol, roundoff_floor at its guess)
+(``_StepSystem``): those first steps are accepted after 3-5 iterations at 0.26-0.38 of the
+floor, their differential unknowns within 5e-13 of the next Newton iterate; an algebraic
+unknown of index-2 type (a locked plug's stress under the inverse friction law, set by the
+plug's acceleration a (u~ - u~_n), which moves by a times every rounding of u~) is then only
+determined to 3e-7 (dt = 1e-8) and 8e-6 (1e-9, 1e-10) against values of 1.6; it carries no
+history and is solved again at every step.  Where the floor is below atol (dt > 1.3e-7 from
+that state, dt > 3e-9 from rest) nothing changes.
 """
 
 from __future__ import annotations
@@ -43,6 +62,40 @@ from .solver import BorderedSystem, ConvergenceError
 
 SCHEMES = ("be", "bdf2", "ts-bdf", "ts-arkimex", "ts-pseudo")
 STEADY_DISTANCE = 1e-9      # RMS distance to the steady state (transformed unknowns) for "steady"
+EPS = float(np.finfo(float).eps)
+
+
+def roundoff_floor(indptr: np.ndarray, indices: np.ndarray, values: np.ndarray,
+                   X: np.ndarray) -> float:
+    """eps_mach |||A| |X|||_2 for A in CSR form (every row non-empty): the change of a residual
+    with Jacobian A that rounding X to doubles can cause, the least residual norm a Newton
+    iterate can be held to."""
+    return EPS * float(np.linalg.norm(np.add.reduceat(np.abs(values * X.take(indices)),
+                                                      indptr[:-1])))
+
+
+class _StepSystem(BorderedSystem):
+    """The bordered system of a time step: once ``step_atol`` is set (by Integrator.step, before
+    its Newton solve), the next Jacobian -- the solve's first, at the step's guess -- sets the
+    SNES absolute tolerance to max(step_atol, the round-off floor of the residual there) and
+    clears ``step_atol``; ``floor`` keeps that floor.  (Once a step: the floor at the guess and
+    at the solution agree within 2 % in the measurements of the module docstring; the product
+    costs 0.07 ms on 200 cells, a tenth of the Jacobian's assembly.)"""
+
+    step_atol: float | None = None
+    floor: float = 0.0
+
+    def jacobian(self, X: np.ndarray | None = None) -> PETSc.Mat:
+        A = super().jacobian(X)
+        if self.step_atol is not None:
+            # the CSR arrays BorderedSystem.jacobian has just put into A (fixed pattern, no
+            # empty row)
+            if not hasattr(self, "_columns"):
+                self._columns = self._indices.astype(np.intp)
+            self.floor = roundoff_floor(self._indptr, self._columns, self._data, self.get())
+            self.snes.setTolerances(atol=max(self.step_atol, self.floor))
+            self.step_atol = None
+        return A
 
 
 @dataclass
@@ -118,8 +171,8 @@ class Integrator:
         sub.update({rates[s]: self.a * s + self.b_s[s] for s in rates})
         Ft = ufl.replace(F, sub)
         Gt = [ufl.replace(g, sub) for g in constraints]
-        self.sys = BorderedSystem(Ft, w, scalars, Gt, options=options, prefix=prefix,
-                                  pivoting=pivoting)
+        self.sys = _StepSystem(Ft, w, scalars, Gt, options=options, prefix=prefix,
+                               pivoting=pivoting)
         n = self.sys.n
         # which entries of X have a rate: the FE dofs (until initialize() finds those without
         # one, see _find_algebraic_dofs) and the ODE scalars
@@ -266,10 +319,15 @@ class Integrator:
         Xn = self.history[-1][1]
         pred = self._predict(dt, order) if len(self.history) > order else None
         guess = Xn.copy() if pred is None else np.where(self.dynamic, pred, Xn)
+        atol = self.sys.snes.getTolerances()[1]
+        self.sys.step_atol = atol           # Newton to max(atol, round-off floor): _StepSystem
         try:
             its = self.sys.solve(guess)
         except ConvergenceError:
             its = policy.max_newton + 1
+        finally:
+            self.sys.step_atol = None
+            self.sys.snes.setTolerances(atol=atol)
         if its > policy.max_newton:
             self.sys.set(Xn)
             return its, math.inf

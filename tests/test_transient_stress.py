@@ -415,20 +415,46 @@ def test_huge_first_step_from_a_nearby_state_is_taken(coarse, flow60, default_ru
     _check_steady_solver_state(flow60, coarse)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "inverse friction law: after a change of H the locked plug's stress S is an index-2-like "
-    "unknown, and at dt = 1e-8 the residual's round-off floor (rows carrying 1/dt: 1e-8 at "
-    "dt = 1e-8, 2e-7 at 6e-10) stays above Newton's atol 1e-9 while the Newton correction in "
-    "S does not vanish there, so every retry with a smaller step fails; from rest (u = 0) the "
-    "same first step passes. The regularized law passes."))
-def test_tiny_first_step_from_a_nearby_state_reaches_steady(coarse, flow60, nearby) -> None:
-    """The same start with dt = 1e-8 (BDF2).  At such a step the rows of u~ and T* carry 1/dt,
-    and a jump of nu demanded by the algebraic normal balance stalled Newton's line search
-    (the run stopped at t~ = 0); reset() now makes the start consistent (ChuteFlow.balance) and
-    the run reaches the steady solver's state."""
+@pytest.mark.parametrize("scheme", ["bdf2", "be"])
+@pytest.mark.parametrize("dt", [1e-8, 1e-10], ids=["dt1e-8", "dt1e-10"])
+def test_tiny_first_step_from_a_nearby_state_reaches_steady(coarse, flow60, default_run, nearby,
+                                                            dt, scheme) -> None:
+    """The same start with dt = 1e-8 and 1e-10.  At such a step the rows of u~ and T* carry
+    1/dt: the residual's round-off floor eps |||J| |X||| (timestep.roundoff_floor) is
+    1.30e-16/dt, 1.3e-8 and 1.3e-6, above Newton's atol 1e-9, and the locked plug's stress S
+    (index-2-like after the change of H) moves with every rounding of u~ by ~ 1/dt.  With atol
+    alone Newton reached the floor (the least residual norm, Newton without tolerances:
+    2.8e-17/dt) and then either ended on a line-search step that happened to be tiny (accepted)
+    or failed (rejected; every retry, with a smaller step and a higher floor, failed as well):
+    with the start perturbed by 4e-16 relative, 25 of 60 dt = 1e-8 runs reached steady and
+    none at 1e-9 or 1e-10.  Newton now stops at max(atol, floor): the first step is accepted
+    after 3 (1e-8) or 4 (1e-10) iterations at a residual 0.28-0.38 of the floor (60 of 60
+    perturbed starts each, BDF2 and BE; the Newton correction there is 1.2e-13 / 4e-14 in u~,
+    2.7e-7 / 8.0e-6 in S, whose values reach 1.6), and the run reaches the steady solver's
+    state (mdot* 3.6e-10 - 6.6e-10 from the default run) in 42-47 steps, none rejected.
+    (Before ChuteFlow.balance, a jump of nu demanded by the algebraic normal balance stalled
+    the line search at t~ = 0.)"""
     _from_nearby(flow60, nearby, coarse.values["holdup"])
-    res, _ = _guarded_run(flow60, "bdf2", policy=StepPolicy(dt=1e-8))
+    sys_ = flow60.integrator.sys
+    first = []
+
+    def record(rec) -> None:
+        if not first:
+            first.append((sys_.floor, sys_.snes.getFunctionNorm(), rec.newton_its))
+
+    res, _ = _guarded_run(flow60, scheme, on_step=record, policy=StepPolicy(dt=dt))
     assert res.steady, res.reason
+    assert res.history[0].dt == dt and res.rejected_steps == 0 and res.steps < 60, \
+        (res.history[0].dt, res.rejected_steps, res.steps)
+    floor, fnorm, its = first[0]
+    off = _rel(flow60.observe()["mdot"], default_run["obs"]["mdot"])
+    print(f"\n  {scheme} dt {dt:g} from 0.98 H: {res.steps} steps + {res.rejected_steps} rejected; "
+          f"first step: floor {floor:.3g}, residual {fnorm:.3g} after {its} Newton iterations; "
+          f"mdot* {off:.1e} from the default run", end="")
+    assert 0.5e-16 < floor * dt < 3e-16, floor              # measured 1.30e-16 / dt
+    assert floor > 10 * sys_.snes.getTolerances()[1]        # the floor decides, not atol
+    assert fnorm <= floor and its <= 6, (fnorm, floor, its)
+    assert off < 1e-6
     _check_steady_solver_state(flow60, coarse)
 
 
