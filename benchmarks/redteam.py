@@ -44,7 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow_fem.app import cli
+from granflow_fem.app import main as cli
+from granflow_fem.app.options import _OVERRIDES
 
 HERE = Path(__file__).parent
 SEED = 20261215
@@ -174,7 +175,7 @@ def value_cases() -> list[Outcome]:
     cases = []
     for command, base in BASE.items():
         for option in numeric_options(command):
-            override = option[2:] in cli._OVERRIDES
+            override = option[2:] in _OVERRIDES
             if override and command not in ("haff", "locked") and option[2:] not in FE_OVERRIDES:
                 continue
             for value in BAD:

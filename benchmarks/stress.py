@@ -201,7 +201,7 @@ class Worker:
 # --- the CLI check --------------------------------------------------------------------------
 def granflow() -> list[str]:
     script = Path(sys.executable).parent / "granflow"
-    return [str(script)] if script.is_file() else [sys.executable, "-m", "granflow_fem.cli"]
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "granflow_fem"]
 
 
 def run_cli(pt: dict, timeout: float) -> dict:

@@ -64,7 +64,8 @@ sys.path.insert(0, str(HERE.parent))
 from benchmarks.auto07p import run as auto07p  # noqa: E402
 from benchmarks.peer_bvp import PeerBVP, PeerError, PeerState  # noqa: E402
 from granflow_fem.physics import analytic  # noqa: E402
-from granflow_fem.chute.steady import Chute, solve_to_tolerance
+from granflow_fem.chute.refine import solve_to_tolerance
+from granflow_fem.chute.steady import Chute
 from granflow_fem.core.errors import NoSteadyState  # noqa: E402
 from granflow_fem.solvers.continuation import Point  # noqa: E402
 from granflow_fem.discretize.model import Discretization  # noqa: E402

@@ -25,7 +25,7 @@ import os
 import sys
 from pathlib import Path
 
-from granflow_fem.app.cli import main
+from granflow_fem.app.main import main
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out")) / "atlas"
 

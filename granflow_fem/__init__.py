@@ -6,7 +6,7 @@ import sys as _sys
 
 
 def _interrupted_at_start_up(signum: int, frame) -> None:
-    """The ``granflow`` command's handler until cli.main takes over: nothing computed yet."""
+    """The ``granflow`` command's handler until app.main takes over: nothing computed yet."""
     _os.write(2, b"granflow: interrupted during start-up; nothing was written\n")
     _os._exit(130)
 
@@ -24,7 +24,7 @@ def load_solver_stack() -> None:
 if _os.path.basename(_sys.argv[0] if _sys.argv else "") == "granflow":   # not a library user
     for _s in (_signal.SIGINT, _signal.SIGTERM):
         _signal.signal(_s, _interrupted_at_start_up)
-    # the command loads the stack once its arguments are parsed (cli._start): --help, --version
+    # the command loads the stack once its arguments are parsed (app.main._start): --help, --version
     # and bad arguments need none of it
 else:
     load_solver_stack()

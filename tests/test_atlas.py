@@ -21,7 +21,7 @@ import pytest
 
 from granflow_fem.chute.atlas import KINDS, Atlas, CostlyEndFirst, Curve
 from granflow_fem.chute.steady import Chute
-from granflow_fem.app.cli import main
+from granflow_fem.app.main import main
 from granflow_fem.solvers.continuation import Event
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
@@ -138,7 +138,7 @@ def _sweep(out: Path, ranks: int, *extra: str) -> dict:
     cmd = ["atlas", "--from", "14.9", "--to", "15.1", "--cells", str(CELLS), "--seeds", "1",
            "--kinds", "depth_fold", "--sweep", "e=0.9:0.91:3", "--out", str(out), "--json",
            *extra]
-    granflow = [sys.executable, "-m", "granflow_fem.cli"]
+    granflow = [sys.executable, "-m", "granflow_fem"]
     run = subprocess.run([str(MPIEXEC), "-n", str(ranks), *granflow, *cmd] if ranks > 1
                          else granflow + cmd, capture_output=True, text=True, timeout=600,
                          env=dict(os.environ, OMP_NUM_THREADS="1"))

@@ -16,7 +16,7 @@ import pytest
 
 from granflow_fem.physics.analytic import haff
 from granflow_fem.chute.steady import Chute
-from granflow_fem.app.cli import main
+from granflow_fem.app.main import main
 from granflow_fem.solvers.continuation import Event, Point
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters

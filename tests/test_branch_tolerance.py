@@ -10,7 +10,7 @@ import json
 import pytest
 
 from granflow_fem.chute.steady import Chute
-from granflow_fem.app.cli import main
+from granflow_fem.app.main import main
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from granflow_fem.physics import analytic
-from granflow_fem.app import cli
+from granflow_fem.app import main as cli
 from granflow_fem.core.parameters import make_parameters
 
 STEADY_ARGS = ["steady", "--plane", "smooth", "--theta", "15", "--theory",
@@ -26,7 +26,7 @@ def granflow_command() -> list[str]:
     script = Path(sys.executable).parent / "granflow"
     if script.is_file() and os.access(script, os.X_OK):
         return [str(script)]
-    return [sys.executable, "-m", "granflow_fem.cli"]
+    return [sys.executable, "-m", "granflow_fem"]
 
 
 def run_main(capsys, argv):

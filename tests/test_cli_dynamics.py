@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 import granflow_fem.io
-from granflow_fem.app import cli
+from granflow_fem.app import main as cli
+from granflow_fem.app.transient import SERIES_COLUMNS
 from granflow_fem.chute.transient import ChuteFlow
 from granflow_fem.io.xdmf import read_profile_series
 from granflow_fem.discretize.model import ChuteModel
@@ -64,7 +65,7 @@ def test_transient_from_rest_json_xdmf_csv(coarse, capsys, tmp_path, monkeypatch
 
     with open(table) as f:
         rows = list(csv.DictReader(f))
-    assert list(rows[0]) == list(cli.SERIES_COLUMNS)
+    assert list(rows[0]) == list(SERIES_COLUMNS)
     assert len(rows) == steps
     t = np.array([float(r["t"]) for r in rows])
     assert np.all(np.diff(t) > 0) and t[-1] == pytest.approx(data["t_final"], rel=1e-11)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granflow_fem.app import cli
+from granflow_fem.app import main as cli
 from granflow_fem.io.xdmf import read_profile_series
 
 FAST = ["--cells", "40"]
@@ -158,11 +158,12 @@ def test_failure_json_has_the_reason(capsys) -> None:
 # suite is near that), Ctrl-C raised at the given call of an io method when one is named
 _RUN = """
 import sys
-from granflow_fem.app import cli
+from granflow_fem.app import main as cli
+from granflow_fem.chute import branch
 from granflow_fem.io import console, tables, xdmf
 if sys.argv[1]:
     owner, name = sys.argv[1].split(".")
-    cls = next(getattr(m, owner) for m in (console, tables, xdmf) if hasattr(m, owner))
+    cls = next(getattr(m, owner) for m in (console, tables, xdmf, branch) if hasattr(m, owner))
     original, count = getattr(cls, name), [0]
     def wrapper(self, *args, **kwargs):
         count[0] += 1
@@ -230,7 +231,7 @@ def test_interrupted_branch_names_its_resume_file_only_when_it_exists(tmp_path) 
 
 
 def _granflow(*argv: str, env: dict, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "granflow_fem.cli", *argv], env=env,
+    return subprocess.run([sys.executable, "-m", "granflow_fem", *argv], env=env,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -241,7 +242,7 @@ def test_jit_cache_left_locked_by_a_killed_compile(tmp_path) -> None:
     env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path))
     cache = tmp_path / "fenics"
     argv = ("steady", "--depth", "9.89", "--cells", "20", "--json")
-    proc = subprocess.Popen([sys.executable, "-m", "granflow_fem.cli", *argv], env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "granflow_fem", *argv], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
 
@@ -274,7 +275,7 @@ def test_sigterm_and_broken_pipe(tmp_path) -> None:
     stdout closed by its reader: a quiet exit."""
     env = dict(os.environ)
     table = tmp_path / "run.csv"
-    proc = subprocess.Popen([sys.executable, "-m", "granflow_fem.cli", "transient", "--holdup",
+    proc = subprocess.Popen([sys.executable, "-m", "granflow_fem", "transient", "--holdup",
                              "5", "--t-final", "1e4", *FAST, "--csv", str(table)], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
@@ -288,7 +289,7 @@ def test_sigterm_and_broken_pipe(tmp_path) -> None:
     rows = table.read_text().splitlines()
     assert len(rows) >= 5 and all(len(r.split(",")) == 11 for r in rows)
 
-    shell = (f"{sys.executable} -m granflow_fem.cli steady --depth 9.89 {' '.join(FAST)} "
+    shell = (f"{sys.executable} -m granflow_fem steady --depth 9.89 {' '.join(FAST)} "
              "--json --profiles | true")
     run = subprocess.run(["bash", "-c", shell + "; echo \" ${PIPESTATUS[0]}\""], env=env,
                          capture_output=True, text=True, timeout=300)

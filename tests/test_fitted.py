@@ -16,7 +16,7 @@ import pytest
 
 from granflow_fem.chute.atlas import Atlas, Curve
 from granflow_fem.chute.steady import Chute
-from granflow_fem.app.cli import main
+from granflow_fem.app.main import main
 from granflow_fem.discretize.model import ChuteModel, Discretization
 from granflow_fem.core.parameters import make_parameters
 

@@ -79,7 +79,7 @@ def test_render_off_screen(frames, tmp_path) -> None:
 
 
 def test_cli_spacetime(coarse, capsys, tmp_path) -> None:
-    from granflow_fem.app.cli import main
+    from granflow_fem.app.main import main
 
     path = tmp_path / "run.vtu"
     status = main(["transient", "--holdup", f"{coarse.values['holdup']}", "--cells", "60",
@@ -95,7 +95,7 @@ def test_cli_spacetime(coarse, capsys, tmp_path) -> None:
 
 
 def test_cli_spacetime_bad_format_exits_2(capsys, tmp_path) -> None:
-    from granflow_fem.app.cli import main
+    from granflow_fem.app.main import main
 
     status = main(["transient", "--holdup", "3", "--t-final", "1",
                    "--spacetime", str(tmp_path / "run.abc")])
@@ -105,7 +105,7 @@ def test_cli_spacetime_bad_format_exits_2(capsys, tmp_path) -> None:
 
 
 def test_cli_run_without_a_step_writes_no_spacetime(coarse, capsys, tmp_path) -> None:
-    from granflow_fem.app.cli import main
+    from granflow_fem.app.main import main
 
     path = tmp_path / "run.vtu"        # a start so rough that no step is taken
     main(["transient", "--holdup", f"{coarse.values['holdup']}", "--cells", "60", "--t-final",

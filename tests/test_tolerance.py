@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from granflow_fem.app import cli
-from granflow_fem.chute.steady import solve_to_tolerance
-from granflow_fem.chute.transient import ChuteFlow, run_to_tolerance, series_difference
+from granflow_fem.app import main as cli
+from granflow_fem.app.options import EXIT_DONE, EXIT_INPUT
+from granflow_fem.chute.refine import run_to_tolerance, series_difference, solve_to_tolerance
+from granflow_fem.chute.transient import ChuteFlow
 from granflow_fem.core.errors import ToleranceNotMet
 from granflow_fem.discretize.model import ChuteModel, Discretization
 from granflow_fem.core.parameters import make_parameters
@@ -111,7 +112,7 @@ def test_transient_tol_beyond_the_time_stepper():
 ])
 def test_transient_tol_refuses_contradictions(extra, words, capsys):
     argv = ["transient", "--holdup", str(TABLE3_HOLDUP), "--until-steady", *extra]
-    assert cli.main(argv) == cli.EXIT_INPUT
+    assert cli.main(argv) == EXIT_INPUT
     assert words in capsys.readouterr().err.strip().splitlines()[-1]
 
 
@@ -120,7 +121,7 @@ def test_transient_tol_on_the_command_line(transient_reference, capsys):
     error_estimate of the reference at that time, and the estimate is the sum of its parts."""
     argv = ["transient", "--holdup", str(TABLE3_HOLDUP), "--t-final", "20", "--tol", "1e-2",
             "--json"]
-    assert cli.main(argv) == cli.EXIT_DONE
+    assert cli.main(argv) == EXIT_DONE
     out = json.loads(capsys.readouterr().out)
     ref_t, ref_mdot = transient_reference
     ref = CubicSpline(ref_t, ref_mdot)(20.0)

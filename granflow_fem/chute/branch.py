@@ -1,17 +1,24 @@
 """Branches as a user asks for them: the items of :meth:`Chute.branch` sorted into points and
-events with each point's stability, and traced branches with the paper's numbered points."""
+events with each point's stability, a branch traced as a run that checkpoints, resumes and meets
+a tolerance (:func:`run_branch`), and traced branches with the paper's numbered points."""
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
+from petsc4py import PETSc
 
-from ..core.errors import ConvergenceError
-from ..solvers.continuation import Event
-from .steady import PARAMETERS
+from ..core.errors import ConvergenceError, NoSteadyState
+from ..core.parameters import Parameters
+from ..discretize.model import TOL_CELLS, Discretization
+from ..solvers.continuation import Event, Point, save_checkpoint
+from .refine import BranchMarks, branch_change, refine
+from .steady import PARAMETERS, Chute
 from .transient import ChuteFlow, growth_rate
 
 
@@ -84,6 +91,182 @@ def branch_growth(chute, parameter: str = "depth", hold: str | None = None,
         return {"growth_rate": sigma, "stable": int(sigma < 0)}
 
     return growth
+
+
+# --- a branch as a run: checkpoints, resume, a tolerance -------------------------------------
+CHECKPOINT_INTERVAL = 2.0    # s between checkpoints of a branch run (and one at every stop)
+BRANCH_STATE_KEYS = ("X", "tangent", "s", "newton_its", "step", "meta")   # of a checkpoint
+# the failures that end a branch run early (as an interrupt does), its points kept and its last
+# one checkpointed: a failed solve, a failure of PETSc or SLEPc (the growth rates' eigenvalues)
+STOPS = (ConvergenceError, NoSteadyState, PETSc.Error, SystemError)
+
+
+def next_cells(history: list[tuple[int, float]], tol: float, degree: int) -> int:
+    """The cells of the next pass of a branch run to ``tol`` after the passes ``history``
+    ((cells, error estimate) of each): the estimate taken to fall as N^-p, p observed between
+    the last two passes (at first degree + 1, the order of the FE error in mdot*), aiming at
+    tol / 1.2^p; at most 4x the cells at a time (2x after a failed check)."""
+    cells, estimate = history[-1]
+    if not math.isfinite(estimate):
+        return 2 * cells
+    p = degree + 1.0
+    if len(history) >= 2 and history[-2][1] > history[-1][1] > 0:
+        (n0, e0), (n1, e1) = history[-2:]
+        p = min(max(math.log(e0 / e1) / math.log(n1 / n0), 1.0), 2.0 * (degree + 1))
+    return math.ceil(cells * min(1.2 * (estimate / tol) ** (1.0 / p), 4.0))
+
+
+@dataclass
+class BranchRun:
+    """What :func:`run_branch` traced: its last pass and how the run ended.
+
+    Attributes:
+        record: the points and events of the last pass (its ``last`` point, ``end``, ...).
+        meta: the checkpoint meta of the last pass (its arguments, cells, ...).
+        checkpoint: the path of the run's checkpoint (None: none kept).
+        completed: the branch was traced to its end and, with a tolerance, met it.
+        reason: why it was not ("interrupted", the failure, the tolerance or point limit).
+        error: the exception that stopped it (an interrupt or one of STOPS), if one did.
+        interrupted: that exception was an interrupt.
+        failed: it stopped by a failure: one of STOPS, or the tolerance not met.
+        estimate: the error estimate of the last pass (with a tolerance; None: unchecked).
+    """
+
+    record: BranchRecorder
+    meta: dict
+    checkpoint: str | None
+    completed: bool = True
+    reason: str | None = None
+    error: BaseException | None = None
+    interrupted: bool = False
+    failed: bool = False
+    estimate: float | None = None
+
+    @property
+    def cells(self) -> int:
+        return self.meta["cells"]
+
+    def save(self, summary: dict | None = None) -> None:
+        """Checkpoint the last point; while the run goes on with the events before it (those
+        after it are found again), at its end with every event and its ``summary`` (a resume
+        then only reports it)."""
+        r = self.record
+        if self.checkpoint is None or r.last is None:
+            return
+        events = r.events if summary is not None else \
+            [e for e in r.events if e["index"] < r.points - 1]
+        save_checkpoint(self.checkpoint, r.last, dict(self.meta, points=r.points, events=events,
+                                                      summary=summary))
+
+
+def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str = "depth",
+               hold: str | None = None, at: float | None = None, cells: int = 200,
+               degree: int = 2, tol: float | None = None, stability: bool = False,
+               relax: float | None = None, max_points: int | None = None,
+               checkpoint: str | None = None, resume: tuple[Point, dict] | None = None,
+               args: dict | None = None,
+               on_pass: Callable[[int, int | None], None] | None = None,
+               on_point: Callable[[dict, BranchRecorder, int], None] | None = None,
+               on_check: Callable[[int], None] | None = None,
+               interrupted: Callable[[BaseException], bool] | None = None) -> BranchRun:
+    """The steady branch of :meth:`Chute.branch` traced as a run that can stop and go on.
+
+    Args:
+        params: the parameter set.
+        lower, upper, parameter, hold, at: the branch, as :meth:`Chute.branch` takes them.
+        cells, degree: the mesh; with ``tol`` the cells are chosen, from TOL_CELLS[0].
+        tol: relative accuracy of what the branch reports (mdot* at its first and last points,
+            the parameter and mdot* at its folds, its mdot* extrema): each pass is checked
+            against twice its cells (:func:`branch_change`; twice the change bounds the error
+            when it falls at least as 1/N) and the branch traced again on :func:`next_cells`
+            cells (:func:`refine`) until the estimate meets tol.
+        stability, relax: each point's growth_rate and stable (:func:`branch_growth`).
+        max_points: stop after this many points (checkpointed: a resume continues).
+        checkpoint: the .npz of the last point and the run's state, written every
+            CHECKPOINT_INTERVAL s, at every stop and at the end (:meth:`BranchRun.save`); a
+            new run removes an old one.
+        resume: (point, meta) of a checkpoint of this run (``load_checkpoint``): the march
+            goes on after its point, on its mesh, as the run would have.
+        args: what defines the run, kept in each checkpoint's meta (a resume compares them).
+        on_pass(cells, keep): a pass begins on that mesh; keep: the points of the resumed run
+            that it continues (None: a new branch, from its first point).
+        on_point(values, record, cells): a point, its values with newton_iterations.
+        on_check(cells): the mesh check of a pass begins.
+        interrupted(err): whether an exception is an interrupt besides a KeyboardInterrupt
+            (one that reached the march wrapped in a solver error).
+
+    A failure of STOPS or an interrupt ends the run with its points kept (``BranchRun.error``),
+    any other exception propagates.  Invalid arguments raise ValueError before anything is
+    computed.
+    """
+    kw = dict(parameter=parameter, hold=hold, at=at)
+    first = resume[1] if resume is not None else {
+        "args": args, "points": 0, "events": [], "summary": None,
+        "cells": TOL_CELLS[0] if tol is not None else cells}
+
+    def one_pass(n: int, previous: BranchRun | None) -> tuple[BranchRun, float | None]:
+        """The branch on n cells (the first pass goes on from ``resume``) and its estimate."""
+        if previous is None:
+            meta, start = first, resume[0] if resume is not None else None
+        else:
+            meta, start = dict(first, points=0, events=[], summary=None, cells=n), None
+        disc = Discretization(cells=n, degree=degree)
+        chute = Chute(params, disc)
+        marks = BranchMarks()
+        items = marks.watch(chute.branch(lower, upper, resume=start, **kw))
+        growth = branch_growth(chute, parameter, hold, relax) if stability else None
+        record = BranchRecorder(growth, meta["events"], meta["points"])
+        run = BranchRun(record, meta, checkpoint)
+        if on_pass:
+            on_pass(n, meta["points"] if start is not None else None)
+        if start is None and checkpoint is not None:   # the checkpoint of a branch replaced
+            Path(checkpoint).unlink(missing_ok=True)
+        saved = time.monotonic()
+        try:
+            for item in items:
+                v = record.add(item)
+                if v is None:
+                    continue
+                if on_point:
+                    on_point(dict(v, newton_iterations=item.newton_its), record, n)
+                if time.monotonic() - saved >= CHECKPOINT_INTERVAL:
+                    run.save()
+                    saved = time.monotonic()
+                if max_points is not None and record.points >= max_points:
+                    run.completed = False
+                    run.reason = (f"stopped after {record.points} points (--max-points); "
+                                  "--resume continues")
+                    run.save()
+                    break
+            if run.completed and tol is not None:
+                if start is not None:      # the events before the checkpoint, found again
+                    marks = BranchMarks()
+                    for _ in marks.watch(Chute(params, disc).branch(lower, upper, **kw)):
+                        pass
+                if on_check:
+                    on_check(n)
+                finer = Chute(params, Discretization(cells=2 * n, degree=degree))
+                run.estimate = 2.0 * branch_change(finer, chute, parameter, hold, marks)
+        except BaseException as err:
+            stop = isinstance(err, KeyboardInterrupt) or bool(interrupted and interrupted(err))
+            if not (stop or isinstance(err, STOPS)):
+                raise
+            run.completed, run.error, run.interrupted, run.failed = False, err, stop, not stop
+            run.reason = ("interrupted" if stop else str(err)
+                          if isinstance(err, (ConvergenceError, NoSteadyState))
+                          else f"the PETSc/SLEPc solve failed: {err}")
+            run.save()                     # where a resume continues (the CSV is cut there)
+        return run, run.estimate if run.completed else None
+
+    if tol is None:
+        return one_pass(first["cells"], None)[0]
+    done = refine(one_pass, tol, first["cells"], lambda history: next_cells(history, tol, degree))
+    run = done.result
+    if done.more is not None:
+        run.completed, run.failed = False, True
+        run.reason = (f"tol = {tol:g} not met: error estimate {done.estimate:.3g} on "
+                      f"{done.cells} cells, and {done.more} cells would exceed {TOL_CELLS[1]}")
+    return run
 
 
 

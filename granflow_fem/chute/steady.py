@@ -9,31 +9,26 @@ ends physically: the dense-limit asymptote where the layer locks.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import math
 import os
 import zipfile
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..core.errors import ConvergenceError, NoSteadyState
 from ..core.parameters import Parameters
-from ..discretize.model import TOL_CELLS, ChuteModel, Discretization, graded_points
+from ..discretize.model import ChuteModel, Discretization, graded_points
 from ..physics import closures as cl
 from ..solvers.bordered import BorderedSystem
 from ..solvers.continuation import Continuation, Event, Point, StepControl, load_points, save_points
-from ..solvers.timestep import StepPolicy
-from .transient import T_REST, ChuteFlow
+from .transient import ChuteFlow
 
 THIN_HOLDUPS = (0.5, 0.1)  # hold-ups of the cold-start layer (up to about two diameters deep)
-RELEASE_TIME = 1e4         # t~ a layer released from rest is followed when Newton fails,
-RELEASE_STEPS = 1000       # in at most this many steps,
-RELEASE_DT_MIN = 1e-6      # none shorter than this (else it cannot be followed)
 MAX_POINTS = 4000
 LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
 DEG = math.pi / 180.0
@@ -212,10 +207,10 @@ class Chute:
         the state a released layer settled in).
 
         Newton from uniform guesses at the hold-ups THIN_HOLDUPS; where none converges, a layer
-        of hold-up ``release_at`` is released from rest (:meth:`release`) and its steady state,
-        if it reaches one, is taken.  Raises NoSteadyState with what the released layer does
-        otherwise (it arrests or accelerates without bound), or at once if ``release_at`` is
-        None.
+        of hold-up ``release_at`` is released from rest (:meth:`ChuteFlow.release`) and its
+        steady state, if it reaches one, is taken.  Raises NoSteadyState with what the released
+        layer does otherwise (it arrests or accelerates without bound), or at once if
+        ``release_at`` is None.
         """
         m = self.model
         sys_, cont = self.system("depth")
@@ -235,7 +230,7 @@ class Chute:
         if release_at is None:
             raise NoSteadyState("no steady thin layer")
         H = release_at
-        steady, fate = self.release(H)
+        steady, fate = ChuteFlow(self.model).release(H)
         if steady:
             m.set_scalar("depth", m.evaluate()["depth"])
             try:
@@ -262,35 +257,6 @@ class Chute:
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             return None
         return points
-
-    def release(self, H: float, t_final: float = RELEASE_TIME) -> tuple[bool, str]:
-        """Run the transient (MODEL.md 5a) from rest at hold-up H until steady or t_final:
-        whether it became steady, and what it did (the state is left in the model)."""
-        flow = ChuteFlow(self.model)
-        flow.rest(H)
-        peak = [0.0]
-
-        def watch(_record) -> None:
-            peak[0] = max(peak[0], self.model.evaluate()["mdot"])
-
-        try:
-            res = flow.run(t_final=t_final, until_steady=True, on_step=watch,
-                           policy=StepPolicy(dt_min=RELEASE_DT_MIN), max_steps=RELEASE_STEPS)
-        except ConvergenceError as err:
-            return False, f"fails to integrate ({err})"
-        v = self.model.evaluate()
-        if res.steady:
-            return True, f"settles at h/d {v['depth']:.4g}, mdot* {v['mdot']:.3g}"
-        state = (f"mdot* {v['mdot']:.3g} (peak {peak[0]:.3g}), h/d {v['depth']:.4g}, T* at the "
-                 f"plane {v['T_base']:.3g} at t~ = {flow.integrator.t:.4g}")
-        runaway = res.reason.startswith("runaway")
-        if not (runaway or res.reason == "t_final"):
-            return False, f"cannot be followed in time ({res.reason}; {state})"
-        if not runaway and v["T_base"] < T_REST:   # no agitation: at most a creep of the lock
-            return False, f"arrests or stays at rest: the layer locks ({state})"
-        if runaway or v["mdot"] >= peak[0]:        # agitated and still speeding up
-            return False, f"accelerates without bound ({state})"
-        return False, f"keeps flowing without settling ({state})"
 
     # --- branches -------------------------------------------------------------------------
     def trace(self, parameter: str, start: Point, stop: Callable[[Point], bool],
@@ -366,9 +332,9 @@ class Chute:
         first crossing is returned (the state reached by thickening a thin layer); with it, the
         branch is traced on until ``parameter`` passes ``search_to`` (default 2 target + 5)
         and the distinct state whose mdot* is nearest is chosen.  Without a crossing, a layer
-        of the target's size is released from rest (:meth:`release`): for a hold-up target the
-        state it settles in is returned, else NoSteadyState says what the branch and the
-        released layer do instead (the layer locks, or accelerates without bound).
+        of the target's size is released from rest (:meth:`ChuteFlow.release`): for a hold-up
+        target the state it settles in is returned, else NoSteadyState says what the branch and
+        the released layer do instead (the layer locks, or accelerates without bound).
 
         Unless ``walk`` is set, the walk table holds a walk of this chute or the target is
         next to the thin layer (THIN_TARGETS), the branch is first traced on a coarse mesh
@@ -391,7 +357,7 @@ class Chute:
         crossings = traced.crossings
         if not crossings:        # what the physics does instead: a layer released from rest
             H = traced.release_at
-            steady, fate = self.release(H)
+            steady, fate = ChuteFlow(self.model).release(H)
             if steady and parameter == "H":   # a stable state off the thin-layer branch
                 self.model.set_scalar("depth", self.model.evaluate()["depth"])
                 crossings.append(cont.solve_at(sys_.get(), target, self.column(sys_, parameter)))
@@ -512,7 +478,7 @@ class Chute:
         the fold depths (6.8525 and 4.1853 against 6.8560 and 4.1844 at Fig 7a) and 5e-4 of
         mdot* (at Table 3).
         """
-        coarse = Chute(self.params, dataclasses.replace(self.model.disc, cells=COARSE_CELLS))
+        coarse = Chute(self.params, replace(self.model.disc, cells=COARSE_CELLS))
         try:
             traced = coarse._trace_to(parameter, target, near_mdot, search_to,
                                       {way: coarse._walk(way) for way in (1, -1)},
@@ -561,59 +527,6 @@ class Chute:
         clear = all(not lo - FOLD_MARGIN * q <= q <= hi + FOLD_MARGIN * q
                     for q in levels for lo, hi in spans)
         return clear and all(abs(c.tangent[col]) >= MIN_SLOPE for c in traced.crossings)
-
-    def refined(self, coarse: "Chute", parameter: str, target: float) -> Solution:
-        """The state of ``coarse`` (solved at ``parameter`` = target) on this chute's mesh:
-        interpolated and solved by Newton at the target."""
-        m = self.model
-        m.load_state(coarse.model)
-        m.set_scalar("depth", coarse.model.scalar("depth"))
-        sys_, cont = self.system("depth")
-        p = cont.solve_at(sys_.get(), target, self.column(sys_, parameter))
-        return Solution(p.values, p.newton_its, 0, [p.values])
-
-    def branch_change(self, coarse: "Chute", label: str, hold: str | None,
-                      marks: BranchMarks) -> float:
-        """The largest relative change, from the mesh of ``coarse`` to this chute's, of what
-        the branch of ``coarse`` in ``label`` reports: at each fold the parameter and mdot*, at
-        each extremum mdot* (each located anew on this mesh between its two neighbours, carried
-        over by interpolation), and mdot* at the first and last points.  inf where an event
-        is not found again or Newton fails on this mesh."""
-        name = PARAMETERS[label][0]
-        fine_sys, fine = self.system(name, hold or "depth")
-        coarse_sys, _ = coarse.system(name, hold or "depth")
-        m, c = self.model, coarse.model
-        names = [k for k, f in m.scalars.items() if f is fine_sys.parameter
-                 or any(f is g for g in fine_sys.columns)] + [hold or "depth"]
-
-        def carried(p: Point) -> np.ndarray:
-            coarse_sys.set(p.X)
-            m.load_state(c)
-            for key in names:
-                m.set_scalar(key, c.scalar(key))
-            return fine_sys.get()
-
-        def change(a: float, b: float) -> float:
-            return abs(a - b) / abs(b)
-
-        worst = 0.0
-        try:
-            for event, before, after in marks.marks:
-                Xa, Xb = carried(before), carried(after)
-                a = fine.through(Xa, Xb - Xa)
-                b = fine.through(Xb, Xb - Xa, s=a.s + fine.norm(Xb - Xa))
-                found = fine.event_between(a, b, "fold" if event.kind == "fold" else event.name)
-                if found is None:
-                    return math.inf
-                worst = max(worst, change(event.point.values["mdot"], found.point.values["mdot"]))
-                if event.kind == "fold":
-                    worst = max(worst, change(event.point.X[-1], found.point.X[-1]))
-            for p in {id(q): q for q in (marks.first, marks.last) if q is not None}.values():
-                q = fine.solve_at(carried(p), p.X[-1])
-                worst = max(worst, change(p.values["mdot"], q.values["mdot"]))
-        except ConvergenceError:
-            return math.inf
-        return worst
 
     def _fate(self, last: Point, why: str | None) -> str:
         """What the branch from a thin layer does where it ends without the target state
@@ -684,60 +597,3 @@ class Chute:
                                   include_start=resume is None)
         finally:
             self.model.set_parameters(self.params)
-
-
-class BranchMarks:
-    """What a mesh check of a branch needs from its march (:meth:`Chute.branch_change`): each
-    located fold and extremum with the points before and after it (``marks``) and the first and
-    last points.  ``watch(items)`` passes the items of :meth:`Chute.branch` through."""
-
-    def __init__(self) -> None:
-        self.marks: list[tuple[Event, Point, Point]] = []
-        self.first: Point | None = None
-        self.last: Point | None = None
-
-    def watch(self, items: Iterator[Point | Event]) -> Iterator[Point | Event]:
-        pending: list[Event] = []
-        for item in items:
-            if isinstance(item, Point):
-                self.marks += [(e, self.last, item) for e in pending if self.last is not None]
-                pending = []
-                self.first = self.first or item
-                self.last = item
-            elif item.kind in ("fold", "max", "min"):
-                pending.append(item)
-            yield item
-
-
-def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: float,
-                       near_mdot: float | None = None, degree: int = 2
-                       ) -> tuple[Chute, Solution]:
-    """The steady state at ``parameter`` = target with mdot* to the relative accuracy ``tol``.
-
-    Solved from a cold start on TOL_CELLS[0] cells, then on twice the cells at a time (the
-    state carried over by interpolation and Newton at the target; a cold start where that
-    fails) until two successive meshes agree: the error estimate of the finer mdot* is
-    |mdot*_N - mdot*_2N| / mdot*_2N, which bounds its error whenever the mesh sequence
-    converges monotonically at any order >= 1 (the finer error is the difference /(2^p - 1)).
-    Returns the chute of the finer mesh and its solution (with ``error_estimate``).
-    """
-    if not (math.isfinite(tol) and 0 < tol < 1):
-        raise ValueError(f"tol = {tol} must be in (0, 1)")
-    cells = TOL_CELLS[0]
-    chute = Chute(params, Discretization(cells=cells, degree=degree))
-    sol = chute.solve(parameter, target, near_mdot=near_mdot)
-    while True:
-        cells *= 2
-        if cells > TOL_CELLS[1]:
-            raise NoSteadyState(f"tol = {tol:g} not met with {cells // 2} cells (estimate "
-                                f"{estimate:.3g})")
-        finer = Chute(params, Discretization(cells=cells, degree=degree))
-        try:
-            new = finer.refined(chute, parameter, target)
-        except ConvergenceError:
-            new = finer.solve(parameter, target, near_mdot=sol.values["mdot"])
-        estimate = abs(new.values["mdot"] - sol.values["mdot"]) / abs(new.values["mdot"])
-        chute, sol = finer, new
-        if estimate <= tol:
-            sol.error_estimate = estimate
-            return chute, sol

@@ -13,19 +13,17 @@ steady state is the rightmost eigenvalue of the same residual's pencil (J, M).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from dolfinx import fem
 
-from ..core.errors import ToleranceNotMet
+from ..core.errors import ConvergenceError
 from ..core.files import atomic_savez
-from ..discretize.model import TOL_CELLS, ChuteModel
+from ..discretize.model import ChuteModel
 from ..physics import closures as cl
 from ..solvers.stability import rightmost
 from ..solvers.timestep import Integrator, Record, RunResult, StepPolicy
@@ -33,16 +31,9 @@ from ..solvers.timestep import Integrator, Record, RunResult, StepPolicy
 T_REST = 1e-3        # T* of the "rest" initial state (a still, barely agitated layer)
 RUNAWAY_DEPTH = 1e4  # h/d beyond which a run is reported as running away
 BALANCE_TOL = 1e-6   # a start whose normal balance is off by more is made consistent
-# run_to_tolerance: the share of the tolerance given to the time error; the measured law
-# max_t |mdot* error| / max mdot* ~ 0.4 rtol^(2/3) (BDF2 from rest at the Table 3 hold-up, rtol
-# 1e-2 ... 1e-8; docs/performance.md), which only picks the first rtol (the estimate of each
-# run decides); the time companion's rtol factor and the least order q of the time error in
-# rtol that its estimate assumes (measured: 0.4 over 20-35 steps, 2/3 asymptotically)
-TIME_SHARE = 0.25
-RTOL_LAW = (0.4, 2.0 / 3.0)
-LOOSER = 8.0
-TIME_ORDER_MIN = 1.0 / 3.0
-RTOL_MIN = 1e-12     # tighter local error tolerances meet the Newton solves' round-off
+RELEASE_TIME = 1e4   # t~ a layer released from rest is followed (ChuteFlow.release),
+RELEASE_STEPS = 1000  # in at most this many steps,
+RELEASE_DT_MIN = 1e-6 # none shorter than this (else it cannot be followed)
 
 
 class ChuteFlow:
@@ -112,6 +103,34 @@ class ChuteFlow:
         m.set_scalar("reaction", H + cl.surface_load(nu_s, m.nu0, m.fixed["k"]))   # 5b: base
         m.set_state(lambda x: np.interp(x, xi, nu), lambda x: 0 * x, lambda x: 0 * x + T)
         self.reset()
+
+    def release(self, H: float, t_final: float = RELEASE_TIME) -> tuple[bool, str]:
+        """Run the transient (docs/model.md §5a) from rest at hold-up H until steady or
+        t_final: whether it became steady, and what it did (the state is left in the model)."""
+        self.rest(H)
+        peak = [0.0]
+
+        def watch(_record) -> None:
+            peak[0] = max(peak[0], self.model.evaluate()["mdot"])
+
+        try:
+            res = self.run(t_final=t_final, until_steady=True, on_step=watch,
+                           policy=StepPolicy(dt_min=RELEASE_DT_MIN), max_steps=RELEASE_STEPS)
+        except ConvergenceError as err:
+            return False, f"fails to integrate ({err})"
+        v = self.model.evaluate()
+        if res.steady:
+            return True, f"settles at h/d {v['depth']:.4g}, mdot* {v['mdot']:.3g}"
+        state = (f"mdot* {v['mdot']:.3g} (peak {peak[0]:.3g}), h/d {v['depth']:.4g}, T* at the "
+                 f"plane {v['T_base']:.3g} at t~ = {self.integrator.t:.4g}")
+        runaway = res.reason.startswith("runaway")
+        if not (runaway or res.reason == "t_final"):
+            return False, f"cannot be followed in time ({res.reason}; {state})"
+        if not runaway and v["T_base"] < T_REST:   # no agitation: at most a creep of the lock
+            return False, f"arrests or stays at rest: the layer locks ({state})"
+        if runaway or v["mdot"] >= peak[0]:        # agitated and still speeding up
+            return False, f"accelerates without bound ({state})"
+        return False, f"keeps flowing without settling ({state})"
 
     def set_feed(self, mdot_feed: float, relax: float | None = None) -> None:
         """Constant feed rate (fed chute) and optionally the relaxation length L~."""
@@ -224,105 +243,3 @@ def branch_stability(flow: ChuteFlow, set_state: Callable[[np.ndarray], None],
 def growth_rate(flow: ChuteFlow, set_state: Callable[[np.ndarray], None], X: np.ndarray) -> float:
     """The growth rate (rightmost Re sigma) of the branch point X, loaded by ``set_state``."""
     return float(branch_stability(flow, set_state, [X], nev=3)[0][0].real)
-
-
-@dataclass
-class Accuracy:
-    """The discretization a tolerance-driven run chose and its error estimates of mdot*(t~):
-    max over the run of the error, relative to max |mdot*|."""
-
-    cells: int
-    rtol: float
-    space: float
-    time: float
-    runs: int                 # transient runs it took
-    series: tuple[np.ndarray, np.ndarray]    # (t~, mdot*) of the run at cells and rtol
-
-    @property
-    def estimate(self) -> float:
-        return self.space + self.time
-
-
-def series_difference(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]
-                       ) -> float:
-    """max |mdot*_a - mdot*_b| over the step times of both runs (t~, mdot*), each run's series
-    a cubic spline through its steps and, after its last step (steady), its last value."""
-    from scipy.interpolate import CubicSpline     # a transient without --tol needs no scipy
-
-    t = np.union1d(a[0], b[0])
-    at = [CubicSpline(*s)(np.minimum(t, s[0][-1])) if len(s[0]) > 1 else np.full_like(t, s[1][0])
-          for s in (a, b)]
-    return float(np.max(np.abs(at[0] - at[1])))
-
-
-def run_to_tolerance(start: Callable[[int], ChuteFlow], tol: float, scheme: str = "bdf2",
-                     t_final: float = math.inf, until_steady: bool = True,
-                     steady_tol: float = 1e-9, policy: StepPolicy | None = None,
-                     max_steps: int = 100000) -> Accuracy:
-    """The cells and local error tolerance rtol for which mdot*(t~) of the run (``ChuteFlow.run``
-    with these arguments) is accurate to ``tol`` relative to max |mdot*| over the run.
-
-    ``start(cells)`` is the flow on that many cells in its initial state.  The time error is
-    estimated against the same mesh at LOOSER times the rtol: with a global error ~ rtol^q,
-    q >= TIME_ORDER_MIN (per-step error control of an order-p scheme gives p/(p + 1) once
-    asymptotic), ``time`` = difference / (LOOSER^q_min - 1) bounds it.  rtol is first set so
-    that this estimate is TIME_SHARE of tol by the law RTOL_LAW; the mesh is doubled from
-    TOL_CELLS[0] cells at that rtol until two successive meshes agree to the rest of tol (the
-    estimate ``space`` is their difference, as in ``chute.solve_to_tolerance``: it bounds the
-    finer error when the mesh sequence converges monotonically at any order >= 1; it also holds
-    the difference of the two runs' time errors); then rtol is divided by LOOSER until
-    space + time <= tol.
-    """
-    if not (math.isfinite(tol) and 0 < tol < 1):
-        raise ValueError(f"tol = {tol} must be in (0, 1)")
-    base = policy or StepPolicy()
-    coeff, order = RTOL_LAW
-    gain = LOOSER ** TIME_ORDER_MIN - 1.0    # error(LOOSER rtol) - error(rtol) >= gain error(rtol)
-    rtol = (TIME_SHARE * tol * gain / (coeff * (LOOSER ** order - 1.0))) ** (1.0 / order)
-    if rtol < RTOL_MIN:
-        raise ToleranceNotMet(f"tol = {tol:g} is beyond the time stepper: it needs rtol "
-                              f"{rtol:.2g}, below {RTOL_MIN:g}")
-    runs = 0
-
-    def series(cells: int, rtol: float) -> tuple[np.ndarray, np.ndarray]:
-        nonlocal runs
-        runs += 1
-        flow = start(cells)
-        times, mdot = [flow.integrator.t], [flow.model.evaluate()["mdot"]]
-
-        def record(rec: Record) -> None:
-            times.append(rec.t)
-            mdot.append(flow.model.evaluate()["mdot"])
-
-        res = flow.run(scheme, t_final, until_steady, steady_tol,
-                       dataclasses.replace(base, rtol=rtol, atol=rtol), record, max_steps)
-        if not (res.steady if until_steady else res.reason == "t_final"):
-            raise ToleranceNotMet(f"tol = {tol:g}: the run on {cells} cells at rtol {rtol:.3g} "
-                                  f"stopped at t~ = {res.t_final:.6g}: {res.reason}")
-        return np.array(times), np.array(mdot)
-
-    def difference(a, b) -> float:
-        return series_difference(a, b) / float(np.max(np.abs(b[1])))
-
-    cells = TOL_CELLS[0]
-    coarse = series(cells, rtol)
-    while True:
-        cells *= 2
-        if cells > TOL_CELLS[1]:
-            raise ToleranceNotMet(f"tol = {tol:g} not met with {cells // 2} cells (space "
-                                  f"estimate {space:.3g})")
-        fine = series(cells, rtol)
-        space = difference(coarse, fine)
-        if space <= (1.0 - TIME_SHARE) * tol:
-            break
-        coarse = fine
-    loose = series(cells, LOOSER * rtol)
-    while True:
-        time = difference(loose, fine) / gain
-        if space + time <= tol:
-            return Accuracy(cells, rtol, space, time, runs, fine)
-        if rtol / LOOSER < RTOL_MIN:
-            raise ToleranceNotMet(f"tol = {tol:g} not met at rtol {rtol:.3g} (time estimate "
-                                  f"{time:.3g}; space {space:.3g})")
-        rtol /= LOOSER
-        loose, fine = fine, series(cells, rtol)

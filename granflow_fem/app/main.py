@@ -1,0 +1,303 @@
+"""The ``granflow`` command line: steady states, branches, time stepping, stability, Haff's
+analytic theory, the explicit locked flow and the regime atlas (one module per subcommand; what
+they share in :mod:`.options`).
+
+Exit status: 0 done; 1 the run failed or there is no steady state (the reason on stderr, and
+in the JSON with --json); 2 bad input (the option or file is named); 130 interrupted by Ctrl-C
+or kill (what was kept is listed); 141 stdout closed by its reader (``| head``), quietly.
+Every output goes through :mod:`granflow_fem.io`; see docs/cli.md."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import os
+import signal
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from .. import _interrupted_at_start_up
+from .. import load_solver_stack
+from ..io.console import emit
+from ..io.xdmf import load_h5py
+from . import analytic, branch, stability, steady, transient
+from .options import (EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE, _SIGNALS, Failed,
+                      _common_checks, _interrupted, _params, _subcommand, _where)
+
+_STOP = (signal.SIGINT, signal.SIGTERM)
+_READY = False               # main() has started the subcommand (before: start-up)
+
+
+def _on_signal(signum: int, frame) -> None:
+    """SIGINT/SIGTERM: end the run as Ctrl-C does, once (a second signal is ignored while the
+    outputs are closed and the summary written).  During start-up (imports of compiled
+    modules, where a KeyboardInterrupt can crash the interpreter at exit) exit at once:
+    nothing has been computed."""
+    if not _READY:
+        _interrupted_at_start_up(signum, frame)
+    _SIGNALS.append(signum)
+    for s in _STOP:
+        signal.signal(s, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of every subcommand; it imports nothing of PETSc, DOLFINx or MPI."""
+    parser = argparse.ArgumentParser(
+        prog="granflow",
+        description="Fully developed granular flow down an inclined plane (Anderson & Jackson "
+                    "1992): finite-element steady states and branches, time stepping, linear "
+                    "stability, Haff's analytic theory, the explicit locked-flow solution and "
+                    "the regime atlas. Results are dimensionless as in the paper: "
+                    "depth h/d, hold-up H = mass per area/(rho_p d), mdot* = mdot/(rho_p "
+                    "sqrt(g d^3)), u* = u/sqrt(g h sin theta), T* = T/(g d cos theta).")
+    parser.add_argument("--version", action="version", version=f"granflow {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    for command in (steady, branch, analytic, transient, stability):
+        command.add_arguments(sub)
+    from ..chute import atlas      # until app/atlas.py (the atlas command) takes its place
+    atlas.add_arguments(_subcommand(
+        sub, lambda a: atlas.command(a, _params(a)), "atlas", "regime atlas: fold and extremum "
+        "curves in two parameters", "Curves of the folds in h/d, the mdot* extrema and the "
+        "hold-up extrema of the steady branch over a second parameter (--over), their cusps and "
+        "ends; CSVs and a regime map in OUT. With --sweep, one atlas per value of a third "
+        "parameter, distributed over MPI ranks (mpiexec -n N granflow atlas ...).", mesh=True))
+    return parser
+
+
+def _negative_values(argv: list[str]) -> list[str]:
+    """Join "--opt -1e-9" into "--opt=-1e-9": argparse takes a negative number in scientific
+    notation for an option."""
+    out: list[str] = []
+    for tok in argv:
+        if out and out[-1].startswith("--") and "=" not in out[-1] and tok.startswith("-"):
+            try:
+                float(tok)
+            except ValueError:
+                pass
+            else:
+                out[-1] += "=" + tok
+                continue
+        out.append(tok)
+    return out
+
+
+JIT_STALE_S = 300.0   # an FFCx compile lock older than this was left by a killed run
+
+
+def _petsc_options(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Split the solvers' PETSc options ("-granflow_closed_snes_max_it 2": one dash, a solver
+    prefix granflow_...) with their values from the other arguments.  A value is the next token
+    unless that starts with a dash (a negative number is a value).  Global options (-log_view)
+    go in PETSC_OPTIONS."""
+    def is_value(tok: str) -> bool:
+        try:
+            return float(tok) is not None
+        except ValueError:
+            return not tok.startswith("-")
+
+    rest, petsc, i = [], [], 0
+    while i < len(argv):
+        if argv[i].startswith("-granflow_"):
+            takes_value = i + 1 < len(argv) and is_value(argv[i + 1])
+            petsc += argv[i:i + 1 + takes_value]
+            i += 1 + takes_value
+        else:
+            rest.append(argv[i])
+            i += 1
+    return rest, petsc
+
+
+# subcommands that use all MPI ranks; every other one is a single serial run
+PARALLEL_COMMANDS = ("atlas",)
+
+
+def _start(argv: list[str]) -> argparse.Namespace:
+    """Start-up: parse the arguments; start PETSc (on rank 0 alone for a single run under
+    mpiexec, with the user's solver options, without PETSc's own signal handlers) and, for a
+    finite-element subcommand, import DOLFINx and the model; from then on signals end the run
+    cleanly.  ``args.serial`` is set when the other ranks only wait."""
+    global _READY
+    _READY = False
+    for s in _STOP:
+        signal.signal(s, _on_signal)
+    signal.signal(signal.SIGPIPE, signal.SIG_IGN)     # a closed pipe: BrokenPipeError
+    argv, petsc = _petsc_options(argv)
+    args = build_parser().parse_args(_negative_values(argv))
+    load_solver_stack()
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    args.serial = comm.size > 1 and args.command not in PARALLEL_COMMANDS
+    if not (args.serial and comm.rank > 0):
+        import petsc4py
+        petsc4py.init(["granflow", "-no_signal_handler"],     # no-op once imported
+                      comm=MPI.COMM_SELF if args.serial else None)
+        from petsc4py import PETSc
+        if petsc:
+            PETSc.Options().insertString(" ".join(petsc))
+        if args.jit:      # the compiled modules the subcommand needs, imported while a
+            # signal still ends the start-up (steady needs dynamics only to release a layer)
+            importlib.import_module("granflow_fem.chute.steady")
+            if getattr(args, "xdmf", None):
+                load_h5py()
+    _READY = True
+    return args
+
+
+def _serial_run(args: argparse.Namespace) -> int:
+    """The subcommand; under mpiexec a single-run subcommand runs on rank 0 only (one JSON
+    document, one writer of each file) and the other ranks wait, without spinning, for its
+    exit status."""
+    if not args.serial:
+        return _run(args)
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    if comm.rank > 0:
+        request = comm.irecv(source=0)
+        while not (reply := request.test())[0]:
+            time.sleep(0.05)
+        return reply[1]
+    print(f"granflow {args.command}: a single run is serial: rank 0 of {comm.size} runs it and "
+          "the other ranks wait (a parallel sweep: granflow atlas)", file=sys.stderr)
+    status = EXIT_FAILED
+    try:
+        status = _run(args)
+        return status
+    except ValueError:                    # bad input (reported by main)
+        status = EXIT_INPUT
+        raise
+    finally:                              # the waiting ranks exit with rank 0's status
+        for rank in range(1, comm.size):
+            comm.send(status, dest=rank)
+
+
+def _clear_stale_jit_locks() -> None:
+    """Remove FFCx compile locks older than JIT_STALE_S from the JIT cache.
+
+    FFCx marks a compile in progress by an empty <module>.c file and its end by
+    <module>.c.cached; a run killed in between leaves the lock, and every later run that needs
+    the module waits for it and fails with a TimeoutError."""
+    from dolfinx.jit import get_options
+
+    now = time.time()
+    for lock in Path(get_options()["cache_dir"]).glob("*.c"):
+        with contextlib.suppress(OSError):
+            if (not lock.with_suffix(".c.cached").exists()
+                    and now - lock.stat().st_mtime > JIT_STALE_S):
+                lock.unlink()
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The subcommand; a form whose compile lock is held (a compile interrupted less than
+    JIT_STALE_S ago, or still running in another process) is compiled in a private cache."""
+    _common_checks(args)
+    if not args.jit:
+        return args.func(args)
+    from dolfinx import jit
+
+    _clear_stale_jit_locks()
+    try:
+        return args.func(args)
+    except TimeoutError as err:
+        if "JIT compilation timed out" not in str(err):
+            raise
+    cache = jit.get_options()["cache_dir"]
+    print(f"granflow {args.command}: the JIT cache {cache} holds the lock of an interrupted "
+          "(or running) compile; compiling in a private cache for this run", file=sys.stderr)
+    default = jit.DOLFINX_DEFAULT_JIT_OPTIONS["cache_dir"]
+    with tempfile.TemporaryDirectory(prefix="granflow-jit-") as private:
+        jit.DOLFINX_DEFAULT_JIT_OPTIONS["cache_dir"] = (Path(private), default[1])
+        try:
+            return args.func(args)
+        finally:
+            jit.DOLFINX_DEFAULT_JIT_OPTIONS["cache_dir"] = default
+
+
+def _quiet_broken_pipe() -> int:
+    """stdout was closed by its reader (``| head``): stop without a word."""
+    with contextlib.suppress(OSError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return EXIT_PIPE
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand; the exit status is 0 done, 1 failed (the reason on stderr),
+    2 bad input (the option or file named), 130 interrupted (what was kept on stderr), 141
+    stdout closed by its reader.
+
+    As the ``granflow`` command (no ``argv``) the process then ends at once: every output is
+    closed and synced, and the interpreter's shutdown (MPI/PETSc finalization, where a signal
+    would kill it or print a traceback) has nothing left to do."""
+    if argv is not None:
+        return _main(argv)
+    status = _main(sys.argv[1:])
+    from mpi4py import MPI
+    if MPI.COMM_WORLD.size > 1:      # under mpiexec MPI must finalize
+        return status
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        status = _quiet_broken_pipe()
+    sys.stderr.flush()
+    os._exit(status)
+
+
+def _main(argv: list[str]) -> int:
+    global _READY
+    previous = {s: signal.getsignal(s) for s in _STOP}
+    command = argv[0] if argv else ""
+    _SIGNALS.clear()
+    try:
+        args = _start(list(argv))
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)   # non-finite results are refused
+            try:
+                return _serial_run(args)
+            except BrokenPipeError:
+                return _quiet_broken_pipe()
+            except Failed as err:
+                if args.json and err.result is not None:
+                    emit(err.result, True)
+                print(f"granflow {args.command}: {err} {_where(args)}", file=sys.stderr)
+                return EXIT_FAILED
+            except ValueError as err:  # ParameterError, and validation in solvers/analytic
+                if _SIGNALS:
+                    raise KeyboardInterrupt from err
+                print(f"granflow {args.command}: error: {err}", file=sys.stderr)
+                return EXIT_INPUT
+            except MemoryError:
+                print(f"granflow {args.command}: out of memory; use fewer --cells",
+                      file=sys.stderr)
+                return EXIT_FAILED
+            except Exception as err:       # a PETSc failure that the solvers did not meet
+                if _SIGNALS or not type(err).__module__.startswith("petsc4py"):
+                    raise
+                print(f"granflow {args.command}: the PETSc solve failed ({err}) {_where(args)}",
+                      file=sys.stderr)
+                return EXIT_FAILED
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
+    except BaseException as err:
+        if not _interrupted(err):
+            raise
+        print(f"\ngranflow {command}: interrupted before a result; nothing was written",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        _READY = False
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,156 @@
+"""What the subcommands of the ``granflow`` command share: the parameter and mesh options, the
+input checks, the exit statuses and the failure of a run.
+
+Exit status: 0 done; 1 the run failed or there is no steady state (the reason on stderr, and
+in the JSON with --json); 2 bad input (the option or file is named); 130 interrupted by Ctrl-C
+or kill (what was kept is listed); 141 stdout closed by its reader (``| head``), quietly."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable, Sequence
+
+from ..core.errors import ParameterError
+from ..core.parameters import FRICTION_LAWS, THEORIES, UNITS, make_parameters
+
+_SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
+
+# parameter overrides: option name -> (Parameters field, help)
+_OVERRIDES = {
+    "theta": ("theta", "inclination of the plane [deg]"),
+    "e": ("e", "particle-particle restitution coefficient"),
+    "e-w": ("e_w", "particle-wall restitution coefficient"),
+    "phi": ("phi", "internal friction angle [deg]"),
+    "delta": ("delta", "wall friction angle [deg]"),
+    "specularity": ("specularity", "specularity phi' of wall collisions"),
+    "nu0": ("nu0", "maximum volume fraction"),
+    "nu-min": ("nu_min", "volume fraction where friction sets in"),
+    "rho-p": ("rho_p", "particle density [g/cm^3, or kg/m^3 with --units si]"),
+    "d": ("d", "particle diameter [cm, or m with --units si]"),
+    "Fr": ("Fr", "frictional stress coefficient of eq. 14 [g/(cm s^2), or Pa with --units si]"),
+    "p": ("p", "exponent p of eq. 14"),
+    "n": ("n", "exponent n of eq. 14"),
+    "g": ("g", "gravity [cm/s^2, or m/s^2 with --units si]"),
+    "pf": ("p_f", "scale of the frictional stresses (0 collisional, 1 frictional-collisional)"),
+    "k-surface": ("k_surface", "exponent k of the free-surface load (pi/6)(nu_s/nu0)^k"),
+    "eps": ("eps", "width of the Coulomb friction law: relative to the normal stress with "
+                   "--friction inverse (default 1e-6), a shear rate with regularized (1e-4)"),
+}
+
+
+def _parameter_options(p: argparse.ArgumentParser, theory: bool = True) -> None:
+    g = p.add_argument_group("physical parameters (defaults: the paper's Table 1)")
+    g.add_argument("--plane", choices=["smooth", "rough"], default="smooth",
+                   help="parameter set of Table 1 (default smooth)")
+    if theory:
+        g.add_argument("--theory", choices=["collisional", "frictional-collisional"],
+                       help="p_f = 0 or 1 (default frictional-collisional)")
+    g.add_argument("--units", choices=sorted(UNITS), default="cgs",
+                   help="units of the dimensional overrides rho_p, d, Fr, g (default cgs)")
+    g.add_argument("--friction", choices=list(FRICTION_LAWS), default="inverse",
+                   help="Coulomb friction law: 'inverse' solves it for the shear rate with the "
+                        "shear stress as an unknown (exact locking, O(eps^2)); 'regularized' is "
+                        "the forward law smoothed at O(eps) (default %(default)s)")
+    for opt, (name, text) in _OVERRIDES.items():
+        if opt == "pf" and not theory:
+            continue
+        g.add_argument(f"--{opt}", dest=name, type=float, default=15.0 if name == "theta" else None,
+                       help=text + (" (default 15)" if name == "theta" else ""))
+
+
+def _params(args: argparse.Namespace):
+    theory = getattr(args, "theory", None)
+    if theory is not None and args.p_f is not None and args.p_f != THEORIES[theory]:
+        raise ParameterError(f"--pf {args.p_f:g} contradicts --theory {theory} (p_f = "
+                             f"{THEORIES[theory]:g}); give one of them")
+    over = {name: getattr(args, name, None) for _, (name, _) in _OVERRIDES.items()}
+    return make_parameters(args.plane, theory, args.units, args.friction, **over)
+
+
+def _where(args: argparse.Namespace) -> str:
+    """The parameters of a run, for failure messages (what was being solved)."""
+    p = _params(args)
+    target = [f"{k} = {getattr(args, k)}" for k in ("depth", "holdup")
+              if getattr(args, k, None) is not None]
+    return (f"[{args.plane} plane, theta = {p.theta:g} deg, p_f = {p.p_f:g}, e = {p.e:g}, "
+            f"e_w = {p.e_w:g}, specularity = {p.specularity:g}" + "".join(", " + t for t in target)
+            + "]")
+
+
+# --- exit statuses and failures -----------------------------------------------------------------
+EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE = 0, 1, 2, 130, 141
+MAX_CELLS = 20000      # mesh cells accepted (a steady state on 8000 P2 cells: 0.42 GB, 5 min)
+MAX_DEPTH = 1e4        # h/d, hold-up and feed bound: the transient calls deeper layers runaway
+MAX_STEPS = 100000     # time steps of one transient run
+CELLS, RTOL = 200, 1e-4      # --cells of every mesh subcommand; transient --rtol
+RELAX_RANGE = (1e-3, 1e9)    # relaxation length L~ of the fed chute [particle diameters]
+
+
+class Failed(Exception):
+    """A run that ended without its result (exit status 1): the message says why; ``result``
+    is the summary printed with --json."""
+
+    def __init__(self, message: str, result: dict | None = None) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+def _interrupted(err: BaseException) -> bool:
+    """True for Ctrl-C/kill, also when it reached us wrapped in a PETSc or solver error."""
+    return isinstance(err, KeyboardInterrupt) or bool(_SIGNALS)
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ParameterError(message)
+
+
+def _positive(option: str, value: float | None, upper: float = math.inf) -> None:
+    """A finite positive option value (None: not given), at most ``upper``."""
+    if value is not None:
+        _check(math.isfinite(value) and value > 0, f"{option} = {value} must be positive")
+        _check(value <= upper, f"{option} = {value:g} is above {upper:g}")
+
+
+def _common_checks(args: argparse.Namespace) -> None:
+    """Options that several subcommands share."""
+    if getattr(args, "cells", None) is not None:
+        _check(args.cells <= MAX_CELLS, f"cells = {args.cells} is above {MAX_CELLS} (memory and "
+               "time grow with the cells; 200-2000 resolve the paper's layers)")
+    for name in ("depth", "holdup"):
+        _positive(name, getattr(args, name, None), MAX_DEPTH)
+    eps = getattr(args, "eps", None)
+    _check(eps is None or eps < 1, f"eps = {eps} must be below 1 (a smoothing width: 1e-6 "
+           "relative to the normal stress for --friction inverse, 1e-4 for regularized)")
+    relax = getattr(args, "relax", None)
+    _check(relax is None or RELAX_RANGE[0] <= relax <= RELAX_RANGE[1],
+           f"relax = {relax} must be between {RELAX_RANGE[0]:g} and {RELAX_RANGE[1]:g} "
+           "particle diameters")
+    near = getattr(args, "near_mdot", None)
+    _check(near is None or math.isfinite(near), f"near-mdot = {near} must be finite")
+
+
+def _finite(out: dict, keys: Sequence[str], what: str) -> None:
+    """Refuse a result with a non-finite value (NaN/inf is a failure, never a result)."""
+    bad = [k for k in keys if not (isinstance(out.get(k), (int, float)) and
+                                   math.isfinite(out[k]))]
+    if bad:
+        raise Failed(f"{what}: non-finite {', '.join(bad)}", dict(out, converged=False))
+
+
+def _subcommand(sub, func: Callable[[argparse.Namespace], int], name: str, help: str,
+                description: str, theory: bool = True, mesh: bool = False
+                ) -> argparse.ArgumentParser:
+    """A subcommand with the parameter options, --json and (if asked) the mesh options (a
+    finite-element subcommand: it compiles forms)."""
+    p = sub.add_parser(name, help=help, description=description)
+    _parameter_options(p, theory)
+    if mesh:
+        p.add_argument("--cells", type=int, default=CELLS, help="cells in the mass coordinate "
+                       f"(default {CELLS}, at most {MAX_CELLS})")
+        p.add_argument("--degree", type=int, default=2, choices=[1, 2, 3], help="Lagrange degree")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=func, jit=mesh)
+    return p
+
