@@ -14,7 +14,7 @@ import json
 import numpy as np
 import pytest
 
-import granflow_fem.io
+import granflow_fem.io.console
 from granflow_fem.app import main as cli
 from granflow_fem.app.transient import SERIES_COLUMNS
 from granflow_fem.chute.transient import ChuteFlow
@@ -47,7 +47,7 @@ def test_transient_from_rest_json_xdmf_csv(coarse, capsys, tmp_path, monkeypatch
     def progress(self, message) -> None:     # called after each step's CSV row
         rows_on_disk.append(len(table.read_text().splitlines()) - 1)
 
-    monkeypatch.setattr(granflow_fem.io.Progress, "update", progress)
+    monkeypatch.setattr(granflow_fem.io.console.Progress, "update", progress)
     code, out, err = _main(capsys, ["transient", "--holdup", repr(H), "--until-steady", *CELLS,
                                     "--xdmf", str(xdmf), "--csv", str(table), "--every", "20",
                                     "--json"])

@@ -16,7 +16,7 @@ import numpy as np
 from ..core.errors import ParameterError
 from ..core.files import load_npz, output_path
 from ..core.parameters import BRANCH_COLUMNS
-from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH, _check, _interrupted,
+from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH, _SIGNALS, _check,
                       _params, _positive, _subcommand, _where)
 
 
@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
                             degree=args.degree, tol=args.tol, stability=args.stability,
                             relax=args.relax, max_points=args.max_points, checkpoint=state,
                             resume=resume, args=defining, on_pass=on_pass, on_point=on_point,
-                            on_check=on_check, interrupted=_interrupted)
+                            on_check=on_check, signalled=lambda: bool(_SIGNALS))
     finally:
         for table in tables:
             table.close()

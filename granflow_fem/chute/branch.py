@@ -168,7 +168,7 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
                on_pass: Callable[[int, int | None], None] | None = None,
                on_point: Callable[[dict, BranchRecorder, int], None] | None = None,
                on_check: Callable[[int], None] | None = None,
-               interrupted: Callable[[BaseException], bool] | None = None) -> BranchRun:
+               signalled: Callable[[], bool] | None = None) -> BranchRun:
     """The steady branch of :meth:`Chute.branch` traced as a run that can stop and go on.
 
     Args:
@@ -192,14 +192,19 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
             that it continues (None: a new branch, from its first point).
         on_point(values, record, cells): a point, its values with newton_iterations.
         on_check(cells): the mesh check of a pass begins.
-        interrupted(err): whether an exception is an interrupt besides a KeyboardInterrupt
-            (one that reached the march wrapped in a solver error).
+        signalled(): whether an interrupt (SIGINT, SIGTERM) has arrived: it ends the run at the
+            next point or check also where a solver took it for a failed solve.
 
     A failure of STOPS or an interrupt ends the run with its points kept (``BranchRun.error``),
     any other exception propagates.  Invalid arguments raise ValueError before anything is
     computed.
     """
     kw = dict(parameter=parameter, hold=hold, at=at)
+
+    def interrupted() -> None:
+        if signalled is not None and signalled():
+            raise KeyboardInterrupt
+
     first = resume[1] if resume is not None else {
         "args": args, "points": 0, "events": [], "summary": None,
         "cells": TOL_CELLS[0] if tol is not None else cells}
@@ -229,6 +234,7 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
                     continue
                 if on_point:
                     on_point(dict(v, newton_iterations=item.newton_its), record, n)
+                interrupted()
                 if time.monotonic() - saved >= CHECKPOINT_INTERVAL:
                     run.save()
                     saved = time.monotonic()
@@ -246,9 +252,11 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
                 if on_check:
                     on_check(n)
                 finer = Chute(params, Discretization(cells=2 * n, degree=degree))
-                run.estimate = 2.0 * branch_change(finer, chute, parameter, hold, marks)
+                estimate = 2.0 * branch_change(finer, chute, parameter, hold, marks)
+                interrupted()
+                run.estimate = estimate
         except BaseException as err:
-            stop = isinstance(err, KeyboardInterrupt) or bool(interrupted and interrupted(err))
+            stop = isinstance(err, KeyboardInterrupt) or bool(signalled and signalled())
             if not (stop or isinstance(err, STOPS)):
                 raise
             run.completed, run.error, run.interrupted, run.failed = False, err, stop, not stop

@@ -27,20 +27,45 @@ from dolfinx import fem
 from ..core.errors import ConvergenceError
 
 
-# MUMPS with numerical pivoting (zero diagonals) may need far more fill than its analysis of
-# the first matrix estimated (FACTOR_OUTMEMORY later along a run): room for 5x the estimate
-MUMPS_WORKSPACE = 400
+# The MUMPS controls (ICNTL) of the solvers, where the user's PETSc options do not set them.
+# Every LU by MUMPS: 14, the workspace in percent of the analysis's estimate; with numerical
+# pivoting (zero diagonals) MUMPS may need far more fill than its analysis of the first matrix
+# estimated (FACTOR_OUTMEMORY later along a run): room for 5x the estimate.
+MUMPS_ICNTL = {14: 400}
+# The Newton solves (the SNES of BorderedSystem) besides: 8, MUMPS's own row and column scaling,
+# off: it costs 40 % of a factorization of these small matrices and is not needed for its
+# pivoting (measured: identical branches); a Newton system that needs equilibration gets it
+# from set_scaling.
+NEWTON_ICNTL = {8: 0}
+
+
+def mumps_option(icntl: int) -> str:
+    """The PETSc option (without its prefix) of the MUMPS control ICNTL(icntl)."""
+    return f"mat_mumps_icntl_{icntl}"
+
+
+def _unset(prefix: str, icntl: dict[int, int]) -> dict[int, int]:
+    """The controls of ``icntl`` that the user's PETSc options do not set under ``prefix``."""
+    opts = PETSc.Options()
+    return {k: v for k, v in icntl.items() if not opts.hasName(prefix + mumps_option(k))}
+
+
+def mumps_options(prefix: str) -> dict[str, int]:
+    """The controls MUMPS_ICNTL that the user's PETSc options do not set under ``prefix``, as
+    PETSc options, for a solver that reads them from the options database."""
+    return {prefix + mumps_option(k): v for k, v in _unset(prefix, MUMPS_ICNTL).items()}
 
 
 def mumps_workspace(pc: PETSc.PC, A: PETSc.Mat, prefix: str) -> None:
-    """Give an LU-by-MUMPS preconditioner on A the workspace MUMPS_WORKSPACE (percent), unless
-    the PETSc options set it under ``prefix``."""
-    if pc.getType() != "lu" or pc.getFactorSolverType() != "mumps" \
-            or PETSc.Options().hasName(prefix + "mat_mumps_icntl_14"):
+    """Give an LU-by-MUMPS preconditioner on A the controls MUMPS_ICNTL that the user's PETSc
+    options do not set under ``prefix``."""
+    controls = _unset(prefix, MUMPS_ICNTL)
+    if pc.getType() != "lu" or pc.getFactorSolverType() != "mumps" or not controls:
         return
     pc.setOperators(A)
     pc.setFactorSetUpSolverType()
-    pc.getFactorMatrix().setMumpsIcntl(14, MUMPS_WORKSPACE)
+    for k, v in controls.items():
+        pc.getFactorMatrix().setMumpsIcntl(k, v)
 
 
 class _ScaledLU:
@@ -272,10 +297,8 @@ class BorderedSystem:
         if self.lu == "petsc":  # the banded FE block first, the dense border last: a border
             # row with no diagonal (a fixed unknown scalar) is then no zero pivot
             defaults["pc_factor_mat_ordering_type"] = "natural"
-        else:  # MUMPS's own row and column scaling (ICNTL 8) costs 40 % of a factorization of
-            # these small matrices and is not needed for its pivoting (measured: identical
-            # branches); a Newton system that needs equilibration gets it from set_scaling
-            defaults["mat_mumps_icntl_8"] = 0
+        else:
+            defaults.update({mumps_option(k): v for k, v in NEWTON_ICNTL.items()})
         # the user's options (PETSC_OPTIONS, the command line) win: ours only fill the gaps, and
         # only for this SNES (removed from the database once it has read them)
         ours = {prefix + key: val for key, val in {**defaults, **options}.items()

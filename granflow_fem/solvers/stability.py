@@ -16,7 +16,7 @@ import numpy as np
 from petsc4py import PETSc
 from slepc4py import SLEPc
 
-from .bordered import MUMPS_WORKSPACE
+from .bordered import mumps_options
 
 
 def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,
@@ -44,9 +44,9 @@ def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,
     ksp.setType("preonly")
     ksp.getPC().setType("lu")
     ksp.getPC().setFactorSolverType("mumps")      # pivoting: algebraic rows have no diagonal
-    opts = PETSc.Options()
-    if not opts.hasName("granflow_stability_st_mat_mumps_icntl_14"):
-        opts["granflow_stability_st_mat_mumps_icntl_14"] = MUMPS_WORKSPACE
+    opts = PETSc.Options()                        # the ST's LU reads them at eps.setFromOptions
+    for name, value in mumps_options("granflow_stability_st_").items():
+        opts[name] = value
     eps.setFromOptions()
     eps.solve()
     values = np.array([eps.getEigenvalue(i) for i in range(eps.getConverged())], dtype=complex)
