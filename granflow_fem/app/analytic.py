@@ -11,7 +11,8 @@ from ..io.console import emit
 from .options import EXIT_DONE, Failed, _check, _finite, _params, _subcommand
 
 
-def add_arguments(sub) -> None:
+def add_arguments(sub: argparse._SubParsersAction) -> None:
+    """The haff and locked subcommands' parsers."""
     _subcommand(sub, haff, "haff", "Haff's high-density theory (paper section 3)",
                 "Case, limiting inclination theta0 (eq. 32), depth (eq. 30) and the constants "
                 "L, M, l, m of eqs. (25), (28).", theory=False)
@@ -22,6 +23,7 @@ def add_arguments(sub) -> None:
 
 
 def haff(args: argparse.Namespace) -> int:
+    """Print the case, theta0, the depth and the constants of Haff's theory."""
     from ..physics.analytic import haff
 
     p = _params(args)
@@ -45,6 +47,7 @@ def haff(args: argparse.Namespace) -> int:
 
 
 def locked(args: argparse.Namespace) -> int:
+    """Print the explicit locked-flow solution at --depth."""
     from ..physics.analytic import locked_flow
 
     _check(args.depth is not None, "give --depth")

@@ -20,7 +20,8 @@ from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH, _SIGN
                       _params, _positive, _subcommand, _where)
 
 
-def add_arguments(sub) -> None:
+def add_arguments(sub: argparse._SubParsersAction) -> None:
+    """The branch subcommand's parser."""
     p = _subcommand(sub, run, "branch", "steady branch by arclength continuation in "
                     "depth or a parameter", "The steady branch from --from to --to through its "
                     "folds, in depth h/d (default: from h/d = FROM upward until h/d leaves "

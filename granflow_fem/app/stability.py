@@ -12,7 +12,8 @@ from .options import EXIT_DONE, Failed, _finite, _interrupted, _subcommand
 from .steady import _steady_state
 
 
-def add_arguments(sub) -> None:
+def add_arguments(sub: argparse._SubParsersAction) -> None:
+    """The stability subcommand's parser."""
     p = _subcommand(sub, run, "stability", "linear stability of a steady state",
                     "Rightmost eigenvalues sigma of J x = -sigma M x (J = dF/dw, M = dF/dw_dot "
                     "of the same residual) at the steady state, by SLEPc shift-invert; growth "
@@ -43,10 +44,12 @@ def _growth_rates(flow, nev: int) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Solve the steady state and print its rightmost eigenvalues."""
     from ..chute.transient import ChuteFlow
     from ..discretize.model import ChuteModel
 
-    chute, sol = _steady_state(args, check=((args.nev < 1, f"nev = {args.nev} must be at least 1"),))
+    chute, sol = _steady_state(args, check=((args.nev < 1,
+                                             f"nev = {args.nev} must be at least 1"),))
     fed = args.relax is not None
     model = chute.model
     if args.normal_inertia:          # the same steady state, with the normal momentum (5b)

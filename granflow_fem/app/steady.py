@@ -13,7 +13,8 @@ from ..io.console import Progress, emit
 from .options import EXIT_DONE, Failed, _check, _finite, _interrupted, _params, _subcommand
 
 
-def add_arguments(sub) -> None:
+def add_arguments(sub: argparse._SubParsersAction) -> None:
+    """The steady subcommand's parser."""
     p = _subcommand(sub, run, "steady", "steady state at a given depth or hold-up",
                     "Steady fully developed flow at a given depth h/d or hold-up H, found from a "
                     "cold start by continuation from a thin layer.", mesh=True)
@@ -59,11 +60,14 @@ def _steady_state(args: argparse.Namespace, check: tuple = ()):
 
 
 def run(args: argparse.Namespace) -> int:
+    """Solve and print the steady state: its values, the states found at the target and with
+    --profiles its profiles."""
     t0 = time.perf_counter()
     chute, sol = _steady_state(args)
     out = dict(sol.values, converged=True, newton_iterations=sol.newton_iterations,
                solution_index=sol.index,
-               solutions_found=[{k: c[k] for k in ("depth", "holdup", "mdot")} for c in sol.candidates],
+               solutions_found=[{k: c[k] for k in ("depth", "holdup", "mdot")}
+                                for c in sol.candidates],
                theory=(args.theory or "frictional-collisional") if args.p_f is None
                else f"p_f={args.p_f}",
                friction=args.friction, cells=chute.model.disc.cells, degree=args.degree,
@@ -71,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
     _finite(out, BRANCH_COLUMNS, "steady state")
     if args.profiles:
         prof = chute.model.profiles()
-        out["profiles"] = {"y_over_h": prof["y_over_h"], "nu": prof["nu"], "u_star": prof["u_star"],
-                           "T_star": prof["T"],
+        out["profiles"] = {"y_over_h": prof["y_over_h"], "nu": prof["nu"],
+                           "u_star": prof["u_star"], "T_star": prof["T"],
                            "normal_stress_collisional": prof["normal_stress_collisional"],
                            "normal_stress_frictional": prof["normal_stress_frictional"]}
     emit(out, args.json)

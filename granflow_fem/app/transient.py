@@ -27,7 +27,8 @@ CHECKPOINT_KEYS = ("times", "states", "dt_next", "fed", "H", "feed", "relax", "c
 PROFILE_COLUMNS = ("xi", "nu", "u", "T")
 
 
-def add_arguments(sub) -> None:
+def add_arguments(sub: argparse._SubParsersAction) -> None:
+    """The transient subcommand's parser."""
     p = _subcommand(sub, run, "transient", "time stepping of the transient equations",
                     "Integrate the equations of docs/model.md §5a in time from an initial "
                     "state, implicitly (adaptive BE/BDF2 or PETSc TS), to a final time or until "
@@ -37,7 +38,8 @@ def add_arguments(sub) -> None:
     p.add_argument("--from", dest="start", default="rest", help="initial state: rest, steady "
                    "(the steady state at --holdup), a checkpoint .npz, or a profile .csv with "
                    "columns xi,nu,u,T (default rest)")
-    p.add_argument("--near-mdot", type=float, help="with --from steady: the state nearest this mdot*")
+    p.add_argument("--near-mdot", type=float,
+                   help="with --from steady: the state nearest this mdot*")
     p.add_argument("--perturb", type=float, default=0.0, help="add this amplitude of random "
                    "noise to the transformed initial state (z, u~, ln T*)")
     p.add_argument("--seed", type=int, default=0, help="seed of --perturb")
@@ -228,6 +230,8 @@ def _transient_accuracy(args: argparse.Namespace, start):
 
 
 def run(args: argparse.Namespace) -> int:
+    """Integrate from the initial state and print the run's summary; the series go to the
+    files asked for."""
     from ..chute.transient import ChuteFlow
     from ..discretize.model import ChuteModel, Discretization
     from ..io.spacetime import write_spacetime
