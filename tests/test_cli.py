@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from granflow_fem.physics import analytic
-from granflow_fem.app import cli
+from granflow_fem.app import main as cli
 from granflow_fem.core.parameters import make_parameters
 
 STEADY_ARGS = ["steady", "--plane", "smooth", "--theta", "15", "--theory",

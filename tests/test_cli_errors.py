@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granflow_fem.app import cli
+from granflow_fem.app import main as cli
 from granflow_fem.io.xdmf import read_profile_series
 
 FAST = ["--cells", "40"]
@@ -158,12 +158,12 @@ def test_failure_json_has_the_reason(capsys) -> None:
 # suite is near that), Ctrl-C raised at the given call of an io method when one is named
 _RUN = """
 import sys
-from granflow_fem.app import cli
+from granflow_fem.app import main as cli
 from granflow_fem.chute import branch
 from granflow_fem.io import console, tables, xdmf
 if sys.argv[1]:
     owner, name = sys.argv[1].split(".")
-    cls = next(getattr(m, owner) for m in (branch, console, tables, xdmf) if hasattr(m, owner))
+    cls = next(getattr(m, owner) for m in (console, tables, xdmf, branch) if hasattr(m, owner))
     original, count = getattr(cls, name), [0]
     def wrapper(self, *args, **kwargs):
         count[0] += 1
@@ -177,7 +177,7 @@ sys.exit(cli.main(sys.argv[3:]))
 
 def _run(argv: list[str], interrupt: str = "", at: int = 0) -> tuple[int, str]:
     """(exit status, stderr) of ``cli.main(argv)`` in a new process; ``interrupt`` is
-    "Class.method" of granflow_fem.io or granflow_fem.chute.branch that raises KeyboardInterrupt on its ``at``-th call."""
+    "Class.method" of granflow_fem.io that raises KeyboardInterrupt on its ``at``-th call."""
     run = subprocess.run([sys.executable, "-c", _RUN, interrupt, str(at), *argv],
                          capture_output=True, text=True, timeout=300)
     return run.returncode, run.stderr

@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from granflow_fem.chute.atlas import Atlas, Curve
+from granflow_fem.chute.refine import fitted
 from granflow_fem.chute.steady import Chute
-from granflow_fem.app.cli import main
+from granflow_fem.app.main import main
 from granflow_fem.discretize.model import ChuteModel, Discretization
 from granflow_fem.core.parameters import make_parameters
 
@@ -28,7 +29,7 @@ def _solved(cells: int, fit: bool) -> Chute:
     chute = Chute(PARAMS, Discretization(cells=cells))
     chute.solve("depth", DEPTH)
     if fit:
-        chute = chute.fitted()
+        chute = fitted(chute)
         sys_, cont = chute.system("depth")
         cont.solve_at(sys_.get(), DEPTH)
     return chute
@@ -87,7 +88,7 @@ def test_yield_vertices_are_checked():
     thin = Chute(PARAMS, Discretization(cells=40))
     thin.solve("depth", 3.0)                 # a thin layer shears throughout
     with pytest.raises(ValueError, match="yield surface"):
-        thin.fitted()
+        fitted(thin)
 
 
 def test_cusp_mesh_check_converges(tmp_path, capsys):
@@ -127,12 +128,12 @@ def test_fitted_cusps_are_verified_on_the_plain_mesh(tmp_path, capsys):
         assert main(args + ["--out", str(tmp_path / str(fit))] + ["--fit"] * fit) == 0
         found[fit] = json.loads(capsys.readouterr().out)["cusps"]
     assert len(found[True]) == len(found[False]) == 2
-    for plain, fitted in zip(found[False], found[True]):
-        assert fitted["verified"] and plain["verified"]
-        assert fitted["verify_mesh"] == plain["verify_mesh"] == "plain"
-        assert fitted["branch_counts"] == plain["branch_counts"]
-        assert sorted(fitted["branch_counts"]) == [1, 3]
-        assert fitted["theta"] == pytest.approx(plain["theta"], abs=1e-5)
+    for plain, on_fit in zip(found[False], found[True]):
+        assert on_fit["verified"] and plain["verified"]
+        assert on_fit["verify_mesh"] == plain["verify_mesh"] == "plain"
+        assert on_fit["branch_counts"] == plain["branch_counts"]
+        assert sorted(on_fit["branch_counts"]) == [1, 3]
+        assert on_fit["theta"] == pytest.approx(plain["theta"], abs=1e-5)
 
 
 def _lower_extremum(fit: bool) -> tuple[Atlas, Curve]:

@@ -33,7 +33,7 @@ class Atlas(CurveSystems):
         kinds: the kinds of curves traced (default all of KINDS).
         chute: the chute of params and disc to use (default a new one).
         fit: trace each curve whose start state has yield surfaces on a copy of the mesh with
-            vertices on them (:meth:`Chute.fitted`): no corners where they cross quadrature
+            vertices on them (:func:`granflow_fem.chute.refine.fitted`): no corners where they cross quadrature
             points, and cusps that converge at the elements' order.
     """
 

@@ -288,7 +288,7 @@ def verify(atlas: CurveSystems, curves: list[Curve], cusp: dict, kind: str,
 def cusp_on(atlas: CurveSystems, curve: Curve, cusp: dict, disc: Discretization, fit: bool,
             plain: CurveSystems | None = None) -> dict:
     """``cusp`` of ``curve`` located again on the mesh ``disc``, with a vertex on the yield
-    surface of the locked plug if ``fit`` (:meth:`Chute.fitted`; ValueError if the state
+    surface of the locked plug if ``fit`` (:func:`granflow_fem.chute.refine.fitted`; ValueError if the state
     has no single yield surface): the state of the curve's point next to the cusp is
     carried to that mesh and solved onto its curve there at the point's ``over`` (the first
     point CHECK[0] of the range away from the cusp: closer, ``over`` is near its turn and

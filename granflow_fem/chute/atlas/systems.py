@@ -22,6 +22,7 @@ from ...core.parameters import CONTINUATION, Parameters
 from ...discretize.model import Discretization
 from ...solvers.continuation import Point, StepControl
 from ...solvers.extended import CurveContinuation, ExtendedSystem
+from ..refine import fitted
 from ..steady import LOCKED, Chute
 
 FIT_GAP = (4, 6)          # fitted meshes keep yield surfaces 4 cells apart; the plain mesh is
@@ -152,7 +153,7 @@ class CurveSystems:
         """The systems of these parameters on the mesh ``disc``: plain, or (``fit``) with
         vertices on the yield surfaces of this chute's current state (ValueError if it has
         none, or two fewer than FIT_GAP[0] cells apart)."""
-        chute = self.chute.fitted(disc, FIT_GAP[0]) if fit else Chute(self.chute.params, disc)
+        chute = fitted(self.chute, disc, FIT_GAP[0]) if fit else Chute(self.chute.params, disc)
         return CurveSystems(self.params, self.over, self.lower, self.upper, self.depth_range,
                             chute)
 

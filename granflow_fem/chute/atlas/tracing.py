@@ -20,6 +20,7 @@ import numpy as np
 from ...core.errors import ConvergenceError
 from ...solvers.continuation import Event, Point, StepControl
 from ...solvers.extended import CurveContinuation
+from ..refine import yield_fit
 from .cusps import cusp_at
 from .systems import FIT_GAP, Curve, CurveSystems
 
@@ -216,7 +217,7 @@ def _refit_due(systems: CurveSystems) -> bool:
     stretch = m.stretches()
     if not len(stretch):
         try:
-            systems.chute.yield_fit(gap=FIT_GAP[1])
+            yield_fit(systems.chute, gap=FIT_GAP[1])
             return True
         except ValueError:
             return False
