@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from granflow_fem.app import main as cli
-from granflow_fem.app.options import _OVERRIDES
+from granflow_fem.core.parameters import option_specs
 
 HERE = Path(__file__).parent
 SEED = 20261215
@@ -76,6 +76,7 @@ RESULT_KEYS = {
 }
 # parameter overrides tried on the finite-element subcommands (all of them on haff/locked)
 FE_OVERRIDES = ("theta", "e", "phi", "nu0", "eps", "specularity")
+PARAMETER_FLAGS = {s.flag for s in option_specs()}
 
 
 @dataclass
@@ -175,7 +176,7 @@ def value_cases() -> list[Outcome]:
     cases = []
     for command, base in BASE.items():
         for option in numeric_options(command):
-            override = option[2:] in _OVERRIDES
+            override = option in PARAMETER_FLAGS
             if override and command not in ("haff", "locked") and option[2:] not in FE_OVERRIDES:
                 continue
             for value in BAD:

@@ -17,6 +17,7 @@ point of every parameter branch (issue 19 item 2).
 from __future__ import annotations
 
 import argparse
+import json
 import dataclasses
 import math
 
@@ -60,7 +61,7 @@ def test_flags_unique_and_spelled_as_before() -> None:
 def test_parser_offers_the_registry_options() -> None:
     """Every finite-element subcommand of the parser has each option of the registry with its
     dest, default and help."""
-    from granflow_fem.app import cli
+    from granflow_fem.app import main as cli
 
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
@@ -240,3 +241,24 @@ def test_no_first_point_names_from(tmp_path, monkeypatch) -> None:
                                             r"deg: no steady state at depth = 9.89"):
         next(chute.branch(12.0, 12.5, parameter="theta", hold="depth", at=DEPTH))
     assert chute.params == PLANE
+
+
+@pytest.mark.parametrize("flag, label, value", [("--theta", "theta", "16"), ("--e", "e", "0.9"),
+                                                ("--phi", "phi", "30")])
+def test_branch_command_starts_where_steady_finds_the_state(tmp_path, capsys, flag, label,
+                                                            value) -> None:
+    """The issue's reproducer on the command line: the first row of a parameter branch from
+    FROM is the state `granflow steady` finds with the parameter's option at FROM."""
+    from granflow_fem.app.main import main
+
+    out = tmp_path / "b.csv"
+    argv = ["--depth", "9.89", "--cells", "40"]
+    assert main(["branch", "--parameter", label, "--from", value, "--to",
+                 str(float(value) * 0.99), *argv, "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["steady", flag, value, *argv, "--json"]) == 0
+    steady = json.loads(capsys.readouterr().out)
+    first = dict(zip(*(line.split(",") for line in out.read_text().splitlines()[:2])))
+    assert float(first[label]) == float(value)
+    for key in ("mdot", "holdup", "depth"):
+        assert float(first[key]) == pytest.approx(steady[key], rel=1e-10), key

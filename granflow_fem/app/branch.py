@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core.errors import ParameterError
 from ..core.files import load_npz, output_path
-from ..core.parameters import BRANCH_COLUMNS
+from ..core.parameters import BRANCH_COLUMNS, CONTINUATION, to_cgs
 from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH, _SIGNALS, _check,
                       _params, _positive, _subcommand, _where)
 
@@ -30,10 +30,10 @@ def add_arguments(sub: argparse._SubParsersAction) -> None:
                     "every 2 s and at every stop (an interrupted run keeps the points, and "
                     "--resume continues it).", mesh=True)
     p.add_argument("--parameter", default="depth",
-                   choices=["depth", "holdup", "theta", "pf", "e", "e_w", "specularity", "phi",
-                            "delta"],
-                   help="continuation parameter (default depth); theta, phi, delta in degrees; "
-                   "a physical parameter overrides its option (e.g. --theta) along the branch")
+                   choices=list(CONTINUATION),
+                   help="continuation parameter (default depth); in the units of its option "
+                   "(angles in degrees, Fr in those of --units); a physical parameter "
+                   "overrides its option (e.g. --theta) along the branch")
     p.add_argument("--from", dest="lower", type=float, default=None,
                    help="first value of the parameter (depth: default 1)")
     p.add_argument("--to", dest="upper", type=float, default=None,
@@ -73,6 +73,8 @@ def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
                "exactly one of --depth and --holdup (held fixed)")
         _check(args.lower is not None and args.upper is not None,
                f"a {args.parameter} branch needs --from and --to")
+        field = CONTINUATION[args.parameter].field      # given in the units of --units
+        args.lower, args.upper = (to_cgs(field, v, args.units) for v in (args.lower, args.upper))
     _check(args.max_points is None or args.max_points >= 1,
            f"max-points = {args.max_points} must be at least 1")
     _check(args.tol is None or (math.isfinite(args.tol) and 0 < args.tol < 1),

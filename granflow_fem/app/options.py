@@ -12,70 +12,55 @@ import math
 from collections.abc import Callable, Sequence
 
 from ..core.errors import ParameterError
-from ..core.parameters import FRICTION_LAWS, THEORIES, UNITS, make_parameters
+from ..core.parameters import (CONTINUATION, PLANES, REGISTRY, THEORIES, UNITS, Parameters,
+                               make_parameters, option_specs)
 
 _SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
 
-# parameter overrides: option name -> (Parameters field, help)
-_OVERRIDES = {
-    "theta": ("theta", "inclination of the plane [deg]"),
-    "e": ("e", "particle-particle restitution coefficient"),
-    "e-w": ("e_w", "particle-wall restitution coefficient"),
-    "phi": ("phi", "internal friction angle [deg]"),
-    "delta": ("delta", "wall friction angle [deg]"),
-    "specularity": ("specularity", "specularity phi' of wall collisions"),
-    "nu0": ("nu0", "maximum volume fraction"),
-    "nu-min": ("nu_min", "volume fraction where friction sets in"),
-    "rho-p": ("rho_p", "particle density [g/cm^3, or kg/m^3 with --units si]"),
-    "d": ("d", "particle diameter [cm, or m with --units si]"),
-    "Fr": ("Fr", "frictional stress coefficient of eq. 14 [g/(cm s^2), or Pa with --units si]"),
-    "p": ("p", "exponent p of eq. 14"),
-    "n": ("n", "exponent n of eq. 14"),
-    "g": ("g", "gravity [cm/s^2, or m/s^2 with --units si]"),
-    "pf": ("p_f", "scale of the frictional stresses (0 collisional, 1 frictional-collisional)"),
-    "k-surface": ("k_surface", "exponent k of the free-surface load (pi/6)(nu_s/nu0)^k"),
-    "eps": ("eps", "width of the Coulomb friction law: relative to the normal stress with "
-                   "--friction inverse (default 1e-6), a shear rate with regularized (1e-4)"),
-}
-
-
 def _parameter_options(p: argparse.ArgumentParser, theory: bool = True) -> None:
+    """The plane, theory and units, then one option per parameter of the registry."""
     g = p.add_argument_group("physical parameters (defaults: the paper's Table 1)")
-    g.add_argument("--plane", choices=["smooth", "rough"], default="smooth",
+    g.add_argument("--plane", choices=list(PLANES), default="smooth",
                    help="parameter set of Table 1 (default smooth)")
     if theory:
-        g.add_argument("--theory", choices=["collisional", "frictional-collisional"],
+        g.add_argument("--theory", choices=list(THEORIES),
                        help="p_f = 0 or 1 (default frictional-collisional)")
     g.add_argument("--units", choices=sorted(UNITS), default="cgs",
-                   help="units of the dimensional overrides rho_p, d, Fr, g (default cgs)")
-    g.add_argument("--friction", choices=list(FRICTION_LAWS), default="inverse",
-                   help="Coulomb friction law: 'inverse' solves it for the shear rate with the "
-                        "shear stress as an unknown (exact locking, O(eps^2)); 'regularized' is "
-                        "the forward law smoothed at O(eps) (default %(default)s)")
-    for opt, (name, text) in _OVERRIDES.items():
-        if opt == "pf" and not theory:
-            continue
-        g.add_argument(f"--{opt}", dest=name, type=float, default=15.0 if name == "theta" else None,
-                       help=text + (" (default 15)" if name == "theta" else ""))
+                   help=f"units of the dimensional overrides {', '.join(UNITS['cgs'])} "
+                        "(default cgs)")
+    for s in option_specs(exclude=() if theory else ("p_f",)):
+        g.add_argument(s.flag, dest=s.dest, type=s.type, default=s.default, choices=s.choices,
+                       help=s.help)
 
 
-def _params(args: argparse.Namespace):
+def _params(args: argparse.Namespace) -> Parameters:
+    """The parameters the options give (the registry's names and units)."""
     theory = getattr(args, "theory", None)
     if theory is not None and args.p_f is not None and args.p_f != THEORIES[theory]:
         raise ParameterError(f"--pf {args.p_f:g} contradicts --theory {theory} (p_f = "
                              f"{THEORIES[theory]:g}); give one of them")
-    over = {name: getattr(args, name, None) for _, (name, _) in _OVERRIDES.items()}
+    over = {s.dest: getattr(args, s.dest, None) for s in option_specs(exclude=("friction",))}
     return make_parameters(args.plane, theory, args.units, args.friction, **over)
 
 
 def _where(args: argparse.Namespace) -> str:
-    """The parameters of a run, for failure messages (what was being solved)."""
+    """The parameters of a run, for failure messages (what was being solved); a parameter
+    branch names its parameter's range, not the option it overrides."""
     p = _params(args)
+    c = CONTINUATION.get(getattr(args, "parameter", None) or "depth")
+    shown = ["theta", "p_f", "e", "e_w", "specularity"]
+    if c.field is not None and c.field not in shown:
+        shown.append(c.field)
+
+    def value(name: str) -> str:
+        unit = " deg" if REGISTRY[name].unit == "deg" else ""
+        if name == c.field:
+            return f"{name} from {args.lower:g} to {args.upper:g}{unit}"
+        return f"{name} = {getattr(p, name):g}{unit}"
+
     target = [f"{k} = {getattr(args, k)}" for k in ("depth", "holdup")
               if getattr(args, k, None) is not None]
-    return (f"[{args.plane} plane, theta = {p.theta:g} deg, p_f = {p.p_f:g}, e = {p.e:g}, "
-            f"e_w = {p.e_w:g}, specularity = {p.specularity:g}" + "".join(", " + t for t in target)
-            + "]")
+    return f"[{args.plane} plane, " + ", ".join([value(k) for k in shown] + target) + "]"
 
 
 # --- exit statuses and failures -----------------------------------------------------------------
