@@ -57,7 +57,7 @@ import numpy as np
 from scipy.integrate import solve_bvp
 from scipy.optimize import minimize_scalar
 
-from granflow_fem.physics import closures as cl
+from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON as paper
 from granflow_fem.core.parameters import Parameters
 
 
@@ -104,11 +104,11 @@ class PeerBVP:
     # --- closures -----------------------------------------------------------------------
     def _Nf(self, nu):
         p = self.p
-        return cl.frictional_normal_stress(nu, p.nu0, p.nu_min, p.Fr_star, p.p, p.n,
+        return paper.frictional_normal_stress(nu, p.nu0, p.nu_min, p.Fr_star, p.p, p.n,
                                            self.cos_t, p.p_f)
 
     def _load(self, nu):
-        return cl.surface_load(nu, self.nu0, self.p.k_surface)
+        return paper.surface_load(nu, self.nu0, self.p.k_surface)
 
     def volume_fraction(self, N, T):
         """nu from (A1): f1(nu) T + N_f(nu) = N, vectorized Newton in z = logit(nu/nu0)."""
@@ -121,7 +121,7 @@ class PeerBVP:
         for _ in range(60):
             nu = self.nu0 / (1.0 + np.exp(-z))
             nuc = nu + 1j * h
-            lhs = cl.f1(nuc, self.nu0) * T + self._Nf(nuc)
+            lhs = paper.f1(nuc, self.nu0) * T + self._Nf(nuc)
             val, dval = lhs.real, lhs.imag / h                 # value and d/dnu
             phi = np.log(val) - lnN
             dz = -phi / (dval / val * nu * (1.0 - nu / self.nu0))
@@ -167,7 +167,7 @@ class PeerBVP:
 
     def rhs(self, Y, y, A):
         N, T, sqT, nu = self._fields(y, A)
-        f2, f3, f5 = cl.f2(nu, self.nu0), cl.f3(nu, self.nu0), cl.f5(nu, self.nu0, self.p.e)
+        f2, f3, f5 = paper.f2(nu, self.nu0), paper.f3(nu, self.nu0), paper.f5(nu, self.nu0, self.p.e)
         g = self.shear_rate(self.B * N, f2 * sqT, self.sin_phi * self._Nf(nu))
         return np.vstack([-A * nu / N,
                           y[2] / (f3 * sqT * T),
@@ -180,15 +180,15 @@ class PeerBVP:
         N0, T0, sq0, nu_b = (v[0] for v in self._fields(ya[:, None], A))
         N1, _, _, nu_s = (v[0] for v in self._fields(yb[:, None], A))
         ut = np.sqrt(A * B) * ya[3]                          # u~ at the plane
-        wc = cl.wall_coefficient(nu_b, self.nu0)
-        f3 = cl.f3(nu_b, self.nu0)
+        wc = paper.wall_coefficient(nu_b, self.nu0)
+        f3 = paper.f3(nu_b, self.nu0)
         friction = self._Nf(nu_b) * self.tan_delta
         if eps == 0.0:                                       # (A5), exact: slip where B N > friction
             shear = self.D * wc * sq0 * ut + np.minimum(friction, B * N0)
         else:                                                # (A5), regularized as the FE
             shear = self.D * wc * sq0 * ut + friction * ut / np.sqrt(ut * ut + eps * eps)
-        flux = f3 * sq0 * (A * self.C * cl.f6(nu_b, self.nu0) * T0
-                           - A * A * B * self.D * cl.f7(nu_b, self.nu0) * ya[3] ** 2)   # (A6)
+        flux = f3 * sq0 * (A * self.C * paper.f6(nu_b, self.nu0) * T0
+                           - A * A * B * self.D * paper.f7(nu_b, self.nu0) * ya[3] ** 2)   # (A6)
         return np.array([(B * N0 - shear) / N0, ya[2] - flux, ya[4],
                          yb[0] - np.log(self._load(nu_s)), yb[2]])
 

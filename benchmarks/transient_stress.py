@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow_fem.physics import closures as cl
 from granflow_fem.chute.transient import ChuteFlow
 from granflow_fem.discretize.model import ChuteModel, Discretization
 from granflow_fem.core.parameters import make_parameters
@@ -141,7 +140,8 @@ def start_matrix(lines: list[str]) -> None:
                     flow.rest(H, T=1e-6)
                 else:
                     nu = 0.999 * m.nu0
-                    W, f1 = cl.surface_load(nu, m.nu0, m.params.k_surface), cl.f1(nu, m.nu0)
+                    W = m.closures.surface_load(nu, m.nu0, m.params.k_surface)
+                    f1 = m.closures.f1(nu, m.nu0)
                     m.set_scalar("H", H)
                     m.set_scalar("nu_s", nu)
                     m.set_state(lambda x: 0 * x + nu, lambda x: 0 * x,

@@ -35,7 +35,7 @@ from granflow_fem.chute.branch import trace_branch
 from granflow_fem.io import figures
 from granflow_fem.chute.steady import Chute
 from granflow_fem.discretize.model import Discretization
-from granflow_fem.physics.closures import surface_load
+from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON
 from granflow_fem.core.parameters import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
@@ -62,8 +62,8 @@ nu0 = fric_params.nu0
 
 def overburden(values: dict, p: dict) -> np.ndarray:
     """H (1 - xi) + W(nu_s): the weight above each point (A1)."""
-    return values["holdup"] * (1.0 - p["xi"]) + surface_load(p["nu"][-1], nu0,
-                                                             fric_params.k_surface)
+    W = LUN_JOHNSON_JACKSON.surface_load(p["nu"][-1], nu0, fric_params.k_surface)
+    return values["holdup"] * (1.0 - p["xi"]) + W
 
 
 print(f"Figure 8: normal stress, smooth plane, {THETA} deg ({elapsed:.1f} s for both branches)")

@@ -86,7 +86,6 @@ def settled_flow():
     by Newton on the steady problem."""
     import numpy as np
 
-    from granflow_fem.physics import closures as cl
     from granflow_fem.chute.transient import ChuteFlow
     from granflow_fem.discretize.model import ChuteModel, Discretization
 
@@ -96,7 +95,7 @@ def settled_flow():
         H, nu_s = state.values["holdup"], state.values["nu_surface"]
         m.set_scalar("H", H)
         m.set_scalar("nu_s", nu_s)
-        m.set_scalar("reaction", H + cl.surface_load(nu_s, m.nu0, m.fixed["k"]))
+        m.set_scalar("reaction", H + m.closures.surface_load(nu_s, m.nu0, m.fixed["k"]))
         prof = state.profiles
         m.set_state(*(lambda x, k=k: np.interp(x, prof["xi"], prof[k]) for k in ("nu", "u", "T")))
         flow = ChuteFlow(m)

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from granflow_fem.physics import closures as cl
+from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON as paper
 from granflow_fem.chute.steady import Chute
 from granflow_fem.solvers.continuation import Point
 from granflow_fem.chute.transient import ChuteFlow
@@ -113,7 +114,7 @@ def test_table3_defaults_within_1e6_of_the_exact_model():
 def test_exact_shear_stress_and_locked_block(table3):
     prof, p = table3.profiles, table3.params
     H, B = table3.values["holdup"], p.B
-    W = cl.surface_load(prof["nu"][-1], p.nu0, p.k_surface)
+    W = paper.surface_load(prof["nu"][-1], p.nu0, p.k_surface)
     S = B * (W + H * (1.0 - prof["xi"]))                          # steady momentum (2), exact
     assert np.max(np.abs(prof["shear_stress"] - S)) < 1e-12 * S.max()
     Y = prof["normal_stress_frictional"] * math.sin(math.radians(p.phi))

@@ -50,7 +50,7 @@ import ufl
 
 import granflow_fem  # noqa: F401  (first: it loads the wheel's MPI/PETSc libraries for dolfinx)
 from dolfinx import fem
-from granflow_fem.physics import closures as cl
+from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON as paper
 from granflow_fem.discretize.model import ChuteModel, Discretization
 from granflow_fem.core.parameters import make_parameters
 from granflow_fem.solvers.bordered import BorderedSystem
@@ -75,10 +75,10 @@ def exact_shear_stress(model: ChuteModel, nu, u, T, xi):
     S = f2 sqrt(T*) (nu/H) du~/dxi + N_f sin(phi) inside, and at the plane the wall stress (17)
     phi' c sqrt(T*) u~ + N_f tan(delta_w); both smooth, so they serve as the exact S and S_w."""
     p, c = PARAMS, math.cos(math.radians(PARAMS.theta))
-    Nf = cl.frictional_normal_stress(nu, p.nu0, p.nu_min, p.Fr_star, p.p, p.n, c, p.p_f)
-    S = cl.f2(nu, p.nu0) * ufl.sqrt(T) * nu / HOLDUP * ufl.diff(u, xi) \
+    Nf = paper.frictional_normal_stress(nu, p.nu0, p.nu_min, p.Fr_star, p.p, p.n, c, p.p_f)
+    S = paper.f2(nu, p.nu0) * ufl.sqrt(T) * nu / HOLDUP * ufl.diff(u, xi) \
         + Nf * math.sin(math.radians(p.phi))
-    S_wall = cl.wall_coefficient(nu, p.nu0) * p.specularity * ufl.sqrt(T) * u \
+    S_wall = paper.wall_coefficient(nu, p.nu0) * p.specularity * ufl.sqrt(T) * u \
         + Nf * math.tan(math.radians(p.delta))
     return S, S_wall
 

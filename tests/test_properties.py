@@ -6,7 +6,7 @@
 - Closures, for 0 < nu < nu0: g0 > 1 and f1, f2, f3, f5 (e < 1), the wall coefficient and
   f6, f7, f8 positive; the normal stress f1 T + N_f increasing in nu at fixed T (so the normal
   balance (A1) has one nu for each T and load); the Table-2 dense limits
-  (closures.dense_limit) approach the full closures as nu -> nu0, with a relative error that
+  (ClosureSet.dense_limit) approach the full closures as nu -> nu0, with a relative error that
   shrinks toward nu0 and is O(1/g0).
 """
 
@@ -19,7 +19,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from granflow_fem.physics import closures as cl
+from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON as paper
 from granflow_fem.core.parameters import Parameters, make_parameters
 from granflow_fem.core.errors import ParameterError
 
@@ -141,11 +141,11 @@ restitution = st.floats(0.0, 1.0, exclude_max=True)
 @given(nu0=nu0s, frac=fractions, e=restitution)
 def test_closures_positive(nu0, frac, e):
     nu = frac * nu0
-    assert cl.g0(nu, nu0) > 1.0
-    values = {"f1": cl.f1(nu, nu0), "f2": cl.f2(nu, nu0), "f3": cl.f3(nu, nu0),
-              "f5": cl.f5(nu, nu0, e), "wall": cl.wall_coefficient(nu, nu0),
-              "f6": cl.f6(nu, nu0), "f7": cl.f7(nu, nu0), "f8": cl.f8(nu, nu0),
-              "mu_b": cl.bulk_viscosity(nu, nu0)}
+    assert paper.g0(nu, nu0) > 1.0
+    values = {"f1": paper.f1(nu, nu0), "f2": paper.f2(nu, nu0), "f3": paper.f3(nu, nu0),
+              "f5": paper.f5(nu, nu0, e), "wall": paper.wall_coefficient(nu, nu0),
+              "f6": paper.f6(nu, nu0), "f7": paper.f7(nu, nu0), "f8": paper.f8(nu, nu0),
+              "mu_b": paper.bulk_viscosity(nu, nu0)}
     for name, v in values.items():
         assert math.isfinite(v) and v > 0.0, (name, nu, nu0, v)
 
@@ -155,10 +155,10 @@ def test_closures_positive(nu0, frac, e):
 def test_closures_numpy_vectorized(nu0, frac, e):
     """The numpy path gives the scalar values elementwise (one code for scalars and arrays)."""
     nus = np.array([0.5, 1.0]) * frac * nu0
-    for f in (cl.f1, cl.f2, cl.f3, cl.g0):
+    for f in (paper.f1, paper.f2, paper.f3, paper.g0):
         arr = f(nus, nu0)
         assert arr == pytest.approx([f(float(x), nu0) for x in nus], rel=1e-14)
-    assert cl.f5(nus, nu0, e) == pytest.approx([cl.f5(float(x), nu0, e) for x in nus], rel=1e-14,
+    assert paper.f5(nus, nu0, e) == pytest.approx([paper.f5(float(x), nu0, e) for x in nus], rel=1e-14,
                                                abs=1e-300)
 
 
@@ -175,12 +175,12 @@ def test_normal_stress_increasing_in_nu(nu0, frac_min, T, p_f, theta, Fr_star, a
 
     def sigma(frac):
         nu = frac * nu0
-        return cl.f1(nu, nu0) * T + cl.frictional_normal_stress(nu, nu0, nu_min, Fr_star, 2.0,
+        return paper.f1(nu, nu0) * T + paper.frictional_normal_stress(nu, nu0, nu_min, Fr_star, 2.0,
                                                                 5.0, cos_t, p_f)
     assert sigma(hi) > sigma(lo)
     # and on a fine grid across the whole interval (the monotonicity is not just pairwise luck)
     grid = np.linspace(lo, hi, 64) * nu0
-    values = cl.f1(grid, nu0) * T + cl.frictional_normal_stress(grid, nu0, nu_min, Fr_star, 2.0,
+    values = paper.f1(grid, nu0) * T + paper.frictional_normal_stress(grid, nu0, nu_min, Fr_star, 2.0,
                                                                 5.0, cos_t, p_f)
     assert np.all(np.diff(values) > 0.0)
 
@@ -195,14 +195,14 @@ def test_dense_limit_table2(nu0, e, k, frac):
     falls at least like 1/g0 (within 50 %).  f5 is the same function in both (nu^2 g0 exactly).
     """
     closer = 1.0 - (1.0 - frac) / 10.0**k
-    full = {"f1": cl.f1, "f2": cl.f2, "f3": cl.f3, "f6": cl.f6, "f7": cl.f7, "f8": cl.f8}
+    full = {name: getattr(paper, name) for name in ("f1", "f2", "f3", "f6", "f7", "f8")}
 
     def rel_errors(fr):
         nu = fr * nu0
-        dense = cl.dense_limit(nu, nu0, e)
-        assert dense["f5"] == cl.f5(nu, nu0, e)
+        dense = paper.dense_limit(nu, nu0, e)
+        assert dense["f5"] == paper.f5(nu, nu0, e)
         return {name: abs(dense[name] / f(nu, nu0) - 1.0) for name, f in full.items()}, \
-            cl.g0(nu, nu0)
+            paper.g0(nu, nu0)
 
     far, g_far = rel_errors(frac)
     near, g_near = rel_errors(closer)
@@ -217,8 +217,8 @@ def test_dense_limit_table2(nu0, e, k, frac):
 def test_dense_limit_at_table3_nu():
     """At the Table 3 block (nu = 0.566, g0 = 22) the Table-2 forms of f1..f3 are within 4 %."""
     nu, nu0 = 0.566, 0.65
-    dense = cl.dense_limit(nu, nu0, 0.91)
-    for name, f in {"f1": cl.f1, "f2": cl.f2, "f3": cl.f3}.items():
+    dense = paper.dense_limit(nu, nu0, 0.91)
+    for name, f in {"f1": paper.f1, "f2": paper.f2, "f3": paper.f3}.items():
         assert dense[name] == pytest.approx(f(nu, nu0), rel=0.04), name
 
 

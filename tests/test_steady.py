@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from granflow_fem.physics import closures as cl
+from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON as paper
 from granflow_fem.discretize.model import Discretization
 
 TABLE3_DEPTH = 9.89                      # h/d of Table 3 (also in conftest.py)
@@ -98,11 +98,11 @@ class Reconstruction:
         dxi_dY = self.A * self.nu_q / self.H
         self.dus_dY_q = p2_slopes(self.us, self.t, self.h) * dxi_dY
         self.dY_q = self.h[:, None] * w / dxi_dY               # quadrature weights in Y
-        self.W = cl.surface_load(self.nu[-1], self.nu0, p.k_surface)
+        self.W = paper.surface_load(self.nu[-1], self.nu0, p.k_surface)
 
     def Nf(self, nu):
         p = self.p
-        return cl.frictional_normal_stress(nu, self.nu0, p.nu_min, p.Fr_star, p.p, p.n,
+        return paper.frictional_normal_stress(nu, self.nu0, p.nu_min, p.Fr_star, p.p, p.n,
                                            self.cos_t, p.p_f)
 
     def dT_dY_end(self, end):
@@ -175,7 +175,7 @@ def test_A1_normal_stress_pointwise(rec):
     y = depth_coordinate(rec.xi, rec.nu, rec.H)
     weight_above = cumulative_in_y(y, rec.nu)
     weight_above = weight_above[-1] - weight_above                 # A int_Y^1 nu dY
-    lhs = cl.f1(rec.nu, rec.nu0) * rec.T + rec.Nf(rec.nu)
+    lhs = paper.f1(rec.nu, rec.nu0) * rec.T + rec.Nf(rec.nu)
     rhs = weight_above + rec.W
     assert np.max(np.abs(lhs - rhs) / rhs) < 2e-5
     assert np.max(rec.Nf(rec.nu)) > 1.0                              # friction carries load here
@@ -189,7 +189,7 @@ def test_A2_coulomb_locking(rec):
     met to the discretization error in shearing cells (measured 3.2e-6 at worst, in the cell
     where the yield stress is crossed inside the cell) and to 4e-9 in the locked block."""
     N = rec.H * (1 - rec.xi_q) + rec.W
-    lhs = cl.f2(rec.nu_q, rec.nu0) / math.sqrt(rec.A * rec.B) * np.sqrt(rec.T_q) * rec.dus_dY_q
+    lhs = paper.f2(rec.nu_q, rec.nu0) / math.sqrt(rec.A * rec.B) * np.sqrt(rec.T_q) * rec.dus_dY_q
     rhs = np.maximum(0.0, N - math.sin(math.radians(rec.p.phi)) / rec.B * rec.Nf(rec.nu_q))
     err = (lhs - rhs) / N.max()
     moments = [np.abs((err * rec.w).sum(axis=1)).max(),
@@ -204,7 +204,7 @@ def test_A2_coulomb_locking(rec):
 
 def test_A5_wall_shear_balance(rec):
     p, nu0, nu, T = rec.p, rec.nu0, rec.nu[0], rec.T[0]
-    lhs = (math.sqrt(rec.A / rec.B) * p.D * cl.f2(nu, nu0) * cl.f8(nu, nu0) * math.sqrt(T)
+    lhs = (math.sqrt(rec.A / rec.B) * p.D * paper.f2(nu, nu0) * paper.f8(nu, nu0) * math.sqrt(T)
            * rec.us[0] + math.tan(math.radians(p.delta)) / rec.B * rec.Nf(nu))
     rhs = rec.H + rec.W                                            # A int_0^1 nu dY + W
     assert rel(lhs, rhs) < 1e-6
@@ -213,7 +213,7 @@ def test_A5_wall_shear_balance(rec):
 
 def test_free_surface(rec, table3):
     # normal stress = weight of the top layer, zero pseudo-thermal flux, nu(1) = nu_s
-    normal = cl.f1(rec.nu[-1], rec.nu0) * rec.T[-1] + rec.Nf(rec.nu[-1])
+    normal = paper.f1(rec.nu[-1], rec.nu0) * rec.T[-1] + rec.Nf(rec.nu[-1])
     assert rel(normal, rec.W) < 2e-5
     assert abs(rec.dT_dY_end(-1)) < 1e-5 * abs(rec.dT_dY_end(0))
     assert rec.nu[-1] == table3.values["nu_surface"]
@@ -221,24 +221,24 @@ def test_free_surface(rec, table3):
 
 def test_A6_base_energy_flux(rec):
     p, nu0, nu = rec.p, rec.nu0, rec.nu[0]
-    bc = rec.A * p.C * cl.f6(nu, nu0) * rec.T[0] - rec.A**2 * rec.B * p.D * cl.f7(nu, nu0) * rec.us[0]**2
+    bc = rec.A * p.C * paper.f6(nu, nu0) * rec.T[0] - rec.A**2 * rec.B * p.D * paper.f7(nu, nu0) * rec.us[0]**2
     assert bc < 0                                     # the slipping smooth wall heats the layer
     assert rel(rec.dT_dY_end(0), bc) < 5e-5
 
 
 def _energy_terms(rec, production, dissipation):
     p, nu0, nu, T = rec.p, rec.nu0, rec.nu[0], rec.T[0]
-    dTdY0 = rec.A * p.C * cl.f6(nu, nu0) * T - rec.A**2 * rec.B * p.D * cl.f7(nu, nu0) * rec.us[0]**2
-    wall = cl.f3(nu, nu0) * math.sqrt(T) * dTdY0           # f3 sqrt(T*) dT*/dY at Y = 0, by (A6)
+    dTdY0 = rec.A * p.C * paper.f6(nu, nu0) * T - rec.A**2 * rec.B * p.D * paper.f7(nu, nu0) * rec.us[0]**2
+    wall = paper.f3(nu, nu0) * math.sqrt(T) * dTdY0           # f3 sqrt(T*) dT*/dY at Y = 0, by (A6)
     return wall, production - dissipation
 
 
 def test_A3_global_energy_balance(rec):
     """int_0^1 (A3) dY with dT*/dY(1) = 0 and (A6):
     f3 sqrt(T*) dT*/dY |_0 = A B int f2 sqrt(T*) (du*/dY)^2 dY - A^2 int f5 T*^(3/2) dY."""
-    prod = rec.A * rec.B * np.sum(cl.f2(rec.nu_q, rec.nu0) * np.sqrt(rec.T_q) * rec.dus_dY_q**2
+    prod = rec.A * rec.B * np.sum(paper.f2(rec.nu_q, rec.nu0) * np.sqrt(rec.T_q) * rec.dus_dY_q**2
                                   * rec.dY_q)
-    diss = rec.A**2 * np.sum(cl.f5(rec.nu_q, rec.nu0, rec.p.e) * rec.T_q**1.5 * rec.dY_q)
+    diss = rec.A**2 * np.sum(paper.f5(rec.nu_q, rec.nu0, rec.p.e) * rec.T_q**1.5 * rec.dY_q)
     wall, net = _energy_terms(rec, prod, diss)
     assert 0 < prod < diss                           # dissipation exceeds shear work ...
     assert abs(wall - net) < 1e-8 * diss             # ... by what the wall supplies
@@ -249,8 +249,8 @@ def test_A3_global_energy_balance_nodal(rec, table3):
     trapezoid rule: a cruder check of the profiles a user gets."""
     prof = table3.profiles
     Y, us, nu, T = prof["y_over_h"], prof["u_star"], prof["nu"], prof["T"]
-    prod = rec.A * rec.B * np.trapezoid(cl.f2(nu, rec.nu0) * np.sqrt(T) * np.gradient(us, Y)**2, Y)
-    diss = rec.A**2 * np.trapezoid(cl.f5(nu, rec.nu0, rec.p.e) * T**1.5, Y)
+    prod = rec.A * rec.B * np.trapezoid(paper.f2(nu, rec.nu0) * np.sqrt(T) * np.gradient(us, Y)**2, Y)
+    diss = rec.A**2 * np.trapezoid(paper.f5(nu, rec.nu0, rec.p.e) * T**1.5, Y)
     wall, net = _energy_terms(rec, prod, diss)
     assert abs(wall - net) < 1e-3 * diss
 

@@ -22,7 +22,6 @@ import time
 import numpy as np
 import pytest
 
-from granflow_fem.physics import closures as cl
 from granflow_fem.chute.transient import ChuteFlow
 from granflow_fem.discretize.model import ChuteModel, Discretization
 from granflow_fem.core.parameters import make_parameters
@@ -280,7 +279,7 @@ def _start(flow: ChuteFlow, kind: str, H: float) -> None:
         flow.rest(H, T=1e-6)
     else:
         nu = DENSE * m.nu0
-        W, f1 = cl.surface_load(nu, m.nu0, m.params.k_surface), cl.f1(nu, m.nu0)
+        W, f1 = m.closures.surface_load(nu, m.nu0, m.params.k_surface), m.closures.f1(nu, m.nu0)
         m.set_scalar("H", H)
         m.set_scalar("nu_s", nu)
         m.set_state(lambda x: 0 * x + nu, lambda x: 0 * x, lambda x: (H * (1 - x) + W) / f1)

@@ -16,6 +16,7 @@ from petsc4py import PETSc
 from ..core.errors import ConvergenceError, NoSteadyState
 from ..core.parameters import CONTINUATION, Parameters
 from ..discretize.model import TOL_CELLS, Discretization
+from ..physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ..solvers.continuation import Event, Point, save_checkpoint
 from .refine import BranchMarks, branch_change, refine
 from .steady import Chute
@@ -164,7 +165,7 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
                degree: int = 2, tol: float | None = None, stability: bool = False,
                relax: float | None = None, max_points: int | None = None,
                checkpoint: str | None = None, resume: tuple[Point, dict] | None = None,
-               args: dict | None = None,
+               args: dict | None = None, closures: ClosureSet = LUN_JOHNSON_JACKSON,
                on_pass: Callable[[int, int | None], None] | None = None,
                on_point: Callable[[dict, BranchRecorder, int], None] | None = None,
                on_check: Callable[[int], None] | None = None,
@@ -188,6 +189,7 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
         resume: (point, meta) of a checkpoint of this run (``load_checkpoint``): the march
             goes on after its point, on its mesh, as the run would have.
         args: what defines the run, kept in each checkpoint's meta (a resume compares them).
+        closures: the closure set of the chutes.
         on_pass(cells, keep): a pass begins on that mesh; keep: the points of the resumed run
             that it continues (None: a new branch, from its first point).
         on_point(values, record, cells): a point, its values with newton_iterations.
@@ -216,7 +218,7 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
         else:
             meta, start = dict(first, points=0, events=[], summary=None, cells=n), None
         disc = Discretization(cells=n, degree=degree)
-        chute = Chute(params, disc)
+        chute = Chute(params, disc, closures=closures)
         marks = BranchMarks()
         items = marks.watch(chute.branch(lower, upper, resume=start, **kw))
         growth = branch_growth(chute, parameter, hold, relax) if stability else None
@@ -247,11 +249,13 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
             if run.completed and tol is not None:
                 if start is not None:      # the events before the checkpoint, found again
                     marks = BranchMarks()
-                    for _ in marks.watch(Chute(params, disc).branch(lower, upper, **kw)):
+                    again = Chute(params, disc, closures=closures)
+                    for _ in marks.watch(again.branch(lower, upper, **kw)):
                         pass
                 if on_check:
                     on_check(n)
-                finer = Chute(params, Discretization(cells=2 * n, degree=degree))
+                finer = Chute(params, Discretization(cells=2 * n, degree=degree),
+                              closures=closures)
                 estimate = 2.0 * branch_change(finer, chute, parameter, hold, marks)
                 interrupted()
                 run.estimate = estimate

@@ -24,6 +24,7 @@ import numpy as np
 from ..core.errors import ConvergenceError, NoSteadyState, ToleranceNotMet
 from ..core.parameters import CONTINUATION, Parameters
 from ..discretize.model import TOL_CELLS, Discretization, graded_points
+from ..physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ..solvers.continuation import Event, Point
 from ..solvers.timestep import Record, StepPolicy
 from .steady import Chute, Solution
@@ -102,8 +103,8 @@ def refined(fine: Chute, coarse: Chute, parameter: str, target: float) -> Soluti
 
 
 def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: float,
-                       near_mdot: float | None = None, degree: int = 2
-                       ) -> tuple[Chute, Solution]:
+                       near_mdot: float | None = None, degree: int = 2,
+                       closures: ClosureSet = LUN_JOHNSON_JACKSON) -> tuple[Chute, Solution]:
     """The steady state at ``parameter`` = target with mdot* to the relative accuracy ``tol``.
 
     Solved from a cold start on TOL_CELLS[0] cells, then on twice the cells at a time (the
@@ -111,13 +112,14 @@ def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: f
     start where that fails) until two successive meshes agree: the error estimate of the finer
     mdot* is |mdot*_N - mdot*_2N| / mdot*_2N.  Returns the chute of the finer mesh and its
     solution (with ``error_estimate``); NoSteadyState where TOL_CELLS[1] cells do not meet tol.
+    The chutes are of the closure set ``closures``.
     """
     if not (math.isfinite(tol) and 0 < tol < 1):
         raise ValueError(f"tol = {tol} must be in (0, 1)")
 
     def solve(cells: int, coarse: tuple[Chute, Solution] | None
               ) -> tuple[tuple[Chute, Solution], float]:
-        chute = Chute(params, Discretization(cells=cells, degree=degree))
+        chute = Chute(params, Discretization(cells=cells, degree=degree), closures=closures)
         if coarse is None:
             return (chute, chute.solve(parameter, target, near_mdot=near_mdot)), math.inf
         try:
@@ -313,8 +315,8 @@ def yield_fit(chute: Chute, disc: Discretization | None = None, gap: int = 1
     fewer than ``gap`` cells apart (a locked part or shear band thinner than that)."""
     m = chute.model
     prof = m.profiles()
-    excess = prof["shear_stress"] - prof["normal_stress_frictional"] * \
-        math.sin(m.scalar("phi"))
+    excess = prof["shear_stress"] - chute.closures.yield_stress(
+        prof["normal_stress_frictional"], m.scalar("phi"))
     xi = prof["xi"]
     i = np.nonzero(np.diff(np.sign(excess)))[0]
     roots = xi[i] - excess[i] * (xi[i + 1] - xi[i]) / (excess[i + 1] - excess[i])
@@ -336,7 +338,8 @@ def fitted(chute: Chute, disc: Discretization | None = None, gap: int = 1) -> Ch
     systems (depth, hold-up and parameter branches) have the vertex positions as unknowns;
     the time stepper does not take them."""
     vertices, roots = yield_fit(chute, disc, gap)
-    fit = Chute(chute.params, disc or chute.model.disc, yield_vertices=vertices)
+    fit = Chute(chute.params, disc or chute.model.disc, yield_vertices=vertices,
+                closures=chute.closures)
     for name, root in zip(fit.model.yield_names, roots):
         fit.model.set_scalar(name, float(root))
     fit.model.load_state(chute.model)

@@ -23,7 +23,7 @@ import numpy as np
 from ..core.errors import ConvergenceError, NoSteadyState
 from ..core.parameters import CONTINUATION, REGISTRY, Parameters, continuation
 from ..discretize.model import ChuteModel, Discretization
-from ..physics import closures as cl
+from ..physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ..solvers.bordered import BorderedSystem
 from ..solvers.continuation import Continuation, Event, Point, StepControl, load_points, save_points
 from .transient import ChuteFlow
@@ -79,11 +79,13 @@ class Traced:
 
 
 class Chute:
-    """One chute configuration (parameters + discretization) and its steady states."""
+    """One chute configuration (parameters, discretization, closure set) and its steady
+    states."""
 
     def __init__(self, params: Parameters, disc: Discretization = Discretization(),
-                 yield_vertices: tuple[int, ...] = ()) -> None:
-        self.model = ChuteModel(params, disc, yield_vertices=yield_vertices)
+                 yield_vertices: tuple[int, ...] = (),
+                 closures: ClosureSet = LUN_JOHNSON_JACKSON) -> None:
+        self.model = ChuteModel(params, disc, yield_vertices=yield_vertices, closures=closures)
         self._systems: dict[str, tuple[BorderedSystem, Continuation]] = {}
 
     @property
@@ -95,6 +97,11 @@ class Chute:
     @params.setter
     def params(self, params: Parameters) -> None:
         self.model.set_parameters(params)
+
+    @property
+    def closures(self) -> ClosureSet:
+        """The closure set of the model."""
+        return self.model.closures
 
     # --- systems --------------------------------------------------------------------------
     def system(self, parameter: str, hold: str = "depth") -> tuple[BorderedSystem, Continuation]:
@@ -178,7 +185,7 @@ class Chute:
                 m.set_scalar("nu_s", nu_guess)
                 m.set_scalar("H", H)
                 m.set_scalar("depth", H / nu_guess)
-                f1 = cl.f1(nu_guess, m.nu0)
+                f1 = self.closures.f1(nu_guess, m.nu0)
                 m.set_state(lambda x: 0 * x + nu_guess, lambda x: 0 * x + u_guess,
                             lambda x: (H * (1 - x) + 0.2) / f1)
                 try:
@@ -204,8 +211,10 @@ class Chute:
         (``points`` given) written there.  The table ($XDG_CACHE_HOME/granflow, one file per
         parameter set, mesh, way and package source) holds the accepted points with their
         tangents and next steps, so that a solve that reads it takes exactly the steps the
-        march would take; an unreadable or unwritable table is a march."""
-        key = hashlib.sha256(repr((self.params, self.model.disc, way, _SOURCE)).encode())
+        march would take; an unreadable or unwritable table is a march.  The closure set's
+        fingerprint is part of the key."""
+        key = hashlib.sha256(repr((self.params, self.model.disc, way, _SOURCE,
+                                   self.closures.fingerprint())).encode())
         path = WALKS / f"{key.hexdigest()[:32]}.npz"
         try:
             if points is None:
@@ -436,7 +445,8 @@ class Chute:
         the fold depths (6.8525 and 4.1853 against 6.8560 and 4.1844 at Fig 7a) and 5e-4 of
         mdot* (at Table 3).
         """
-        coarse = Chute(self.params, replace(self.model.disc, cells=COARSE_CELLS))
+        coarse = Chute(self.params, replace(self.model.disc, cells=COARSE_CELLS),
+                       closures=self.closures)
         try:
             traced = coarse._trace_to(parameter, target, near_mdot, search_to,
                                       {way: coarse._walk(way) for way in (1, -1)},

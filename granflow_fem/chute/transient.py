@@ -13,6 +13,7 @@ steady state is the rightmost eigenvalue of the same residual's pencil (J, M).
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -24,7 +25,6 @@ from dolfinx import fem
 from ..core.errors import ConvergenceError
 from ..core.files import atomic_savez
 from ..discretize.model import ChuteModel
-from ..physics import closures as cl
 from ..solvers.stability import rightmost
 from ..solvers.timestep import Integrator, Record, RunResult, StepPolicy
 
@@ -100,7 +100,7 @@ class ChuteFlow:
         xi = np.linspace(0.0, 1.0, 2001)
         nu, nu_s = m.normal_balance(np.full_like(xi, T), xi)
         m.set_scalar("nu_s", nu_s)
-        m.set_scalar("reaction", H + cl.surface_load(nu_s, m.nu0, m.fixed["k"]))   # 5b: base
+        m.set_scalar("reaction", H + m.closures.surface_load(nu_s, m.nu0, m.fixed["k"]))  # 5b
         m.set_state(lambda x: np.interp(x, xi, nu), lambda x: 0 * x, lambda x: 0 * x + T)
         self.reset()
 
@@ -208,11 +208,12 @@ class ChuteFlow:
 
     # --- checkpoints ----------------------------------------------------------------------
     def save(self, path: Path | str) -> None:
-        """Write the run's history (enough to continue exactly) to an .npz file."""
+        """Write the run's history (enough to continue exactly) to an .npz file, with the
+        closure set's metadata (JSON) under "closures"."""
         m = self.model
         atomic_savez(path, **self.integrator.checkpoint(), fed=self.fed, H=m.scalar("H"),
                      feed=self.feed_rate, relax=self.relax, cells=m.disc.cells,
-                     degree=m.disc.degree)
+                     degree=m.disc.degree, closures=json.dumps(m.closures.metadata()))
 
     def load(self, path: Path | str) -> None:
         """Continue from a checkpoint written by ``save`` (same discretization)."""
@@ -224,6 +225,12 @@ class ChuteFlow:
                              f"P{self.model.disc.degree}")
         if bool(data["fed"]) != self.fed:
             raise ValueError(f"{path}: checkpoint of a {'fed' if data['fed'] else 'closed'} chute")
+        ours = self.model.closures.metadata()
+        theirs = json.loads(str(data["closures"])) if "closures" in data else ours
+        if theirs["sha256"] != ours["sha256"]:
+            raise ValueError(f"{path}: checkpoint of the closure set {theirs['name']!r} "
+                             f"(sha256 {theirs['sha256'][:12]}), this run has {ours['name']!r} "
+                             f"({ours['sha256'][:12]})")
         self.model.set_scalar("H", float(data["H"]))
         self.set_feed(float(data["feed"]), float(data["relax"]))
         self.integrator.restore(data["times"], data["states"], float(data["dt_next"]))

@@ -12,6 +12,12 @@ class ParameterError(ValueError):
 
 
 
+class ModelFileError(ParameterError):
+    """A user's model file of closures that cannot be used; the one-line message names the file
+    and the function (docs/model.md, "A model of your own")."""
+
+
+
 class ConvergenceError(RuntimeError):
     """Newton failed; the message gives the reason in one line."""
 

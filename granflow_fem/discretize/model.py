@@ -43,6 +43,9 @@ kinematics d(1/nu)/dt~ = (1/H) dv~/dxi, dv~/dt~ = -1 - (1/H) dSigma/dxi with Sig
 minus the viscous normal stress [(4/3) f2 + bulk viscosity] sqrt(T*) dv~/dy~, Sigma(1) = W, and
 the pressure and viscous normal work in the energy equation.
 
+The closures (g0, f1 ... f5, N_f*, the Coulomb and wall laws, W) are the methods of the model's
+closure set (:class:`granflow_fem.physics.closures.ClosureSet`, the paper's by default).
+
 The unknowns are transformed so that every Newton iterate is physical:
     nu = nu0 / (1 + exp(-z))   (0 < nu < nu0),    T* = exp(s)   (T* > 0),    u~ = u.
 The residual F(w, w_dot) is written once; the steady problem is F(w, 0).  Scalars (the hold-up H,
@@ -65,7 +68,7 @@ from dolfinx import fem, mesh
 
 from ..core.errors import ParameterError
 from ..core.parameters import REGISTRY, Parameters
-from ..physics import closures as cl
+from ..physics.closures import LUN_JOHNSON_JACKSON, ClosureSet, backend
 
 BASE, SURFACE, YIELD = 1, 2, 3
 TOL_CELLS = (25, 10000)    # the cells a tolerance-driven solve starts from and never exceeds
@@ -150,12 +153,15 @@ class ChuteModel:
             with the inverse friction law "wall" (the inverse wall law for S_w).
         mdot_density: H sqrt(cos theta) u~, whose integral over xi is mdot*.
         functionals: UFL functionals of the state: "depth", "holdup", "mdot".
+        closures: the closure set the forms are built from.
     """
 
     def __init__(self, params: Parameters, disc: Discretization = Discretization(),
                  comm: MPI.Comm = MPI.COMM_SELF, normal_inertia: bool = False,
-                 yield_vertices: tuple[int, ...] = ()) -> None:
+                 yield_vertices: tuple[int, ...] = (),
+                 closures: ClosureSet = LUN_JOHNSON_JACKSON) -> None:
         self.disc = disc
+        self.closures = closures
         self.normal_inertia = normal_inertia
         x = graded_points(disc)
         if list(yield_vertices) != sorted(set(yield_vertices)) or \
@@ -305,29 +311,29 @@ class ChuteModel:
         nu_dot = nu * (1.0 - nu / nu0) * zd
         T_dot = T * sd
 
+        cs = self.closures
         P_c, Nf = self._normal_stresses(nu, T, c)
-        W = cl.surface_load(nu_s, nu0, k)
+        W = cs.surface_load(nu_s, nu0, k)
         gamma = nu / H * d(u)                       # du~/dy~
-        S_c = cl.f2(nu, nu0) * sqT * gamma             # collisional + kinetic shear stress
-        collisions = cl.wall_coefficient(nu, nu0)
-        wall = collisions * c["specularity"]
+        S_c = cs.f2(nu, nu0) * sqT * gamma             # collisional + kinetic shear stress
+        wall = cs.wall_slip(nu, nu0, c["specularity"])
+        Y, Y_wall = cs.yield_stress(Nf, c["phi"]), cs.wall_yield_stress(Nf, c["delta"])
         if self.inverse:          # S and S_w are unknowns; the Coulomb law gives the shear rates
             S, q_S = rest.pop(), q_rest.pop()
             rest_d.pop()
             S_wall = c["S_wall"]
             width = eps * (P_c + Nf)                    # delta, relative to the normal stress
-            F_friction = (S_c - cl.coulomb_excess(S, Nf * ufl.sin(c["phi"]), width)) * q_S * dx
-            wall_law = (wall * sqT * u
-                        - cl.coulomb_excess(S_wall, Nf * ufl.tan(c["delta"]), width)) * ds(BASE)
+            F_friction = (S_c - cs.coulomb_inverse(S, Y, width)) * q_S * dx
+            wall_law = (wall * sqT * u - cs.coulomb_inverse(S_wall, Y_wall, width)) * ds(BASE)
         else:
-            S = S_c + Nf * ufl.sin(c["phi"]) * cl.regularized_sign(gamma, eps)
-            S_wall = wall * sqT * u + Nf * ufl.tan(c["delta"]) * cl.regularized_sign(u, eps)  # (17)
-        Q_in = (wall * u**2 - 1.5 * collisions * (1.0 - c["e_w"]**2) * T) * sqT             # (18)
-        flux = cl.f3(nu, nu0) * sqT * nu / H * T * d(s)     # f3 sqrt(T) dT/dy~
+            S = S_c + cs.coulomb_regularized(Y, gamma, eps)
+            S_wall = wall * sqT * u + cs.coulomb_regularized(Y_wall, u, eps)           # (17)
+        Q_in = cs.wall_energy_flux(nu, nu0, T, u, c["specularity"], c["e_w"]) * sqT   # (18)
+        flux = cs.f3(nu, nu0) * sqT * nu / H * T * d(s)     # f3 sqrt(T) dT/dy~
 
         if self.normal_inertia:   # 5b: kinematics d(1/nu)/dt~ = v~'/H, normal momentum for v~
             (v,), (vd,), (q_v,) = rest, rest_d, q_rest
-            sigma_v = (4.0 / 3.0 * cl.f2(nu, nu0) + cl.bulk_viscosity(nu, nu0)) * sqT * nu / H \
+            sigma_v = (4.0 / 3.0 * cs.f2(nu, nu0) + cs.bulk_viscosity(nu, nu0)) * sqT * nu / H \
                 * d(v)                                          # viscous normal stress
             Sigma = P_c + Nf - sigma_v
             F_normal = (-H * nu_dot / nu**2 - d(v)) * q_n * dx \
@@ -344,7 +350,7 @@ class ChuteModel:
         # the pseudo-thermal energy terms; F_energy tested with q_T = 1 is the budget
         # d/dt int (3/2) nu T* dy~ = production - dissipation + wall_flux + work (pressure work)
         rate, production = 1.5 * H * T_dot, S_c * d(u)
-        dissipation = H * cl.f5(nu, nu0, c["e"]) * T * sqT / nu
+        dissipation = H * cs.f5(nu, nu0, c["e"]) * T * sqT / nu
         F_energy = ((rate - production + dissipation + work) * q_T + flux * d(q_T)) * dx \
             - Q_in * q_T * ds(BASE)
         self.F = F_normal + F_momentum + F_energy
@@ -370,7 +376,7 @@ class ChuteModel:
             self.constraints["wall"] = wall_law
             self.closure.append(("S_wall", "wall"))
         for j, name in enumerate(self.yield_names):   # the yield condition at its vertex
-            self.constraints[name] = ufl.avg(S - Nf * ufl.sin(c["phi"])) * self.dS(YIELD + j)
+            self.constraints[name] = ufl.avg(S - Y) * self.dS(YIELD + j)
             self.closure.append((name, name))
         if self.normal_inertia:   # v~(0) = 0, with the base normal stress as its multiplier
             self.constraints["v_base"] = v * ds(BASE)
@@ -384,12 +390,12 @@ class ChuteModel:
 
     def _normal_stresses(self, nu, T, c):
         """The collisional-kinetic f1 T* and frictional N_f* parts of the normal stress (A1),
-        eq. (4)-(5) and (14): in UFL with c the R-space scalars, or in numpy with c their
+        eq. (4)-(5) and (14) of the model's closure set: in UFL with c the R-space scalars, or in numpy with c their
         current values."""
-        m = cl.backend(nu)
-        Nf = cl.frictional_normal_stress(nu, self.nu0, c["nu_min"], c["Fr_star"], self.fixed["p"],
-                                         self.fixed["n"], m.cos(c["theta"]), c["p_f"])
-        return cl.f1(nu, self.nu0) * T, Nf
+        cs = self.closures
+        Nf = cs.frictional_normal_stress(nu, self.nu0, c["nu_min"], c["Fr_star"], self.fixed["p"],
+                                         self.fixed["n"], backend(nu).cos(c["theta"]), c["p_f"])
+        return cs.f1(nu, self.nu0) * T, Nf
 
     def _values(self) -> dict:
         """The current values of the scalars, by name."""
@@ -407,7 +413,8 @@ class ChuteModel:
 
         nu_s = 0.5 * self.nu0                 # a fixed start: the result depends on T, H only
         for _ in range(40):
-            load = c["H"] * (1.0 - xi) + cl.surface_load(nu_s, self.nu0, self.fixed["k"])
+            load = c["H"] * (1.0 - xi) + self.closures.surface_load(nu_s, self.nu0,
+                                                                     self.fixed["k"])
             nu = invert_increasing(stress, load, 0.0, self.nu0)
             converged = abs(nu[-1] - nu_s) < 1e-14
             nu_s = float(nu[-1])
@@ -485,7 +492,7 @@ class ChuteModel:
             return
         prof = other.profiles()
         self.set_state(*(lambda x, k=k: np.interp(x, prof["xi"], prof[k]) for k in ("nu", "u", "T")))
-        load = cl.surface_load(self.scalar("nu_s"), self.nu0, self.fixed["k"])
+        load = self.closures.surface_load(self.scalar("nu_s"), self.nu0, self.fixed["k"])
         self.set_scalar("reaction", self.scalar("H") + load)
 
     def set_state(self, nu, u, T) -> None:
@@ -493,7 +500,7 @@ class ChuteModel:
         shear stress S and the wall stress S_w take their steady values B (W + H (1 - xi)) of
         the momentum balance (2) at the current H and nu_s."""
         H, B = self.scalar("H"), math.tan(self.scalar("theta"))
-        load = cl.surface_load(self.scalar("nu_s"), self.nu0, self.fixed["k"])
+        load = self.closures.surface_load(self.scalar("nu_s"), self.nu0, self.fixed["k"])
         funcs = [lambda x: np.log(nu(x) / (self.nu0 - nu(x))), u, lambda x: np.log(T(x))]
         funcs += [lambda x: 0.0 * x] * self.normal_inertia
         funcs += [lambda x: B * (load + H * (1.0 - x))] * self.inverse

@@ -14,7 +14,8 @@ sets the flow rate (38).  Here A is made dimensionless by sqrt(g d cos theta), z
 by sqrt(g d cos theta), and mdot* = mdot/(rho_p sqrt(g d^3)) with rho = rho_p nu0.
 
 Locked flow, Appendix (A9)-(A22): a dense block of uniform nu sliding on a thin shear layer, with
-the g0 >> 1 functions of Table 2 (closures.dense_limit) and u* = u/sqrt(g h sin theta).
+the g0 >> 1 functions of Table 2 (ClosureSet.dense_limit of a closure set, the paper's by
+default) and u* = u/sqrt(g h sin theta).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import integrate, optimize, special
 
-from . import closures
+from .closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ..core.parameters import Parameters
 
 J0_FIRST_ZERO = float(special.jn_zeros(0, 1)[0])
@@ -196,7 +197,8 @@ def haff_solutions(params: Parameters, mdot_star: float) -> tuple[float, float]:
 
 
 # --- explicit solution for locked flow (Appendix) ---------------------------------------------
-def locked_flow(params: Parameters, depth: float, nu: float | None = None) -> dict:
+def locked_flow(params: Parameters, depth: float, nu: float | None = None,
+                closures: ClosureSet = LUN_JOHNSON_JACKSON) -> dict:
     """Explicit locked-flow solution (A9)-(A22) at A = h/d = depth.
 
     Steps, with the Table-2 functions f_i(nu) and the surface load W = (pi/6)(nu/nu0)^k,
@@ -227,6 +229,8 @@ def locked_flow(params: Parameters, depth: float, nu: float | None = None) -> di
         params: frictional-collisional parameters (p_f > 0, Fr > 0).
         depth: A = h/d.
         nu: the volume fraction of the block; None solves (A22).
+        closures: the closure set of W, N_f* and the Table-2 functions (its g0 in the
+            constants of Table 2).
 
     Returns:
         dict with "depth", "mdot" (mdot*), "T_base" (T0*), "u_slip" (u_sl*), "u_surface" (u_L*),

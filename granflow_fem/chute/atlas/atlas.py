@@ -11,6 +11,7 @@ import numpy as np
 from ...core.errors import ConvergenceError
 from ...core.parameters import CONTINUATION, Parameters
 from ...discretize.model import Discretization
+from ...physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ...solvers.continuation import Event, Point
 from ..regimes import KINDS, OVER
 from ..steady import Chute
@@ -35,16 +36,18 @@ class Atlas(CurveSystems):
         fit: trace each curve whose start state has yield surfaces on a copy of the mesh with
             vertices on them (:func:`granflow_fem.chute.refine.fitted`): no corners where they cross quadrature
             points, and cusps that converge at the elements' order.
+        closures: the closure set of the chute (that of ``chute`` if given).
     """
 
     def __init__(self, params: Parameters, disc: Discretization, over: str, lower: float,
                  upper: float, depth_range: tuple[float, float] = (1.0, 40.0), seeds: int = 8,
                  kinds: tuple[str, ...] = KINDS, chute: Chute | None = None,
-                 fit: bool = False) -> None:
+                 fit: bool = False, closures: ClosureSet = LUN_JOHNSON_JACKSON) -> None:
         self.check(params, over, lower, upper, depth_range, seeds, kinds)
         self.kinds = tuple(kinds)
         self.nseeds = seeds
-        super().__init__(params, over, lower, upper, depth_range, chute or Chute(params, disc))
+        super().__init__(params, over, lower, upper, depth_range,
+                         chute or Chute(params, disc, closures=closures))
         self.fit = fit
         self.curves: list[Curve] = []
         self.seed_failures: list[dict] = []
@@ -209,6 +212,7 @@ class Atlas(CurveSystems):
                 for e in curve.ends]
         return {"parameter": self.over, "range": [self.lower, self.upper],
                 "depth_range": list(self.depth_range),
+                "closures": self.chute.closures.metadata(),
                 "curves": [{"kind": c.kind, "points": c.points} for c in self.curves],
                 "cusps": checked, "ends": ends, "seed_failures": self.seed_failures,
                 "corners": [dict(c, kind=curve.kind, curve=i) for i, curve in

@@ -153,7 +153,8 @@ class CurveSystems:
         """The systems of these parameters on the mesh ``disc``: plain, or (``fit``) with
         vertices on the yield surfaces of this chute's current state (ValueError if it has
         none, or two fewer than FIT_GAP[0] cells apart)."""
-        chute = fitted(self.chute, disc, FIT_GAP[0]) if fit else Chute(self.chute.params, disc)
+        chute = fitted(self.chute, disc, FIT_GAP[0]) if fit else \
+            Chute(self.chute.params, disc, closures=self.chute.closures)
         return CurveSystems(self.params, self.over, self.lower, self.upper, self.depth_range,
                             chute)
 
