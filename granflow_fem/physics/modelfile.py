@@ -74,7 +74,7 @@ def load_model(path: Path | str, base: ClosureSet = LUN_JOHNSON_JACKSON) -> Clos
               and v.__code__.co_filename == str(path) and not k.startswith("_")
               and k not in CLOSURES]
     if strays:
-        near = difflib.get_close_matches(strays[0], CLOSURES, n=1)
+        near = difflib.get_close_matches(strays[0], CLOSURES, n=1, cutoff=0.5)
         hint = f"did you mean {near[0]}? " if near else ""
         raise ModelFileError(f"{where}: function {strays[0]} is not a closure ({hint}helpers "
                              f"start with _; closures: {', '.join(CLOSURES)})")
@@ -92,27 +92,29 @@ def load_model(path: Path | str, base: ClosureSet = LUN_JOHNSON_JACKSON) -> Clos
 
 
 def probe(closures: ClosureSet, where: str, own: tuple[str, ...] = CLOSURES) -> None:
-    """Evaluate every closure of the set on numpy arrays across the probe's ranges and on UFL
+    """Evaluate every closure of the set on numpy arrays across the probe's ranges, then on UFL
     expressions of the same values: ModelFileError (prefixed by ``where``) for the first closure
     that raises, returns something else than numbers, non-finite values or a UFL value that
     differs from the numpy one; a closure not in ``own`` (the file's) is named as using them."""
     x = np.linspace(0.0, 1.0, PROBE_POINTS)
     domain = ufl.Mesh(basix.ufl.element("Lagrange", "interval", 1, shape=(1,)))
     s = ufl.SpatialCoordinate(domain)[0]
-    points = x[::PROBE_UFL_EVERY]
     for key in CLOSURES:
-        names = signature_of(key)
         fn = getattr(closures, key)
         via = "" if key in own else f" (using the file's {', '.join(own)})"
-        args = [a for a in names if a in PROBE_FIELDS or a in PROBE_CONSTANTS]  # not f6's f3
-        try:
-            with np.errstate(all="ignore"):
-                values = fn(**{a: _probe_value(a, x, np) for a in args})
-                expr = fn(**{a: _probe_value(a, s, ufl) for a in args})
-        except Exception as err:     # the user's code may raise anything
-            raise ModelFileError(f"{where}: {key}{via} raises on the probe: {_line(err)}"
-                                 ) from None
-        problem = _check(values, expr, x, s, points)
+        args = [a for a in signature_of(key) if a in PROBE_FIELDS or a in PROBE_CONSTANTS]
+
+        def evaluate(on: str, at, m):
+            try:
+                with np.errstate(all="ignore"):
+                    return fn(**{a: _probe_value(a, at, m) for a in args})
+            except Exception as err:     # the user's code may raise anything
+                raise ModelFileError(f"{where}: {key}{via} raises on {on}: {_line(err)}"
+                                     ) from None
+
+        values = evaluate("numpy arrays", x, np)
+        problem = _numpy_problem(values, x) or \
+            _ufl_problem(evaluate("UFL expressions", s, ufl), x, values)
         if problem:
             raise ModelFileError(f"{where}: {key}{via} {problem}")
 
@@ -151,28 +153,34 @@ def _probe_value(name: str, x, m):
     return value if m is np or name in FIXED else value * (1.0 + x) / (1.0 + x)
 
 
-def _check(values, expr, x: np.ndarray, s, points: np.ndarray) -> str | None:
-    """What is wrong with a closure's numpy ``values`` and UFL ``expr`` on the probe, or None."""
+def _numpy_problem(values, x: np.ndarray) -> str | None:
+    """What is wrong with a closure's values on the numpy probe at x, or None."""
     if not isinstance(values, (numbers.Real, np.ndarray)) or \
             np.asarray(values).dtype.kind not in "biuf":
         return f"returns a {type(values).__name__} on numpy arrays, not numbers"
-    values = np.broadcast_to(np.asarray(values, dtype=float), x.shape) \
-        if np.ndim(values) == 0 or np.shape(values) == x.shape else None
-    if values is None:
-        return "returns an array of another shape than its argument"
-    bad = ~np.isfinite(values)
+    if np.ndim(values) != 0 and np.shape(values) != x.shape:
+        return f"returns an array of shape {np.shape(values)} for arguments of {x.shape}"
+    bad = ~np.isfinite(np.broadcast_to(values, x.shape))
     if bad.any():
         nu = PROBE_FIELDS["nu"](x[bad][0], np)
-        return f"returns non-finite values on the probe (first at x = {x[bad][0]:.3g}, " \
-            f"nu = {nu:.4g}, nu0 = {PROBE_CONSTANTS['nu0']})"
+        return f"returns non-finite values on the probe (first at nu = {nu:.4g}, " \
+            f"nu0 = {PROBE_CONSTANTS['nu0']})"
+    return None
+
+
+def _ufl_problem(expr, x: np.ndarray, values) -> str | None:
+    """What is wrong with a closure's UFL expression of the probe's coordinate, evaluated at
+    every PROBE_UFL_EVERY-th point of x against its numpy ``values``, or None."""
     if not isinstance(expr, (ufl.core.expr.Expr, numbers.Real)):
         return f"returns a {type(expr).__name__} on UFL expressions, not a UFL expression"
+    points = x[::PROBE_UFL_EVERY]
     try:
         at = np.array([float(ufl.as_ufl(expr)((t,))) for t in points])
     except Exception as err:         # UFL's pointwise evaluation of the user's expression
         return f"gives a UFL expression that cannot be evaluated ({_line(err)})"
-    scale = np.max(np.abs(values))
-    if not np.allclose(at, values[::PROBE_UFL_EVERY], rtol=PROBE_RTOL, atol=PROBE_RTOL * scale):
+    expected = np.broadcast_to(np.asarray(values, dtype=float), x.shape)[::PROBE_UFL_EVERY]
+    scale = np.max(np.abs(expected))
+    if not np.allclose(at, expected, rtol=PROBE_RTOL, atol=PROBE_RTOL * scale):
         return "gives other values on UFL expressions than on numpy arrays"
     return None
 
