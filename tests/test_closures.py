@@ -144,6 +144,22 @@ def test_fingerprint_and_metadata_of_a_model_file(tmp_path):
     assert paper.fingerprint() == ClosureSet().fingerprint()       # stable, one per definition
 
 
+def test_a_model_file_with_backend_and_self(tmp_path):
+    path = tmp_path / "smooth_onset.py"
+    path.write_text("from granflow_fem.physics.closures import backend\n\n\n"
+                    "def _onset(x, m):\n    return 1.0 - m.exp(-x)\n\n\n"
+                    "def f5(self, nu, nu0, e):\n"
+                    "    return 0.5 * self.g0(nu, nu0) * (1.0 - e**2) * nu**2\n\n\n"
+                    "def frictional_normal_stress(nu, nu0, nu_min, Fr_star, p, n, cos_theta, p_f):\n"
+                    "    m = backend(nu, p_f)\n"
+                    "    return p_f * Fr_star * _onset(m.max0(nu - nu_min), m) / "
+                    "(cos_theta * (nu0 - nu) ** n)\n")
+    closures = load_model(path)
+    assert closures.name == "smooth_onset"
+    assert closures.f5(0.5, NU0, 0.9) == pytest.approx(0.5 * paper.g0(0.5, NU0) * 0.19 * 0.25)
+    assert closures.frictional_normal_stress(0.4, NU0, 0.5, 1e-3, 2, 5, 1.0, 1.0) == 0.0
+
+
 @pytest.fixture(scope="module")
 def walks(tmp_path_factory):
     return tmp_path_factory.mktemp("walks")
