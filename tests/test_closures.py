@@ -235,3 +235,20 @@ def test_bad_model_files_are_refused_naming_file_and_function(kind, tmp_path):
 def test_unreadable_model_file(tmp_path):
     with pytest.raises(ModelFileError, match="cannot be read"):
         load_model(tmp_path / "absent.py")
+
+
+def test_a_checkpoint_names_its_closure_set(tmp_path):
+    """A transient checkpoint holds the set's metadata; another set refuses to continue it."""
+    from granflow_fem.chute.transient import ChuteFlow
+    from granflow_fem.discretize.model import ChuteModel, Discretization
+
+    params = make_parameters("smooth", "frictional-collisional", theta=15.0)
+    cs = load_model(CS_FILE)
+    flow = ChuteFlow(ChuteModel(params, Discretization(cells=8), closures=cs))
+    flow.rest(1.0)
+    path = tmp_path / "cs.npz"
+    flow.save(path)
+    flow.load(path)
+    paper_flow = ChuteFlow(ChuteModel(params, Discretization(cells=8)))
+    with pytest.raises(ValueError, match="closure set 'carnahan-starling'"):
+        paper_flow.load(path)
