@@ -252,3 +252,43 @@ def test_a_checkpoint_names_its_closure_set(tmp_path):
     paper_flow = ChuteFlow(ChuteModel(params, Discretization(cells=8)))
     with pytest.raises(ValueError, match="closure set 'carnahan-starling'"):
         paper_flow.load(path)
+
+
+MODEL_COMMANDS = {"steady": ["--depth", "9.89"], "stability": ["--depth", "9.89"],
+                  "branch": ["--from", "2", "--to", "3"], "atlas": ["--from", "15", "--to", "15.1"],
+                  "transient": ["--holdup", "3", "--from", "rest", "--t-final", "1"]}
+
+
+@pytest.mark.parametrize("command", sorted(MODEL_COMMANDS))
+def test_every_command_refuses_a_bad_model_file_in_one_line(tmp_path, capsys, command) -> None:
+    """--model on steady, branch, transient, stability and atlas: a model file that raises is
+    refused before any work, exit 2, one line naming the file and the function; nothing
+    written."""
+    from granflow_fem.app.main import main
+
+    bad = tmp_path / "bad.py"
+    bad.write_text("def f2(nu, nu0):\n    raise RuntimeError('no viscosity')\n")
+    out = ["--out", str(tmp_path / "out")] if command in ("branch", "atlas") else []
+    assert main([command, *MODEL_COMMANDS[command], "--cells", "20", "--model", str(bad),
+                 *out]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(bad) in err[0] and "f2" in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+def test_steady_command_with_a_model_file_records_it(tmp_path, capsys) -> None:
+    """`granflow steady --model FILE`: the Carnahan-Starling g0 gives another mdot* than the
+    paper's set at h/d 9.89, and the JSON names the model and the hash of its text."""
+    import json
+
+    from granflow_fem.app.main import main
+
+    argv = ["steady", "--depth", "9.89", "--cells", "40", "--json"]
+    assert main(argv) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert main(argv + ["--model", str(CS_FILE)]) == 0
+    cs = json.loads(capsys.readouterr().out)
+    assert cs["mdot"] < 0.5 * paper["mdot"]
+    assert paper["closures"]["name"] == LUN_JOHNSON_JACKSON.name
+    assert cs["closures"]["name"] == "carnahan-starling"
+    assert cs["closures"]["sha256"] == hashlib.sha256(CS_FILE.read_bytes()).hexdigest()

@@ -22,10 +22,12 @@ from ..core.parameters import CONTINUATION, Parameters
 from ..io.atlas import (FIG7_THETA, TABLE3_DEPTH, regime_map, sweep_plot, write_atlas,
                         write_json, write_rows)
 from ..io.console import Progress
+from .options import _closures
 
 if TYPE_CHECKING:
     from ..chute.atlas import Atlas
     from ..discretize.model import Discretization
+    from ..physics.closures import ClosureSet
 
 
 def add_arguments(p) -> None:
@@ -57,7 +59,7 @@ def _atlas(params: Parameters, disc: Discretization, args) -> Atlas:
 
     return Atlas(params, disc, args.over, args.lower, args.upper,
                  (args.depth_min, args.depth_max), args.seeds, tuple(args.kinds.split(",")),
-                 fit=args.fit)
+                 fit=args.fit, closures=_closures(args))
 
 
 class Interrupted(KeyboardInterrupt):
@@ -128,7 +130,7 @@ def command(args, params: Parameters) -> int:
     progress("")
     if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper \
             and args.plane == "smooth" and params.p_f == 1.0:
-        result["table3"] = _table3(params, disc)
+        result["table3"] = _table3(params, disc, _closures(args))
     write_atlas(result, out)
     regime_map(result, out / "regime_map.png", title=f"{args.plane} plane, {args.theory}")
     summary = dict(result, out=str(out))
@@ -146,11 +148,11 @@ def command(args, params: Parameters) -> int:
     return 0
 
 
-def _table3(params: Parameters, disc: Discretization) -> dict:
+def _table3(params: Parameters, disc: Discretization, closures: ClosureSet) -> dict:
     """The paper's Table 3 point (15 deg, h/d = 9.89), the first state from a thin layer."""
     from ..chute.steady import Chute
 
-    chute = Chute(params.replace(theta=FIG7_THETA), disc)
+    chute = Chute(params.replace(theta=FIG7_THETA), disc, closures=closures)
     v = chute.solve("depth", TABLE3_DEPTH).values
     return {"theta": FIG7_THETA, "depth": v["depth"], "mdot": v["mdot"], "holdup": v["holdup"]}
 
@@ -172,7 +174,8 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
     out = Path(args.out)
     tasks_dir = out / "tasks"
     defining = {k: v for k, v in vars(args).items()
-                if k not in ("func", "json", "resume", "out")}
+                if k not in ("func", "json", "resume", "out") and not k.startswith("_")}
+    defining["closures"] = _closures(args).metadata()
     meta_path = out / "sweep.json"
     error = None
     if rank == 0:

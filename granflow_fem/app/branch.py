@@ -17,7 +17,7 @@ from ..core.errors import ParameterError
 from ..core.files import load_npz, output_path
 from ..core.parameters import BRANCH_COLUMNS, CONTINUATION, to_cgs
 from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH, _SIGNALS, _check,
-                      _params, _positive, _subcommand, _where)
+                      _closures, _params, _positive, _subcommand, _where)
 
 
 def add_arguments(sub: argparse._SubParsersAction) -> None:
@@ -85,7 +85,7 @@ def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
     if not depth_like:
         kw.update(hold="depth" if args.depth is not None else "H",
                   at=args.depth if args.depth is not None else args.holdup)
-    defining = {k: v for k, v in vars(args).items()
+    defining = {k: v for k, v in vars(args).items() if not k.startswith("_")
                 if k not in ("func", "command", "out", "json", "resume", "max_points")}
     return kw, defining
 
@@ -164,7 +164,8 @@ def run(args: argparse.Namespace) -> int:
                             degree=args.degree, tol=args.tol, stability=args.stability,
                             relax=args.relax, max_points=args.max_points, checkpoint=state,
                             resume=resume, args=defining, on_pass=on_pass, on_point=on_point,
-                            on_check=on_check, signalled=lambda: bool(_SIGNALS))
+                            on_check=on_check, signalled=lambda: bool(_SIGNALS),
+                            closures=_closures(args))
     finally:
         for table in tables:
             table.close()
@@ -181,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
     summary = {"points": record.points, "folds": record.folds(fold_keys),
                "mdot_extrema": record.extrema(where_keys + ("mdot",)), "out": args.out,
                "parameter": label, "completed": result.completed, "friction": args.friction,
+               "closures": _closures(args).metadata(),
                "cells": result.cells, "degree": args.degree, "tol": args.tol,
                "error_estimate": estimate, "wall_time_s": time.perf_counter() - t0}
     for e in record.of_kind("asymptote"):

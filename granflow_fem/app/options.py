@@ -63,6 +63,18 @@ def _where(args: argparse.Namespace) -> str:
     return f"[{args.plane} plane, " + ", ".join([value(k) for k in shown] + target) + "]"
 
 
+def _closures(args: argparse.Namespace):
+    """The closure set of --model, loaded once per run (a file that cannot be used is a
+    ModelFileError: exit 2, one line naming the file and the function), else the paper's."""
+    if getattr(args, "_closures", None) is None:
+        from ..physics.closures import LUN_JOHNSON_JACKSON
+        from ..physics.modelfile import load_model
+
+        model = getattr(args, "model", None)
+        args._closures = LUN_JOHNSON_JACKSON if model is None else load_model(model)
+    return args._closures
+
+
 # --- exit statuses and failures -----------------------------------------------------------------
 EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE = 0, 1, 2, 130, 141
 MAX_CELLS = 20000      # mesh cells accepted (a steady state on 8000 P2 cells: 0.42 GB, 5 min)
@@ -114,6 +126,8 @@ def _common_checks(args: argparse.Namespace) -> None:
            "particle diameters")
     near = getattr(args, "near_mdot", None)
     _check(near is None or math.isfinite(near), f"near-mdot = {near} must be finite")
+    if getattr(args, "model", None) is not None:     # a bad model file is refused before any work
+        _closures(args)
 
 
 def _finite(out: dict, keys: Sequence[str], what: str) -> None:
@@ -132,6 +146,8 @@ def _subcommand(sub, func: Callable[[argparse.Namespace], int], name: str, help:
     p = sub.add_parser(name, help=help, description=description)
     _parameter_options(p, theory)
     if mesh:
+        p.add_argument("--model", metavar="FILE", help="a Python file of closures that replace "
+                       "the paper's (docs/model.md §10, 'A model of your own')")
         p.add_argument("--cells", type=int, default=CELLS, help="cells in the mass coordinate "
                        f"(default {CELLS}, at most {MAX_CELLS})")
         p.add_argument("--degree", type=int, default=2, choices=[1, 2, 3], help="Lagrange degree")

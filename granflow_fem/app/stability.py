@@ -53,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     fed = args.relax is not None
     model = chute.model
     if args.normal_inertia:          # the same steady state, with the normal momentum (5b)
-        model = ChuteModel(chute.params, chute.model.disc, normal_inertia=True)
+        model = ChuteModel(chute.params, chute.model.disc, normal_inertia=True,
+                           closures=chute.closures)
         model.load_state(chute.model)
     flow = ChuteFlow(model, fed=fed)
     if fed:
@@ -66,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
                eigenvalues=[{"real": float(s.real), "imag": float(s.imag)} for s in sigma],
                depth=v["depth"], holdup=v["holdup"], mdot=v["mdot"],
                chute="fed" if fed else "closed", relax=args.relax,
-               model="5b" if args.normal_inertia else "5a", friction=args.friction)
+               model="5b" if args.normal_inertia else "5a", friction=args.friction,
+               closures=chute.closures.metadata())
     _finite(out, ("growth_rate", "depth", "holdup", "mdot"), "stability")
     emit(out, args.json)
     return EXIT_DONE

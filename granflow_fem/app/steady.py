@@ -10,7 +10,8 @@ import time
 from ..core.errors import ConvergenceError, NoSteadyState
 from ..core.parameters import BRANCH_COLUMNS
 from ..io.console import Progress, emit
-from .options import EXIT_DONE, Failed, _check, _finite, _interrupted, _params, _subcommand
+from .options import (EXIT_DONE, Failed, _check, _closures, _finite, _interrupted, _params,
+                      _subcommand)
 
 
 def add_arguments(sub: argparse._SubParsersAction) -> None:
@@ -49,8 +50,9 @@ def _steady_state(args: argparse.Namespace, check: tuple = ()):
         if tol is not None:          # the mesh is chosen to meet the tolerance on mdot*
             with Progress().ticking(f"{args.command}: solving to tol {tol:g}"):
                 return solve_to_tolerance(_params(args), parameter, target, tol,
-                                          args.near_mdot, args.degree)
-        chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree))
+                                          args.near_mdot, args.degree, closures=_closures(args))
+        chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree),
+                      closures=_closures(args))
         with Progress().ticking(f"{args.command}: solving on {args.cells} cells"):
             return chute, chute.solve(parameter, target, near_mdot=args.near_mdot)
     except (NoSteadyState, ConvergenceError) as err:
@@ -70,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
                                 for c in sol.candidates],
                theory=(args.theory or "frictional-collisional") if args.p_f is None
                else f"p_f={args.p_f}",
-               friction=args.friction, cells=chute.model.disc.cells, degree=args.degree,
+               friction=args.friction, closures=chute.closures.metadata(),
+               cells=chute.model.disc.cells, degree=args.degree,
                error_estimate=sol.error_estimate, wall_time_s=time.perf_counter() - t0)
     _finite(out, BRANCH_COLUMNS, "steady state")
     if args.profiles:

@@ -18,7 +18,7 @@ from ..io.console import Progress, emit
 from ..io.tables import CheckpointExport, CsvSeries, read_csv_columns
 from ..io.xdmf import ProfileSeries
 from .options import (CELLS, EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH, MAX_STEPS,
-                      RTOL, _SIGNALS, Failed, _check, _interrupted, _params, _positive,
+                      RTOL, _SIGNALS, Failed, _check, _closures, _interrupted, _params, _positive,
                       _subcommand, _where)
 
 SERIES_COLUMNS = ("t", "dt", "depth", "holdup", "mdot", "T_base", "kinetic", "thermal",
@@ -143,7 +143,7 @@ def _initial_state(args: argparse.Namespace, flow, data: dict | None) -> str:
     if source == "rest":
         flow.rest(args.holdup)
     elif source == "steady":
-        chute = Chute(m.params, m.disc)
+        chute = Chute(m.params, m.disc, closures=m.closures)
         try:
             chute.solve("H", args.holdup, near_mdot=args.near_mdot)
         except NoSteadyState as err:
@@ -243,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
 
     def start_on(cells: int) -> tuple[ChuteFlow, str]:
         model = ChuteModel(_params(args), Discretization(cells=cells, degree=args.degree),
-                           normal_inertia=args.normal_inertia)
+                           normal_inertia=args.normal_inertia, closures=_closures(args))
         flow = ChuteFlow(model, fed=fed)
         start = _initial_state(args, flow, data)
         if fed:
@@ -325,7 +325,8 @@ def run(args: argparse.Namespace) -> int:
                holdup=obs["holdup"], mdot=obs["mdot"], T_base=obs["T_base"],
                steady=bool(res and res.steady), mass_error=obs["mass_error"],
                steady_residual=flow.steady_residual(), reason=reason, scheme=args.scheme,
-               start=start, fed=fed, friction=args.friction, cells=args.cells,
+               start=start, fed=fed, friction=args.friction,
+               closures=flow.model.closures.metadata(), cells=args.cells,
                degree=args.degree, rtol=args.rtol, tol=args.tol,
                error_estimate=accuracy.estimate if accuracy else None,
                error_estimate_space=accuracy.space if accuracy else None,
