@@ -28,9 +28,11 @@ test: venv
 	$(BIN)/python -m pytest
 
 # work-precision benchmarks against the exact model, the collocation peer and AUTO-07p (issues
-# 5, 9, 12): regenerates benchmarks/REPORT.md, benchmarks/results.json and benchmarks/*.png
-# (about 10 minutes).  AUTO-07p and gfortran come from apt-get when missing; where that is not
-# possible the AUTO-07p part is skipped with a one-line message.
+# 5, 9, 12) and the friction laws' limit eps -> 0: regenerates benchmarks/REPORT.md,
+# results.json, FRICTION.md, friction.json and *.png, then the numbers that README.md and
+# docs/performance.md quote from them (benchmarks/docs_numbers.py; about 13 minutes).  AUTO-07p
+# and gfortran come from apt-get when missing; where that is not possible the AUTO-07p part is
+# skipped with a one-line message.
 AUTO_DIR ?= /usr/lib/auto-07p
 bench: venv
 	@if ! command -v gfortran >/dev/null 2>&1 || ! ls $(AUTO_DIR)/lib/*.o >/dev/null 2>&1; then \
@@ -38,11 +40,14 @@ bench: venv
 	  || echo "make bench: could not apt-get install auto-07p gfortran; the AUTO-07p part is skipped"; \
 	fi
 	AUTO_DIR=$(AUTO_DIR) $(BIN)/python benchmarks/work_precision.py
+	$(BIN)/python benchmarks/friction_limit.py
+	$(BIN)/python benchmarks/docs_numbers.py
 
 # the atlas sweep's speed-up on 2 MPI ranks against 1 in the same run (issue 13):
-# benchmarks/SWEEP.md and benchmarks/sweep.json (about 6 minutes)
+# benchmarks/SWEEP.md and benchmarks/sweep.json, and the README's numbers from it (about 6 minutes)
 bench-sweep: venv
 	$(BIN)/python benchmarks/sweep_scaling.py
+	$(BIN)/python benchmarks/docs_numbers.py
 
 # pin what the working .venv has (every package but this one) for make venv and the Dockerfile
 constraints: venv
