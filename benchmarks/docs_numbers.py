@@ -236,16 +236,20 @@ def transient(d: Data) -> str:
             + "\n" + "\n".join(lines) + "\n")
 
 
+def function(where: str) -> str:
+    """The function of a cProfile entry 'file.py:line(name)'."""
+    return where.partition("(")[2].rstrip(")") or where
+
+
 def profile(d: Data) -> str:
     out = []
     for name, rows in d["results"]["profile"].items():
         total = rows[0][2]
-        top = ", ".join(f"`{fn}` {share:.0f} %" for fn, _, _, share in rows[1:6])
+        top = ", ".join(f"`{function(where)}` {share:.0f} %" for where, _, _, share in rows[1:6])
         out.append(textwrap.fill(f"- {PROFILES.get(name, name)} ({total:.2f} s): {top}", WIDTH,
                                  subsequent_indent="  ", break_long_words=False,
                                  break_on_hyphens=False))
-    return (para("cProfile of the hot path (own time; the files as cProfile named them in that "
-                 "run):") + "\n" + "\n".join(out) + "\n")
+    return para("cProfile of the hot path (own time):") + "\n" + "\n".join(out) + "\n"
 
 
 def steady(d: Data) -> str:
