@@ -26,6 +26,7 @@ import re
 import statistics
 import sys
 import textwrap
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
@@ -285,9 +286,12 @@ def render(text: str, data: Data, prefix: str = "") -> tuple[str, list[str], lis
     by ``prefix`` (the way from the document to the root); the blocks that changed; the markers
     that are unknown or not closed."""
     changed, errors = [], []
-    closed = {m.group("name") for m in MARKER.finditer(text)}
-    errors += [f"numbers:{m.group(2)} is not closed (or its markers are not on lines of their own)"
-               for m in OPENING.finditer(text) if not m.group(1) and m.group(2) not in closed]
+    blocks = Counter(m.group("name") for m in MARKER.finditer(text))
+    markers = Counter(m.groups() for m in OPENING.finditer(text))
+    errors += [f"numbers:{name}: {markers['', name]} opening and {markers['/', name]} closing "
+               f"markers for {blocks[name]} blocks (each on a line of its own, in pairs)"
+               for name in sorted({name for _, name in markers})
+               if not markers["", name] == markers["/", name] == blocks[name]]
 
     def block(m: re.Match) -> str:
         name = m.group("name")
