@@ -129,6 +129,9 @@ def _auto_rows(d: Data) -> tuple[dict, dict, list[tuple[dict, dict | None]]]:
 
 def auto(d: Data) -> str:
     R = d["results"]
+    if "timed" not in R["auto"]:            # make bench without AUTO-07p
+        return para(f"(`make bench` on {R['date']}: AUTO-07p was not run: "
+                    f"{R['auto'].get('skipped', 'no result')}.)")
     a, bare, rows = _auto_rows(d)
     lines = ["| | setting | points | CPU [s] | / AUTO-07p | fold, extremum error |",
              "|---|---|---|---|---|---|",

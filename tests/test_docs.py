@@ -14,7 +14,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCUMENTS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-FILE_PATH = re.compile(r"\b(?:granflow_fem|demos|tests|benchmarks)/[\w/.-]*\w\.(?:py|md|json|png)\b")
+FILE_PATH = re.compile(r"\b(?:granflow_fem|demos|tests|benchmarks)/[\w/.-]*\w"
+                       r"\.(?:py|md|json|png)\b")
 FOLDER_PATH = re.compile(r"\bgranflow_fem/(?:[\w]+/)+")
 DOTTED = re.compile(r"\bgranflow_fem(?:\.[A-Za-z_]\w*)+")
 FROM_IMPORT = re.compile(r"^from (granflow_fem(?:\.\w+)+) import ([\w, ]+)$", re.M)
