@@ -129,14 +129,14 @@ def fe_fields(model, xi: np.ndarray) -> dict:
                 b *= (t - nodes[k]) / (nodes[j] - nodes[k])
         basis.append(b)
     vals = []
-    for name in "zus":
+    for name in ("z", "u", "lnT"):
         f = model.w.x.array[model.dofs[name]]
         vals.append(sum(basis[j] * f[deg * cell + j] for j in range(deg + 1)))
-    z, u, s = vals
+    z, u, lnT = vals
     depth = model.evaluate()["depth"]
     out["nu"] = model.nu0 / (1.0 + np.exp(-z))
     out["u_star"] = u / math.sqrt(depth * model.params.B)
-    out["T"] = np.exp(s)
+    out["T"] = np.exp(lnT)
     return out
 
 

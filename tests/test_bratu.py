@@ -86,6 +86,6 @@ def test_bratu_fold_refinement(p2) -> None:
     direct = cont.fold_newton(fold)
     assert abs(direct.tangent[-1]) < 1e-10
     assert abs(direct.X[-1] - fold.X[-1]) / fold.X[-1] < 1e-8
-    before = max((p for p in points if p.s < fold.s), key=lambda p: p.s)
+    before = max((p for p in points if p.arclength < fold.arclength), key=lambda p: p.arclength)
     assert before.tangent[-1] > 0.1                           # visibly off the fold
     assert abs(cont.fold_newton(before).X[-1] - fold.X[-1]) / fold.X[-1] < 1e-10

@@ -56,8 +56,8 @@ class Traced:
         return np.array([p.values[key] for p in self.points])
 
     @property
-    def s(self) -> np.ndarray:
-        return np.array([p.s for p in self.points])
+    def arclength(self) -> np.ndarray:
+        return np.array([p.arclength for p in self.points])
 
     def load(self, X: np.ndarray) -> None:
         """Put a state of the depth continuation into the model."""
@@ -311,7 +311,7 @@ def test_fig7a_sign_changes_at_holdup_and_mdot_extrema(fig7a) -> None:
     """Closed chute: sigma changes sign exactly twice, at the hold-up maximum and minimum of the
     branch points; fed chute: at the mdot* maximum and minimum (both pairs located from the
     points alone).  The two pairs are distinct places, so the test tells them apart."""
-    s, H, mdot = fig7a.s, fig7a.values("holdup"), fig7a.values("mdot")
+    s, H, mdot = fig7a.arclength, fig7a.values("holdup"), fig7a.values("mdot")
     spacing = np.diff(s)
     for sigma, f, other in ((fig7a.sigma_closed, H, mdot), (fig7a.sigma_fed, mdot, H)):
         zeros = _zero_crossings(s, sigma.real)
@@ -348,7 +348,7 @@ def test_sign_of_sigma_follows_the_branch(branches, name) -> None:
 def test_fig6a_closed_stable_everywhere_fed_unstable_past_the_maximum(fig6a) -> None:
     """Collisional Fig 6a: the hold-up rises monotonically, so no closed-chute state is unstable;
     the fed chute loses stability once, at the mdot* maximum."""
-    H, s = fig6a.values("holdup"), fig6a.s
+    H, s = fig6a.values("holdup"), fig6a.arclength
     assert np.all(np.diff(H) > 0)
     assert np.all(fig6a.sigma_closed.real < 0)
     zeros = _zero_crossings(s, fig6a.sigma_fed.real)

@@ -191,7 +191,7 @@ def branch_change(fine: Chute, coarse: Chute, label: str, hold: str | None,
         for event, before, after in marks.marks:
             Xa, Xb = carried(before), carried(after)
             a = cont.through(Xa, Xb - Xa)
-            b = cont.through(Xb, Xb - Xa, s=a.s + cont.norm(Xb - Xa))
+            b = cont.through(Xb, Xb - Xa, arclength=a.arclength + cont.norm(Xb - Xa))
             found = cont.event_between(a, b, "fold" if event.kind == "fold" else event.name)
             if found is None:
                 return math.inf

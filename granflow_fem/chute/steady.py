@@ -358,7 +358,7 @@ class Chute:
         if known:
             start, thin = known[0], True
             if not walks[1]:                                     # orient to depth increasing
-                start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
+                start = Point(start.X, -start.tangent, start.arclength, start.newton_its, start.values)
         else:
             start, thin = self.start(release_at if release else None)
         limit = max(search_to if search_to is not None else 2.0 * target + 5.0,
@@ -388,7 +388,7 @@ class Chute:
 
         way = -1 if f(start) * rate(start) > 0 else 1     # the way the quantity nears target
         if way < 0:
-            start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
+            start = Point(start.X, -start.tangent, start.arclength, start.newton_its, start.values)
         walked = walks[way] or [start]
 
         def points() -> Iterator[Point | Event]:
@@ -411,7 +411,7 @@ class Chute:
                 if f(prev) * f(item) < 0 or f(item) == 0.0:
                     add(prev, item)
                 elif rate(prev) * rate(item) < 0 and min(abs(f(prev)), abs(f(item))) < \
-                        2.0 * (item.s - prev.s):      # it turns near the target (|rate| <= 1):
+                        2.0 * (item.arclength - prev.arclength):      # it turns near the target (|rate| <= 1):
                     turn = cont.locate(prev, item, rate, rate(prev), rate(item))   # may cross twice
                     if f(turn) * f(item) < 0:
                         add(prev, turn)

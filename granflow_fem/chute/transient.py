@@ -88,7 +88,7 @@ class ChuteFlow:
         """Make the state consistent with the normal balance (5a) at its T* and H: nu at every
         node from ``ChuteModel.normal_balance``."""
         m = self.model
-        nu, nu_s = m.normal_balance(np.exp(m.w.x.array[m.dofs["s"]]), m.xi)
+        nu, nu_s = m.normal_balance(np.exp(m.w.x.array[m.dofs["lnT"]]), m.xi)
         m.set_scalar("nu_s", nu_s)
         m.w.x.array[m.dofs["z"]] = np.log(nu / (m.nu0 - nu))
 

@@ -47,7 +47,7 @@ The closures (g0, f1 ... f5, N_f*, the Coulomb and wall laws, W) are the methods
 closure set (:class:`granflow_fem.physics.closures.ClosureSet`, the paper's by default).
 
 The unknowns are transformed so that every Newton iterate is physical:
-    nu = nu0 / (1 + exp(-z))   (0 < nu < nu0),    T* = exp(s)   (T* > 0),    u~ = u.
+    nu = nu0 / (1 + exp(-z))   (0 < nu < nu0),    T* = exp(lnT)   (T* > 0),    u~ = u.
 The residual F(w, w_dot) is written once; the steady problem is F(w, 0).  Scalars (the hold-up H,
 the surface volume fraction nu_s, the depth A and every physical parameter) are R-space
 functions, so that any of them can be an unknown or a continuation parameter and UFL gives the
@@ -105,7 +105,7 @@ class Discretization:
 
 def graded_points(disc: Discretization) -> np.ndarray:
     """Vertices in xi: a mapped uniform grid, fine near xi = 0 (and xi = 1 if asked)."""
-    s = np.linspace(0.0, 1.0, disc.cells + 1)
+    t = np.linspace(0.0, 1.0, disc.cells + 1)   # the uniform mesh parameter
     a, b = disc.grading, disc.surface_grading
 
     def density_integral(x):  # cell size ~ 1/density; density exp(-a x) + exp(-b (1 - x))
@@ -113,7 +113,7 @@ def graded_points(disc: Discretization) -> np.ndarray:
         top = x if b == 0 else (np.exp(-b * (1.0 - x)) - np.exp(-b)) / b
         return base + (top if b > 0 else 0.0)
 
-    x = invert_increasing(density_integral, s * density_integral(1.0), 0.0, 1.0)  # s = G/G(1)
+    x = invert_increasing(density_integral, t * density_integral(1.0), 0.0, 1.0)  # t = G/G(1)
     x[0], x[-1] = 0.0, 1.0
     return x
 
@@ -144,8 +144,8 @@ class ChuteModel:
     """Fields, scalars and the UFL residual of one chute configuration.
 
     Attributes:
-        w, w_dot: the state (z, u, s[, v][, S]) and its time derivative (Functions on V).
-        dofs: per field name ("z", "u", "s", "v", "S") its dofs in w, sorted by xi; xi the
+        w, w_dot: the state (z, u, lnT[, v][, S]) and its time derivative (Functions on V).
+        dofs: per field name ("z", "u", "lnT", "v", "S") its dofs in w, sorted by xi; xi the
             nodes of the continuous fields.
         scalars: R-space Functions by name: "H", "nu_s", "depth" and the physical parameters.
         F: the residual form F(w, w_dot) (tested with the test functions of every field).
@@ -226,8 +226,8 @@ class ChuteModel:
             self.scalars[name] = fem.Function(self.R, name=name)
         for name, k in zip(self.yield_names, yield_vertices):
             self.set_scalar(name, x[k])          # the identity map to start from
-        # per field: its dofs in w sorted by xi ("z", "u", "s", ["v"], ["S"])
-        names = ["z", "u", "s"] + ["v"] * normal_inertia + ["S"] * self.inverse
+        # per field: its dofs in w sorted by xi ("z", "u", "lnT", ["v"], ["S"])
+        names = ["z", "u", "lnT"] + ["v"] * normal_inertia + ["S"] * self.inverse
         self.dofs: dict[str, np.ndarray] = {}
         for i, name in enumerate(names):
             Vi, (dofs,) = self.V.sub(i).collapse()
@@ -302,14 +302,14 @@ class ChuteModel:
         def d(f):                 # d/dxi
             return f.dx(0) if J is None else f.dx(0) / J
 
-        z, u, s, *rest = ufl.split(self.w)
-        zd, ud, sd, *rest_d = ufl.split(self.w_dot)
+        z, u, lnT, *rest = ufl.split(self.w)
+        zd, ud, lnTd, *rest_d = ufl.split(self.w_dot)
         q_n, q_u, q_T, *q_rest = ufl.TestFunctions(self.V)
         nu = nu0 / (1.0 + ufl.exp(-z))
-        T = ufl.exp(s)
-        sqT = ufl.exp(0.5 * s)
+        T = ufl.exp(lnT)
+        sqT = ufl.exp(0.5 * lnT)
         nu_dot = nu * (1.0 - nu / nu0) * zd
-        T_dot = T * sd
+        T_dot = T * lnTd
 
         cs = self.closures
         P_c, Nf = self._normal_stresses(nu, T, c)
@@ -329,7 +329,7 @@ class ChuteModel:
             S = S_c + cs.coulomb_regularized(Y, gamma, eps)
             S_wall = wall * sqT * u + cs.coulomb_regularized(Y_wall, u, eps)           # (17)
         Q_in = cs.wall_energy_flux(nu, nu0, T, u, c["specularity"], c["e_w"]) * sqT   # (18)
-        flux = cs.f3(nu, nu0) * sqT * nu / H * T * d(s)     # f3 sqrt(T) dT/dy~
+        flux = cs.f3(nu, nu0) * sqT * nu / H * T * d(lnT)     # f3 sqrt(T) dT/dy~
 
         if self.normal_inertia:   # 5b: kinematics d(1/nu)/dt~ = v~'/H, normal momentum for v~
             (v,), (vd,), (q_v,) = rest, rest_d, q_rest
@@ -427,10 +427,10 @@ class ChuteModel:
         """Scalar results of the current state (paper's starred quantities)."""
         vals = {k: fem.assemble_scalar(f) for k, f in self._compiled.items()}
         A, H = vals["depth"], vals["holdup"]
-        z, u, s = (self.w.x.array[self.dofs[k][[0, -1]]] for k in "zus")   # plane, surface
+        z, u, lnT = (self.w.x.array[self.dofs[k][[0, -1]]] for k in ("z", "u", "lnT"))   # plane, surface
         scale = math.sqrt(A * math.tan(self.scalar("theta")))    # u* = u~ / sqrt(A B)
         with np.errstate(over="ignore"):     # a diverging state gives inf, not an exception
-            T_base = float(np.exp(s[0]))
+            T_base = float(np.exp(lnT[0]))
         return dict(depth=A, holdup=H, mdot=vals["mdot"], T_base=T_base,
                     u_slip=u[0] / scale, u_surface=u[1] / scale, nu_mean=H / A,
                     nu_surface=self.nu0 / (1.0 + float(np.exp(-min(z[1], 700.0)))))
@@ -446,11 +446,11 @@ class ChuteModel:
         """Nodal profiles ordered in xi: xi, y/h, nu, u~, u*, T*, the shear stress S and the
         normal stress parts (and the normal velocity v~ with normal inertia)."""
         xs = self.mapped(self.xi)
-        z, u, s = (self.w.x.array[self.dofs[k]] for k in "zus")
+        z, u, lnT = (self.w.x.array[self.dofs[k]] for k in ("z", "u", "lnT"))
         if self.normal_inertia:          # z is discontinuous: nu at the nodes of u, T, v
             z = self._nodal("z")
         nu = self.nu0 / (1.0 + np.exp(-z))
-        T = np.exp(s)
+        T = np.exp(lnT)
         H = self.scalar("H")
         # depth coordinate: y~ = H int_0^xi dxi'/nu (trapezoid on the nodal values, exact for
         # the quadratic-in-xi profiles only to O(h^2); y/h is for plotting)

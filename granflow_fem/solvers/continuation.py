@@ -73,7 +73,7 @@ class Point:
 
     X: np.ndarray
     tangent: np.ndarray
-    s: float
+    arclength: float
     newton_its: int
     values: dict = field(default_factory=dict)
     step: float | None = None
@@ -177,7 +177,7 @@ class Continuation:
         its = s.solve(pred, max_it=None if exact else self._max_its(), **give_up)
         X = s.get()
         reuse = not exact and its > 0
-        return Point(X, self.tangent(X, base.tangent, reuse), base.s + ds, its, self.evaluate())
+        return Point(X, self.tangent(X, base.tangent, reuse), base.arclength + ds, its, self.evaluate())
 
     def _max_its(self) -> int:
         """The most Newton iterations an accepted march step may take."""
@@ -203,7 +203,7 @@ class Continuation:
         c = self.control
         ds = c.ds if ds is None else ds
         if direction < 0:
-            start = Point(start.X, -start.tangent, start.s, start.newton_its, start.values)
+            start = Point(start.X, -start.tangent, start.arclength, start.newton_its, start.values)
         prev = start
         prev.step = ds
         prev_rates = self._rates(prev) if events else {}
@@ -249,11 +249,11 @@ class Continuation:
             factor = min(factor, max(math.sqrt(c.drift / max(drift, 1e-300)), c.shrink))
         return factor
 
-    def through(self, X: np.ndarray, direction: np.ndarray, s: float = 0.0) -> Point:
+    def through(self, X: np.ndarray, direction: np.ndarray, arclength: float = 0.0) -> Point:
         """The point of the branch on the hyperplane through X normal to W ``direction`` (a
         state of the branch given on another discretization, say), its tangent oriented
-        along ``direction``, at arclength label s."""
-        base = Point(X, direction / self.norm(direction), s, 0)
+        along ``direction``, labelled with ``arclength``."""
+        base = Point(X, direction / self.norm(direction), arclength, 0)
         return self._correct(base, 0.0)
 
     def event_between(self, a: Point, b: Point, name: str) -> Event | None:
@@ -286,16 +286,16 @@ class Continuation:
         or the last update of the iterate is below ``refine_tol`` (relative to the arclength
         from a to b) or |f| <= ftol.  Each iterate is corrected from the nearer end of the
         bracket, so that Newton starts close to it (the updates shrink superlinearly)."""
-        tol = self.refine_tol * (1.0 + abs(b.s - a.s))
+        tol = self.refine_tol * (1.0 + abs(b.arclength - a.arclength))
         best = b
         for _ in range(max_its):
-            if abs(b.s - a.s) <= tol or abs(fb) <= ftol:
+            if abs(b.arclength - a.arclength) <= tol or abs(fb) <= ftol:
                 break
-            sm = b.s - fb * (b.s - a.s) / (fb - fa)
-            near = a if abs(sm - a.s) < abs(sm - b.s) else b
-            best = self._correct(near, sm - near.s)
+            sm = b.arclength - fb * (b.arclength - a.arclength) / (fb - fa)
+            near = a if abs(sm - a.arclength) < abs(sm - b.arclength) else b
+            best = self._correct(near, sm - near.arclength)
             fm = f(best)
-            if fm == 0.0 or abs(sm - b.s) <= tol:
+            if fm == 0.0 or abs(sm - b.arclength) <= tol:
                 break
             if fm * fb < 0:
                 a, fa = b, fb
@@ -345,7 +345,7 @@ class Continuation:
                 break
             if self.norm(dX) <= tol * (1.0 + self.norm(X)):
                 s.set(X)
-                return Point(X, self.tangent(X, guess.tangent), guess.s, its, self.evaluate())
+                return Point(X, self.tangent(X, guess.tangent), guess.arclength, its, self.evaluate())
         s.set(guess.X)
         raise ConvergenceError(f"fold Newton did not converge in {its} iterations "
                                f"(last correction {self.norm(dX):.3e})")
@@ -395,9 +395,11 @@ class Continuation:
 
 
 def save_checkpoint(path: str, point: Point, meta: dict) -> None:
-    """Write the state a march needs to continue from ``point`` (X, tangent, s, step) and
-    ``meta`` (JSON-serializable) to ``path`` atomically (a crash leaves the previous file)."""
-    atomic_savez(path, X=point.X, tangent=point.tangent, s=point.s, newton_its=point.newton_its,
+    """Write the state a march needs to continue from ``point`` (X, tangent, the arclength
+    under the key "s", step) and ``meta`` (JSON-serializable) to ``path`` atomically (a crash
+    leaves the previous file)."""
+    atomic_savez(path, X=point.X, tangent=point.tangent, s=point.arclength,
+                 newton_its=point.newton_its,
                  step=np.nan if point.step is None else point.step, meta=json.dumps(meta))
 
 
@@ -415,7 +417,7 @@ def save_points(path: str, points: list[Point]) -> None:
     concurrent writer or a crash leaves a complete file or none."""
     atomic_savez(path, X=np.array([p.X for p in points]),
                  tangent=np.array([p.tangent for p in points]),
-                 s=[p.s for p in points], newton_its=[p.newton_its for p in points],
+                 s=[p.arclength for p in points], newton_its=[p.newton_its for p in points],
                  step=[np.nan if p.step is None else p.step for p in points],
                  values=json.dumps([{k: float(v) for k, v in p.values.items()} for p in points]))
 

@@ -174,7 +174,7 @@ def _branch_from(systems: CurveSystems, state: tuple[np.ndarray, np.ndarray], po
     if fine is not None:
         radius = fine * VERIFY_FINE[1] / VERIFY_FINE[0]
         stages.insert(0, (StepControl(ds=fine, ds_min=1e-4 * fine, ds_max=fine),
-                          lambda p: p.s - start.s > radius))
+                          lambda p: p.arclength - start.arclength > radius))
     try:
         for direction in (1.0, -1.0):
             prev, first = start, True

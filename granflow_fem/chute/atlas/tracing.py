@@ -204,7 +204,7 @@ def _closes(systems: CurveSystems, start: Point, a: Point, b: Point) -> bool:
 def _creeps(pts: list[Point]) -> bool:
     """The march has stalled: its last CREEP[0] steps add up to less than CREEP[1]."""
     count, small = CREEP
-    return len(pts) > count and pts[-1].s - pts[-count - 1].s < small
+    return len(pts) > count and pts[-1].arclength - pts[-count - 1].arclength < small
 
 
 def _refit_due(systems: CurveSystems) -> bool:
@@ -261,7 +261,7 @@ def _corner(systems: CurveSystems, cont: CurveContinuation, p: Point) -> tuple[P
             if float(np.sum(w * t * p.tangent)) < -CORNER[2]:
                 continue                               # back along the curve
             try:
-                for q in cont.march(Point(p.X, t, p.s, 0, p.values), lambda q: True,
+                for q in cont.march(Point(p.X, t, p.arclength, 0, p.values), lambda q: True,
                                     max_points=1, include_start=False, events=False):
                     if systems._leaves(q) is None:
                         return q, bool(t[-1] * p.tangent[-1] < 0)
