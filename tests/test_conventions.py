@@ -106,7 +106,7 @@ def test_single_run_under_mpiexec_prints_one_json_document(tmp_path) -> None:
 
 def test_a_closed_pipe_ends_the_run_quietly() -> None:
     """`granflow ... | head`: the reader goes away; the run ends by SIGPIPE without PETSc's error
-    report (its signal handler used to abort with one)."""
+    report (PETSc's own signal handler would abort with one)."""
     proc = subprocess.Popen([str(BIN / "granflow"), *STEADY, "--profiles"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout.read(10).startswith("{")

@@ -296,9 +296,9 @@ def test_far_from_equilibrium_starts_end_steady_or_cleanly(plane, theory) -> Non
     steady; steps (rejected) rest / hot / dense: smooth FC 86 (3) / 261 (141) / 307 (80),
     smooth coll 118 / 122 / 121, rough FC 98 (19) / 130 / 353 (159), rough coll 86 / 134 / 95;
     mass error <= 1.1e-15; 0.1-3.3 s a run; Newton distance 4e-11 - 1e-9, mdot* 1e-11 - 8e-10
-    from the polished state.  (Under the earlier criterion, residual < 1e-9 or distance < 1e-9,
-    rough collisional from rest stopped 2.4e-6 from the steady state, mdot* 1.6e-6 off; the
-    criterion is now the distance alone, 3717b8d.)"""
+    from the polished state.  Steady means the Newton distance alone: with residual < 1e-9 as
+    an alternative, rough collisional from rest would stop 2.4e-6 from the steady state, mdot*
+    1.6e-6 off."""
     theta, H = CONFIGS[(plane, theory)]
     flow = _flow(plane, theory, theta, MATRIX_CELLS)
     settled = {}
@@ -331,8 +331,8 @@ def test_far_from_equilibrium_starts_end_steady_or_cleanly(plane, theory) -> Non
 @pytest.mark.parametrize("plane", ["smooth", "rough"])
 def test_inconsistent_dense_start_is_made_consistent(plane) -> None:
     """nu = 0.999 nu0 with T* = 1e-3 on the frictional-collisional theory violates the algebraic
-    normal balance by ~1e14 (N_f).  No step size can repair an algebraic equation (before
-    ChuteFlow.balance such a run stopped at t = 0 after 12 rejections): reset() now solves the
+    normal balance by ~1e14 (N_f).  No step size can repair an algebraic equation (without
+    ChuteFlow.balance such a run stops at t = 0 after 12 rejections): reset() solves the
     normal balance for nu at the given T*, H first, and the run reaches the steady state of the
     rest start."""
     theta, H = CONFIGS[(plane, "frictional-collisional")]
@@ -426,7 +426,7 @@ def test_tiny_first_step_from_a_nearby_state_reaches_steady(coarse, flow60, defa
     2.8e-17/dt) and then either ended on a line-search step that happened to be tiny (accepted)
     or failed (rejected; every retry, with a smaller step and a higher floor, failed as well):
     with the start perturbed by 4e-16 relative, 25 of 60 dt = 1e-8 runs reached steady and
-    none at 1e-9 or 1e-10.  Newton now stops at max(atol, floor): the first step is accepted
+    none at 1e-9 or 1e-10.  Newton stops at max(atol, floor): the first step is accepted
     after 3 (1e-8) or 4 (1e-10) iterations at a residual 0.28-0.38 of the floor (60 of 60
     perturbed starts each, BDF2 and BE; the Newton correction there is 1.2e-13 / 4e-14 in u~,
     2.7e-7 / 8.0e-6 in S, whose values reach 1.6), and the run reaches the steady solver's
@@ -458,12 +458,12 @@ def test_tiny_first_step_from_a_nearby_state_reaches_steady(coarse, flow60, defa
 
 
 def test_a_stalled_line_search_is_not_a_step(flow60) -> None:
-    """Regression: from the steady state with H cut to 0.9 of it, BDF2 with a first step of 1
-    extrapolated a predictor (dt 16 at t~ 5) where Newton's backtracking line search found no
-    acceptable step; PETSc then reports CONVERGED_SNORM_RELATIVE after 0 iterations with the
-    guess unchanged (residual 6e3), the step was accepted with a zero error estimate (corrector =
-    predictor), and the run blew up (T* overflow in evaluate() at t~ 341).  BorderedSystem.solve
-    now takes such an ending as a failed solve, and the run is steady (31 steps + 8 rejected)."""
+    """From the steady state with H cut to 0.9 of it, BDF2 with a first step of 1 extrapolates
+    a predictor (dt 16 at t~ 5) where Newton's backtracking line search finds no acceptable
+    step; PETSc then reports CONVERGED_SNORM_RELATIVE after 0 iterations with the guess
+    unchanged (residual 6e3).  Taken as a step, with a zero error estimate (corrector =
+    predictor), it blows the run up (T* overflow at t~ 341); BorderedSystem.solve takes such an
+    ending as a failed solve, and the run is steady (31 steps + 8 rejected)."""
     flow60.rest(TABLE3_H)
     assert _guarded_run(flow60, "bdf2")[0].steady
     flow60.model.set_scalar("H", 0.9 * TABLE3_H)
