@@ -14,6 +14,11 @@ import pytest
 TABLE3_DEPTH = 9.89
 
 
+def rel(a: float, b: float) -> float:
+    """|a - b| / |b|: how far a is from the reference b, relative to it."""
+    return abs(a - b) / abs(b)
+
+
 @dataclass
 class Steady:
     """One located steady state: the evaluate() values, the nodal profiles and the inputs."""

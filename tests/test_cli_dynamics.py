@@ -13,6 +13,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import rel
 
 import granflow_fem.io.console
 from granflow_fem.app import main as cli
@@ -31,9 +32,6 @@ def _main(capsys, argv):
     out, err = capsys.readouterr()
     return code, out, err
 
-
-def _rel(a: float, b: float) -> float:
-    return abs(a - b) / abs(b)
 
 
 def test_transient_from_rest_json_xdmf_csv(coarse, capsys, tmp_path, monkeypatch) -> None:
@@ -56,8 +54,8 @@ def test_transient_from_rest_json_xdmf_csv(coarse, capsys, tmp_path, monkeypatch
     assert TRANSIENT_KEYS <= set(data)
     assert data["steady"] is True and data["reason"] == "steady"
     assert isinstance(data["steps"], int) and isinstance(data["rejected_steps"], int)
-    assert _rel(data["mdot"], coarse.values["mdot"]) < 1e-6
-    assert _rel(data["depth"], 9.89) < 1e-6
+    assert rel(data["mdot"], coarse.values["mdot"]) < 1e-6
+    assert rel(data["depth"], 9.89) < 1e-6
     assert data["mass_error"] < 1e-12
     assert data["steady_residual"] < 1e-9
     steps = data["steps"]
@@ -99,7 +97,7 @@ def test_transient_from_a_profile_csv(coarse, capsys, tmp_path) -> None:
     assert code == 0, err
     data = json.loads(out)
     assert data["steady"] and data["steps"] < 10
-    assert _rel(data["mdot"], coarse.values["mdot"]) < 1e-6
+    assert rel(data["mdot"], coarse.values["mdot"]) < 1e-6
 
 
 def test_transient_checkpoint_restart_bit_for_bit(coarse, capsys, tmp_path) -> None:
@@ -173,8 +171,8 @@ def test_stability_json_against_dense_eigenvalues(coarse, capsys, settled_flow,
     eig = np.array([e["real"] + 1j * e["imag"] for e in data["eigenvalues"]])
     assert len(eig) == 6 and np.all(np.diff(eig.real) <= 0)
     assert data["growth_rate"] == eig[0].real
-    assert _rel(data["holdup"], coarse.values["holdup"]) < 1e-9
-    assert _rel(data["mdot"], coarse.values["mdot"]) < 1e-9
+    assert rel(data["holdup"], coarse.values["holdup"]) < 1e-9
+    assert rel(data["mdot"], coarse.values["mdot"]) < 1e-9
 
     flow = settled_flow(coarse)                        # the same state, independently
     J, M = flow.integrator.linearization()

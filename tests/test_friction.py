@@ -20,6 +20,7 @@ from decimal import Decimal, getcontext
 
 import numpy as np
 import pytest
+from conftest import rel
 
 from granflow_fem.physics import closures as cl
 from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON as paper
@@ -32,9 +33,6 @@ from granflow_fem.core.parameters import DEFAULT_EPS, make_parameters
 DEPTH = 9.89                                  # Table 3
 KEYS = ("mdot", "u_surface", "u_slip", "T_base")
 
-
-def rel(a: float, b: float) -> float:
-    return abs(a - b) / abs(b)
 
 
 # --- the smooth max and the Coulomb excess ---------------------------------------------------

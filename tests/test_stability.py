@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from conftest import rel
 
 from granflow_fem.chute.steady import Chute
 from granflow_fem.solvers.continuation import Point
@@ -174,9 +175,6 @@ def perturb(br: Traced, X: np.ndarray, fed: bool = False, noise: float = 1e-4,
     return Perturbed(sigma, growth, start, flow.observe(), steady, distance, Xs)
 
 
-def _rel(a: float, b: float) -> float:
-    return abs(a - b) / abs(b)
-
 
 # --- SLEPc against dense QZ ---------------------------------------------------------------
 @pytest.mark.parametrize("case", [("fig7a", 9.89, 2, False), ("fig7a", 5.5, 1, False),
@@ -216,9 +214,9 @@ def test_closed_stable_state_decays_at_sigma(branches, case) -> None:
     br = branches[name]
     run = perturb(br, br.state(depth, segment))
     assert run.sigma.real < 0 and abs(run.sigma.imag) < 1e-9
-    assert _rel(run.growth, run.sigma.real) < GROWTH_RTOL, (run.growth, run.sigma)
+    assert rel(run.growth, run.sigma.real) < GROWTH_RTOL, (run.growth, run.sigma)
     assert run.steady
-    assert _rel(run.end["mdot"], run.start["mdot"]) < 1e-6
+    assert rel(run.end["mdot"], run.start["mdot"]) < 1e-6
     assert abs(run.end["depth"] - depth) < 1e-5 * depth
     assert run.distance < 1e-5
     assert run.end["mass_error"] < 1e-12
@@ -233,14 +231,14 @@ def test_closed_unstable_state_grows_at_sigma_and_leaves(branches, case) -> None
     br = branches[name]
     run = perturb(br, br.state(depth, segment))
     assert run.sigma.real > 0 and abs(run.sigma.imag) < 1e-9
-    assert _rel(run.growth, run.sigma.real) < GROWTH_RTOL, (run.growth, run.sigma)
+    assert rel(run.growth, run.sigma.real) < GROWTH_RTOL, (run.growth, run.sigma)
     assert run.steady
     end = run.end
     assert end["holdup"] == run.start["holdup"] and end["mass_error"] < 1e-12
-    assert _rel(end["mdot"], run.start["mdot"]) > 0.1 and run.distance > 0.1   # another state
+    assert rel(end["mdot"], run.start["mdot"]) > 0.1 and run.distance > 0.1   # another state
     other = br.nearest_steady(end["depth"], end["holdup"])
-    assert _rel(other["holdup"], end["holdup"]) < 1e-6
-    assert _rel(other["mdot"], end["mdot"]) < 1e-6
+    assert rel(other["holdup"], end["holdup"]) < 1e-6
+    assert rel(other["mdot"], end["mdot"]) < 1e-6
     assert br.closed.growth_rates(nev=2)[0].real < 0             # the state it went to
 
 
@@ -249,10 +247,10 @@ def test_fed_stable_state_decays_at_sigma(fig7a) -> None:
     """Lower branch of Fig 7a (h/d 4.5, below the mdot* maximum): hold-up and profiles return."""
     run = perturb(fig7a, fig7a.state(4.5, 0), fed=True, dH=1e-4)
     assert run.sigma.real < 0 and abs(run.sigma.imag) < 1e-9
-    assert _rel(run.growth, run.sigma.real) < GROWTH_RTOL, (run.growth, run.sigma)
+    assert rel(run.growth, run.sigma.real) < GROWTH_RTOL, (run.growth, run.sigma)
     assert run.steady
-    assert _rel(run.end["holdup"], run.start["holdup"]) < 1e-6
-    assert _rel(run.end["mdot"], run.start["mdot"]) < 1e-6
+    assert rel(run.end["holdup"], run.start["holdup"]) < 1e-6
+    assert rel(run.end["mdot"], run.start["mdot"]) < 1e-6
     assert run.distance < 1e-5
 
 
@@ -267,15 +265,15 @@ def test_fed_unstable_beyond_mdot_max_where_closed_is_stable(fig6a) -> None:
     assert fig6a.closed.growth_rates(nev=2)[0].real < 0
     run = perturb(fig6a, X, fed=True, noise=1e-5, dH=-1e-4)
     assert run.sigma.real > 0 and abs(run.sigma.imag) < 1e-9
-    assert _rel(run.growth, run.sigma.real) < GROWTH_RTOL, (run.growth, run.sigma)
+    assert rel(run.growth, run.sigma.real) < GROWTH_RTOL, (run.growth, run.sigma)
     assert run.steady
     end = run.end
-    assert _rel(end["mdot"], run.start["mdot"]) < 1e-6          # mdot* = feed again
+    assert rel(end["mdot"], run.start["mdot"]) < 1e-6          # mdot* = feed again
     assert end["depth"] < peak < depth                           # jumped below the maximum
     assert end["mass_error"] < 1e-12
     other = fig6a.nearest_steady(end["depth"], end["holdup"])
-    assert _rel(other["holdup"], end["holdup"]) < 1e-6
-    assert _rel(other["mdot"], end["mdot"]) < 1e-6
+    assert rel(other["holdup"], end["holdup"]) < 1e-6
+    assert rel(other["mdot"], end["mdot"]) < 1e-6
     assert fig6a.fed.growth_rates(nev=2)[0].real < 0
 
 
@@ -285,7 +283,7 @@ def test_fed_unstable_on_middle_branch_grows_at_sigma(fig7a) -> None:
     jump to the upper branch costs ~10 s of Newton failures at the onset of friction."""
     run = perturb(fig7a, fig7a.state(5.5, 1), fed=True, dH=1e-4, settle=False)
     assert run.sigma.real > 0 and abs(run.sigma.imag) < 1e-9
-    assert _rel(run.growth, run.sigma.real) < GROWTH_RTOL, (run.growth, run.sigma)
+    assert rel(run.growth, run.sigma.real) < GROWTH_RTOL, (run.growth, run.sigma)
 
 
 # --- sign changes along the branches ----------------------------------------------------------
@@ -321,7 +319,7 @@ def test_fig7a_sign_changes_at_holdup_and_mdot_extrema(fig7a) -> None:
         for s0, (se, fe) in zip(zeros, ext):
             step = spacing[np.searchsorted(s, s0) - 1]
             assert abs(s0 - se) < 0.5 * step, (s0, se, step)       # measured <= 0.26 step
-            assert _rel(np.interp(s0, s, f), fe) < 5e-3            # measured <= 1.5e-3
+            assert rel(np.interp(s0, s, f), fe) < 5e-3            # measured <= 1.5e-3
             assert abs(s0 - se) < 0.25 * min(abs(s0 - so) for so, _ in ext_other)
     (_, H_max), (_, H_min) = _extrema(s, H)
     (_, m_max), (_, m_min) = _extrema(s, mdot)

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import rel
 
 from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON as paper
 from granflow_fem.discretize.model import Discretization
@@ -119,9 +120,6 @@ class Reconstruction:
 def rec(table3):
     return Reconstruction(table3)
 
-
-def rel(a, b):
-    return abs(a - b) / abs(b)
 
 
 # --- (a) Table 3 --------------------------------------------------------------------------------

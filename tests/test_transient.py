@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import rel
 
 from granflow_fem.chute.transient import ChuteFlow
 from granflow_fem.discretize.model import ChuteModel, Discretization
@@ -19,9 +20,6 @@ from granflow_fem.solvers.timestep import SCHEMES, StepPolicy
 
 COARSE = 60
 
-
-def _rel(a: float, b: float) -> float:
-    return abs(a - b) / abs(b)
 
 
 def _flow(state, fed: bool = False) -> ChuteFlow:
@@ -32,8 +30,8 @@ def _check_reached(flow: ChuteFlow, state, res) -> None:
     """flow's current state is the steady state ``state`` of the steady solver."""
     obs = flow.observe()
     assert res.steady and res.reason == "steady", res.reason
-    assert _rel(obs["mdot"], state.values["mdot"]) < 1e-6, (obs["mdot"], state.values["mdot"])
-    assert _rel(obs["depth"], state.values["depth"]) < 1e-6
+    assert rel(obs["mdot"], state.values["mdot"]) < 1e-6, (obs["mdot"], state.values["mdot"])
+    assert rel(obs["depth"], state.values["depth"]) < 1e-6
     assert obs["mass_error"] < 1e-12
     assert flow.steady_residual() < 1e-9
     prof = flow.model.profiles()
@@ -74,7 +72,7 @@ def test_arkimex_from_a_nearby_state(coarse, coarse_flow) -> None:
     H = coarse.values["holdup"]
     coarse_flow.rest(0.99 * H)
     assert coarse_flow.run("ts-pseudo").steady
-    assert _rel(coarse_flow.observe()["mdot"], coarse.values["mdot"]) > 1e-3    # elsewhere
+    assert rel(coarse_flow.observe()["mdot"], coarse.values["mdot"]) > 1e-3    # elsewhere
     coarse_flow.model.set_scalar("H", H)
     coarse_flow.reset()
     res = coarse_flow.run("ts-arkimex", policy=StepPolicy(dt=0.1))
@@ -160,4 +158,4 @@ def test_fed_chute_settles_at_the_feed_rate(coarse) -> None:
     flow.set_feed(coarse.values["mdot"], relax=10.0)
     res = flow.run("bdf2")
     _check_reached(flow, coarse, res)
-    assert _rel(flow.model.scalar("H"), coarse.values["holdup"]) < 1e-6
+    assert rel(flow.model.scalar("H"), coarse.values["holdup"]) < 1e-6

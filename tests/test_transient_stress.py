@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import rel
 
 from granflow_fem.chute.transient import ChuteFlow
 from granflow_fem.discretize.model import ChuteModel, Discretization
@@ -39,9 +40,6 @@ WALL_LIMIT_S = 120.0               # per run: a run still going after this is a 
 class Hang(RuntimeError):
     """A run exceeded the wall-clock guard."""
 
-
-def _rel(a: float, b: float) -> float:
-    return abs(a - b) / abs(b)
 
 
 def _field_dofs(model: ChuteModel, i: int) -> np.ndarray:
@@ -140,8 +138,8 @@ def default_run(coarse, flow60) -> dict:
 def _check_steady_solver_state(flow: ChuteFlow, state, tol: float = 1e-6,
                                residual: float = 1e-9) -> None:
     obs = flow.observe()
-    assert _rel(obs["mdot"], state.values["mdot"]) < tol, (obs["mdot"], state.values["mdot"])
-    assert _rel(obs["depth"], state.values["depth"]) < tol
+    assert rel(obs["mdot"], state.values["mdot"]) < tol, (obs["mdot"], state.values["mdot"])
+    assert rel(obs["depth"], state.values["depth"]) < tol
     assert flow.steady_residual() < residual
     prof = flow.model.profiles()
     for key in ("nu", "u", "T"):
@@ -319,13 +317,13 @@ def test_far_from_equilibrium_starts_end_steady_or_cleanly(plane, theory) -> Non
         mdot = flow.observe()["mdot"]
         assert _polish(flow) < 1e-10, msg
         settled[kind] = flow.observe()["mdot"]
-        print(f"; Newton distance {distance:.1e}, mdot* {_rel(mdot, settled[kind]):.1e} from the "
+        print(f"; Newton distance {distance:.1e}, mdot* {rel(mdot, settled[kind]):.1e} from the "
               f"polished state", end="")
-        assert _rel(mdot, settled[kind]) < 1e-8, (msg, mdot, settled[kind])
+        assert rel(mdot, settled[kind]) < 1e-8, (msg, mdot, settled[kind])
         assert flow.steady_residual() < 1e-9
     assert len(settled) == 3           # measured: all three steady
     ref = settled["rest"]
-    assert all(_rel(v, ref) < 1e-9 for v in settled.values()), settled
+    assert all(rel(v, ref) < 1e-9 for v in settled.values()), settled
 
 
 @pytest.mark.parametrize("plane", ["smooth", "rough"])
@@ -349,7 +347,7 @@ def test_inconsistent_dense_start_is_made_consistent(plane) -> None:
     dense_end = flow.observe()["mdot"]
     flow.rest(H)
     assert _guarded_run(flow, "bdf2")[0].steady
-    assert _rel(dense_end, flow.observe()["mdot"]) < 1e-6
+    assert rel(dense_end, flow.observe()["mdot"]) < 1e-6
     assert mass < 1e-12
 
 
@@ -373,8 +371,8 @@ def test_huge_and_tiny_first_steps_reach_the_same_state(coarse, flow60, default_
     mdot = flow60.observe()["mdot"]
     print(f"\n  {scheme} dt {policy.dt:g}: {res.steps} steps + {res.rejected_steps} rejected, "
           f"first accepted {res.history[0].dt:.3g}, "
-          f"mdot* {_rel(mdot, default_run['obs']['mdot']):.1e} from the default run", end="")
-    assert _rel(mdot, default_run["obs"]["mdot"]) < 1e-6
+          f"mdot* {rel(mdot, default_run['obs']['mdot']):.1e} from the default run", end="")
+    assert rel(mdot, default_run["obs"]["mdot"]) < 1e-6
     _check_steady_solver_state(flow60, coarse)
 
 
@@ -406,7 +404,7 @@ def test_huge_first_step_from_a_nearby_state_is_taken(coarse, flow60, default_ru
     res, _ = _guarded_run(flow60, scheme, policy=StepPolicy(dt=1e4, dt_max=1e6))
     assert res.steady, res.reason
     assert res.history[0].dt == 1e4 and res.steps < 20
-    off = _rel(flow60.observe()["mdot"], default_run["obs"]["mdot"])
+    off = rel(flow60.observe()["mdot"], default_run["obs"]["mdot"])
     print(f"\n  {scheme} dt 1e4 from 0.98 H: {res.steps} steps + {res.rejected_steps} rejected, "
           f"steps {[float(f'{r.dt:.3g}') for r in res.history]}, mdot* {off:.1e} from the "
           "default run", end="")
@@ -446,7 +444,7 @@ def test_tiny_first_step_from_a_nearby_state_reaches_steady(coarse, flow60, defa
     assert res.history[0].dt == dt and res.rejected_steps == 0 and res.steps < 60, \
         (res.history[0].dt, res.rejected_steps, res.steps)
     floor, fnorm, its = first[0]
-    off = _rel(flow60.observe()["mdot"], default_run["obs"]["mdot"])
+    off = rel(flow60.observe()["mdot"], default_run["obs"]["mdot"])
     print(f"\n  {scheme} dt {dt:g} from 0.98 H: {res.steps} steps + {res.rejected_steps} rejected; "
           f"first step: floor {floor:.3g}, residual {fnorm:.3g} after {its} Newton iterations; "
           f"mdot* {off:.1e} from the default run", end="")
@@ -489,7 +487,7 @@ def test_long_run_keeps_the_holdup_and_the_steady_state(coarse, flow60, scheme) 
 
     def record(rec) -> None:
         if rec.t > 3000.0:
-            late.append(_rel(flow60.observe()["mdot"], ref))
+            late.append(rel(flow60.observe()["mdot"], ref))
 
     res, mass = _guarded_run(flow60, scheme, on_step=record, t_final=1e4, until_steady=False,
                              max_steps=20000)
