@@ -7,9 +7,27 @@ test that needs a steady state takes it from here.
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 
 import pytest
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Every session starts from an empty walk table of its own (the cold start's cache,
+    chute.steady.WALKS): a test's numbers never depend on what earlier runs on this machine
+    cached; subprocesses inherit it through GRANFLOW_CACHE."""
+    if "GRANFLOW_CACHE" not in os.environ:
+        config._granflow_cache = tempfile.mkdtemp(prefix="granflow-test-cache-")
+        os.environ["GRANFLOW_CACHE"] = config._granflow_cache
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    if getattr(config, "_granflow_cache", None):
+        shutil.rmtree(config._granflow_cache, ignore_errors=True)
+        del os.environ["GRANFLOW_CACHE"]
 
 TABLE3_DEPTH = 9.89
 

@@ -42,7 +42,9 @@ THIN_TARGETS = {"depth": 3.0, "H": 1.0}
 FOLD_MARGIN = 0.02
 MIN_SLOPE = 0.05
 MESH_ERROR = 2e-3
-WALKS = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "granflow" / "walks"
+# the walk table's folder: $GRANFLOW_CACHE/walks, else the user's cache
+WALKS = (Path(os.environ["GRANFLOW_CACHE"]) if os.environ.get("GRANFLOW_CACHE") else
+         Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "granflow") / "walks"
 # the package source: a walk is valid only for the code that took it
 _SOURCE = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(
     Path(__file__).parents[1].rglob("*.py")))).hexdigest()
