@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test demos bench bench-sweep constraints clean
+.PHONY: venv demo test demos bench bench-sweep docker-check constraints clean
 
 venv: $(STAMP)
 
@@ -48,6 +48,17 @@ bench: venv
 bench-sweep: venv
 	$(BIN)/python benchmarks/sweep_scaling.py
 	$(BIN)/python benchmarks/docs_numbers.py
+
+# build the Docker image and run the main demo and the tests in it, as a user would; where no
+# Docker daemon answers (this project's machines), say so in one line and succeed
+docker-check:
+	@if ! docker info >/dev/null 2>&1; then \
+	  echo "make docker-check: no Docker daemon answers here; skipped"; \
+	else \
+	  docker build -t granflow . \
+	  && mkdir -p out && docker run --rm --user "$$(id -u):$$(id -g)" -v "$$PWD/out:/app/out" granflow \
+	  && docker run --rm granflow make test; \
+	fi
 
 # pin what the working .venv has (every package but this one) for make venv and the Dockerfile
 constraints: venv
