@@ -280,3 +280,19 @@ def test_holdup_solve_returns_table3_depth(steady, table3):
     assert rel(sol.values["mdot"], mdot) < 1e-6
     picked = sol.candidates[sol.index]
     assert all(abs(picked["mdot"] - mdot) <= abs(c["mdot"] - mdot) for c in sol.candidates)
+
+
+def test_one_vocabulary_for_the_hold_up(table3) -> None:
+    """The Python API takes "holdup" as the command line and the CSV/JSON keys do, and its
+    results carry mdot*, the hold-up and the depth as attributes: Chute.solve's Solution and
+    ChuteFlow.run's result."""
+    from granflow_fem.chute.steady import Chute
+    from granflow_fem.chute.transient import ChuteFlow
+
+    chute = Chute(table3.params, table3.disc)
+    sol = chute.solve("holdup", table3.values["holdup"])
+    assert (sol.mdot, sol.holdup, sol.depth) == (sol.values["mdot"], sol.values["holdup"],
+                                                 sol.values["depth"])
+    assert rel(sol.mdot, table3.values["mdot"]) < 1e-9
+    run = ChuteFlow(chute.model).run(t_final=1.0, until_steady=False)
+    assert run.mdot == pytest.approx(sol.mdot, rel=1e-9) and run.holdup == sol.holdup

@@ -60,6 +60,21 @@ class Solution:
     candidates: list[dict]
     error_estimate: float | None = None     # relative, of mdot* (solve_to_tolerance)
 
+    @property
+    def mdot(self) -> float:
+        """mdot* = mdot/(rho_p sqrt(g d^3)) of the state."""
+        return self.values["mdot"]
+
+    @property
+    def holdup(self) -> float:
+        """The hold-up H = mass per unit area/(rho_p d) of the state."""
+        return self.values["holdup"]
+
+    @property
+    def depth(self) -> float:
+        """The depth h/d of the state."""
+        return self.values["depth"]
+
 
 @dataclass
 class Traced:
@@ -291,7 +306,8 @@ class Chute:
 
     def solve(self, parameter: str, target: float, near_mdot: float | None = None,
               search_to: float | None = None, walk: bool = False) -> Solution:
-        """The steady state at ``parameter`` = target ("H" or "depth"), from a cold start.
+        """The steady state at ``parameter`` = target ("depth", or "holdup": the scalar "H"),
+        from a cold start.
 
         The depth branch is traced from a thin layer (:meth:`start`; or read, as far as an
         earlier solve of this chute traced it, from the walk table :meth:`_walk`, which gives
@@ -311,6 +327,7 @@ class Chute:
         returned where the coarse branch shows that they are the crossings the walk on this
         mesh finds; elsewhere this mesh's branch is traced.
         """
+        parameter = {"holdup": "H"}.get(parameter, parameter)
         if parameter not in ("H", "depth"):
             raise ValueError(f"solve at a depth or hold-up, not {parameter!r}")
         if not (math.isfinite(target) and target > 0):

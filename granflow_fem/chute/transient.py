@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,26 @@ BALANCE_TOL = 1e-6   # a start whose normal balance is off by more is made consi
 RELEASE_TIME = 1e4   # t~ a layer released from rest is followed (ChuteFlow.release),
 RELEASE_STEPS = 1000  # in at most this many steps,
 RELEASE_DT_MIN = 1e-6 # none shorter than this (else it cannot be followed)
+
+
+@dataclass
+class FlowResult(RunResult):
+    """A run of a chute: what the time stepper did and the state it ended in (``values``:
+    :meth:`ChuteFlow.observe`, with mdot*, the hold-up and the depth as attributes too)."""
+
+    values: dict = field(default_factory=dict)
+
+    @property
+    def mdot(self) -> float:
+        return self.values["mdot"]
+
+    @property
+    def holdup(self) -> float:
+        return self.values["holdup"]
+
+    @property
+    def depth(self) -> float:
+        return self.values["depth"]
 
 
 class ChuteFlow:
@@ -164,7 +185,7 @@ class ChuteFlow:
     def run(self, scheme: str = "bdf2", t_final: float = math.inf, until_steady: bool = True,
             steady_tol: float = 1e-9, policy: StepPolicy | None = None,
             on_step: Callable[[Record], None] | None = None, max_steps: int = 100000
-            ) -> RunResult:
+            ) -> FlowResult:
         """Integrate from the current state (see Integrator.run); a layer that deepens beyond
         RUNAWAY_DEPTH or whose velocity grows without bound ends the run as "runaway"."""
         integ = self.integrator
@@ -178,8 +199,9 @@ class ChuteFlow:
                 return f"runaway: depth {v['depth']:.4g}, mdot* {v['mdot']:.4g} at t~ = {integ.t:.6g}"
             return None
 
-        return integ.run(scheme, t_final, until_steady, steady_tol, policy, max_steps,
-                         on_step, stop)
+        res = integ.run(scheme, t_final, until_steady, steady_tol, policy, max_steps, on_step,
+                        stop)
+        return FlowResult(**vars(res), values=self.observe())
 
     def settle(self) -> int:
         """Newton on the steady problem (rates zero) from the current state, at the current H
