@@ -25,6 +25,8 @@ import hashlib
 import inspect
 import marshal
 import math
+from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Any, Callable
 
 import numpy as np
@@ -117,11 +119,16 @@ class ClosureSet:
         name: the set's name (in metadata and cache keys).
         file: the model file it was loaded from, or None.
         text: that file's text, or None.
+        constants: the constants its closures read (``self.constants["e"]``), fixed when it
+            is made (the closure menu's, :mod:`granflow_fem.physics.menu`).
+        selection: the menu's closures it was made of, family -> names (empty: none).
     """
 
     name: str = "lun-johnson-jackson"
     file: str | None = None
     text: str | None = None
+    constants: Mapping[str, float] = MappingProxyType({})
+    selection: Mapping[str, list[str]] = MappingProxyType({})
 
     # --- radial distribution ---------------------------------------------------------------------
     def g0(self, nu, nu0):
@@ -251,16 +258,23 @@ class ClosureSet:
 
     # --- identity --------------------------------------------------------------------------------
     def replace(self, name: str, file: str | None = None, text: str | None = None,
+                constants: Mapping[str, float] | None = None,
+                selection: Mapping[str, list[str]] | None = None,
                 **closures: Callable) -> "ClosureSet":
         """A set named ``name`` with the given closures in place of this set's.
 
         Each function takes the arguments of the closure it replaces, by the same names
         (:func:`signature_of`), optionally after a first argument ``self``: the set, through
         which it reaches the other closures (``self.g0(nu, nu0)``).  ``file`` and ``text``
-        record a model file the closures come from.  TypeError for an unknown name, something
-        not callable or a wrong signature.
+        record a model file the closures come from, ``constants`` and ``selection`` (kept from
+        this set when not given) the menu's.  TypeError for an unknown name, something not
+        callable or a wrong signature.
         """
         attrs: dict[str, Any] = {"name": name, "file": file, "text": text}
+        if constants is not None:
+            attrs["constants"] = MappingProxyType(dict(constants))
+        if selection is not None:
+            attrs["selection"] = MappingProxyType({k: list(v) for k, v in selection.items()})
         for key, fn in closures.items():
             attrs[key] = fn if takes_self(key, fn) else staticmethod(fn)
         return type(f"ClosureSet[{name}]", (type(self),), attrs)()
@@ -274,20 +288,29 @@ class ClosureSet:
             if self.file is None or code is None or code.co_filename != self.file:
                 digest.update(_source(fn))
         digest.update((self.text or "").encode())
+        if self.constants:
+            digest.update(repr(sorted(self.constants.items())).encode())
         return digest.hexdigest()
 
     def fingerprint(self) -> str:
-        """sha256 (hex) of the name and the definitions: the source of every closure, and for
-        those of a model file the file's text (stable across runs; a key of caches)."""
+        """sha256 (hex) of the name and the definitions: the source of every closure, for
+        those of a model file the file's text, and the constants (stable across runs; a key of
+        caches)."""
         return self._fingerprint
 
     def metadata(self) -> dict:
         """The set's name and a sha256 (hex) of its definitions, for results and checkpoints:
-        of the model file's text (with "file") for a loaded set, else :meth:`fingerprint`."""
+        of the model file's text (with "file") for a loaded set, else :meth:`fingerprint`; for
+        a set of the menu also its closures by family and the constants they hold."""
         if self.text is None:
-            return {"name": self.name, "sha256": self.fingerprint()}
-        return {"name": self.name, "file": self.file,
-                "sha256": hashlib.sha256(self.text.encode()).hexdigest()}
+            out = {"name": self.name, "sha256": self.fingerprint()}
+        else:
+            out = {"name": self.name, "file": self.file,
+                   "sha256": hashlib.sha256(self.text.encode()).hexdigest()}
+        if self.selection:
+            out["closures"] = {k: list(v) for k, v in self.selection.items()}
+            out["constants"] = dict(self.constants)
+        return out
 
     def __repr__(self) -> str:
         return f"<closure set {self.name!r} {self.fingerprint()[:12]}>"
