@@ -25,7 +25,7 @@ import numpy as np
 from .. import __version__, _interrupted_at_start_up, load_solver_stack
 from ..io.console import emit
 from ..io.xdmf import load_h5py
-from . import analytic, atlas, branch, stability, steady, transient
+from . import analytic, atlas, branch, closures, stability, steady, transient
 from .options import (EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE, _SIGNALS, Failed,
                       _common_checks, _interrupted, _params, _subcommand, _where)
 
@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"granflow {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    for command in (steady, branch, analytic, transient, stability):
+    for command in (steady, branch, analytic, transient, stability, closures):
         command.add_arguments(sub)
     atlas.add_arguments(_subcommand(
         sub, lambda a: atlas.command(a, _params(a)), "atlas", "regime atlas: fold and extremum "

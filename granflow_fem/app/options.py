@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 
 from ..core.errors import ParameterError
 from ..core.parameters import (CONTINUATION, PLANES, REGISTRY, THEORIES, UNITS, Parameters,
-                               make_parameters, option_specs)
+                               continuation, make_parameters, option_specs)
 
 _SIGNALS: list[int] = []     # SIGINT/SIGTERM received (PETSc wraps the KeyboardInterrupt)
 
@@ -64,15 +64,48 @@ def _where(args: argparse.Namespace) -> str:
 
 
 def _closures(args: argparse.Namespace):
-    """The closure set of --model, loaded once per run (a file that cannot be used is a
-    ModelFileError: exit 2, one line naming the file and the function), else the paper's."""
+    """The closure set of the run, made once: the paper's, with the menu's closures of
+    --closures (or of the model file's CLOSURES) in place of its own, under those of --model
+    (a file that cannot be used is a ModelFileError, an unknown closure or family a
+    ParameterError: exit 2, one line).  The menu's constants (e, nu_min, ...) are the run's
+    parameters; a run that varies one of them is refused."""
     if getattr(args, "_closures", None) is None:
         from ..physics.closures import LUN_JOHNSON_JACKSON
+        from ..physics.menu import continued_constants, select
         from ..physics.modelfile import load_model
 
+        given = getattr(args, "closures", None)
+
+        def menu(text: str, base=LUN_JOHNSON_JACKSON):
+            _check(given is None or text is given, f"--closures {given} and the model file's "
+                   f"CLOSURES = {text!r} both select closures; give one of them")
+            chosen = select(text, _params(args), base)
+            varied = set(_varied(args))
+            bound = continued_constants(chosen, varied)
+            _check(not bound, f"--closures {text}: its closures hold {', '.join(bound)} fixed "
+                   f"at the run's start; a run that varies {', '.join(sorted(varied))} cannot "
+                   "use them")
+            return chosen
+
+        base = LUN_JOHNSON_JACKSON if given is None else menu(given)
         model = getattr(args, "model", None)
-        args._closures = LUN_JOHNSON_JACKSON if model is None else load_model(model)
+        args._closures = base if model is None else load_model(model, base, menu)
     return args._closures
+
+
+def _varied(args: argparse.Namespace) -> list[str]:
+    """The Parameters fields a run varies: a branch's --parameter, an atlas' --over and
+    --sweep (a name that is no continuation label is taken as the field it names)."""
+    sweep = getattr(args, "sweep", None)
+    names = [getattr(args, "parameter", None), getattr(args, "over", None),
+             sweep.partition("=")[0] if sweep else None]
+    fields = []
+    for name in filter(None, names):
+        try:
+            fields.append(continuation(name).field or "")
+        except ValueError:
+            fields.append(name)
+    return [f for f in fields if f]
 
 
 # --- exit statuses and failures -----------------------------------------------------------------
@@ -126,7 +159,7 @@ def _common_checks(args: argparse.Namespace) -> None:
            "particle diameters")
     near = getattr(args, "near_mdot", None)
     _check(near is None or math.isfinite(near), f"near-mdot = {near} must be finite")
-    if getattr(args, "model", None) is not None:     # a bad model file is refused before any work
+    if getattr(args, "model", None) or getattr(args, "closures", None):   # refused before any work
         _closures(args)
 
 
@@ -148,6 +181,9 @@ def _subcommand(sub, func: Callable[[argparse.Namespace], int], name: str, help:
     if mesh:
         p.add_argument("--model", metavar="FILE", help="a Python file of closures that replace "
                        "the paper's (docs/model.md §10, 'A model of your own')")
+        p.add_argument("--closures", metavar="FAMILY=NAME[,...]", help="closures of the menu "
+                       "in place of the paper's, e.g. radial=CarnahanStarling,viscosity=Gidaspow "
+                       "(granflow closures lists them; docs/closures.md)")
         p.add_argument("--cells", type=int, default=CELLS, help="cells in the mass coordinate "
                        f"(default {CELLS}, at most {MAX_CELLS})")
         p.add_argument("--degree", type=int, default=2, choices=[1, 2, 3], help="Lagrange degree")

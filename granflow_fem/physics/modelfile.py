@@ -7,7 +7,9 @@ with the arguments of the closure it replaces, by the same names, optionally aft
 set, to call the other closures: ``self.g0(nu, nu0)``).  Every closure it does not define stays
 the paper's, and the paper's closures built on one it replaces use the replacement (a new g0
 changes f1, f2, f3, f5, the bulk viscosity and the wall laws).  ``NAME = "..."`` names the set
-(default: the file's stem); functions whose names start with "_" are helpers.  For example::
+(default: the file's stem); functions whose names start with "_" are helpers;
+``CLOSURES = "radial=CarnahanStarling,..."`` puts closures of the menu
+(:mod:`granflow_fem.physics.menu`) under the file's.  For example::
 
     NAME = "carnahan-starling"
 
@@ -30,13 +32,14 @@ import difflib
 import math
 import numbers
 import types
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import ufl
 import basix.ufl
 
-from ..core.errors import ModelFileError
+from ..core.errors import ModelFileError, ParameterError
 from ..core.parameters import Parameters
 from .closures import CLOSURES, LUN_JOHNSON_JACKSON, ClosureSet, signature_of, takes_self
 
@@ -45,9 +48,11 @@ PROBE_UFL_EVERY = 8        # every 8th of them is also evaluated as a UFL expres
 PROBE_RTOL = 1e-9          # numpy and UFL values must agree to this (relative to the largest)
 
 
-def load_model(path: Path | str, base: ClosureSet = LUN_JOHNSON_JACKSON) -> ClosureSet:
+def load_model(path: Path | str, base: ClosureSet = LUN_JOHNSON_JACKSON,
+               select: Callable[[str, ClosureSet], ClosureSet] | None = None) -> ClosureSet:
     """The closure set of the model file ``path``: ``base`` with the file's closures in place of
-    its own, checked by :func:`probe`.  Its name is the file's NAME or stem, its metadata the
+    its own, checked by :func:`probe`.  A file's CLOSURES selection is ``select(CLOSURES,
+    base)`` under them (the menu's selection with the run's parameters).  Its name is the file's NAME or stem, its metadata the
     file and the sha256 of its text.  ModelFileError (one line: the file, the function, what
     is wrong) for a file that cannot be used."""
     path = Path(path)
@@ -79,7 +84,16 @@ def load_model(path: Path | str, base: ClosureSet = LUN_JOHNSON_JACKSON) -> Clos
         raise ModelFileError(f"{where}: function {strays[0]} is not a closure ({hint}helpers "
                              f"start with _; closures: {', '.join(CLOSURES)})")
     closures = {k: namespace[k] for k in CLOSURES if k in namespace}
-    if not closures:
+    menu = namespace.get("CLOSURES")
+    if menu is not None:
+        if not (isinstance(menu, str) and select is not None):
+            raise ModelFileError(f"{where}: CLOSURES = {menu!r} must be a string FAMILY=NAME"
+                                 "[,...] read by the command line (--model)")
+        try:
+            base = select(menu, base)
+        except ParameterError as err:
+            raise ModelFileError(f"{where}: CLOSURES: {err}") from None
+    if not closures and menu is None:
         raise ModelFileError(f"{where}: defines no closure (one of {', '.join(CLOSURES)})")
     for key, fn in closures.items():
         try:
