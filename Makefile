@@ -32,7 +32,10 @@ test: venv
 # results.json, FRICTION.md, friction.json and *.png, then the numbers that README.md and
 # docs/performance.md quote from them (benchmarks/docs_numbers.py; about 13 minutes).  AUTO-07p
 # and gfortran come from apt-get when missing; where that is not possible the AUTO-07p part is
-# skipped with a one-line message.
+# skipped with a one-line message.  Then the OpenFOAM closure probe: probe.py reruns OpenFOAM's
+# closures into benchmarks/openfoam/reference.json (exit 3 with one line where OpenFOAM is not
+# installed: skipped, the stored reference is kept) and compare.py writes the menu's comparison
+# into REPORT.md and its mdot* table into docs/closures.md (about 1 minute).
 AUTO_DIR ?= /usr/lib/auto-07p
 bench: venv
 	@if ! command -v gfortran >/dev/null 2>&1 || ! ls $(AUTO_DIR)/lib/*.o >/dev/null 2>&1; then \
@@ -41,6 +44,8 @@ bench: venv
 	fi
 	AUTO_DIR=$(AUTO_DIR) $(BIN)/python benchmarks/work_precision.py
 	$(BIN)/python benchmarks/friction_limit.py
+	$(BIN)/python benchmarks/openfoam/probe.py || [ $$? -eq 3 ]
+	$(BIN)/python benchmarks/openfoam/compare.py
 	$(BIN)/python benchmarks/docs_numbers.py
 
 # the atlas sweep's speed-up on 2 MPI ranks against 1 in the same run (issue 13):
