@@ -62,7 +62,7 @@ from matplotlib.figure import Figure
 
 from granflow_fem.chute.steady import Chute
 from granflow_fem.chute.transient import ChuteFlow
-from granflow_fem.io.figures import plot_branch
+from granflow_fem.io.figures import plot_branch, plot_feed_jumps
 from granflow_fem.chute.branch import BranchRecorder, branch_growth
 from granflow_fem.io.xdmf import ProfileSeries
 from granflow_fem.io.tables import write_csv
@@ -179,7 +179,8 @@ print(f"downward jump: leaves the deep arc at mdot_feed = {jump_down:.4f}, local
 # ## 4. Results on disk
 #
 # The branch with its stability, the run, and the figure of depth against feed over the
-# steady branch.
+# steady branch: its three arcs named, the jumps at fixed feed drawn as arrows from the
+# maximum of $\dot m^*$ up to the deep arc (1 -> 2) and from the minimum down (3 -> 4).
 
 # +
 OUT.mkdir(parents=True, exist_ok=True)
@@ -188,32 +189,32 @@ write_csv(OUT / "fig7_hysteresis_branch.csv", ("depth", "holdup", "mdot", "growt
 RUN_COLUMNS = ("t", "feed", "depth", "holdup", "mdot")
 write_csv(OUT / "fig7_hysteresis_run.csv", RUN_COLUMNS, [dict(zip(RUN_COLUMNS, r)) for r in run])
 
-fig = Figure(figsize=(7.5, 5.5), layout="constrained")
+fig = Figure(figsize=(7, 5.4), layout="constrained")
 ax = fig.add_subplot()
 plot_branch(ax, branch["depth"], branch["mdot"], stable=stable, color="k", transpose=True,
-            label="steady branch, stable under flow-rate control",
-            unstable_label="steady branch, unstable")
+            label="steady, stable with the feed fixed",
+            unstable_label="steady, unstable with the feed fixed")
 ax.plot(feed[up], depth[up], color="tab:red", lw=1, label="fed chute, feed rising")
 ax.plot(feed[down], depth[down], color="tab:blue", lw=1, label="fed chute, feed falling")
-for kind, v in sorted(extremum.items()):
-    ax.plot(v["mdot"], v["depth"], "o", mfc="none", mec="k", ms=8)
-    ax.annotate(f"local {kind}imum {v['mdot']:.3f}", (v["mdot"], v["depth"]),
-                textcoords="offset points", fontsize=8, ha="left" if kind == "max" else "right",
-                xytext=(8, -12) if kind == "max" else (-8, 8))
-# the labels of the jumps sit in empty parts of the axes, with arrows to their points
-for x, y, color, marker, label_at, align in (
-        (jump_up, extremum["max"]["depth"], "tab:red", "^", (FEED_HIGH, 4.2), "right"),
-        (jump_down, extremum["min"]["depth"], "tab:blue", "v", (0.15, 8.0), "left")):
-    ax.plot(x, y, marker, color=color, ms=7)
-    ax.annotate(f"leaves the arc at {x:.3f}", (x, y), xytext=label_at, fontsize=8, ha=align,
-                color=color, arrowprops=dict(arrowstyle="->", color=color, lw=0.8))
+ax.plot(jump_up, extremum["max"]["depth"], "^", color="tab:red", ms=7,
+        label=f"leaves the shallow arc at feed {jump_up:.3f}")
+ax.plot(jump_down, extremum["min"]["depth"], "v", color="tab:blue", ms=7,
+        label=f"leaves the deep arc at feed {jump_down:.3f}")
 ax.set_xlabel(r"mass flow rate $\dot m^*$ (steady) / feed rate $\dot m^*_{feed}$ (fed chute)")
 ax.set_ylabel(r"depth $h/d$")
 ax.set_xlim(0, FEED_HIGH + 0.3)
 ax.set_ylim(0, 16)
-ax.set_title(f"Fed chute, smooth plane, 15 deg: feed ramped at {RAMP:g} per $\\tilde t$, "
-             f"$\\tilde L = {RELAX:g}$", fontsize=10)
-ax.legend(loc="upper left", fontsize=8)
+plot_feed_jumps(ax, branch["depth"], branch["mdot"], transpose=True,
+                peak=(extremum["max"]["depth"], extremum["max"]["mdot"]),
+                trough=(extremum["min"]["depth"], extremum["min"]["mdot"]),
+                colors=("tab:red", "tab:blue"))
+ax.text(0.015, 0.985, f"1: maximum of $\\dot m^*$, {extremum['max']['mdot']:.3f}\n"
+        f"2: deep arc at that $\\dot m^*$\n3: minimum of $\\dot m^*$, "
+        f"{extremum['min']['mdot']:.3f}\n4: shallow arc at that $\\dot m^*$",
+        transform=ax.transAxes, ha="left", va="top", fontsize=9, linespacing=1.4)
+ax.set_title(f"Fed chute, smooth plane, 15$^\\circ$: feed ramped at {RAMP:g} per $\\tilde t$, "
+             f"$\\tilde L = {RELAX:g}$", fontsize=11)
+ax.legend(loc="lower right", fontsize=9)
 fig.savefig(OUT / "fig7_hysteresis.png", dpi=130)
 # -
 

@@ -147,6 +147,93 @@ def plot_branch(ax: Axes, depth: np.ndarray, mdot: np.ndarray,
     ax.grid(True, alpha=0.3)
 
 
+def _arcs(mdot: np.ndarray) -> tuple[int, int]:
+    """Indices of the first local maximum of mdot* along the branch and of the next minimum."""
+    falls = np.flatnonzero(np.diff(mdot) < 0)
+    if not len(falls):
+        raise ValueError("mdot* never falls along the branch: no S, no hysteresis")
+    top = int(falls[0])
+    rises = np.flatnonzero(np.diff(mdot[top:]) > 0)
+    if not len(rises):
+        raise ValueError("mdot* does not rise again after its maximum: no deep arc")
+    return top, top + int(rises[0])
+
+
+def _label_arc(ax: Axes, x: np.ndarray, y: np.ndarray, text: str, at: float, side: int,
+               fontsize: float) -> None:
+    """``text`` beside the curve (x, y), at the fraction ``at`` of its length on screen, offset
+    along the normal to the left (side +1) or the right (-1) of the direction of travel."""
+    screen = ax.transData.transform(np.column_stack([x, y]))
+    length = np.r_[0.0, np.cumsum(np.hypot(*np.diff(screen, axis=0).T))]
+    i = min(int(np.searchsorted(length, at * length[-1])), len(x) - 2)
+    tangent = screen[i + 1] - screen[i]
+    normal = side * np.array([-tangent[1], tangent[0]]) / np.hypot(*tangent)
+    ax.annotate(text, (x[i], y[i]), textcoords="offset points", xytext=18 * normal,
+                ha="left" if normal[0] > 0.3 else "right" if normal[0] < -0.3 else "center",
+                va="bottom" if normal[1] > 0.3 else "top" if normal[1] < -0.3 else "center",
+                fontsize=fontsize, style="italic")
+
+
+def plot_feed_jumps(ax: Axes, depth: np.ndarray, mdot: np.ndarray,
+                    peak: tuple[float, float], trough: tuple[float, float],
+                    transpose: bool = False, colors: tuple[str, str] = ("0.3", "0.3"),
+                    fontsize: float = 9) -> list:
+    """The hysteresis of a fed chute on an S-shaped branch (section 4, figure 7a).
+
+    With the feed fixed (mdot* controlled, docs/model.md §6) the branch is stable up to the
+    local maximum of mdot* (the shallow arc), unstable between the maximum and the minimum
+    (the middle arc) and stable beyond the minimum (the deep, locked arc).  A feed raised past
+    the maximum makes the depth jump, at that mdot*, to the deep arc; lowered past the minimum,
+    back to the shallow arc.  This names the three arcs and draws the two jumps as arrows at
+    constant mdot*, with the corners of the loop numbered: 1 the maximum, 2 its landing on the
+    deep arc, 3 the minimum, 4 its landing on the shallow arc.  Call it after the axes limits
+    are set (the arc labels are placed on screen).
+
+    Args:
+        depth, mdot: the branch in branch order, shallow arc first, reaching the maximum's
+            mdot* on the deep arc.
+        peak, trough: (h/d, mdot*) of the located maximum and minimum of mdot*.
+        transpose: h/d against mdot* (as :func:`plot_branch`).
+        colors: of the upward and the downward jump.
+
+    Returns:
+        The two arrows (matplotlib Annotations), upward jump first.
+    """
+    depth, mdot = np.asarray(depth, float), np.asarray(mdot, float)
+    top, bottom = _arcs(mdot)
+    if mdot[-1] < peak[1]:
+        raise ValueError(f"the deep arc ends at mdot* {mdot[-1]:.4g}, below the maximum "
+                         f"{peak[1]:.4g}: the upward jump has nowhere to land")
+
+    def xy(d, m):
+        return (m, d) if transpose else (d, m)
+
+    landing_up = (float(np.interp(peak[1], mdot[bottom:], depth[bottom:])), peak[1])
+    landing_down = (float(np.interp(trough[1], mdot[:top + 1], depth[:top + 1])), trough[1])
+    arrows = []
+    for start, end, color in ((peak, landing_up, colors[0]), (trough, landing_down, colors[1])):
+        arrows.append(ax.annotate("", xy=xy(*end), xytext=xy(*start), arrowprops=dict(
+            arrowstyle="-|>", color=color, lw=1.6, mutation_scale=14, shrinkA=5, shrinkB=5)))
+    # each number away from its arrow and arcs: offsets in points in the (mdot*, h/d) plane
+    offsets = ((0, -12), (-8, 8), (-8, 6), (8, -8))
+    for number, (d, m), (dm, dd) in zip(range(1, 5), (peak, landing_up, trough, landing_down),
+                                        offsets):
+        dx, dy = (dm, dd) if transpose else (dd, dm)
+        ax.plot(*xy(d, m), "o", mfc="white", mec="k", ms=7, zorder=4)
+        ax.annotate(str(number), xy(d, m), textcoords="offset points", xytext=(dx, dy),
+                    ha="left" if dx > 0 else "right" if dx < 0 else "center",
+                    va="bottom" if dy > 0 else "top" if dy < 0 else "center",
+                    fontsize=fontsize, fontweight="bold")
+    # the sides: the shallow and middle arcs labelled on the right of the direction of travel
+    # in the (mdot*, h/d) plane, the deep arc on its left (mirrored in the (h/d, mdot*) plane)
+    flip = 1 if transpose else -1
+    for sl, text, at, side in ((slice(0, top + 1), "stable shallow arc", 0.55, -1),
+                               (slice(top, bottom + 1), "unstable middle arc", 0.5, -1),
+                               (slice(bottom, None), "stable deep (locked) arc", 0.35, 1)):
+        _label_arc(ax, *xy(depth[sl], mdot[sl]), text, at, flip * side, fontsize)
+    return arrows
+
+
 def plot_profiles(ax: Axes, marks: Sequence[Mark], quantity: str, label_each: bool = True,
                   legend: bool = False, label_y: float = 1.0, **style) -> None:
     """One profile of ``quantity`` (a key of ChuteModel.profiles()) against y/h per mark.
