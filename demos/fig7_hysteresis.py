@@ -9,7 +9,7 @@
 #   minimum and jumps back, a hysteresis loop between the two extrema of $\dot m^*$, not between
 #   the folds in $h/d$;
 # - the upward jump in space and time: one mesh over $(\tilde t, \tilde y)$ of every profile
-#   (`granflow_fem.spacetime`, written by meshio), and a pyvista picture of $\nu$ and $T^*$ over
+#   (`granflow_fem.io.spacetime`, written by meshio), and a picture of $\nu$ and $T^*$ over
 #   depth and time as the layer thickens and locks.
 #
 # Outputs in `$GRANFLOW_OUT` (default `out/`): `fig7_hysteresis.png`,
@@ -229,7 +229,8 @@ window = [(tt, pr) for tt, pr in frames if tt <= T_TURN
           and jump_up - 0.3 <= flow.feed(tt) <= steep_up + 0.3]
 jump_mesh = write_spacetime(OUT / "fig7_hysteresis_jump.vtu", window)
 picture = render_spacetime(jump_mesh, OUT / "fig7_hysteresis_spacetime.png", title=(
-    f"upward jump: feed {flow.feed(window[0][0]):.2f} -> {flow.feed(window[-1][0]):.2f}"))
+    f"upward jump, feed $\\dot m^*_{{feed}}$ {flow.feed(window[0][0]):.2f} $\\to$ "
+    f"{flow.feed(window[-1][0]):.2f}"))
 print(f"wrote {OUT / 'fig7_hysteresis.png'}, {picture.name} and fig7_hysteresis_jump.vtu "
       f"({len(window)} times), fig7_hysteresis_branch.csv, fig7_hysteresis_run.csv, "
       f"fig7_hysteresis.xdmf ({len(series.keys)} profiles); "

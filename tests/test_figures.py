@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import numpy as np
+import pytest
 from matplotlib.figure import Figure
 
 from granflow_fem.chute.branch import Branch, Mark
@@ -67,3 +68,34 @@ def test_branch_figure_and_files(tmp_path: Path) -> None:
     np.testing.assert_array_equal(steps[1][1]["T"], b.marks[1].profiles["T"])
     assert steps[2][1]["depth"] == b.marks[2].values["depth"]
     assert len(csv_path.read_text().splitlines()) == 4
+
+
+def test_feed_jumps_arrows_and_arc_labels() -> None:
+    """Fig 7a under feed control: an arrow at fixed mdot* from the maximum up to the deep arc
+    and one from the minimum down to the shallow arc, the three arcs named, the corners 1-4."""
+    from matplotlib.patches import FancyArrowPatch
+    from matplotlib.text import Annotation
+
+    s = np.linspace(0.0, 1.0, 201)
+    depth, mdot = 1.0 + 10 * s, 6 * s + 2 * np.sin(2 * np.pi * s)    # rises, falls, rises
+    top, bottom = figures._arcs(mdot)
+    peak, trough = (depth[top], mdot[top]), (depth[bottom], mdot[bottom])
+    for transpose in (False, True):
+        fig = Figure()
+        ax = fig.subplots()
+        figures.plot_branch(ax, depth, mdot, stable=(s < s[top]) | (s > s[bottom]),
+                            transpose=transpose)
+        arrows = figures.plot_feed_jumps(ax, depth, mdot, peak, trough, transpose=transpose)
+        drawn = [a for a in ax.texts if isinstance(a, Annotation) and a.arrow_patch is not None]
+        assert drawn == arrows and len(arrows) == 2
+        assert all(isinstance(a.arrow_patch, FancyArrowPatch) for a in arrows)
+        m = 0 if transpose else 1                  # the mdot* coordinate of a point
+        for arrow, (d, level), upward in zip(arrows, (peak, trough), (True, False)):
+            start, end = arrow.xyann, arrow.xy     # tail and head in data coordinates
+            assert start[m] == end[m] == level     # a jump at fixed feed
+            assert (end[1 - m] > d) == upward and start[1 - m] == d
+        texts = [t.get_text() for t in ax.texts]
+        assert {"stable shallow arc", "unstable middle arc", "stable deep (locked) arc",
+                "1", "2", "3", "4"} <= set(texts)
+    with pytest.raises(ValueError, match="no S"):
+        figures.plot_feed_jumps(ax, depth, depth, peak, trough)

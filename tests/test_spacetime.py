@@ -1,5 +1,6 @@
 """The space-time output of a transient (granflow_fem.spacetime): the (t~, y~) mesh written by
-meshio holds, point for point, the profiles of the run; pyvista renders it off-screen; and
+meshio holds, point for point, the profiles of the run; matplotlib draws it (a log t~ axis when
+the run spans decades); and
 `granflow transient --spacetime FILE` writes it."""
 
 from __future__ import annotations
@@ -10,7 +11,8 @@ import meshio
 import numpy as np
 import pytest
 
-from granflow_fem.io.spacetime import render_spacetime, spacetime_mesh, write_spacetime
+from granflow_fem.io.spacetime import (LOG_DECADES, log_time, render_spacetime, spacetime_figure,
+                                       spacetime_mesh, write_spacetime)
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +78,19 @@ def test_render_off_screen(frames, tmp_path) -> None:
     assert 0.1 < 1 - background.mean() < 0.9                # something drawn, not everything
     colours = np.unique(image.reshape(-1, 3).astype(int) // 8, axis=0)
     assert len(colours) > 50                                 # colour maps, not a flat fill
+
+
+def test_time_axis_log_beyond_two_decades(frames) -> None:
+    times = np.array([t for t, _ in frames])
+    assert times[0] == 0.0 and np.log10(times[-1] / times[1]) > LOG_DECADES   # from rest
+    assert log_time(times) and not log_time(np.linspace(1249.0, 1549.0, 50))
+    assert not log_time(np.array([0.0, 1.0, 10 ** LOG_DECADES]))           # the threshold
+    fig = spacetime_figure(spacetime_mesh(frames), fields=("nu", "T", "u_star"))
+    panels = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+    assert len(panels) == 3 and all(ax.get_xscale() == "log" for ax in panels)
+    assert panels[0].get_xlim() == pytest.approx((times[1], times[-1]))     # t~ = 0 at t_1
+    late = spacetime_mesh([f for f in frames if f[0] >= 10.0])              # under a decade
+    assert all(ax.get_xscale() == "linear" for ax in spacetime_figure(late).axes)
 
 
 def test_cli_spacetime(coarse, capsys, tmp_path) -> None:

@@ -5,7 +5,8 @@ of the mass coordinate xi.  Stacking them gives a structured quadrilateral mesh 
 (t~, y~(xi, t~)) (y~ = y/d, the depth moves with the layer) and whose point data are the profile
 fields (nu, u~, u*, T*, the normal stresses, ..., see ``ChuteModel.profiles``), plus t~ itself.
 The mesh is written with meshio, so every format meshio writes works (the extension picks it:
-.vtu, .xdmf, .vtk, ...), and pyvista renders it off-screen (``render_spacetime``).
+.vtu, .xdmf, .vtk, ...), and ParaView or pyvista open it; ``render_spacetime`` draws it with
+matplotlib at the paper's printed size.
 """
 
 from __future__ import annotations
@@ -15,10 +16,16 @@ from pathlib import Path
 
 import meshio
 import numpy as np
+from matplotlib import rc_context
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
 
 Frame = tuple[float, Mapping[str, np.ndarray]]
-LABELS = {"nu": "volume fraction nu", "T": "T* (log scale)", "u": "u~",
-          "u_star": "u* = u/sqrt(g h sin theta)"}
+LABELS = {"nu": r"solids volume fraction $\nu$", "T": r"$T^* = T/(g d\cos\theta)$",
+          "u": r"$\tilde u = u/(g d\cos\theta)^{1/2}$",
+          "u_star": r"$u^* = u/(g h\sin\theta)^{1/2}$"}
+LOG_DECADES = 2.0      # a time axis spanning more decades than this is logarithmic
+WIDTH_IN, FONT_PT = 6.5, 10     # the printed width of a figure and its text
 
 
 def check_format(path: Path | str) -> None:
@@ -69,42 +76,56 @@ def write_spacetime(path: Path | str, frames: Iterable[Frame]) -> meshio.Mesh:
     return mesh
 
 
+def log_time(times: np.ndarray) -> bool:
+    """Whether a time axis over ``times`` is drawn on a log scale: when the positive times span
+    more than LOG_DECADES decades (a run from rest, its first steps tiny)."""
+    positive = np.asarray(times)[np.asarray(times) > 0]
+    return len(positive) > 1 and np.log10(positive.max() / positive.min()) > LOG_DECADES
+
+
+def spacetime_figure(mesh: meshio.Mesh, fields: Sequence[str] = ("nu", "T"), title: str = "",
+                     size: tuple[int, int] = (1400, 1000)) -> Figure:
+    """The fields of a space-time mesh over (t~, y~), one panel per field, stacked.
+
+    The figure is 6.5 in wide (the paper's printed width) with 10 pt text, ``size`` pixels at
+    the resolution it is saved with (:func:`render_spacetime`); the colours are interpolated
+    between the mesh points (Gouraud).  The t~ axis is logarithmic when the run spans more
+    than LOG_DECADES decades (:func:`log_time`), the frame at t~ = 0 then drawn at the first
+    positive time; T* has a log colour scale (it spans decades between the locked block and the
+    shear layer).
+    """
+    times = np.unique(mesh.point_data["t"])
+    frames = len(times)
+    t = mesh.points[:, 0].reshape(frames, -1)          # frame-major (spacetime_mesh)
+    y = mesh.points[:, 1].reshape(frames, -1)
+    log = log_time(times)
+    if log:
+        t = np.maximum(t, times[times > 0][0])
+    with rc_context({"font.size": FONT_PT}):   # the text sizes are fixed as it is drawn
+        fig = Figure(figsize=(WIDTH_IN, WIDTH_IN * size[1] / size[0]), layout="constrained")
+        axes = fig.subplots(len(fields), 1, sharex=True, squeeze=False)[:, 0]
+        for ax, name in zip(axes, fields):
+            value = np.asarray(mesh.point_data[name], float).reshape(frames, -1)
+            norm = LogNorm() if name == "T" else None
+            mesh_plot = ax.pcolormesh(t, y, value, shading="gouraud", cmap="viridis", norm=norm,
+                                      rasterized=True)
+            fig.colorbar(mesh_plot, ax=ax, label=LABELS.get(name, name), pad=0.02)
+            ax.set_ylabel(r"$\tilde y = y/d$")
+            ax.set_ylim(0.0, y.max() * 1.02)
+            if log:
+                ax.set_xscale("log")
+            ax.set_xlim(t.min(), t.max())
+        axes[-1].set_xlabel(r"$\tilde t = t\,(g\cos\theta/d)^{1/2}$"
+                            + (" (log scale)" if log else ""))
+        if title:
+            fig.suptitle(title, fontsize=FONT_PT + 1)
+    return fig
+
+
 def render_spacetime(mesh: meshio.Mesh, png: Path | str, fields: Sequence[str] = ("nu", "T"),
                      title: str = "", size: tuple[int, int] = (1400, 1000)) -> Path:
-    """Render fields of a space-time mesh over (t~, y~) with pyvista, off-screen, into a PNG.
-
-    One panel per field, stacked; the time axis is stretched to the panel's width.  T* is shown
-    on a log scale (it spans decades between the locked block and the shear layer).
-    """
-    import pyvista as pv
-    from vtkmodules.vtkCommonCore import vtkLogger
-
-    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_ERROR)   # no warning without an X server
-    grid = pv.from_meshio(mesh)
-    t0, t1 = grid.points[:, 0].min(), grid.points[:, 0].max()
-    y1 = grid.points[:, 1].max()
-    width = 3.2 * y1                                         # panel aspect 3.2 : 1
-    shown = grid.copy()
-    shown.points[:, 0] = (grid.points[:, 0] - t0) / (t1 - t0) * width
-    plotter = pv.Plotter(off_screen=True, shape=(len(fields), 1), window_size=size,
-                         border=False)
-    plotter.set_background("white")
-    for row, name in enumerate(fields):
-        plotter.subplot(row, 0)
-        if row == 0 and title:
-            plotter.add_text(title, position="upper_edge", font_size=11, color="black")
-        plotter.add_mesh(shown, scalars=name, cmap="viridis", log_scale=(name == "T"),
-                         show_scalar_bar=True, scalar_bar_args=dict(
-                             title=LABELS.get(name, name), color="black", vertical=True,
-                             position_x=0.9, position_y=0.15, height=0.7, width=0.05,
-                             title_font_size=14, label_font_size=12, fmt="%.3g"))
-        plotter.show_bounds(axes_ranges=[t0, t1, 0.0, y1, 0.0, 0.0], xtitle="t~",
-                            ytitle="y~ = y/d", color="black", location="outer",
-                            font_size=10, n_xlabels=6, n_ylabels=5, fmt="%.4g")
-        plotter.view_xy()
-        plotter.camera.zoom(1.6)
+    """Draw :func:`spacetime_figure` into a PNG of ``size`` pixels (matplotlib, no display)."""
     png = Path(png)
     png.parent.mkdir(parents=True, exist_ok=True)
-    plotter.screenshot(str(png))
-    plotter.close()
+    spacetime_figure(mesh, fields, title, size).savefig(png, dpi=size[0] / WIDTH_IN)
     return png
