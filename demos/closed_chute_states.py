@@ -161,7 +161,8 @@ ax.set_title(f"Closed chute, smooth plane, 15 deg, hold-up H = {H:g}: three stea
              "(circles stable, cross unstable)", fontsize=9)
 ax.set_xlim(1, 9)
 ax.set_ylim(0, 7)
-ax.legend(fontsize=8, loc="upper left")
+fig.legend(handles=ax.get_legend_handles_labels()[0], fontsize=8, loc="outside lower center",
+           ncol=3)                    # below the axes: the trajectories fill the plane
 fig.savefig(OUT / "closed_chute_states.png", dpi=130)
 print(f"wrote {OUT / 'closed_chute_states.png'}, closed_chute_states.csv/.json "
       f"({time.perf_counter() - t_start:.1f} s)")

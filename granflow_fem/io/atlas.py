@@ -126,7 +126,7 @@ def regime_map(result: dict, path: Path, title: str = "") -> None:
     handles += [Patch(fc="0.85", label="three steady states (at that h/d; at that mdot*)"),
                 Patch(fc="w", ec="k", hatch="////", label="unstable with H fixed"),
                 Patch(fc="w", ec="k", hatch="\\\\\\\\", label="unstable with the feed fixed")]
-    axes[0].legend(handles=handles, fontsize=7, loc="upper left")
+    fig.legend(handles=handles, fontsize=8, loc="outside lower center", ncol=3)   # off the data
     fig.suptitle(f"Regime atlas: {title}" if title else "Regime atlas")
     fig.savefig(path, dpi=130)
 
@@ -145,5 +145,8 @@ def sweep_plot(table: list[dict], field_name: str, over: str, path: Path) -> Non
                         color=STYLE[kind]["color"], label=f"cusp of {STYLE[kind]['label']}")
         ax.set_xlabel(field_name)
         ax.set_ylabel({"theta": "theta [deg]", "depth": "h/d"}.get(key, key))
-    axes[0].legend(fontsize=8)
+    handles, _ = axes[0].get_legend_handles_labels()
+    if handles:                                          # no cusp found: nothing to name
+        fig.legend(handles=handles, fontsize=8, loc="outside lower center", ncol=len(KINDS))
     fig.suptitle(f"Cusps against {field_name}")
+    fig.savefig(path, dpi=120)
