@@ -113,3 +113,23 @@ def test_a_closed_pipe_ends_the_run_quietly() -> None:
     proc.stdout.close()
     err = proc.stderr.read()
     assert proc.wait(timeout=300) in (0, -13) and "PETSC ERROR" not in err, err
+
+
+def test_petsc_options_as_in_any_petsc_program() -> None:
+    """Single-dash arguments go to PETSc's options database: an unprefixed -snes_monitor reaches
+    every SNES and prints on stderr while stdout stays one JSON document; -help lists the
+    options of the solvers in use (under their prefixes); PETSC_OPTIONS=-log_view and
+    -options_left print at exit."""
+    monitored = run(*STEADY, "-snes_monitor")
+    assert monitored.returncode == 0, monitored.stderr
+    assert json.loads(monitored.stdout)["converged"] is True
+    assert "SNES Function norm" in monitored.stderr
+    helped = run(*STEADY, "-help")
+    assert helped.returncode == 0 and json.loads(helped.stdout)["converged"] is True
+    assert "-granflow_depth_free_inv_snes_type" in helped.stderr
+    logged = run(*STEADY[:-1], env={"PETSC_OPTIONS": "-log_view"})
+    assert logged.returncode == 0 and "mdot:" in logged.stdout
+    assert "Performance Summary" in logged.stderr
+    left = run(*STEADY, "-options_left", "-no_such_option", "3")
+    assert left.returncode == 0 and json.loads(left.stdout)["converged"] is True
+    assert "no_such_option" in left.stderr

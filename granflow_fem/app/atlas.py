@@ -21,7 +21,7 @@ from ..core.errors import ConvergenceError
 from ..core.parameters import CONTINUATION, Parameters
 from ..io.atlas import (FIG7_THETA, TABLE3_DEPTH, regime_map, sweep_plot, write_atlas,
                         write_json, write_rows)
-from ..io.console import Progress
+from ..io.console import Progress, results
 from .options import _closures
 
 if TYPE_CHECKING:
@@ -135,12 +135,12 @@ def command(args, params: Parameters) -> int:
     regime_map(result, out / "regime_map.png", title=f"{args.plane} plane, {args.theory}")
     summary = dict(result, out=str(out))
     if args.json:
-        print(json.dumps(summary, indent=1))
+        print(json.dumps(summary, indent=1), file=results())
     else:
         where = ", ".join(f"{c['kind']} at {args.over} {c[args.over]:.5f}"
                           for c in result["cusps"])
         print(f"{len(result['curves'])} curves, {len(result['cusps'])} cusps ({where}); "
-              f"written to {out}/")
+              f"written to {out}/", file=results())
     if not result["curves"]:
         print(f"granflow atlas: no fold or extremum found on the seed branches in "
               f"{args.over} [{args.lower:g}, {args.upper:g}]", file=sys.stderr)
@@ -243,10 +243,11 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
                          for r in records],
                "cusps": table, "out": str(out)}
     if args.json:
-        print(json.dumps(summary, indent=1))
+        print(json.dumps(summary, indent=1), file=results())
     else:
         print(f"{len(records)} atlases ({field_name} = {values[0]:g} ... {values[-1]:g}) on "
-              f"{size} ranks in {summary['wall_time_s']:.1f} s; cusp table {out}/sweep_cusps.csv")
+              f"{size} ranks in {summary['wall_time_s']:.1f} s; cusp table {out}/sweep_cusps.csv",
+              file=results())
     failed = [r for r in records if r["status"] != "done"]
     for r in failed:
         print(f"granflow atlas: {field_name} = {r['value']:g} failed: {r['reason']}",

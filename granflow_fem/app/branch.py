@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     """Trace the branch (:func:`granflow_fem.chute.branch.run_branch`), each point written to
     --out as it is found, and report its folds, extrema and end."""
     from ..chute.branch import run_branch
-    from ..io.console import Progress, clean, emit
+    from ..io.console import Progress, clean, emit, results
     from ..io.tables import CsvSeries
 
     kw, defining = _branch_setup(args)
@@ -198,5 +198,5 @@ def run(args: argparse.Namespace) -> int:
               + (f", error estimate {estimate:.2g}" if estimate is not None else "")
               + f"); folds at {label} = {[round(f[label], 6) for f in summary['folds']]}; "
               f"mdot* extrema {[(e['kind'], round(e['mdot'], 6)) for e in summary['mdot_extrema']]}"
-              + (f"; {reason}" if reason else ""))
+              + (f"; {reason}" if reason else ""), file=results())
     return status

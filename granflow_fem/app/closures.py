@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import textwrap
 
-from ..io.console import emit
+from ..io.console import emit, results
 from .options import EXIT_DONE, _params, _subcommand
 
 WIDTH = 100
@@ -40,12 +40,12 @@ def command(args: argparse.Namespace) -> int:
     for row in rows:
         if row["family"] != family:
             family = row["family"]
-            print(f"{family}:")
+            print(f"{family}:", file=results())
         mark = " (default, the paper's)" if row["default"] else ""
-        print(f"  {row['name']}{mark}")
+        print(f"  {row['name']}{mark}", file=results())
         row["holds"] = ", ".join(f"{k} = {v:g}" for k, v in row["holds"].items())
         for label in ("formula", "source", "chute", "holds"):
             if row[label]:
                 print(textwrap.fill(row[label], WIDTH, initial_indent=f"    {label}: ",
-                                    subsequent_indent=" " * 6))
+                                    subsequent_indent=" " * 6), file=results())
     return EXIT_DONE

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, _interrupted_at_start_up, load_solver_stack
-from ..io.console import emit
+from ..io.console import emit, results, results_only_on_stdout
 from ..io.xdmf import load_h5py
 from . import analytic, atlas, branch, closures, stability, steady, transient
 from .options import (EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE, _SIGNALS, Failed,
@@ -90,20 +90,27 @@ def _negative_values(argv: list[str]) -> list[str]:
 JIT_STALE_S = 300.0   # an FFCx compile lock older than this was left by a killed run
 
 
+def _number(tok: str) -> bool:
+    try:
+        float(tok)
+    except ValueError:
+        return False
+    return True
+
+
 def _petsc_options(argv: list[str]) -> tuple[list[str], list[str]]:
-    """Split the solvers' PETSc options ("-granflow_closed_snes_max_it 2": one dash, a solver
-    prefix granflow_...) with their values from the other arguments.  A value is the next token
-    unless that starts with a dash (a negative number is a value).  Global options (-log_view)
-    go in PETSC_OPTIONS."""
+    """Split PETSc's options from granflow's, as any PETSc program does: every argument with a
+    single dash (-snes_monitor, -log_view, -help, -granflow_closed_inv_snes_max_it 2) goes to
+    PETSc's options database with its value; ``-h`` and the double-dash options are ours.  A
+    value is the next token unless that starts with a dash (a negative number is a value)."""
     def is_value(tok: str) -> bool:
-        try:
-            return float(tok) is not None
-        except ValueError:
-            return not tok.startswith("-")
+        return _number(tok) or not tok.startswith("-")
 
     rest, petsc, i = [], [], 0
     while i < len(argv):
-        if argv[i].startswith("-granflow_"):
+        tok = argv[i]
+        if tok.startswith("-") and not tok.startswith("--") and tok != "-h" \
+                and not _number(tok) and len(tok) > 1:
             takes_value = i + 1 < len(argv) and is_value(argv[i + 1])
             petsc += argv[i:i + 1 + takes_value]
             i += 1 + takes_value
@@ -117,7 +124,7 @@ def _petsc_options(argv: list[str]) -> tuple[list[str], list[str]]:
 PARALLEL_COMMANDS = ("atlas",)
 
 
-def _start(argv: list[str]) -> argparse.Namespace:
+def _start(argv: list[str], command: bool = False) -> argparse.Namespace:
     """Start-up: parse the arguments; start PETSc (on rank 0 alone for a single run under
     mpiexec, with the user's solver options, without PETSc's own signal handlers) and, for a
     finite-element subcommand, import DOLFINx and the model; from then on signals end the run
@@ -128,7 +135,9 @@ def _start(argv: list[str]) -> argparse.Namespace:
         signal.signal(s, _on_signal)
     signal.signal(signal.SIGPIPE, signal.SIG_IGN)     # a closed pipe: BrokenPipeError
     argv, petsc = _petsc_options(argv)
-    args = build_parser().parse_args(_negative_values(argv))
+    args = build_parser().parse_args(_negative_values(argv))     # --help, --version: stdout
+    if command:
+        results_only_on_stdout()
     load_solver_stack()
     from mpi4py import MPI
 
@@ -223,7 +232,7 @@ def _run(args: argparse.Namespace) -> int:
 def _quiet_broken_pipe() -> int:
     """stdout was closed by its reader (``| head``): stop without a word."""
     with contextlib.suppress(OSError):
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        os.dup2(os.open(os.devnull, os.O_WRONLY), results().fileno())
     return EXIT_PIPE
 
 
@@ -237,25 +246,41 @@ def main(argv: list[str] | None = None) -> int:
     would kill it or print a traceback) has nothing left to do."""
     if argv is not None:
         return _main(argv)
-    status = _main(sys.argv[1:])
+    status = _main(sys.argv[1:], command=True)
     from mpi4py import MPI
     if MPI.COMM_WORLD.size > 1:      # under mpiexec MPI must finalize
         return status
     try:
-        sys.stdout.flush()
+        results().flush()
     except BrokenPipeError:
         status = _quiet_broken_pipe()
+    _finalize_petsc()
     sys.stderr.flush()
     os._exit(status)
 
 
-def _main(argv: list[str]) -> int:
+def _finalize_petsc() -> None:
+    """PETSc's finalization where it prints (-log_view, -options_left, -memory_view ...): the
+    fast exit of the command would skip it.  Nothing to do where PETSc never started."""
+    petsc = sys.modules.get("petsc4py.PETSc")
+    if petsc is None or not petsc.Sys.isInitialized() or petsc.Sys.isFinalized():
+        return
+    options = petsc.Options()
+    if any(options.hasName(name) for name in ("log_view", "options_left", "memory_view",
+                                              "malloc_dump", "log_summary")):
+        with contextlib.suppress(Exception):
+            petsc._finalize()
+
+
+def _main(argv: list[str], command: bool = False) -> int:
+    """The subcommand of ``argv`` and its exit status; ``command``: as the ``granflow``
+    process, whose stdout holds its results alone once the arguments are parsed."""
     global _READY
     previous = {s: signal.getsignal(s) for s in _STOP}
     command = argv[0] if argv else ""
     _SIGNALS.clear()
     try:
-        args = _start(list(argv))
+        args = _start(list(argv), command)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)   # non-finite results are refused
             try:

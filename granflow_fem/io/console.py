@@ -6,10 +6,12 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import sys
 import threading
 import time
 from collections.abc import Iterator
+from typing import TextIO
 
 import numpy as np
 
@@ -82,9 +84,30 @@ def clean(obj):
     return obj
 
 
+_RESULTS: list[TextIO] = []      # the command's own stdout, once the libraries' is stderr
+
+
+def results() -> TextIO:
+    """Where a command's results go: stdout, which :func:`results_only_on_stdout` keeps for
+    them alone."""
+    return _RESULTS[-1] if _RESULTS else sys.stdout
+
+
+def results_only_on_stdout() -> None:
+    """Keep stdout for the command's own output (one JSON document with --json): what PETSc
+    prints (-snes_monitor, -help, -log_view; petsc4py writes it to Python's sys.stdout) and
+    what compiled libraries print to file descriptor 1 goes to stderr.  Descriptor 1 becomes a
+    copy of 2, sys.stdout is sys.stderr, and :func:`results` writes to the original stdout."""
+    sys.stdout.flush()
+    original = os.dup(1)
+    os.dup2(2, 1)
+    _RESULTS.append(open(original, "w", closefd=True))
+    sys.stdout = sys.stderr
+
+
 def emit(result: dict, as_json: bool, stream=None) -> None:
     """A command's summary on stdout: JSON, or ``key: value`` lines without the profiles."""
-    stream = stream or sys.stdout
+    stream = stream or results()
     result = clean(result)
     if as_json:
         stream.write(json.dumps(result, indent=2) + "\n")

@@ -39,6 +39,23 @@ MUMPS_ICNTL = {14: 400}
 NEWTON_ICNTL = {8: 0}
 
 
+# the kinds of PETSc options that a user may give without a solver's prefix
+SOLVER_OPTIONS = ("snes_", "ksp_", "pc_", "mat_", "eps_", "st_", "bv_", "ds_", "rg_")
+
+
+def unprefixed_options(prefix: str) -> dict[str, str]:
+    """The user's solver options given without a prefix (-snes_monitor, -ksp_view, -eps_view:
+    every solver of that kind takes them, as in a PETSc program with one solver), under
+    ``prefix``, where the user did not set them under the prefix itself.  The code inserts
+    only prefixed options, so every unprefixed one in the database is the user's."""
+    opts = PETSc.Options()
+    given = {k: v for k, v in opts.getAll().items()
+             if k.startswith(SOLVER_OPTIONS) and not k.startswith("granflow_")}
+    for name in given:                 # read here: -options_left does not call them unused
+        opts.getString(name, "")
+    return {prefix + k: v for k, v in given.items() if not opts.hasName(prefix + k)}
+
+
 def mumps_option(icntl: int) -> str:
     """The PETSc option (without its prefix) of the MUMPS control ICNTL(icntl)."""
     return f"mat_mumps_icntl_{icntl}"
@@ -303,6 +320,7 @@ class BorderedSystem:
         # only for this SNES (removed from the database once it has read them)
         ours = {prefix + key: val for key, val in {**defaults, **options}.items()
                 if not opts.hasName(prefix + key)}
+        ours.update(unprefixed_options(prefix))
         for name, val in ours.items():
             opts[name] = val
         self.prefix = prefix

@@ -16,7 +16,7 @@ import numpy as np
 from petsc4py import PETSc
 from slepc4py import SLEPc
 
-from .bordered import mumps_options
+from .bordered import mumps_options, unprefixed_options
 
 
 def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,
@@ -45,7 +45,8 @@ def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,
     ksp.getPC().setType("lu")
     ksp.getPC().setFactorSolverType("mumps")      # pivoting: algebraic rows have no diagonal
     opts = PETSc.Options()                        # the ST's LU reads them at eps.setFromOptions
-    for name, value in mumps_options("granflow_stability_st_").items():
+    for name, value in {**mumps_options("granflow_stability_st_"),
+                        **unprefixed_options("granflow_stability_")}.items():
         opts[name] = value
     eps.setFromOptions()
     eps.solve()
