@@ -182,3 +182,11 @@ def test_help(capsys, argv):
     assert out.startswith("usage: granflow" + (f" {argv[0]}" if argv else ""))
     if argv:
         assert "--plane" in out and "--json" in out
+
+
+def test_an_option_that_needs_another_is_refused(capsys):
+    """--profiles only has a meaning in the JSON document: without --json it is refused before
+    any work (exit 2), naming both options."""
+    code, out, err = run_main(capsys, ["steady", "--depth", "9.89", "--profiles"])
+    assert code == 2 and out == ""
+    assert "--profiles" in err and "--json" in err and len(err.strip().splitlines()) == 1

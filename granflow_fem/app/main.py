@@ -124,7 +124,7 @@ def _petsc_options(argv: list[str]) -> tuple[list[str], list[str]]:
 PARALLEL_COMMANDS = ("atlas",)
 
 
-def _start(argv: list[str], command: bool = False) -> argparse.Namespace:
+def _start(argv: list[str], process: bool = False) -> argparse.Namespace:
     """Start-up: parse the arguments; start PETSc (on rank 0 alone for a single run under
     mpiexec, with the user's solver options, without PETSc's own signal handlers) and, for a
     finite-element subcommand, import DOLFINx and the model; from then on signals end the run
@@ -136,7 +136,7 @@ def _start(argv: list[str], command: bool = False) -> argparse.Namespace:
     signal.signal(signal.SIGPIPE, signal.SIG_IGN)     # a closed pipe: BrokenPipeError
     argv, petsc = _petsc_options(argv)
     args = build_parser().parse_args(_negative_values(argv))     # --help, --version: stdout
-    if command:
+    if process:
         results_only_on_stdout()
     load_solver_stack()
     from mpi4py import MPI
@@ -246,7 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     would kill it or print a traceback) has nothing left to do."""
     if argv is not None:
         return _main(argv)
-    status = _main(sys.argv[1:], command=True)
+    status = _main(sys.argv[1:], process=True)
     from mpi4py import MPI
     if MPI.COMM_WORLD.size > 1:      # under mpiexec MPI must finalize
         return status
@@ -272,15 +272,15 @@ def _finalize_petsc() -> None:
             petsc._finalize()
 
 
-def _main(argv: list[str], command: bool = False) -> int:
-    """The subcommand of ``argv`` and its exit status; ``command``: as the ``granflow``
+def _main(argv: list[str], process: bool = False) -> int:
+    """The subcommand of ``argv`` and its exit status; ``process``: as the ``granflow``
     process, whose stdout holds its results alone once the arguments are parsed."""
     global _READY
     previous = {s: signal.getsignal(s) for s in _STOP}
     command = argv[0] if argv else ""
     _SIGNALS.clear()
     try:
-        args = _start(list(argv), command)
+        args = _start(list(argv), process)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)   # non-finite results are refused
             try:

@@ -25,7 +25,8 @@ def add_arguments(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--near-mdot", type=float, help="where several steady states share the target, "
                    "pick the one with mdot* nearest this value (default: the first one met on "
                    "the branch from a thin layer)")
-    p.add_argument("--profiles", action="store_true", help="include the profiles in the output")
+    p.add_argument("--profiles", action="store_true", help="include the profiles in the JSON "
+                   "document (with --json only)")
     p.add_argument("--tol", type=float, help="relative accuracy of mdot*: the cells are chosen "
                    "(doubled from 25 until two meshes agree to REL; overrides --cells) and the "
                    "JSON reports error_estimate")
@@ -65,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
     """Solve and print the steady state: its values, the states found at the target and with
     --profiles its profiles."""
     t0 = time.perf_counter()
+    _check(not args.profiles or args.json, "--profiles: the profiles are part of the JSON "
+           "document; give --json too")
     chute, sol = _steady_state(args)
     out = dict(sol.values, converged=True, newton_iterations=sol.newton_iterations,
                solution_index=sol.index,
