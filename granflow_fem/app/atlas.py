@@ -9,6 +9,7 @@ import the atlas, the chute and the discretization when they run.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -17,13 +18,16 @@ from typing import TYPE_CHECKING
 
 from ..chute.regimes import KINDS, OVER
 from ..chute.sweep import CostlyEndFirst, distribute, parse_sweep
-from ..core.errors import ConvergenceError
+from ..core.errors import ConvergenceError, ParameterError
 from ..core.parameters import CONTINUATION, Parameters
-from ..io.atlas import (FIG7_THETA, TABLE3_DEPTH, regime_map, sweep_plot, write_atlas,
-                        write_json, write_rows)
+from ..io.atlas import (ATLAS_FILES, FIG7_THETA, SWEEP_FILES, TABLE3_DEPTH, regime_map,
+                        sweep_plot, write_atlas, write_json, write_rows)
 from ..io.console import Progress
+from .options import Output, writing
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from ..chute.atlas import Atlas
     from ..discretize.model import Discretization
 
@@ -102,17 +106,36 @@ def command(args, params: Parameters) -> int:
         raise ValueError(f"need --from < --to, got {args.lower} and {args.upper}")
     if args.mesh_check is not None and args.mesh_check < 4:
         raise ValueError(f"--mesh-check {args.mesh_check}: need at least 4 cells")
-    if args.sweep:
-        return _sweep_command(args, params, disc)
-    if args.resume:
+    if args.resume and not args.sweep:
         raise ValueError("--resume continues a --sweep")
+    sweep = _sweep_checks(args, params) if args.sweep else None
     from mpi4py import MPI
-    if MPI.COMM_WORLD.Get_rank() != 0:          # one atlas is one task: rank 0 solves it
-        return 0
+
+    comm = MPI.COMM_WORLD
+    with contextlib.ExitStack() as held:       # rank 0 checks and holds the folder
+        error = None
+        if comm.Get_rank() == 0:
+            try:
+                held.enter_context(writing([Output("--out", args.out, files=SWEEP_FILES
+                                                   if sweep else ATLAS_FILES)]))
+            except ParameterError as err:
+                error = err
+        if sweep and comm.bcast(error is not None, root=0) and error is None:
+            return 2                            # reported once, by rank 0
+        if error is not None:
+            raise error
+        if sweep:
+            return _sweep_command(args, params, disc, *sweep)
+        if comm.Get_rank() != 0:                # one atlas is one task: rank 0 solves it
+            return 0
+        return _one_atlas(args, params, disc, progress)
+
+
+def _one_atlas(args, params: Parameters, disc: Discretization, progress) -> int:
+    """One atlas into --out (rank 0)."""
     t0 = time.perf_counter()
     atlas = _atlas(params, disc, args)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     try:
         result = _run_atlas(atlas, args, lambda s: progress(
             f"atlas: {s} ({time.perf_counter() - t0:.0f} s)"))
@@ -155,20 +178,26 @@ def _table3(params: Parameters, disc: Discretization) -> dict:
     return {"theta": FIG7_THETA, "depth": v["depth"], "mdot": v["mdot"], "holdup": v["holdup"]}
 
 
-def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
-    from mpi4py import MPI
-
+def _sweep_checks(args, params: Parameters) -> tuple[str, np.ndarray]:
+    """The swept parameter and its values, every task's parameters checked up front."""
     from ..chute.atlas import Atlas
 
-    comm = MPI.COMM_WORLD
-    rank, size = comm.Get_rank(), comm.Get_size()
     field_name, values = parse_sweep(args.sweep)
     if field_name == CONTINUATION[args.over].field:
         raise ValueError(f"--sweep {args.sweep}: the swept parameter is --over itself")
-    for value in values:                       # every task's parameters, checked up front
+    for value in values:
         params.replace(**{field_name: float(value)})
     Atlas.check(params, args.over, args.lower, args.upper, (args.depth_min, args.depth_max),
                 args.seeds, tuple(args.kinds.split(",")))
+    return field_name, values
+
+
+def _sweep_command(args, params: Parameters, disc: Discretization, field_name: str,
+                   values: np.ndarray) -> int:
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    rank, size = comm.Get_rank(), comm.Get_size()
     out = Path(args.out)
     tasks_dir = out / "tasks"
     defining = {k: v for k, v in vars(args).items()

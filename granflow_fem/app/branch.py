@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import ParameterError
-from ..core.files import load_npz, output_path
+from ..core.files import load_npz
 from ..core.parameters import BRANCH_COLUMNS, CONTINUATION, to_cgs
-from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH, _SIGNALS, _check,
-                      _params, _positive, _subcommand, _where)
+from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH, _SIGNALS, Output,
+                      _check, _params, _positive, _subcommand, _where, writing)
 
 
 def add_arguments(sub: argparse._SubParsersAction) -> None:
@@ -117,20 +117,26 @@ def _branch_resume(state: str, defining: dict):
 
 def run(args: argparse.Namespace) -> int:
     """Trace the branch (:func:`granflow_fem.chute.branch.run_branch`), each point written to
-    --out as it is found, and report its folds, extrema and end."""
+    --out as it is found, and report its folds, extrema and end (the CSV and its checkpoint
+    checked first: :func:`.options.writing`)."""
+    kw, defining = _branch_setup(args)
+    state = args.out + ".state.npz"        # checkpoint: the last point, for --resume
+    with writing([Output("--out", args.out, (("its checkpoint", Path(state)),))]):
+        return _trace(args, kw, defining, state)
+
+
+def _trace(args: argparse.Namespace, kw: dict, defining: dict, state: str) -> int:
+    """The run of :func:`run` (its outputs checked and held)."""
     from ..chute.branch import run_branch
     from ..io.console import Progress, clean, emit
     from ..io.tables import CsvSeries
 
-    kw, defining = _branch_setup(args)
     params = _params(args)
-    output_path(args.out, "--out")
     label = args.parameter
     columns = tuple(dict.fromkeys((label,) + BRANCH_COLUMNS)) \
         + (("growth_rate", "stable") if args.stability else ()) + ("newton_iterations",)
     fold_keys = tuple(dict.fromkeys((label, "depth", "mdot", "holdup")))
     where_keys = tuple(dict.fromkeys((label, "depth")))
-    state = args.out + ".state.npz"        # checkpoint: the last point, for --resume
     resume = None
     if args.resume:
         resume = _branch_resume(state, defining)

@@ -194,6 +194,40 @@ def _clear_stale_jit_locks() -> None:
                 lock.unlink()
 
 
+def _writable(folder: Path) -> str | None:
+    """None if files can be made in ``folder`` (made if missing), else why not."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            return None
+    except OSError as err:
+        return err.strerror or str(err)
+
+
+def _jit_cache(command: str) -> None:
+    """Make FFCx compile into a cache it can write, before the first compile: its default
+    $XDG_CACHE_HOME/fenics (an empty XDG_CACHE_HOME is unset, as the XDG specification says;
+    DOLFINx would take the working folder), or where that cannot be written (a read-only HOME
+    or cache) a folder of this user in the temporary folder, said in one line on stderr."""
+    from dolfinx import jit
+
+    default = jit.DOLFINX_DEFAULT_JIT_OPTIONS["cache_dir"]
+    if not os.environ.get("XDG_CACHE_HOME"):
+        jit.DOLFINX_DEFAULT_JIT_OPTIONS["cache_dir"] = (Path.home() / ".cache" / "fenics",
+                                                         default[1])
+    cache = Path(jit.get_options()["cache_dir"])
+    why = _writable(cache)
+    if why is None:
+        return
+    fallback = Path(tempfile.gettempdir()) / f"granflow-jit-{os.getuid()}"
+    if _writable(fallback) is not None or fallback.stat().st_uid != os.getuid():
+        fallback = Path(tempfile.mkdtemp(prefix="granflow-jit-"))
+    print(f"granflow {command}: the JIT cache {cache} cannot be written ({why}); compiling in "
+          f"{fallback} (set XDG_CACHE_HOME to a writable folder)",
+          file=sys.stderr)
+    jit.DOLFINX_DEFAULT_JIT_OPTIONS["cache_dir"] = (fallback, default[1])
+
+
 def _run(args: argparse.Namespace) -> int:
     """The subcommand; a form whose compile lock is held (a compile interrupted less than
     JIT_STALE_S ago, or still running in another process) is compiled in a private cache."""
@@ -202,6 +236,7 @@ def _run(args: argparse.Namespace) -> int:
         return args.func(args)
     from dolfinx import jit
 
+    _jit_cache(args.command)
     _clear_stale_jit_locks()
     try:
         return args.func(args)

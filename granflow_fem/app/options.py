@@ -8,10 +8,15 @@ or kill (what was kept is listed); 141 stdout closed by its reader (``| head``),
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
-from collections.abc import Callable, Sequence
+import os
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 
 from ..core.errors import ParameterError
+from ..core.files import OutputError, OutputLock, check_output, make_parents, remove_stale
 from ..core.parameters import (CONTINUATION, PLANES, REGISTRY, THEORIES, UNITS, Parameters,
                                make_parameters, option_specs)
 
@@ -138,4 +143,103 @@ def _subcommand(sub, func: Callable[[argparse.Namespace], int], name: str, help:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=func, jit=mesh)
     return p
+
+
+
+# --- outputs ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Output:
+    """One output of a run: the option that names it, its path, the files its format adds
+    beside it ((what, path) pairs, e.g. ("its HDF5 file", run.h5) of an XDMF series) and, for
+    a folder of files (``files`` not None), the names of the files in it (a trailing "/": a
+    folder)."""
+
+    option: str
+    path: Path | str
+    companions: tuple[tuple[str, Path], ...] = ()
+    files: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Input:
+    """An input file of a run, and the options of the outputs that may replace it (a
+    checkpoint continued and rewritten: it is read whole before the first write)."""
+
+    option: str
+    path: Path | str
+    replaced_by: tuple[str, ...] = ()
+
+
+def _identity(path: Path) -> tuple:
+    """What makes two paths one file: its device and inode if it exists, else its real path."""
+    with contextlib.suppress(OSError):
+        st = os.stat(path)
+        return ("inode", st.st_dev, st.st_ino)
+    return ("path", str(path.resolve()))
+
+
+@contextlib.contextmanager
+def writing(outputs: Sequence[Output], inputs: Sequence[Input] = ()) -> Iterator[None]:
+    """Check every output of a run with its companions before any work, then hold them.
+
+    Refused (ParameterError, exit 2, naming the options) before anything is created: a name
+    longer than the file system allows, a folder where a file is wanted or a file where a folder
+    is, a parent that is a file or not writable, two outputs that are one file (named ones and
+    the companions their formats add: an XDMF series' .h5, a branch's OUT.state.npz, an atlas
+    folder's files), an output that lies inside another, an output that is an input (unless the
+    input is one it may replace), and an output another run is writing (its lock is held).
+    Then the missing folders are made (one rule for every option), stale temporaries of killed
+    runs removed, and each output's lock held until the block ends; a write that fails inside
+    it (OutputError: a full disk) ends the run as Failed (exit 1) with that one line."""
+    files: list[tuple[Output, str, Path, bool]] = []     # (output, label, path, a folder)
+    locked: list[tuple[str, Path]] = []                  # (label, path): a lock beside each
+    for out in outputs:
+        first = len(files)
+        folder = out.files is not None
+        files.append((out, f"{out.option} {out.path}",
+                      check_output(out.path, out.option, folder), folder))
+        for what, path in out.companions:
+            label = f"{out.option} {out.path} ({what} {path})"
+            files.append((out, label, check_output(path, label), False))
+        locked += [(label, path) for _, label, path, _ in files[first:]]
+        for name in out.files or ():
+            label = f"{out.option} {out.path} (its {name.rstrip('/')})"
+            files.append((out, label, check_output(Path(out.path) / name, label,
+                                                   name.endswith("/")), name.endswith("/")))
+    seen: dict[tuple, str] = {}
+    for _, label, path, _ in files:
+        other = seen.setdefault(_identity(path), label)
+        _check(other == label, f"{other} and {label} are the same file; give different names")
+    for out, label, path, _ in files:
+        for owner, other, inner, _ in files:
+            _check(owner is out or path not in inner.parents,
+                   f"{other} lies inside {label}; give different names")
+    for source in inputs:
+        if Path(source.path).exists():
+            for out, label, path, _ in files:
+                _check(_identity(path) != _identity(Path(source.path)) or
+                       out.option in source.replaced_by,
+                       f"{label} is the {source.option} file; give another name")
+    made = make_parents([(label, p / "x" if folder else p) for _, label, p, folder in files])
+    locks: list[OutputLock] = []
+    try:
+        for _, _, path, folder in files:
+            remove_stale(path if folder else path.parent)
+        for label, path in locked:
+            locks.append(OutputLock(path, label))
+            locks[-1].acquire()
+    except BaseException:
+        for lock in locks:
+            lock.release()
+        for d in reversed(made):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        raise
+    try:
+        yield
+    except OutputError as err:
+        raise Failed(str(err), {"reason": str(err)}) from None
+    finally:
+        for lock in locks:
+            lock.release()
 

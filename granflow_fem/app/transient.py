@@ -5,21 +5,21 @@ on the cells and local error tolerance chosen for the accuracy)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 from ..core.errors import ConvergenceError, NoSteadyState, ParameterError, ToleranceNotMet
-from ..core.files import load_npz, output_path
+from ..core.files import load_npz
 from ..io.console import Progress, emit
 from ..io.tables import CheckpointExport, CsvSeries, read_csv_columns
 from ..io.xdmf import ProfileSeries
 from .options import (CELLS, EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH, MAX_STEPS,
-                      RTOL, _SIGNALS, Failed, _check, _interrupted, _params, _positive,
-                      _subcommand, _where)
+                      RTOL, _SIGNALS, Failed, Input, Output, _check, _interrupted, _params,
+                      _positive, _subcommand, _where, writing)
 
 SERIES_COLUMNS = ("t", "dt", "depth", "holdup", "mdot", "T_base", "kinetic", "thermal",
                   "mass_error", "rate", "newton_iterations")
@@ -75,18 +75,27 @@ def add_arguments(sub: argparse._SubParsersAction) -> None:
                    "(docs/model.md §5b, normal velocity v~) instead of the quasi-static 5a")
 
 
-def _spacetime_frames(path: str | None) -> list | None:
-    """The list that collects (t~, profiles) for --spacetime, after checking the format."""
-    from ..io.spacetime import check_format
+def _outputs(args: argparse.Namespace) -> tuple[list[Output], list[Input]]:
+    """The outputs of the run with the files their formats add, and its --from file."""
+    from ..io.spacetime import check_format, spacetime_files
+    from ..io.xdmf import series_files
 
-    if path is None:
-        return None
-    try:
-        check_format(path)
-    except ValueError as err:
-        raise ParameterError(f"--spacetime: {err}") from None
-    output_path(path, "--spacetime")
-    return []
+    outputs = [Output(o, p) for o, p in (("--csv", args.csv), ("--checkpoint", args.checkpoint))
+               if p]
+    if args.xdmf:
+        xdmf, h5 = series_files(args.xdmf)
+        outputs.append(Output("--xdmf", xdmf, (("its HDF5 file", h5),)))
+    if args.spacetime:
+        try:
+            check_format(args.spacetime)
+        except ValueError as err:
+            raise ParameterError(f"--spacetime: {err}") from None
+        *companions, mesh = spacetime_files(args.spacetime)
+        outputs.append(Output("--spacetime", mesh, tuple(("its HDF5 file", c)
+                                                          for c in companions)))
+    inputs = [Input("--from", args.start, ("--checkpoint",))] \
+        if args.start not in ("rest", "steady") else []
+    return outputs, inputs
 
 
 def _read_start(args: argparse.Namespace) -> dict | None:
@@ -192,16 +201,6 @@ def _transient_checks(args: argparse.Namespace) -> None:
            "--relax is the relaxation length of the fed chute; give --feed too")
     _check(args.near_mdot is None or args.start == "steady",
            "--near-mdot picks the state of --from steady")
-    outputs = [(o, p) for o, p in (("--csv", args.csv), ("--checkpoint", args.checkpoint),
-                                   ("--xdmf", args.xdmf)) if p]
-    for option, path in outputs:
-        output_path(path, option)
-        _check(Path(path).resolve() != Path(args.start).resolve() or option == "--checkpoint",
-               f"{option} {path} is the --from file")
-    if args.xdmf:
-        output_path(Path(args.xdmf).with_suffix(".h5"), "--xdmf")
-    paths = [Path(p).resolve() for _, p in outputs]
-    _check(len(set(paths)) == len(paths), "--csv, --checkpoint and --xdmf must be different files")
 
 
 def _transient_ok(args: argparse.Namespace, res, t: float) -> bool:
@@ -231,14 +230,23 @@ def _transient_accuracy(args: argparse.Namespace, start):
 
 def run(args: argparse.Namespace) -> int:
     """Integrate from the initial state and print the run's summary; the series go to the
-    files asked for."""
+    files asked for (every option and output checked first: :func:`.options.writing`)."""
+    _transient_checks(args)
+    outputs, inputs = _outputs(args)
+    data = _read_start(args)
+    with writing(outputs, inputs), contextlib.ExitStack() as opened:
+        return _integrate(args, data, opened)
+
+
+def _integrate(args: argparse.Namespace, data: dict | None, opened: contextlib.ExitStack
+               ) -> int:
+    """The run of :func:`run`; the series it writes are entered in ``opened`` (an output that
+    cannot be opened drops those opened before it, unwritten)."""
     from ..chute.transient import ChuteFlow
     from ..discretize.model import ChuteModel, Discretization
     from ..io.spacetime import write_spacetime
     from ..solvers.timestep import StepPolicy
 
-    _transient_checks(args)
-    data = _read_start(args)
     fed = args.feed is not None
 
     def start_on(cells: int) -> tuple[ChuteFlow, str]:
@@ -260,12 +268,13 @@ def run(args: argparse.Namespace) -> int:
     restart = flow.integrator.t if args.start.endswith(".npz") else None
     policy = StepPolicy(dt=args.dt, dt_max=args.dt_max, rtol=args.rtol, atol=args.rtol)
     upto = float(f"{restart:.12g}") if restart is not None else None
-    table = CsvSeries(args.csv, SERIES_COLUMNS, keep=None if upto is None else
-                      (lambda row: row["t"] <= upto)) if args.csv else None
-    series = ProfileSeries(args.xdmf, keep=restart) if args.xdmf else None
+    table = opened.enter_context(CsvSeries(args.csv, SERIES_COLUMNS, keep=None if upto is None
+                                           else (lambda row: row["t"] <= upto))) \
+        if args.csv else None
+    series = opened.enter_context(ProfileSeries(args.xdmf, keep=restart)) if args.xdmf else None
     checkpoints = CheckpointExport(args.checkpoint, flow.save, args.checkpoint_every) \
         if args.checkpoint else None
-    frames = _spacetime_frames(args.spacetime)
+    frames = [] if args.spacetime else None
     progress = Progress()
     steps = 0
 

@@ -12,7 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from ..chute.regimes import KINDS
-from ..core.files import atomic_open
+from ..core.files import atomic_open, atomic_paths
+
+# the files of one atlas and of a sweep in its --out folder (a sweep adds the folder tasks/)
+ATLAS_FILES = ("atlas.json", "curves.csv", "cusps.csv", "ends.csv", "regime_map.png")
+SWEEP_FILES = ("sweep.json", "sweep_cusps.csv", "sweep_cusps.png", "tasks/")
 
 # the reference points the regime map marks: the inclination of Fig 7, the depth of Table 3
 FIG7_THETA, TABLE3_DEPTH = 15.0, 9.89
@@ -48,6 +52,12 @@ def write_rows(path: Path, header, rows) -> None:
 
 
 # --- figures (matplotlib object interface) -------------------------------------------------------
+def save_figure(fig, path: Path, dpi: int) -> None:
+    """A matplotlib figure into ``path`` (format from its extension), atomically."""
+    with atomic_paths([path]) as (staged,):
+        fig.savefig(staged, dpi=dpi)
+
+
 STYLE = {"depth_fold": dict(color="k", ls="-", label="fold in h/d"),
          "mdot_extremum": dict(color="tab:blue", ls="--", label=r"$\dot m^*$ extremum"),
          "holdup_extremum": dict(color="tab:red", ls=":", label="hold-up extremum")}
@@ -128,7 +138,7 @@ def regime_map(result: dict, path: Path, title: str = "") -> None:
                 Patch(fc="w", ec="k", hatch="\\\\\\\\", label="unstable with the feed fixed")]
     axes[0].legend(handles=handles, fontsize=7, loc="upper left")
     fig.suptitle(f"Regime atlas: {title}" if title else "Regime atlas")
-    fig.savefig(path, dpi=130)
+    save_figure(fig, path, 130)
 
 
 def sweep_plot(table: list[dict], field_name: str, over: str, path: Path) -> None:
@@ -145,5 +155,7 @@ def sweep_plot(table: list[dict], field_name: str, over: str, path: Path) -> Non
                         color=STYLE[kind]["color"], label=f"cusp of {STYLE[kind]['label']}")
         ax.set_xlabel(field_name)
         ax.set_ylabel({"theta": "theta [deg]", "depth": "h/d"}.get(key, key))
-    axes[0].legend(fontsize=8)
+    if table:
+        axes[0].legend(fontsize=8)
     fig.suptitle(f"Cusps against {field_name}")
+    save_figure(fig, path, 120)

@@ -16,6 +16,8 @@ from pathlib import Path
 import meshio
 import numpy as np
 
+from ..core.files import atomic_paths, check_space
+
 Frame = tuple[float, Mapping[str, np.ndarray]]
 LABELS = {"nu": "volume fraction nu", "T": "T* (log scale)", "u": "u~",
           "u_star": "u* = u/sqrt(g h sin theta)"}
@@ -60,12 +62,24 @@ def spacetime_mesh(frames: Iterable[Frame]) -> meshio.Mesh:
     return meshio.Mesh(points, [("quad", quads)], point_data=data)
 
 
+def spacetime_files(path: Path | str) -> list[Path]:
+    """The files meshio writes for ``path``: an XDMF file's data go to the .h5 file of its
+    name (listed first, the .xdmf that names it last)."""
+    path = Path(path)
+    return [path.with_suffix(".h5"), path] if path.suffix.lower() in (".xdmf", ".xmf") \
+        else [path]
+
+
 def write_spacetime(path: Path | str, frames: Iterable[Frame]) -> meshio.Mesh:
-    """Write the space-time mesh of the frames to path (format from the extension); return it."""
+    """Write the space-time mesh of the frames to path (format from the extension), atomically
+    with its companion files; return it."""
     check_format(path)
     mesh = spacetime_mesh(frames)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    meshio.write(path, mesh)
+    data = [mesh.points, *(c.data for c in mesh.cells), *mesh.point_data.values()]
+    check_space(path, 2 * sum(np.asarray(a).nbytes for a in data))  # HDF5 crashes when full
+    with atomic_paths(spacetime_files(path)) as staged:
+        meshio.write(staged[-1], mesh)
     return mesh
 
 
@@ -105,6 +119,9 @@ def render_spacetime(mesh: meshio.Mesh, png: Path | str, fields: Sequence[str] =
         plotter.camera.zoom(1.6)
     png = Path(png)
     png.parent.mkdir(parents=True, exist_ok=True)
-    plotter.screenshot(str(png))
-    plotter.close()
+    try:
+        with atomic_paths([png]) as (staged,):
+            plotter.screenshot(str(staged))
+    finally:
+        plotter.close()
     return png

@@ -1,10 +1,12 @@
-"""CSV tables: one flushed row at a time (a run that fails keeps every row so far), whole tables
-written atomically, numeric tables read back with errors that name the file and line; and a
+"""CSV tables: one whole row at a time (a run that fails keeps every row so far; a refused one
+changes no file), whole tables written atomically, numeric tables read back with errors that name the file and line; and a
 checkpoint file rewritten every few steps."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import numbers
 import os
 from collections.abc import Callable, Iterable, Sequence
@@ -13,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import ParameterError
-from ..core.files import atomic_open
+from ..core.files import atomic_open, output_error, temporary
 
 
 def read_csv_columns(path: Path | str, option: str) -> dict[str, np.ndarray]:
@@ -52,7 +54,14 @@ def fmt(x) -> str | int:
 
 # --- CSV series -------------------------------------------------------------------------------
 class CsvSeries:
-    """A CSV table written one flushed row at a time.
+    """A CSV table written one row at a time, each row whole on the disk when ``write`` returns.
+
+    The header and the rows kept from an earlier run are written to a temporary file next to
+    the path; the first ``write`` or ``close`` renames it onto the path (before: the file there
+    is untouched, so a run that fails before its first row, or whose other outputs are refused,
+    leaves it as it was).  Rows are then appended to it: a run that fails or is killed keeps
+    every row so far.  A row that cannot be written (a full disk) is cut off again and raises
+    OutputError naming the file; :meth:`discard` drops an uncommitted table.
 
     Args:
         path: the file.
@@ -73,13 +82,16 @@ class CsvSeries:
         kept: list[list[str]] = []
         if keep is not None:
             kept = self._kept(keep, option)
-        with atomic_open(self.path, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(self.columns)
-            w.writerows(kept)
+        self._tmp: Path | None = temporary(self.path.parent)
+        self._fd = -1
+        try:
+            self._fd = os.open(self._tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            self._size = 0
+            self._append([self.columns, *kept])
+        except BaseException:
+            self.discard()
+            raise
         self.rows = len(kept)
-        self._file = open(self.path, "a", newline="")
-        self._writer = csv.writer(self._file)
 
     def _kept(self, keep, option: str) -> list[list[str]]:
         try:
@@ -108,22 +120,60 @@ class CsvSeries:
             out.append(r)
         return out
 
+    def _append(self, rows: Sequence[Sequence]) -> None:
+        """Write whole rows at the end; on a failure cut the file back to its last whole row."""
+        text = io.StringIO()
+        csv.writer(text).writerows(rows)
+        data = text.getvalue().encode()
+        try:
+            done = 0
+            while done < len(data):
+                done += os.write(self._fd, data[done:])
+        except OSError as err:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, self._size)
+            raise output_error(self.path, err) from None
+        self._size += len(data)
+
+    def _commit(self) -> None:
+        if self._tmp is not None:
+            try:
+                os.fsync(self._fd)
+                os.replace(self._tmp, self.path)
+            except OSError as err:
+                raise output_error(self.path, err) from None
+            self._tmp = None
+
     def write(self, row: dict) -> None:
-        self._writer.writerow([fmt(row[c]) for c in self.columns])
-        self._file.flush()
+        self._commit()
+        self._append([[fmt(row[c]) for c in self.columns]])
         self.rows += 1
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._file.flush()
-            os.fsync(self._file.fileno())
-            self._file.close()
+        """Commit the table and close it (every row is on the disk)."""
+        if self._fd >= 0:
+            try:
+                self._commit()
+                os.fsync(self._fd)
+            except OSError as err:
+                raise output_error(self.path, err) from None
+            finally:
+                self.discard()
+
+    def discard(self) -> None:
+        """Close the file; an uncommitted table is removed (the path is left as it was)."""
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+        if self._tmp is not None:
+            self._tmp.unlink(missing_ok=True)
+            self._tmp = None
 
     def __enter__(self) -> "CsvSeries":
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, kind, *exc) -> None:
+        self.close() if kind is None or self._tmp is None else self.discard()
 
 
 def write_csv(path: Path | str, columns: Sequence[str], rows: Iterable[dict]) -> Path:

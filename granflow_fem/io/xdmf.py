@@ -41,14 +41,20 @@ from __future__ import annotations
 
 import math
 import numbers
+import shutil
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import numpy as np
 
 from ..core.errors import ParameterError
-from ..core.files import atomic_open
+from ..core.files import atomic_open, atomic_paths, check_space, output_error
 
+
+
+# HDF5 (h5py) crashes the process on a full disk: each write first checks for room for its
+# data and this much per object (header, B-tree and heap blocks), in bytes
+H5_OBJECT = 8192
 
 
 # --- profile series ---------------------------------------------------------------------------
@@ -60,10 +66,15 @@ class ProfileSeries:
         keep: None overwrites both files; a Time value continues an existing series, keeping
             its steps up to that time (a restart from a checkpoint at that time).
 
-    Crash safety: the HDF5 file is opened, appended and closed within each ``write``, and the
-    XDMF file is then rewritten atomically.  After every ``write`` returns both files on disk
-    are complete, so a run that dies keeps every step written so far, and a reader can open the
-    series while it is still growing.
+    Crash safety: the first files (an empty series, or the steps kept of the series continued)
+    are made in a temporary folder next to ``path`` and renamed onto both names by the first
+    ``write`` or by ``close`` (before, the files there are untouched; :meth:`discard` drops
+    them).  Then the HDF5 file is opened, appended and closed within each ``write`` (after a
+    check that the disk has room for the step), and the XDMF file is rewritten atomically: it
+    names only steps whose data are in the HDF5 file.  After every ``write`` returns both files
+    on disk are complete, so a run that dies keeps every step written so far, and a reader can
+    open the series while it is still growing.  A step that cannot be written raises
+    OutputError naming the file.
 
     Attributes:
         path, h5_path: the two files.
@@ -72,21 +83,29 @@ class ProfileSeries:
     """
 
     def __init__(self, path: Path | str, keep: float | None = None) -> None:
-        self.path = Path(path)
-        if self.path.suffix.lower() != ".xdmf":
-            self.path = self.path.with_suffix(self.path.suffix + ".xdmf")
-        self.h5_path = self.path.with_suffix(".h5")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path, self.h5_path = series_files(path)
         self.keys: list[float] = []
         self.nodes: int | None = None
         self._grids: list[ET.Element] = []
         self._closed = False
-        if keep is not None and self.path.is_file() and self.h5_path.is_file():
-            self._continue(keep)
-        else:
-            with load_h5py().File(self.h5_path, "w"):
-                pass
-        self._flush_xdmf()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._staged = atomic_paths([self.h5_path, self.path])
+        self._h5, self._xdmf = self._staged.__enter__()
+        try:
+            if keep is not None and self.path.is_file() and self.h5_path.is_file():
+                check_space(self.h5_path, self.h5_path.stat().st_size + H5_OBJECT)
+                shutil.copyfile(self.h5_path, self._h5)
+                self._continue(keep)
+            else:
+                check_space(self.h5_path, H5_OBJECT)
+                with load_h5py().File(self._h5, "w"):
+                    pass
+            self._flush_xdmf()
+        except BaseException as err:
+            self._staged.__exit__(type(err), err, err.__traceback__)
+            if isinstance(err, OSError):
+                raise output_error(self.path, err) from None
+            raise
 
     def _continue(self, keep: float) -> None:
         try:
@@ -100,25 +119,44 @@ class ProfileSeries:
                 break
             self._grids.append(grid)
             self.keys.append(key)
-        with load_h5py().File(self.h5_path, "a") as f:
-            for name in list(f):
-                if name.startswith("step_") and int(name[5:]) >= len(self.keys):
-                    del f[name]
-            if not self.keys and "mesh" in f:
-                del f["mesh"]                    # no step kept: the next one sets the mesh
-            if "mesh" in f:
-                self.nodes = len(f["mesh/geometry"])
+        try:
+            with load_h5py().File(self._h5, "a") as f:
+                for name in list(f):
+                    if name.startswith("step_") and int(name[5:]) >= len(self.keys):
+                        del f[name]
+                if not self.keys and "mesh" in f:
+                    del f["mesh"]                    # no step kept: the next one sets the mesh
+                if "mesh" in f:
+                    self.nodes = len(f["mesh/geometry"])
+        except OSError:
+            raise ParameterError(f"--xdmf {self.path}: its HDF5 file {self.h5_path} is not "
+                                 "readable (truncated or another format)") from None
+
+    def _commit(self) -> None:
+        """Rename the first files onto the series' names (once)."""
+        if self._staged is not None:
+            staged, self._staged = self._staged, None
+            staged.__exit__(None, None, None)
+            self._h5, self._xdmf = self.h5_path, self.path
+
+    def discard(self) -> None:
+        """Drop an uncommitted series (the files there are left as they were)."""
+        if self._staged is not None:
+            staged, self._staged = self._staged, None
+            staged.__exit__(KeyboardInterrupt, None, None)
+        self._closed = True
 
     # --- context manager --------------------------------------------------------------------
     def __enter__(self) -> "ProfileSeries":
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, kind, *exc) -> None:
+        self.close() if kind is None or self._staged is None else self.discard()
 
     def close(self) -> None:
         """Finish the series (every step is already on disk; further writes are refused)."""
         if not self._closed:
+            self._commit()
             self._flush_xdmf()
             self._closed = True
 
@@ -157,9 +195,22 @@ class ProfileSeries:
             if arr.ndim == 1 and arr.size == n and np.issubdtype(arr.dtype, np.number):
                 fields[name] = arr.astype(np.float64)
 
+        self._commit()
+        datasets = len(fields) + len(scalars) + 2
+        check_space(self.h5_path, datasets * (8 * n + H5_OBJECT) + H5_OBJECT)
         step = len(self.keys)
-        group = f"step_{step}"
-        with load_h5py().File(self.h5_path, "a") as f:
+        try:
+            self._write_step(f"step_{step}", key, n, fields, scalars)
+        except OSError as err:
+            raise output_error(self.h5_path, err) from None
+        self.nodes = n
+        self._grids.append(self._grid(step, key, [*fields, *scalars]))
+        self.keys.append(key)
+        self._flush_xdmf()
+
+    def _write_step(self, group: str, key: float, n: int, fields: dict, scalars: dict) -> None:
+        """Append one step's group to the HDF5 file (and the mesh with the first step)."""
+        with load_h5py().File(self._h5, "a") as f:
             if self.nodes is None:
                 if "mesh" in f:                  # left over from an interrupted first write
                     del f["mesh"]
@@ -177,11 +228,6 @@ class ProfileSeries:
                 g.create_dataset(name, data=np.full(n, value))
             for name, arr in fields.items():
                 g.create_dataset(name, data=arr)
-
-        self.nodes = n
-        self._grids.append(self._grid(step, key, [*fields, *scalars]))
-        self.keys.append(key)
-        self._flush_xdmf()
 
     # --- XDMF ------------------------------------------------------------------------------
     def _item(self, parent: ET.Element, shape: tuple[int, ...], dataset: str,
@@ -212,10 +258,18 @@ class ProfileSeries:
                                    CollectionType="Temporal")
         collection.extend(self._grids)
         ET.indent(root)
-        with atomic_open(self.path, "w") as f:
+        with atomic_open(self._xdmf, "w") as f:
             f.write('<?xml version="1.0"?>\n')
             f.write(ET.tostring(root, encoding="unicode"))
             f.write("\n")
+
+
+def series_files(path: Path | str) -> tuple[Path, Path]:
+    """The .xdmf file (".xdmf" added to another suffix) and the .h5 file of a series."""
+    path = Path(path)
+    if path.suffix.lower() != ".xdmf":
+        path = path.with_suffix(path.suffix + ".xdmf")
+    return path, path.with_suffix(".h5")
 
 
 def load_h5py():
