@@ -10,7 +10,18 @@ Cases
              restarts (--resume, --from the checkpoint), repeated until the run completes; the
              final CSV is compared with an uninterrupted run's, and steady/stability runs are
              interrupted too;
-    jit      a run killed during its first JIT compile (empty cache), then run again.
+    jit      a run killed during its first JIT compile (empty cache), then run again;
+    outputs  (subprocesses; alone with ``--groups outputs`` or a comma-separated list of)
+             collisions  two outputs of one run that are one file, named or a companion of a
+                         format (.xdmf -> .h5), or an output that is the --from file;
+             refused     a refused run with an existing --csv: no file changed or made;
+             concurrency a second run on the output of a running one: one line, exit 2;
+             enospc      a full disk (a 1 MiB tmpfs; skipped where mount fails): one line
+                         naming the file, exit 1, no torn or empty output;
+             cache       an unwritable HOME or XDG_CACHE_HOME: the run works, one line says
+                         where it compiles;
+             paths       names too long, folders for files and files for folders, parents
+                         that cannot be made: exit 2 naming the option; a missing folder made.
 
 Judged
     traceback      "Traceback" or a PETSc error dump on stderr, or an exception out of main;
@@ -34,6 +45,7 @@ import json
 import math
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -379,6 +391,263 @@ def jit_case(tmp: Path) -> Outcome:
     return o
 
 
+# --- outputs (issue 20, items 1-6) -----------------------------------------------------------
+# Subprocess cases over the outputs of a run: collisions of outputs and their companions,
+# refused runs that must change no file, two runs on one output, a full disk (a 1 MiB tmpfs,
+# where mount works), an unwritable HOME or JIT cache, and output paths the file system refuses.
+OUTPUT_GROUPS = ("collisions", "refused", "concurrency", "enospc", "cache", "paths")
+SHORT = ["transient", "--holdup", "2", "--t-final", "0.5", *CELLS]
+LONG = ["transient", "--holdup", "5", "--t-final", "100", "--dt-max", "0.01", *CELLS]
+
+
+def leftovers(folder: Path) -> list[str]:
+    """Temporaries and lock files left in ``folder``."""
+    return sorted(p.name for p in folder.rglob(".granflow-*.tmp")) + \
+        sorted(p.name for p in folder.rglob(".*.lock"))
+
+
+def output_case(category: str, argv: list[str], expect: int, folder: Path,
+                env: dict | None = None, check=None, timeout: float = 300) -> Outcome:
+    """Run ``granflow argv`` in ``folder``; the exit status must be ``expect``, a failure one
+    line, no traceback or crash, no temporary or lock left; ``check(stderr)`` adds problems."""
+    o = Outcome(category, argv[0], argv[1:])
+    t0 = time.perf_counter()
+    try:
+        run = subprocess.run([*GRANFLOW, *argv], capture_output=True, text=True, cwd=folder,
+                             timeout=timeout, env=None if env is None else dict(os.environ, **env))
+    except subprocess.TimeoutExpired:
+        o.problems.append("hang")
+        return o
+    o.seconds, o.status, err = time.perf_counter() - t0, run.returncode, run.stderr
+    if "Traceback" in err or "PETSC ERROR" in err or o.status < 0:
+        o.problems.append(f"traceback or crash (exit {o.status}): {err.strip()[-300:]!r}")
+    elif o.status != expect:
+        o.problems.append(f"bad exit {o.status}, want {expect}: {err.strip()[-200:]!r}")
+    elif o.status in (1, 2) and not (len(err.strip().splitlines()) == 1 and
+                                     err.startswith(f"granflow {argv[0]}")):
+        o.problems.append(f"failure without a one-line reason: {err.strip()[-300:]!r}")
+    if leftovers(folder):
+        o.problems.append(f"left {leftovers(folder)}")
+    if check is not None:
+        o.problems += [p for p in [check(err)] if p]
+    return o
+
+
+def fresh(tmp: Path, name: str) -> Path:
+    folder = tmp / name
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    return folder
+
+
+def collision_cases(tmp: Path) -> list[Outcome]:
+    """Two outputs of one run that are one file (named, or a companion of a format), or an
+    output that is the --from file: exit 2 naming both, nothing created."""
+    combos = [["--xdmf", "c.xdmf", "--csv", "c.h5"], ["--xdmf", "c.xdmf", "--checkpoint", "c.h5"],
+              ["--xdmf", "s.xdmf", "--spacetime", "s.xdmf"], ["--xdmf", "y", "--spacetime",
+                                                             "y.xdmf"],
+              ["--spacetime", "m.xdmf", "--csv", "m.h5"], ["--csv", "a.csv", "--checkpoint",
+                                                         "a.csv"],
+              ["--csv", "d/e.csv", "--checkpoint", "d"], ["--csv", "./q.h5", "--xdmf",
+                                                         "sub/../q.xdmf"],
+              ["--xdmf", "v.xdmf", "--spacetime", "v.vtu", "--csv", "v.h5"]]
+    cases = []
+    for i, extra in enumerate(combos):
+        folder = fresh(tmp, f"collide{i}")
+        cases.append(output_case("collisions", SHORT + extra + ["--json"], 2, folder,
+                                 check=lambda err, f=folder: "created files" if any(
+                                     f.iterdir()) else None))
+    folder = fresh(tmp, "collide_from")
+    subprocess.run([*GRANFLOW, *SHORT, "--checkpoint", "ck.npz"], cwd=folder,
+                   capture_output=True, timeout=300)
+    (folder / "prof.csv").write_text("xi,nu,u,T\n0,0.3,0,1\n1,0.3,0,1\n")
+    for source, output in (("ck.npz", "ck.npz"), ("./sub/../ck.npz", "ck.npz"),
+                           ("prof.csv", "prof.csv")):
+        cases.append(output_case("collisions", ["transient", "--from", source, "--t-final",
+                                                "1", *CELLS, "--csv", output, "--json"]
+                                 + ["--holdup", "2"] * source.endswith(".csv"), 2, folder))
+    return cases
+
+
+def refused_cases(tmp: Path) -> list[Outcome]:
+    """A refused run (a bad combination, a bad output among good ones) changes no file."""
+    bad = [["--spacetime", "keep.png"], ["--tol", "0.1", "--cells", "30"],
+           ["--xdmf", "keep.xdmf", "--checkpoint", "keep.h5"], ["--checkpoint", "plain/ck.npz"],
+           ["--relax", "5"],
+           ["--xdmf", "x.xdmf", "--spacetime", "x.xdmf"]]
+    cases = []
+    for i, extra in enumerate(bad):
+        folder = fresh(tmp, f"refused{i}")
+        (folder / "keep.csv").write_text("precious\n")
+        (folder / "plain").write_text("a file\n")
+        before = sorted(p.name for p in folder.iterdir())
+
+        def untouched(err, f=folder, before=before):
+            if (f / "keep.csv").read_text() != "precious\n":
+                return "keep.csv changed"
+            if sorted(p.name for p in f.iterdir()) != before:
+                return f"files made: {sorted(p.name for p in f.iterdir())}"
+        cases.append(output_case("refused", SHORT + ["--csv", "keep.csv", *extra, "--json"], 2,
+                                 folder, check=untouched))
+    return cases
+
+
+def concurrency_cases(tmp: Path) -> list[Outcome]:
+    """A second run on an output another run is writing refuses at once (one line, exit 2);
+    the first run's file stays whole."""
+    cases = []
+    for i, (first, second) in enumerate([
+            (["--csv", "r.csv"], ["--csv", "r.csv"]),
+            (["--xdmf", "r.xdmf"], ["--xdmf", "r.xdmf"]),
+            (["--xdmf", "r.xdmf"], ["--csv", "r.h5"]),      # another run's companion
+            (["--checkpoint", "ck.npz"], ["--checkpoint", "ck.npz"])]):
+        folder = fresh(tmp, f"concurrent{i}")
+        proc = subprocess.Popen([*GRANFLOW, *LONG, *first], cwd=folder,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while not list(folder.glob(".*.lock")) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        o = Outcome("concurrency", "transient", SHORT[1:] + second)
+        run = subprocess.run([*GRANFLOW, *SHORT, *second, "--json"], cwd=folder,
+                             capture_output=True, text=True, timeout=300)
+        o.status = run.returncode
+        if run.returncode != 2 or "another granflow run" not in run.stderr or \
+                len(run.stderr.strip().splitlines()) != 1:
+            o.problems.append(f"second run: exit {run.returncode}, {run.stderr.strip()[-200:]!r}")
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=120)
+        if proc.returncode != 130:
+            o.problems.append(f"first run exit {proc.returncode}")
+        if (folder / "r.csv").exists() and any(
+                len(r.split(",")) != 11 for r in (folder / "r.csv").read_text().splitlines()):
+            o.problems.append("torn CSV")
+        if leftovers(folder):
+            o.problems.append(f"left {leftovers(folder)}")
+        cases.append(o)
+    return cases
+
+
+def mount_tmpfs(folder: Path, options: str) -> str | None:
+    """Mount a tmpfs on ``folder``; None, or why not."""
+    folder.mkdir(parents=True, exist_ok=True)
+    run = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(folder)],
+                         capture_output=True, text=True)
+    return None if run.returncode == 0 else (run.stderr.strip() or "mount failed")
+
+
+def enospc_cases(tmp: Path) -> list[Outcome]:
+    """A full disk (a 1 MiB tmpfs): one line naming the file, exit 1, no partial output."""
+    full = tmp / "full"
+    why = mount_tmpfs(full, "size=1m")
+    if why:
+        print(f"enospc cases skipped: cannot mount a tmpfs ({why})", file=sys.stderr)
+        return []
+    runs = [LONG + ["--csv", "r.csv"], LONG + ["--xdmf", "r.xdmf", "--every", "1"],
+            LONG + ["--spacetime", "r.vtu", "--every", "1"],
+            LONG + ["--spacetime", "r.xdmf", "--every", "1"],
+            ["transient", "--holdup", "5", "--t-final", "0.05", "--cells", "2000",
+             "--checkpoint", "ck.npz", "--checkpoint-every", "1"],
+            ["branch", "--from", "3", "--to", "30", *CELLS, "--out", "b.csv"],
+            ["atlas", "--from", "14", "--to", "16", *CELLS, "--seeds", "2", "--out", "atlas"]]
+    cases = []
+    try:
+        for argv in runs:
+            for p in full.iterdir():
+                shutil.rmtree(p) if p.is_dir() else p.unlink()
+            filler = 1_030_000 if argv[0] in ("branch", "atlas") else 700_000 \
+                if "--checkpoint" in argv else 0
+            if filler:
+                with contextlib.suppress(OSError), open(full / "filler", "wb") as f:
+                    f.write(bytes(filler))
+
+            def whole(err, argv=argv):
+                if "No space left on device" not in err:
+                    return "no 'No space left on device' in the message"
+                for p in full.rglob("*"):
+                    if p.suffix == ".csv" and any(len(r.split(",")) != len(
+                            p.read_text().splitlines()[0].split(","))
+                            for r in p.read_text().splitlines()):
+                        return f"torn {p.name}"
+                    if p.suffix in (".vtu", ".png", ".json") and p.stat().st_size == 0:
+                        return f"empty {p.name}"
+            cases.append(output_case("enospc", argv, 1, full, check=whole))
+    finally:
+        subprocess.run(["umount", str(full)], capture_output=True)
+    return cases
+
+
+def cache_cases(tmp: Path) -> list[Outcome]:
+    """An unwritable HOME or XDG cache: the run works, one line on stderr says where it
+    compiles instead."""
+    folder = fresh(tmp, "cache")
+    (folder / "plain").write_text("a file\n")
+    envs = [{"XDG_CACHE_HOME": str(folder / "plain")}, {"HOME": "/proc/granflow-home"},
+            {"HOME": "/proc/granflow-home", "XDG_CACHE_HOME": ""},
+            {"XDG_CACHE_HOME": "/proc/granflow-cache"}]
+    readonly = tmp / "readonly"
+    if mount_tmpfs(readonly, "ro,size=64k") is None:
+        envs += [{"HOME": str(readonly)}, {"XDG_CACHE_HOME": str(readonly / "cache")}]
+    else:
+        print("read-only tmpfs cache cases skipped: cannot mount", file=sys.stderr)
+
+    def one_line(err):
+        lines = err.strip().splitlines()
+        if len(lines) != 1 or "compiling in" not in lines[0]:
+            return f"want one line saying where it compiles: {err.strip()[-200:]!r}"
+    cases = []
+    try:
+        for env in envs:
+            for argv in (["steady", "--depth", "5", *CELLS, "--json"],
+                         SHORT + ["--csv", "r.csv", "--json"]):
+                o = output_case("cache", argv, 0, folder, env=env, check=one_line)
+                o.argv = [f"{k}={v}" for k, v in env.items()] + o.argv
+                cases.append(o)
+        if (folder / "fenics").exists():
+            cases[-1].problems.append("compiled into ./fenics")
+    finally:
+        subprocess.run(["umount", str(readonly)], capture_output=True)
+    return cases
+
+
+def path_cases(tmp: Path) -> list[Outcome]:
+    """Output paths the file system refuses or that are the wrong kind: exit 2 naming the
+    option, no file made; a missing folder is made (the one rule of docs/cli.md)."""
+    folder = fresh(tmp, "paths")
+    (folder / "plain").write_text("a file\n")
+    (folder / "adir").mkdir()
+    (folder / "b.csv.state.npz").mkdir()             # where branch --out b.csv checkpoints
+    long, deep = "a" * 252 + ".csv", "b" * 300 + "/x.csv"
+    branch = ["branch", "--from", "3", "--to", "3.5", *CELLS, "--max-points", "2"]
+    atlas = ["atlas", "--from", "14", "--to", "15", *CELLS, "--seeds", "2"]
+    bad = [SHORT + ["--csv", long], SHORT + ["--xdmf", "a" * 254],
+           SHORT + ["--checkpoint", deep], SHORT + ["--spacetime", "c" * 252 + ".vtu"],
+           SHORT + ["--csv", "adir"], SHORT + ["--xdmf", "adir"], SHORT + ["--csv", "plain/x.csv"],
+           SHORT + ["--checkpoint", "/proc/granflow/ck.npz"], branch + ["--out", long],
+           branch + ["--out", "adir"], branch + ["--out", "b.csv"],
+           branch + ["--out", "plain/b.csv"], atlas + ["--out", "plain"],
+           atlas + ["--out", "b" * 300], atlas + ["--out", "/proc/granflow/atlas"]]
+    before = sorted(p.name for p in folder.iterdir())
+
+    def names_option(option: str):
+        def check(err):
+            if option not in err:
+                return f"the message does not name {option}"
+            if sorted(p.name for p in folder.iterdir()) != before:
+                return "a refused run made files"
+        return check
+    cases = [output_case("paths", argv + ["--json"], 2, folder, check=names_option(argv[-2]))
+             for argv in bad]
+    cases.append(output_case("paths", SHORT + ["--csv", "new/sub/r.csv", "--json"], 0, folder,
+                             check=lambda err: None if (folder / "new/sub/r.csv").is_file()
+                             else "missing folder not made"))
+    return cases
+
+
+OUTPUT_CASES = {"collisions": collision_cases, "refused": refused_cases,
+                "concurrency": concurrency_cases, "enospc": enospc_cases, "cache": cache_cases,
+                "paths": path_cases}
+
+
 # --- report ----------------------------------------------------------------------------------
 def report(outcomes: list[Outcome], seconds: float) -> str:
     kinds = ("traceback", "hang", "false success", "lost rows")
@@ -430,7 +699,27 @@ def report(outcomes: list[Outcome], seconds: float) -> str:
     return "\n".join(lines)
 
 
+def output_groups(groups: list[str]) -> int:
+    """Run only the output case groups named (``--groups``); print their table, write no file."""
+    t0 = time.perf_counter()
+    outcomes: list[Outcome] = []
+    with tempfile.TemporaryDirectory(prefix="granflow-redteam-") as tmpdir:
+        for group in groups:
+            outcomes += OUTPUT_CASES[group](Path(tmpdir))
+            print(f"{group}: {sum(o.category == group for o in outcomes)} cases, "
+                  f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    print(report(outcomes, time.perf_counter() - t0))
+    return 0 if not any(o.problems for o in outcomes) else 1
+
+
 def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--groups", help="comma-separated output groups to run alone ("
+                        + ",".join(OUTPUT_GROUPS) + "; all: 'outputs'), printing their table")
+    ns = parser.parse_args()
+    if ns.groups:
+        return output_groups(list(OUTPUT_GROUPS) if ns.groups == "outputs"
+                             else ns.groups.split(","))
     rng = random.Random(SEED)
     t0 = time.perf_counter()
     outcomes: list[Outcome] = []
@@ -465,6 +754,8 @@ def main() -> int:
             outcomes.append(interrupt_case(rng, argv))
         outcomes.append(pipe_case())
         outcomes.append(jit_case(tmp))
+        for group in OUTPUT_GROUPS:
+            outcomes += OUTPUT_CASES[group](tmp)
         print(file=sys.stderr)
     seconds = time.perf_counter() - t0
     text = report(outcomes, seconds)

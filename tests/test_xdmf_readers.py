@@ -23,7 +23,7 @@ import meshio
 import numpy as np
 import pytest
 
-from granflow_fem.app import cli
+from granflow_fem.app import main as cli
 from granflow_fem.io import figures
 from granflow_fem.io.spacetime import spacetime_mesh
 from granflow_fem.io.xdmf import ProfileSeries, read_profile_series

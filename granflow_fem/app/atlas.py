@@ -153,7 +153,12 @@ def _one_atlas(args, params: Parameters, disc: Discretization, progress) -> int:
             and args.plane == "smooth" and params.p_f == 1.0:
         result["table3"] = _table3(params, disc)
     write_atlas(result, out)
-    regime_map(result, out / "regime_map.png", title=f"{args.plane} plane, {args.theory}")
+    try:
+        regime_map(result, out / "regime_map.png", title=f"{args.plane} plane, {args.theory}")
+    except KeyboardInterrupt:
+        print(f"granflow atlas: interrupted while drawing the regime map; the tables are in "
+              f"{out}/", file=sys.stderr)
+        return 130
     summary = dict(result, out=str(out))
     if args.json:
         print(json.dumps(summary, indent=1))

@@ -209,7 +209,7 @@ def writing(outputs: Sequence[Output], inputs: Sequence[Input] = ()) -> Iterator
     seen: dict[tuple, str] = {}
     for _, label, path, _ in files:
         other = seen.setdefault(_identity(path), label)
-        _check(other == label, f"{other} and {label} are the same file; give different names")
+        _check(other == label, f"{other} and {label} are the same file; give different files")
     for out, label, path, _ in files:
         for owner, other, inner, _ in files:
             _check(owner is out or path not in inner.parents,

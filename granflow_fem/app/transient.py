@@ -9,6 +9,7 @@ import contextlib
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -83,6 +84,8 @@ def _outputs(args: argparse.Namespace) -> tuple[list[Output], list[Input]]:
     outputs = [Output(o, p) for o, p in (("--csv", args.csv), ("--checkpoint", args.checkpoint))
                if p]
     if args.xdmf:
+        _check(not Path(args.xdmf).is_dir(), f"--xdmf {args.xdmf!r}: is a directory, give a "
+               "file name")
         xdmf, h5 = series_files(args.xdmf)
         outputs.append(Output("--xdmf", xdmf, (("its HDF5 file", h5),)))
     if args.spacetime:
