@@ -20,6 +20,8 @@ from matplotlib import rc_context
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
+from ..core.files import atomic_paths, check_space
+
 Frame = tuple[float, Mapping[str, np.ndarray]]
 LABELS = {"nu": r"solids volume fraction $\nu$", "T": r"$T^* = T/(g d\cos\theta)$",
           "u": r"$\tilde u = u/(g d\cos\theta)^{1/2}$",
@@ -67,12 +69,24 @@ def spacetime_mesh(frames: Iterable[Frame]) -> meshio.Mesh:
     return meshio.Mesh(points, [("quad", quads)], point_data=data)
 
 
+def spacetime_files(path: Path | str) -> list[Path]:
+    """The files meshio writes for ``path``: an XDMF file's data go to the .h5 file of its
+    name (listed first, the .xdmf that names it last)."""
+    path = Path(path)
+    return [path.with_suffix(".h5"), path] if path.suffix.lower() in (".xdmf", ".xmf") \
+        else [path]
+
+
 def write_spacetime(path: Path | str, frames: Iterable[Frame]) -> meshio.Mesh:
-    """Write the space-time mesh of the frames to path (format from the extension); return it."""
+    """Write the space-time mesh of the frames to path (format from the extension), atomically
+    with its companion files; return it."""
     check_format(path)
     mesh = spacetime_mesh(frames)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    meshio.write(path, mesh)
+    data = [mesh.points, *(c.data for c in mesh.cells), *mesh.point_data.values()]
+    check_space(path, 2 * sum(np.asarray(a).nbytes for a in data))  # HDF5 crashes when full
+    with atomic_paths(spacetime_files(path)) as staged:
+        meshio.write(staged[-1], mesh)
     return mesh
 
 
@@ -127,5 +141,6 @@ def render_spacetime(mesh: meshio.Mesh, png: Path | str, fields: Sequence[str] =
     """Draw :func:`spacetime_figure` into a PNG of ``size`` pixels (matplotlib, no display)."""
     png = Path(png)
     png.parent.mkdir(parents=True, exist_ok=True)
-    spacetime_figure(mesh, fields, title, size).savefig(png, dpi=size[0] / WIDTH_IN)
+    with atomic_paths([png]) as (staged,):
+        spacetime_figure(mesh, fields, title, size).savefig(staged, dpi=size[0] / WIDTH_IN)
     return png
