@@ -146,14 +146,16 @@ def full_disk(tmp_path):
             ["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(folder)],
             capture_output=True).returncode != 0:
         pytest.skip("cannot mount a 1 MiB tmpfs here (needs root or CAP_SYS_ADMIN)")
+    (folder / "filler").write_bytes(b"\0" * (1024 - 96) * 1024)   # 96 KiB left: full soon
     yield folder
     subprocess.run(["umount", str(folder)], capture_output=True)
 
 
-@pytest.mark.parametrize("option, name", [("--csv", "r.csv"), ("--xdmf", "r.xdmf"),
-                                          ("--spacetime", "r.vtu")])
-def test_a_full_disk_is_one_line_and_exit_1(full_disk, option, name) -> None:
-    argv = [GRANFLOW, "transient", "--holdup", "5", "--t-final", "100", "--dt-max", "0.01",
+@pytest.mark.parametrize("option, name, t_final", [("--csv", "r.csv", "100"),
+                                                   ("--xdmf", "r.xdmf", "100"),
+                                                   ("--spacetime", "r.vtu", "5")])
+def test_a_full_disk_is_one_line_and_exit_1(full_disk, option, name, t_final) -> None:
+    argv = [GRANFLOW, "transient", "--holdup", "5", "--t-final", t_final, "--dt-max", "0.01",
             *CELLS, "--every", "1", option, str(full_disk / name)]
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 1, proc.stderr
