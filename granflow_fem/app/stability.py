@@ -7,6 +7,7 @@ import argparse
 
 import numpy as np
 
+from ..core.errors import ParameterError
 from ..io.console import Progress, emit
 from .options import EXIT_DONE, Failed, _finite, _interrupted, _subcommand
 from .steady import _steady_state
@@ -36,6 +37,8 @@ def _growth_rates(flow, nev: int) -> np.ndarray:
     try:
         with Progress().ticking("stability: eigenvalues"):
             return flow.growth_rates(nev=nev)
+    except ValueError as err:          # nev beyond what the solver can compute accurately
+        raise ParameterError(f"--{err}") from None
     except (PETSc.Error, SystemError, ArithmeticError) as err:
         if _interrupted(err):
             raise KeyboardInterrupt from err

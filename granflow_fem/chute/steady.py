@@ -14,7 +14,7 @@ import math
 import os
 import zipfile
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -77,6 +77,18 @@ class Traced:
     release_at: float
     search: tuple[float, float]
 
+
+
+def nearest(values: Sequence[float], target: float) -> int:
+    """The index of the value nearest ``target`` (the first of equals).  A target beyond every
+    value picks the largest or smallest: there |value - target| would round to |target| for
+    all of them when |target| dwarfs the values, making them equally near."""
+    v = np.asarray(values, dtype=float)
+    if target >= v.max():
+        return int(np.argmax(v))
+    if target <= v.min():
+        return int(np.argmin(v))
+    return int(np.argmin(np.abs(v - target)))
 
 class Chute:
     """One chute configuration (parameters + discretization) and its steady states."""
@@ -328,8 +340,8 @@ class Chute:
     def _chosen(self, crossings: list[Point], near_mdot: float | None) -> Solution:
         """The first crossing, or the one whose mdot* is nearest ``near_mdot``, set as the
         model's state."""
-        pick = 0 if near_mdot is None else int(np.argmin(
-            [abs(c.values["mdot"] - near_mdot) for c in crossings]))
+        pick = 0 if near_mdot is None else nearest([c.values["mdot"] for c in crossings],
+                                                   near_mdot)
         chosen = crossings[pick]
         self.system("depth")[0].set(chosen.X)
         return Solution(self.model.evaluate(), chosen.newton_its, pick,

@@ -19,14 +19,49 @@ from slepc4py import SLEPc
 from .bordered import mumps_options
 
 
+NEV_SHARE = 0.25        # max_nev: the share of the unknowns with a rate
+FINITE_LIMIT = 1e3      # |sigma| <= FINITE_LIMIT ||J||/||M||: a finite eigenvalue
+RESIDUAL_TOL = 1e-8     # relative residual of a reported eigenpair
+
+
+def _rate_rows(M: PETSc.Mat) -> int:
+    """The rows of M that are not zero: the unknowns with a rate, an upper bound on the count of
+    finite eigenvalues of the pencil."""
+    indptr, _, data = M.getValuesCSR()
+    rows = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+    return int(np.unique(rows[data != 0]).size)
+
+
+def max_nev(M: PETSc.Mat) -> int:
+    """The most eigenvalues :func:`rightmost` computes for a pencil with this M: a quarter of
+    its unknowns with a rate (NEV_SHARE).  Further left the spectrum reaches the stiffest modes
+    of the discretization, whose magnitude approaches that of the infinite eigenvalues moved
+    by round-off."""
+    return max(1, int(NEV_SHARE * _rate_rows(M)))
+
+
 def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,
               tol: float = 1e-10) -> np.ndarray:
     """The ``nev`` finite eigenvalues sigma of J x = sigma (-M) x nearest ``target``, sorted by
     decreasing real part (the first is the growth rate of the least stable mode).
 
     The target should lie to the right of (or near) the rightmost eigenvalue; growth rates are in
-    the time unit of the residual.
+    the time unit of the residual.  Every eigenvalue reported has a relative residual
+    ||J x + sigma M x|| / (|sigma| ||x||) (SLEPc's computeError RELATIVE) of at most
+    RESIDUAL_TOL and |sigma| at most FINITE_LIMIT ||J||/||M|| (infinity norms): the finite
+    eigenvalues of a discretized operator lie within a few tens of that ratio (20-24 measured
+    on 25-200 cells at Table 3), while the infinite eigenvalues of the algebraic rows come out
+    of the shift-invert as round-off of magnitude 1e9 and more, with residuals as small.
+    ValueError (naming nev) where nev is above :func:`max_nev`, or fewer than nev eigenvalues
+    pass these checks.
     """
+    limit = max_nev(M)
+    if not 1 <= nev <= limit:
+        raise ValueError(f"nev = {nev} must be between 1 and {limit}, a quarter of the "
+                         f"{_rate_rows(M)} unknowns with a rate (further left the spectrum "
+                         "reaches the stiffest modes of the mesh, where round-off mixes them "
+                         "with the infinite eigenvalues of the algebraic rows)")
+    largest = FINITE_LIMIT * J.norm(PETSc.NormType.INFINITY) / M.norm(PETSc.NormType.INFINITY)
     B = M.copy()
     B.scale(-1.0)
     eps = SLEPc.EPS().create(PETSc.COMM_SELF)
@@ -49,8 +84,15 @@ def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,
         opts[name] = value
     eps.setFromOptions()
     eps.solve()
-    values = np.array([eps.getEigenvalue(i) for i in range(eps.getConverged())], dtype=complex)
+    relative = SLEPc.EPS.ErrorType.RELATIVE
+    pairs = [(eps.getEigenvalue(i), eps.computeError(i, relative))
+             for i in range(eps.getConverged())]
     eps.destroy()
     B.destroy()
-    values = values[np.isfinite(values) & (np.abs(values) < 1e12)]
+    values = np.array([s for s, error in pairs if np.isfinite(s) and abs(s) <= largest
+                       and error <= RESIDUAL_TOL], dtype=complex)
+    if len(values) < nev:
+        raise ValueError(f"nev = {nev}: only {len(values)} eigenvalues converged with a "
+                         f"relative residual below {RESIDUAL_TOL:g} and |sigma| below "
+                         f"{largest:.3g} (ask for fewer)")
     return values[np.argsort(-values.real)][:nev]
