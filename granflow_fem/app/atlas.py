@@ -15,10 +15,11 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..chute.metadata import numerics_metadata, physics_metadata
 from ..chute.regimes import KINDS, OVER
-from ..chute.sweep import CostlyEndFirst, distribute, parse_sweep
+from ..chute.sweep import CostlyEndFirst, distribute, parse_sweep, task_name
 from ..core.errors import ConvergenceError
-from ..core.parameters import CONTINUATION, Parameters
+from ..core.parameters import CONTINUATION, Parameters, metadata_changes
 from ..io.atlas import (FIG7_THETA, TABLE3_DEPTH, regime_map, sweep_plot, write_atlas,
                         write_json, write_rows)
 from ..io.console import Progress
@@ -155,6 +156,34 @@ def _table3(params: Parameters, disc: Discretization) -> dict:
     return {"theta": FIG7_THETA, "depth": v["depth"], "mdot": v["mdot"], "holdup": v["holdup"]}
 
 
+def _sweep_start(args, out: Path, sweep: dict) -> str | None:
+    """Rank 0: OUT/tasks made and OUT/sweep.json written (the arguments, physics and numerics
+    of the sweep), or with --resume compared with those of the interrupted run (physics and
+    numerics first, as "theta 15.0 -> 16.0"); the refusal, or None."""
+    tasks_dir, meta_path = out / "tasks", out / "sweep.json"
+    tasks_dir.mkdir(parents=True, exist_ok=True)
+    if args.resume:
+        if not meta_path.exists():
+            return f"--resume: no sweep in {out} (sweep.json missing)"
+        old = json.loads(meta_path.read_text())
+        if not (isinstance(old, dict) and {"args", "metadata"} <= set(old)):
+            return f"--resume: {meta_path} is not a sweep of this granflow version"
+        changes = metadata_changes(old["metadata"], sweep["metadata"])
+        if changes:
+            return (f"--resume: the sweep in {out} has other physics or numerics than this "
+                    f"run (sweep -> run): {', '.join(changes)}")
+        was, now = old["args"], sweep["args"]
+        if was != now:
+            diff = ", ".join(f"{k} {was.get(k)!r} -> {now.get(k)!r}"
+                             for k in sorted(set(was) | set(now)) if was.get(k) != now.get(k))
+            return f"--resume with other arguments than the run in {out}: {diff}"
+    else:
+        for f in tasks_dir.glob("*.json"):
+            f.unlink()
+    write_json(meta_path, sweep)
+    return None
+
+
 def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
     from mpi4py import MPI
 
@@ -173,30 +202,21 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
     tasks_dir = out / "tasks"
     defining = {k: v for k, v in vars(args).items()
                 if k not in ("func", "json", "resume", "out")}
-    meta_path = out / "sweep.json"
+    # the physics and numerics of the sweep, as JSON gives them back
+    sweep = json.loads(json.dumps({"args": defining, "metadata": dict(
+        physics_metadata(params), **numerics_metadata(disc, normal_inertia=False))}))
     error = None
     if rank == 0:
-        tasks_dir.mkdir(parents=True, exist_ok=True)
-        if args.resume and meta_path.exists():
-            old = json.loads(meta_path.read_text())
-            if old != json.loads(json.dumps(defining)):
-                diff = ", ".join(f"{k} {old.get(k)!r} -> {defining.get(k)!r}"
-                                 for k in sorted(set(old) | set(defining))
-                                 if old.get(k) != defining.get(k))
-                error = f"--resume with other arguments than the run in {out}: {diff}"
-        elif args.resume:
-            error = f"--resume: no sweep in {out} (sweep.json missing)"
-        else:
-            for f in tasks_dir.glob("*.json"):
-                f.unlink()
-        if error is None:
-            write_json(meta_path, defining)
+        try:
+            error = _sweep_start(args, out, sweep)
+        except OSError as err:      # reported by rank 0, every rank ends
+            error = f"--out {out}: {err.strerror or err}"
     error = comm.bcast(error, root=0)
     if error:                                  # reported once, by rank 0
         if rank == 0:
             raise ValueError(error)
         return 2
-    names = [f"{field_name}={v:.10g}" for v in values]
+    names = [task_name(field_name, v) for v in values]
     todo = comm.bcast([i for i, n in enumerate(names) if not (tasks_dir / f"{n}.json").exists()]
                       if rank == 0 else None, root=0)
     t0 = time.perf_counter()
@@ -230,7 +250,9 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
              for c in r["cusps"]]
     over = args.over
     keys = (field_name, "kind", over, "depth", "mdot", "holdup")
-    write_rows(out / "sweep_cusps.csv", keys, [[c[k] for k in keys] for c in table])
+    # the swept value as its task name gives it (every digit that tells the values apart)
+    write_rows(out / "sweep_cusps.csv", keys, [[repr(c[field_name])] + [c[k] for k in keys[1:]]
+                                              for c in table])
     sweep_plot(table, field_name, over, out / "sweep_cusps.png")
     summary = {"sweep": {"parameter": field_name, "values": values.tolist()},
                "ranks": size, "wall_time_s": time.perf_counter() - t0,
@@ -242,10 +264,10 @@ def _sweep_command(args, params: Parameters, disc: Discretization) -> int:
     if args.json:
         print(json.dumps(summary, indent=1))
     else:
-        print(f"{len(records)} atlases ({field_name} = {values[0]:g} ... {values[-1]:g}) on "
+        print(f"{len(records)} atlases ({names[0]} ... {names[-1]}) on "
               f"{size} ranks in {summary['wall_time_s']:.1f} s; cusp table {out}/sweep_cusps.csv")
     failed = [r for r in records if r["status"] != "done"]
     for r in failed:
-        print(f"granflow atlas: {field_name} = {r['value']:g} failed: {r['reason']}",
+        print(f"granflow atlas: {task_name(field_name, r['value'])} failed: {r['reason']}",
               file=sys.stderr)
     return 1 if failed else 0

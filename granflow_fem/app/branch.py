@@ -15,7 +15,8 @@ import numpy as np
 
 from ..core.errors import ParameterError
 from ..core.files import load_npz, output_path
-from ..core.parameters import BRANCH_COLUMNS, CONTINUATION, to_cgs
+from ..core.parameters import (BRANCH_COLUMNS, CONTINUATION, Parameters, metadata_changes,
+                               to_cgs)
 from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH, _SIGNALS, _check,
                       _params, _positive, _subcommand, _where)
 
@@ -90,9 +91,13 @@ def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
     return kw, defining
 
 
-def _branch_resume(state: str, defining: dict):
-    """The checkpoint point and meta of --resume, checked against this run's arguments."""
+def _branch_resume(state: str, defining: dict, params: Parameters, degree: int):
+    """The checkpoint point and meta of --resume, checked against this run's physics and
+    numerics (:func:`granflow_fem.chute.metadata.run_metadata` of the checkpoint's mesh) and
+    then its arguments."""
     from ..chute.branch import BRANCH_STATE_KEYS
+    from ..chute.metadata import numerics_metadata, physics_metadata
+    from ..discretize.model import Discretization
     from ..solvers.continuation import load_checkpoint
 
     _check(Path(state).is_file(), f"--resume: no checkpoint {state} (from an earlier run with "
@@ -102,10 +107,17 @@ def _branch_resume(state: str, defining: dict):
            f"--resume {state}: the checkpoint state is not finite")
     try:
         resume, meta = load_checkpoint(state)
-        meta["args"], meta["points"], meta["events"]
+        meta["args"], meta["points"], meta["events"], meta["history"]
+        ran = meta["metadata"]
+        run = dict(physics_metadata(params),
+                   **numerics_metadata(Discretization(cells=meta["cells"], degree=degree)))
     except (ValueError, KeyError, TypeError):
         raise ParameterError(f"--resume {state}: not a checkpoint of this granflow version"
                              ) from None
+    changes = metadata_changes(ran, json.loads(json.dumps(run)))
+    if changes:
+        raise ParameterError(f"--resume {state}: a checkpoint of other physics or numerics "
+                             f"than this run (checkpoint -> run): {', '.join(changes)}")
     old = json.loads(json.dumps(defining))
     if meta["args"] != old:
         diff = ", ".join(f"{k} {meta['args'].get(k)!r} -> {old.get(k)!r}"
@@ -133,13 +145,11 @@ def run(args: argparse.Namespace) -> int:
     state = args.out + ".state.npz"        # checkpoint: the last point, for --resume
     resume = None
     if args.resume:
-        resume = _branch_resume(state, defining)
+        resume = _branch_resume(state, defining, params, args.degree)
         summary = resume[1]["summary"]
         if summary is not None:                # that run had finished: nothing to add
             emit(dict(summary, wall_time_s=0.0), args.json)
             return EXIT_DONE if summary["completed"] else EXIT_FAILED
-        _check("cells" in resume[1], f"--resume {state}: not a checkpoint of this granflow "
-               "version")
     progress = Progress()
     t0 = time.perf_counter()
     tables: list[CsvSeries] = []           # the CSV of the pass under way

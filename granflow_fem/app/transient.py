@@ -23,7 +23,8 @@ from .options import (CELLS, EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH
 
 SERIES_COLUMNS = ("t", "dt", "depth", "holdup", "mdot", "T_base", "kinetic", "thermal",
                   "mass_error", "rate", "newton_iterations")
-CHECKPOINT_KEYS = ("times", "states", "dt_next", "fed", "H", "feed", "relax", "cells", "degree")
+CHECKPOINT_KEYS = ("times", "states", "dt_next", "fed", "H", "feed", "relax", "steps",
+                   "metadata")
 PROFILE_COLUMNS = ("xi", "nu", "u", "T")
 
 
@@ -132,13 +133,10 @@ def _initial_state(args: argparse.Namespace, flow, data: dict | None) -> str:
 
     source, m = args.start, flow.model
     if source.endswith(".npz"):
-        same_mesh = (int(data["cells"]), int(data["degree"])) == (args.cells, args.degree)
-        n = data["states"].shape[1]
-        _check(not same_mesh or n == flow.integrator.sys.m,       # else load() says
-               f"--from {source}: checkpoint states of {n} unknowns, this run has "
-               f"{flow.integrator.sys.m} "
-               f"({'with' if args.normal_inertia else 'without'} --normal-inertia)")
-        flow.load(source)
+        try:
+            flow.load(source)
+        except ValueError as err:       # other physics or numerics: what differs
+            raise ParameterError(f"--from {err}") from None
         return f"checkpoint {source} at t~ = {flow.integrator.t:g}"
     if source == "rest":
         flow.rest(args.holdup)
@@ -183,6 +181,7 @@ def _transient_checks(args: argparse.Namespace) -> None:
            f"{args.dt_max:g}")
     _check(math.isfinite(args.perturb) and args.perturb >= 0,
            f"perturb = {args.perturb} must be finite and at least 0")
+    _check(args.seed >= 0, f"seed = {args.seed} must be at least 0 (the seed of --perturb)")
     _check(args.every >= 1, f"every = {args.every} must be at least 1")
     _check(args.checkpoint_every >= 1,
            f"checkpoint-every = {args.checkpoint_every} must be at least 1")
@@ -262,15 +261,20 @@ def run(args: argparse.Namespace) -> int:
     upto = float(f"{restart:.12g}") if restart is not None else None
     table = CsvSeries(args.csv, SERIES_COLUMNS, keep=None if upto is None else
                       (lambda row: row["t"] <= upto)) if args.csv else None
-    series = ProfileSeries(args.xdmf, keep=restart) if args.xdmf else None
+    # the profiles go to --xdmf every --every steps counted from the run's start (a resumed
+    # run continues the count of its checkpoint: its frames fall at the uninterrupted run's)
+    # and at its end; a resume drops the end frame of the run it continues
+    on_grid = flow.steps % args.every == 0
+    series = ProfileSeries(args.xdmf, keep=None if restart is None else restart if on_grid
+                           else float(np.nextafter(restart, -math.inf))) if args.xdmf else None
     checkpoints = CheckpointExport(args.checkpoint, flow.save, args.checkpoint_every) \
         if args.checkpoint else None
     frames = _spacetime_frames(args.spacetime)
     progress = Progress()
-    steps = 0
+    steps, peak = 0, flow.observe()["mdot"]      # peak: the largest mdot* of the run
 
-    def write_profiles(t: float) -> None:
-        if series:
+    def write_profiles(t: float, to_series: bool = True) -> None:
+        if series and to_series:
             obs = flow.observe()
             series.write(t, dict(model.profiles(), t=t, depth=obs["depth"], mdot=obs["mdot"],
                                  holdup=obs["holdup"]))
@@ -278,24 +282,26 @@ def run(args: argparse.Namespace) -> int:
             frames.append((t, model.profiles()))
 
     def on_step(rec) -> None:
-        nonlocal steps
+        nonlocal steps, peak
         steps += 1
         obs = flow.observe()
+        peak = max(peak, obs["mdot"])
         if table:
             table.write(dict(obs, t=rec.t, dt=rec.dt, rate=rec.rate,
                              newton_iterations=rec.newton_its))
-        if steps % args.every == 0:
+        if flow.steps % args.every == 0:
             write_profiles(rec.t)
         if checkpoints:
-            checkpoints.step(steps)
+            checkpoints.step(flow.steps)
         progress.update(f"transient: step {steps}, t~ = {rec.t:.4g}, dt = {rec.dt:.3g}, "
                         f"h/d = {obs['depth']:.4f}, mdot* = {obs['mdot']:.4f}, "
                         f"rate {rec.rate:.2e}")
 
     res, status = None, EXIT_DONE
     try:
-        if not (series and series.keys and series.keys[-1] == restart):
-            write_profiles(flow.integrator.t)
+        t_start = flow.integrator.t
+        write_profiles(t_start, on_grid and not (series and series.keys
+                                                 and series.keys[-1] == t_start))
         res = flow.run(args.scheme, t_final=args.t_final or math.inf,
                        until_steady=args.until_steady, steady_tol=args.steady_tol,
                        policy=policy, on_step=on_step, max_steps=MAX_STEPS)
@@ -310,7 +316,7 @@ def run(args: argparse.Namespace) -> int:
         progress.done()
     if checkpoints:
         checkpoints.close()
-    if (series or frames is not None) and (res is None or steps % args.every) and steps:
+    if (series or frames is not None) and (res is None or flow.steps % args.every) and steps:
         write_profiles(flow.integrator.t)
     spacetime = None
     if frames is not None and len({t for t, _ in frames}) > 1:   # no step taken: no mesh
@@ -346,7 +352,8 @@ def run(args: argparse.Namespace) -> int:
         status = EXIT_FAILED
         what = "not steady" if args.until_steady else \
             f"stopped at t~ = {out['t_final']:.6g} before --t-final {args.t_final:g}"
-        print(f"granflow transient: {what}: {reason} {_where(args)}", file=sys.stderr)
+        print(f"granflow transient: {what}: {reason}; the layer {flow.fate(peak, reason)} "
+              f"{_where(args)}", file=sys.stderr)
     emit(out, args.json)
     return status
 

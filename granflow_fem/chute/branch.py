@@ -17,6 +17,7 @@ from ..core.errors import ConvergenceError, NoSteadyState
 from ..core.parameters import CONTINUATION, Parameters
 from ..discretize.model import TOL_CELLS, Discretization
 from ..solvers.continuation import Event, Point, save_checkpoint
+from .metadata import run_metadata
 from .refine import BranchMarks, branch_change, refine
 from .steady import Chute
 from .transient import ChuteFlow, growth_rate
@@ -207,16 +208,21 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
 
     first = resume[1] if resume is not None else {
         "args": args, "points": 0, "events": [], "summary": None,
-        "cells": TOL_CELLS[0] if tol is not None else cells}
+        "cells": TOL_CELLS[0] if tol is not None else cells, "history": []}
+    # (cells, estimate) of the finished passes: a resumed run chooses its next meshes from
+    # the passes before the checkpoint too, as the uninterrupted run does
+    passes = [tuple(h) for h in first["history"]]
 
     def one_pass(n: int, previous: BranchRun | None) -> tuple[BranchRun, float | None]:
         """The branch on n cells (the first pass goes on from ``resume``) and its estimate."""
         if previous is None:
             meta, start = first, resume[0] if resume is not None else None
         else:
-            meta, start = dict(first, points=0, events=[], summary=None, cells=n), None
+            meta, start = dict(first, points=0, events=[], summary=None, cells=n,
+                               history=[list(h) for h in passes]), None
         disc = Discretization(cells=n, degree=degree)
         chute = Chute(params, disc)
+        meta = dict(meta, metadata=run_metadata(chute.model))   # what a resume must repeat
         marks = BranchMarks()
         items = marks.watch(chute.branch(lower, upper, resume=start, **kw))
         growth = branch_growth(chute, parameter, hold, relax) if stability else None
@@ -268,7 +274,8 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
 
     if tol is None:
         return one_pass(first["cells"], None)[0]
-    done = refine(one_pass, tol, first["cells"], lambda history: next_cells(history, tol, degree))
+    done = refine(one_pass, tol, first["cells"], lambda history: next_cells(history, tol, degree),
+                  passes)
     run = done.result
     if done.more is not None:
         run.completed, run.failed = False, True

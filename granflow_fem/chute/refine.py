@@ -69,14 +69,17 @@ def doubled(history: list[tuple[int, float]]) -> int:
 
 def refine(solve: Callable[[int, R | None], tuple[R, float | None]], tol: float,
            cells: int = TOL_CELLS[0],
-           grow: Callable[[list[tuple[int, float]]], int] = doubled) -> Refined[R]:
+           grow: Callable[[list[tuple[int, float]]], int] = doubled,
+           history: list[tuple[int, float]] | None = None) -> Refined[R]:
     """The refinement loop: ``solve(cells, previous)`` is the result on a mesh of that many
     cells and the estimate of its error (inf where there is nothing to compare with yet; None
     where it ended without a result to check), ``previous`` the result on the mesh before
     (None on the first).  From ``cells`` the mesh goes to ``grow(history)`` cells (the
     (cells, estimate) of the meshes so far; default twice the cells) until the estimate is at
-    most ``tol`` or None, or the next mesh would exceed TOL_CELLS[1] cells."""
-    history: list[tuple[int, float]] = []
+    most ``tol`` or None, or the next mesh would exceed TOL_CELLS[1] cells.  ``history``:
+    the meshes of the loop before ``cells`` (a resumed loop continues as the uninterrupted
+    one does); the list is extended in place, mesh by mesh."""
+    history = [] if history is None else history
     previous = None
     while True:
         result, estimate = solve(cells, previous)

@@ -23,7 +23,18 @@ def parse_sweep(spec: str) -> tuple[str, np.ndarray]:
         raise ValueError(f"--sweep {spec!r}: NAME is one of {sorted(set(SWEEPABLE) - {'p_f'})}")
     if count < 1 or not (math.isfinite(lo) and math.isfinite(hi)) or (count > 1 and lo == hi):
         raise ValueError(f"--sweep {spec!r}: need finite FROM != TO and COUNT >= 1")
-    return SWEEPABLE[name], np.linspace(lo, hi, count)
+    values = np.linspace(lo, hi, count)
+    if len(np.unique(values)) < count:
+        raise ValueError(f"--sweep {spec!r}: the {count} values from FROM to TO are not "
+                         "distinct in double precision; give fewer or a wider range")
+    return SWEEPABLE[name], values
+
+
+def task_name(field: str, value: float) -> str:
+    """The name of the task (and of its file) of a swept value: the shortest decimal that
+    reads back as the same double (repr), so that values differing only in late digits keep
+    distinct tasks, files and rows."""
+    return f"{field}={float(value)!r}"
 
 
 

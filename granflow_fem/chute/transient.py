@@ -13,6 +13,7 @@ steady state is the rightmost eigenvalue of the same residual's pencil (J, M).
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -23,10 +24,12 @@ from dolfinx import fem
 
 from ..core.errors import ConvergenceError
 from ..core.files import atomic_savez
+from ..core.parameters import metadata_changes
 from ..discretize.model import ChuteModel
 from ..physics import closures as cl
 from ..solvers.stability import rightmost
 from ..solvers.timestep import Integrator, Record, RunResult, StepPolicy
+from .metadata import run_metadata
 
 T_REST = 1e-3        # T* of the "rest" initial state (a still, barely agitated layer)
 RUNAWAY_DEPTH = 1e4  # h/d beyond which a run is reported as running away
@@ -34,6 +37,7 @@ BALANCE_TOL = 1e-6   # a start whose normal balance is off by more is made consi
 RELEASE_TIME = 1e4   # t~ a layer released from rest is followed (ChuteFlow.release),
 RELEASE_STEPS = 1000  # in at most this many steps,
 RELEASE_DT_MIN = 1e-6 # none shorter than this (else it cannot be followed)
+ARREST_MDOT = 1e-3   # mdot* below which a layer with T* at the plane below T_REST is at rest
 
 
 class ChuteFlow:
@@ -49,6 +53,7 @@ class ChuteFlow:
     def __init__(self, model: ChuteModel, fed: bool = False,
                  feed: Callable[[float], float] | None = None, relax: float = 10.0) -> None:
         self.model, self.fed, self.feed = model, fed, feed
+        self.steps = 0        # steps accepted since the run's start (kept by a checkpoint)
         S, G = model.scalars, model.constraints
         scalars = [S[name] for name, _ in model.closure]
         constraints = [G[name] for _, name in model.closure]
@@ -78,6 +83,7 @@ class ChuteFlow:
         if not self.model.normal_inertia and self.normal_balance_error() > BALANCE_TOL:
             self.balance()
         self.integrator.initialize(t)
+        self.steps = 0
 
     def normal_balance_error(self) -> float:
         """Max-norm of the normal-balance rows and the surface condition at the current state."""
@@ -118,19 +124,32 @@ class ChuteFlow:
                            policy=StepPolicy(dt_min=RELEASE_DT_MIN), max_steps=RELEASE_STEPS)
         except ConvergenceError as err:
             return False, f"fails to integrate ({err})"
-        v = self.model.evaluate()
         if res.steady:
+            v = self.model.evaluate()
             return True, f"settles at h/d {v['depth']:.4g}, mdot* {v['mdot']:.3g}"
-        state = (f"mdot* {v['mdot']:.3g} (peak {peak[0]:.3g}), h/d {v['depth']:.4g}, T* at the "
+        return False, self.fate(peak[0], res.reason)
+
+    def fate(self, peak: float, reason: str) -> str:
+        """What the layer of a run that ended unsettled (``reason``: RunResult.reason) does,
+        each word following from the current state's numbers and ``peak``, the largest mdot*
+        of the run: it "accelerates without bound" when the run ran away (h/d beyond
+        RUNAWAY_DEPTH or a non-finite state), "cannot be followed in time" when the time
+        stepping stopped; at t_final it "arrests or stays at rest: the layer locks" only if
+        mdot* < ARREST_MDOT and T* at the plane < T_REST (at most the creep of a regularized
+        friction law), else it "accelerates" while mdot* is at the run's peak, else it "keeps
+        flowing without settling"."""
+        v = self.model.evaluate()
+        state = (f"mdot* {v['mdot']:.3g} (peak {peak:.3g}), h/d {v['depth']:.4g}, T* at the "
                  f"plane {v['T_base']:.3g} at t~ = {self.integrator.t:.4g}")
-        runaway = res.reason.startswith("runaway")
-        if not (runaway or res.reason == "t_final"):
-            return False, f"cannot be followed in time ({res.reason}; {state})"
-        if not runaway and v["T_base"] < T_REST:   # no agitation: at most a creep of the lock
-            return False, f"arrests or stays at rest: the layer locks ({state})"
-        if runaway or v["mdot"] >= peak[0]:        # agitated and still speeding up
-            return False, f"accelerates without bound ({state})"
-        return False, f"keeps flowing without settling ({state})"
+        if reason.startswith("runaway"):
+            return f"accelerates without bound ({state})"
+        if reason != "t_final":
+            return f"cannot be followed in time ({reason}; {state})"
+        if v["mdot"] < ARREST_MDOT and v["T_base"] < T_REST:
+            return f"arrests or stays at rest: the layer locks ({state})"
+        if v["mdot"] >= peak:
+            return f"accelerates: mdot* still rising at the end ({state})"
+        return f"keeps flowing without settling ({state})"
 
     def set_feed(self, mdot_feed: float, relax: float | None = None) -> None:
         """Constant feed rate (fed chute) and optionally the relaxation length L~."""
@@ -178,8 +197,13 @@ class ChuteFlow:
                 return f"runaway: depth {v['depth']:.4g}, mdot* {v['mdot']:.4g} at t~ = {integ.t:.6g}"
             return None
 
+        def counted(record: Record) -> None:
+            self.steps += 1
+            if on_step:
+                on_step(record)
+
         return integ.run(scheme, t_final, until_steady, steady_tol, policy, max_steps,
-                         on_step, stop)
+                         counted, stop)
 
     def settle(self) -> int:
         """Newton on the steady problem (rates zero) from the current state, at the current H
@@ -208,25 +232,35 @@ class ChuteFlow:
 
     # --- checkpoints ----------------------------------------------------------------------
     def save(self, path: Path | str) -> None:
-        """Write the run's history (enough to continue exactly) to an .npz file."""
+        """Write the run's history (enough to continue exactly) to an .npz file, with the
+        physics and numerics of the run (:func:`.metadata.run_metadata`, as JSON)."""
         m = self.model
         atomic_savez(path, **self.integrator.checkpoint(), fed=self.fed, H=m.scalar("H"),
-                     feed=self.feed_rate, relax=self.relax, cells=m.disc.cells,
-                     degree=m.disc.degree)
+                     feed=self.feed_rate, relax=self.relax, steps=self.steps,
+                     metadata=json.dumps(run_metadata(m)))
 
     def load(self, path: Path | str) -> None:
-        """Continue from a checkpoint written by ``save`` (same discretization)."""
+        """Continue from a checkpoint written by ``save``: the same physics and numerics and
+        chute (closed or fed), else ValueError listing what differs."""
         data = np.load(path)
-        if (int(data["cells"]), int(data["degree"])) != (self.model.disc.cells,
-                                                          self.model.disc.degree):
-            raise ValueError(f"{path}: checkpoint of {int(data['cells'])} P{int(data['degree'])} "
-                             f"cells, this run has {self.model.disc.cells} "
-                             f"P{self.model.disc.degree}")
+        old, new = json.loads(str(data["metadata"])), run_metadata(self.model)
+        changes = metadata_changes(old, new)
+        if changes:
+            mesh = [(m["cells"], m["degree"]) for m in (old, new)]
+            cut = "" if mesh[0] == mesh[1] else \
+                f"checkpoint of {mesh[0][0]} P{mesh[0][1]} cells, this run has {mesh[1][0]} " \
+                f"P{mesh[1][1]}; "
+            raise ValueError(f"{path}: {cut}other physics or numerics than this run has "
+                             f"(checkpoint -> run): {', '.join(changes)}")
         if bool(data["fed"]) != self.fed:
             raise ValueError(f"{path}: checkpoint of a {'fed' if data['fed'] else 'closed'} chute")
+        n, m = data["states"].shape[1], self.integrator.sys.m
+        if n != m:
+            raise ValueError(f"{path}: checkpoint states of {n} unknowns, this run has {m}")
         self.model.set_scalar("H", float(data["H"]))
         self.set_feed(float(data["feed"]), float(data["relax"]))
         self.integrator.restore(data["times"], data["states"], float(data["dt_next"]))
+        self.steps = int(data["steps"])
 
 
 def branch_stability(flow: ChuteFlow, set_state: Callable[[np.ndarray], None],

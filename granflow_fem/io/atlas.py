@@ -145,5 +145,6 @@ def sweep_plot(table: list[dict], field_name: str, over: str, path: Path) -> Non
                         color=STYLE[kind]["color"], label=f"cusp of {STYLE[kind]['label']}")
         ax.set_xlabel(field_name)
         ax.set_ylabel({"theta": "theta [deg]", "depth": "h/d"}.get(key, key))
-    axes[0].legend(fontsize=8)
+    if axes[0].get_legend_handles_labels()[0]:      # no cusp found: no legend to draw
+        axes[0].legend(fontsize=8)
     fig.suptitle(f"Cusps against {field_name}")

@@ -17,9 +17,10 @@ from ..core.files import atomic_open
 
 
 def read_csv_columns(path: Path | str, option: str) -> dict[str, np.ndarray]:
-    """The numeric columns of a CSV table with a header row; errors name the file and line."""
+    """The numeric columns of a CSV table with a header row; errors name the file and line.
+    A UTF-8 byte-order mark (spreadsheet exports) is read as nothing."""
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:
             rows = list(csv.reader(f))
     except FileNotFoundError:
         raise ParameterError(f"{option} {path}: no such file") from None
