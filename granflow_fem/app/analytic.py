@@ -54,10 +54,12 @@ def locked(args: argparse.Namespace) -> int:
     try:
         out = locked_flow(_params(args), args.depth)
     except (ValueError, ArithmeticError) as err:
-        if isinstance(err, ParameterError) or "no locked flow" in str(err):
+        if isinstance(err, ParameterError):
             raise
-        raise Failed(f"no locked-flow solution at h/d = {args.depth:g} (the explicit formulas "
-                     f"break down: {err})") from None
+        # a physical outcome (the layer cannot lock at these parameters): no result, exit 1
+        raise Failed(str(err) if "no locked flow" in str(err) else
+                     f"no locked-flow solution at h/d = {args.depth:g} (the explicit formulas "
+                     f"break down: {err})", {"reason": str(err)}) from None
     _finite(out, ("mdot", "T_base", "u_slip", "u_surface", "nu_mean"), "locked flow")
     emit(out, args.json)
     return EXIT_DONE

@@ -17,6 +17,7 @@ import signal
 import sys
 import tempfile
 import time
+import traceback
 import warnings
 from pathlib import Path
 
@@ -26,7 +27,7 @@ from .. import __version__, _interrupted_at_start_up, load_solver_stack
 from ..io.console import emit
 from ..io.xdmf import load_h5py
 from . import analytic, atlas, branch, stability, steady, transient
-from .options import (EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE, _SIGNALS, Failed,
+from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE, _SIGNALS, Failed,
                       _common_checks, _interrupted, _params, _subcommand, _where)
 
 _STOP = (signal.SIGINT, signal.SIGTERM)
@@ -152,30 +153,67 @@ def _start(argv: list[str]) -> argparse.Namespace:
 
 def _serial_run(args: argparse.Namespace) -> int:
     """The subcommand; under mpiexec a single-run subcommand runs on rank 0 only (one JSON
-    document, one writer of each file) and the other ranks wait, without spinning, for its
-    exit status."""
+    document, one writer of each file) and the other ranks wait, without spinning and
+    ignoring SIGINT/SIGTERM (rank 0 reports an interrupt), for its exit status, which
+    :func:`_main` sends them once it is decided."""
     if not args.serial:
         return _run(args)
     from mpi4py import MPI
 
     comm = MPI.COMM_WORLD
     if comm.rank > 0:
+        for s in _STOP:
+            signal.signal(s, signal.SIG_IGN)
         request = comm.irecv(source=0)
         while not (reply := request.test())[0]:
             time.sleep(0.05)
         return reply[1]
     print(f"granflow {args.command}: a single run is serial: rank 0 of {comm.size} runs it and "
           "the other ranks wait (a parallel sweep: granflow atlas)", file=sys.stderr)
-    status = EXIT_FAILED
-    try:
-        status = _run(args)
-        return status
-    except ValueError:                    # bad input (reported by main)
-        status = EXIT_INPUT
-        raise
-    finally:                              # the waiting ranks exit with rank 0's status
+    return _run(args)
+
+
+def _tell_waiting_ranks(args: argparse.Namespace | None, status: int) -> None:
+    """Rank 0 of a single run under mpiexec: send the run's exit status to the waiting ranks."""
+    if args is None or not args.serial:
+        return
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    if comm.rank == 0:
         for rank in range(1, comm.size):
             comm.send(status, dest=rank)
+
+
+def _mpi_world():
+    """COMM_WORLD when this process is one of several MPI ranks, else None."""
+    mpi = sys.modules.get("mpi4py.MPI")
+    return mpi.COMM_WORLD if mpi is not None and mpi.COMM_WORLD.size > 1 else None
+
+
+def _quiet_rank() -> bool:
+    """A rank other than 0 under mpiexec: bad input (the same on every rank) is said by rank 0."""
+    comm = _mpi_world()
+    return comm is not None and comm.rank > 0
+
+
+ABORT_GRACE_S = 5.0   # a rank > 0 with bad input waits this long for rank 0 to say it
+
+
+def _end_rank(status: int) -> int:
+    """The end of one rank under mpiexec.  Done: return (MPI finalizes with the other ranks).
+    Otherwise end this process at once, its message written: mpiexec then stops every other
+    rank (a rank waiting for a task, a reply or the finalization would wait forever) and exits
+    with this status.  A rank > 0 with bad input first gives rank 0, which meets the same
+    input, ABORT_GRACE_S to say it once and end the run."""
+    if status == EXIT_DONE:
+        return status
+    with contextlib.suppress(OSError, ValueError):
+        sys.stdout.flush()
+    sys.stderr.flush()
+    if status == EXIT_INPUT and _quiet_rank():
+        time.sleep(ABORT_GRACE_S)
+    os._exit(status)
 
 
 def _clear_stale_jit_locks() -> None:
@@ -237,10 +275,15 @@ def main(argv: list[str] | None = None) -> int:
     would kill it or print a traceback) has nothing left to do."""
     if argv is not None:
         return _main(argv)
-    status = _main(sys.argv[1:])
-    from mpi4py import MPI
-    if MPI.COMM_WORLD.size > 1:      # under mpiexec MPI must finalize
-        return status
+    try:
+        status = _main(sys.argv[1:], command=True)
+    except BaseException:             # a bug: its traceback, and under mpiexec every rank ends
+        if _mpi_world() is None:
+            raise
+        traceback.print_exc()
+        status = EXIT_FAILED
+    if _mpi_world() is not None:
+        return _end_rank(status)
     try:
         sys.stdout.flush()
     except BrokenPipeError:
@@ -249,13 +292,31 @@ def main(argv: list[str] | None = None) -> int:
     os._exit(status)
 
 
-def _main(argv: list[str]) -> int:
+def _main(argv: list[str], command: bool = False) -> int:
+    """The run's exit status; rank 0 of a single run under mpiexec sends it to the others.
+    ``command``: the process ends after the run (see :func:`_status`)."""
+    started: list[argparse.Namespace] = []
+    status = EXIT_FAILED
+    try:
+        status = _status(argv, started, command)
+        return status
+    finally:
+        _tell_waiting_ranks(started[0] if started else None, status)
+
+
+def _status(argv: list[str], started: list[argparse.Namespace], command: bool = False) -> int:
+    """The run of ``argv`` and its exit status; ``started`` gets the parsed arguments.  The
+    signal handlers in place before are restored at the end, except in the ``command``
+    process, which ignores SIGINT/SIGTERM from then on: the run is over, its outputs closed,
+    and a second Ctrl-C must not interrupt the exit (a traceback, or the start-up handler's
+    "nothing was written")."""
     global _READY
     previous = {s: signal.getsignal(s) for s in _STOP}
     command = argv[0] if argv else ""
     _SIGNALS.clear()
     try:
         args = _start(list(argv))
+        started.append(args)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)   # non-finite results are refused
             try:
@@ -270,7 +331,8 @@ def _main(argv: list[str]) -> int:
             except ValueError as err:  # ParameterError, and validation in solvers/analytic
                 if _SIGNALS:
                     raise KeyboardInterrupt from err
-                print(f"granflow {args.command}: error: {err}", file=sys.stderr)
+                if not _quiet_rank():
+                    print(f"granflow {args.command}: error: {err}", file=sys.stderr)
                 return EXIT_INPUT
             except MemoryError:
                 print(f"granflow {args.command}: out of memory; use fewer --cells",
@@ -293,7 +355,7 @@ def _main(argv: list[str]) -> int:
     finally:
         _READY = False
         for s, handler in previous.items():
-            signal.signal(s, handler)
+            signal.signal(s, signal.SIG_IGN if command else handler)
 
 
 if __name__ == "__main__":
