@@ -10,7 +10,15 @@ Cases
              restarts (--resume, --from the checkpoint), repeated until the run completes; the
              final CSV is compared with an uninterrupted run's, and steady/stability runs are
              interrupted too;
-    jit      a run killed during its first JIT compile (empty cache), then run again.
+    jit      a run killed during its first JIT compile (empty cache), then run again;
+    answers  (issue 20, items 7-14) solver options at the ends of their range (--nev up to and
+             beyond its limit) and selectors at extreme magnitudes (--near-mdot +-1e300, 1e17)
+             keep the answer or are refused naming the option; sweep values that differ in
+             late digits stay distinct tasks; each "arrests"/"accelerates" follows from the
+             final state's numbers; a checkpoint resumed under other physics or numerics is
+             refused listing the differences; under mpiexec an error on one rank ends every
+             rank within seconds with one message; a profile table with a byte-order mark
+             reads as one without; a second Ctrl-C ends cleanly.
 
 Judged
     traceback      "Traceback" or a PETSc error dump on stderr, or an exception out of main;
@@ -18,7 +26,11 @@ Judged
     false success  exit 0 with a non-finite or missing result, or exit 0 where the input is bad;
     lost rows      rows of the uninterrupted run missing from (or changed in) a restarted CSV;
     bad exit       exit status outside 0/1/2/130 (141 for a closed pipe), an interrupted run
-                   not 130, or a failure without a one-line "granflow <cmd>: ..." reason.
+                   not 130, or a failure without a one-line "granflow <cmd>: ..." reason;
+    unnamed        a refused option value whose message does not name the option;
+    wrong answer   an answer that depends on a solver option or selector's magnitude, a
+                   diagnosis the state's numbers contradict, a resume under other physics
+                   accepted, sweep tasks that collide, an MPI run that outlives its error.
 
 The value and file cases run in-process (``cli.main``, stdout/stderr captured, an alarm for
 hangs); kills and the JIT case run as subprocesses.  Writes benchmarks/REDTEAM.md.  Run:
@@ -124,6 +136,10 @@ def judge_output(o: Outcome, out: str, err: str, bad_input: bool = False) -> Non
         lines = err.strip().splitlines()
         if not lines or not lines[-1].startswith(f"granflow {o.command}"):
             o.problems.append("failure without a reason")
+        elif o.status == 2 and o.category == "values" and o.argv[-1].startswith("--"):
+            option = o.argv[-1].split("=")[0][2:]
+            if not any(name in lines[-1] for name in (option, option.replace("-", "_"))):
+                o.problems.append(f"unnamed: the refusal does not name --{option}")
     if "Warning" in err:
         o.problems.append("warning on stderr")
 
@@ -268,8 +284,9 @@ def kill_sequence(rng: random.Random, kind: str, tmp: Path, index: int,
                   reference: Path) -> Outcome:
     """Run, kill at a random time, restart (killing again at random) until done; compare the
     CSV with the uninterrupted run's."""
-    table = tmp / f"{kind}{index}.csv"
-    ck = tmp / f"{kind}{index}.npz"
+    stem = kind.replace(" --", "_")
+    table = tmp / f"{stem}{index}.csv"
+    ck = tmp / f"{stem}{index}.npz"
     fresh = KILL_RUNS[kind](table, ck)
     o = Outcome("kills", kind, fresh[1:])
     t0 = time.perf_counter()
@@ -315,15 +332,26 @@ def kill_sequence(rng: random.Random, kind: str, tmp: Path, index: int,
         lost = len(set(want) - set(got))
         if lost or len(got) != len(want):
             o.problems.append(f"lost rows: {lost} of {len(want)} missing, {len(got)} written")
+        series = table.with_suffix(".xdmf")
+        if series.exists():
+            from granflow_fem.io.xdmf import read_profile_series
+
+            times = [t for t, _ in read_profile_series(series)]
+            if times != [t for t, _ in read_profile_series(reference.with_suffix(".xdmf"))]:
+                o.problems.append("wrong answer: the resumed XDMF frames are at other times")
     return o
 
 
 KILL_RUNS = {
     "transient": lambda table, ck: ["transient", "--holdup", "5", "--t-final", "60",
                                     "--cells", "40", "--csv", str(table), "--checkpoint",
-                                    str(ck), "--checkpoint-every", "3"],
+                                    str(ck), "--checkpoint-every", "3", "--xdmf",
+                                    str(table.with_suffix(".xdmf")), "--every", "4"],
     "branch": lambda table, ck: ["branch", "--from", "3.5", "--to", "8", "--cells", "40",
                                  "--out", str(table)],
+    # the passes of a tolerance run: a resume must choose the uninterrupted run's meshes
+    "branch --tol": lambda table, ck: ["branch", "--from", "3.5", "--to", "8", "--tol",
+                                       "1e-6", "--out", str(table)],
 }
 
 
@@ -377,6 +405,226 @@ def jit_case(tmp: Path) -> Outcome:
     o.status = run.returncode
     judge_output(o, run.stdout, run.stderr)
     return o
+
+
+# --- answers (issue 20, items 7-14) -----------------------------------------------------------
+def _json_run(o: Outcome) -> tuple[dict | None, str]:
+    """Run ``o`` in-process (judged by the contract) and return its JSON and stderr."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        o.status = cli.main([o.command, *o.argv, "--json"])
+    judge_output(o, out.getvalue(), err.getvalue())
+    try:
+        return json.loads(out.getvalue()), err.getvalue()
+    except ValueError:
+        return None, err.getvalue()
+
+
+def extreme_cases() -> list[Outcome]:
+    """--nev across its range: the verdict and growth rate of the default, or exit 2 naming
+    --nev; --near-mdot at extreme magnitudes: the state nearest it."""
+    cases = []
+    base = ["--depth", "9.89", "--cells", "50"]
+    default, _ = _json_run(Outcome("answers", "stability", base))
+    for nev in ("1", "25", "50", "51", "400", "1000000"):
+        o = Outcome("answers", "stability", base + ["--nev", nev])
+        data, err = _json_run(o)
+        if o.status == 0 and (data["stable"] != default["stable"] or abs(
+                data["growth_rate"] - default["growth_rate"]) > 1e-9):
+            o.problems.append(f"wrong answer: growth rate {data['growth_rate']:.3g} with "
+                              f"--nev {nev}, {default['growth_rate']:.6g} by default")
+        if o.status == 2 and "--nev" not in err:
+            o.problems.append("unnamed: the refusal does not name --nev")
+        cases.append(o)
+    for target in ("-1e300", "1e300", "1e17", "-1e17", "0"):
+        o = Outcome("answers", "steady", ["--holdup", "3.3", "--near-mdot", target,
+                                          "--cells", "100"])
+        data, _ = _json_run(o)
+        if o.status == 0:
+            found = [c["mdot"] for c in data["solutions_found"]]
+            want = min(found, key=lambda m: abs(m - float(target))) \
+                if abs(float(target)) < 1e10 else (max(found) if target[0] != "-" else
+                                                   min(found))
+            if data["mdot"] != want:
+                o.problems.append(f"wrong answer: --near-mdot {target} gave mdot* "
+                                  f"{data['mdot']:.6g}, not the nearest {want:.6g}")
+        cases.append(o)
+    return cases
+
+
+def sweep_cases(tmp: Path) -> list[Outcome]:
+    """Sweeps whose values differ only in late digits: one task file per value."""
+    from granflow_fem.chute.sweep import parse_sweep, task_name
+
+    cases = []
+    for spec in ("e=0.9:0.9000000001:3", "e=0.9:0.900000000001:5", "phi=28.5:28.5000001:4",
+                 "specularity=1e-300:2e-300:3", "e=0.9:0.9000000000000001:3"):
+        o = Outcome("answers", "atlas", ["--sweep", spec])
+        try:
+            field, values = parse_sweep(spec)
+            o.status = 0
+            if len({task_name(field, v) for v in values}) != len(values):
+                o.problems.append(f"wrong answer: --sweep {spec}: task names collide")
+        except ValueError as err:
+            o.status = 2
+            if "--sweep" not in str(err):
+                o.problems.append("unnamed: the refusal does not name --sweep")
+        cases.append(o)
+    out = tmp / "close_sweep"
+    o = Outcome("answers", "atlas", ["--from", "14", "--to", "15", "--cells", "20", "--seeds",
+                                     "2", "--kinds", "depth_fold", "--sweep",
+                                     "e=0.9:0.9000000001:3", "--out", str(out)])
+    data, _ = _json_run(o)
+    if o.status == 0 and len(list((out / "tasks").glob("*.json"))) != 3:
+        o.problems.append("wrong answer: three sweep values, fewer task files")
+    cases.append(o)
+    return cases
+
+
+def diagnosis_cases() -> list[Outcome]:
+    """A layer released from rest that locks, one that accelerates, one that runs away: what
+    the message says follows from the final state in the JSON."""
+    cases = []
+    for theta, holdup, t_final in (("12", "3", "50"), ("10", "2", "100"), ("25", "2", "100"),
+                                   ("30", "1", "3000")):
+        o = Outcome("answers", "transient", ["--holdup", holdup, "--theta", theta,
+                                             "--until-steady", "--t-final", t_final,
+                                             "--cells", "30"])
+        data, err = _json_run(o)
+        if data is None:
+            cases.append(o)
+            continue
+        locked = data["mdot"] < 1e-3 and data["T_base"] < 1e-3
+        if ("arrests" in err) != (locked and not data["steady"]):
+            o.problems.append(f"wrong answer: the message {err.strip()[-160:]!r} with mdot* "
+                              f"{data['mdot']:.3g}, T* at the plane {data['T_base']:.3g}")
+        cases.append(o)
+    return cases
+
+
+def physics_cases(tmp: Path) -> list[Outcome]:
+    """Checkpoints resumed under other physics or numerics: refused, listing the items."""
+    ck = tmp / "physics.npz"
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert cli.main(["transient", "--holdup", "2", "--t-final", "0.01", *CELLS,
+                         "--checkpoint", str(ck)]) == 0
+    cases = []
+    for extra, item in ((["--theta", "16"], "theta 15.0 -> 16.0"),
+                        (["--plane", "rough"], "plane 'smooth' -> 'rough'"),
+                        (["--e", "0.95"], "e 0.91 -> 0.95"),
+                        (["--theory", "collisional"], "p_f 1.0 -> 0.0"),
+                        (["--degree", "3"], "degree 2 -> 3"),
+                        (["--normal-inertia"], "model '5a' -> '5b'")):
+        o = Outcome("answers", "transient", ["--from", str(ck), "--t-final", "0.02", *CELLS,
+                                             *extra])
+        _, err = _json_run(o)
+        if o.status != 2 or item not in err:
+            o.problems.append(f"wrong answer: a checkpoint resumed with {' '.join(extra)}: "
+                              f"exit {o.status}, {err.strip()[-160:]!r}")
+        cases.append(o)
+    table = tmp / "physics_branch.csv"
+    with contextlib.redirect_stdout(io.StringIO()):
+        cli.main(["branch", *BASE["branch"], "--out", str(table)])
+    for extra, item in ((["--theta", "15.5"], "theta 15.0 -> 15.5"),
+                        (["--plane", "rough"], "plane 'smooth' -> 'rough'")):
+        o = Outcome("answers", "branch", [*BASE["branch"], "--out", str(table), "--resume",
+                                          *extra])
+        _, err = _json_run(o)
+        if o.status != 2 or item not in err:
+            o.problems.append(f"wrong answer: a branch resumed with {' '.join(extra)}: "
+                              f"exit {o.status}")
+        cases.append(o)
+    return cases
+
+
+MPIEXEC = Path(sys.executable).parent / "mpiexec"
+MPI_FAILURE = """
+import sys
+from granflow_fem.app import atlas, main as cli
+failing, original = int(sys.argv[1]), atlas._run_atlas
+def run_atlas(a, args, report):
+    from mpi4py import MPI
+    if MPI.COMM_WORLD.rank == failing:
+        raise RuntimeError("injected failure")
+    return original(a, args, report)
+atlas._run_atlas = run_atlas
+sys.argv = ["granflow", *sys.argv[2:]]
+sys.exit(cli.main())
+"""
+
+
+def mpi_cases(tmp: Path) -> list[Outcome]:
+    """Under mpiexec -n 2: a failure injected on rank 0 or rank 1 of a sweep, a bad sweep
+    and a bad single run: every rank ends within 60 s, with the error said once."""
+    if not MPIEXEC.exists():
+        return []
+    sweep = ["atlas", "--from", "14", "--to", "15", "--cells", "20", "--seeds", "2", "--kinds",
+             "depth_fold", "--sweep", "e=0.9:0.91:4"]
+    runs = [(["-c", MPI_FAILURE, str(rank), *sweep, "--out", str(tmp / f"mpi{rank}")],
+             "injected failure") for rank in (0, 1)]
+    runs += [([*GRANFLOW, "atlas", "--from", "14", "--to", "15", "--sweep", "e=1:1:3"],
+              "error: --sweep"), ([*GRANFLOW, "steady", "--depth", "-1"], "error: depth")]
+    cases = []
+    for argv, words in runs:
+        command = [sys.executable, *argv] if argv[0] == "-c" else argv
+        o = Outcome("answers", "mpiexec", argv[3:] if argv[0] == "-c" else argv[1:])
+        t0 = time.perf_counter()
+        try:
+            run = subprocess.run([str(MPIEXEC), "-n", "2", *command], capture_output=True,
+                                 text=True, timeout=120)
+        except subprocess.TimeoutExpired:
+            o.problems.append("hang: a rank outlived the error")
+            cases.append(o)
+            continue
+        o.status, o.seconds = run.returncode, time.perf_counter() - t0
+        if run.returncode == 0 or run.stderr.count(words) != 1 or o.seconds > 60:
+            o.problems.append(f"wrong answer: exit {run.returncode} after {o.seconds:.0f} s, "
+                              f"{run.stderr.count(words)} messages")
+        cases.append(o)
+    return cases
+
+
+def message_cases(tmp: Path) -> list[Outcome]:
+    """A profile table with a UTF-8 byte-order mark reads as one without; a second Ctrl-C
+    right after the first ends the run with 130, no "Exception ignored", whole CSV rows."""
+    rows = b"xi,nu,u,T\n0,0.5,0,0.1\n1,0.3,0,0.1\n"
+    results, cases = [], []
+    for name, text in (("plain.csv", rows), ("bom.csv", b"\xef\xbb\xbf" + rows)):
+        (tmp / name).write_bytes(text)
+        o = Outcome("answers", "transient", ["--from", str(tmp / name), "--holdup", "3",
+                                             "--t-final", "0.01", *CELLS])
+        data, _ = _json_run(o)
+        results.append(data and {k: v for k, v in data.items() if k not in ("wall_time_s",
+                                                                            "start")})
+        cases.append(o)
+    if results[0] != results[1]:
+        cases[-1].problems.append("wrong answer: the table with a byte-order mark differs")
+    for gap in (0.0, 0.02, 0.3):
+        table = tmp / f"twice{gap}.csv"
+        argv = ["transient", "--holdup", "5", "--t-final", "400", "--cells", "100", "--csv",
+                str(table), "--checkpoint", str(tmp / f"twice{gap}.npz"),
+                "--checkpoint-every", "1"]
+        o = Outcome("answers", "transient", argv[1:] + ["(SIGINT twice)"])
+        proc = granflow(argv)
+        time.sleep(3.0)
+        proc.send_signal(signal.SIGINT)
+        time.sleep(gap)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        o.status = proc.returncode
+        lines = table.read_text().splitlines() if table.exists() else []
+        if o.status != 130 or "Exception ignored" in err or "Traceback" in err or any(
+                len(r.split(",")) != len(lines[0].split(",")) for r in lines):
+            o.problems.append(f"wrong answer: a second Ctrl-C: exit {o.status}, "
+                              f"{err.strip()[-160:]!r}")
+        cases.append(o)
+    return cases
+
+
+def answer_cases(tmp: Path) -> list[Outcome]:
+    return (extreme_cases() + sweep_cases(tmp) + diagnosis_cases() + physics_cases(tmp)
+            + mpi_cases(tmp) + message_cases(tmp))
 
 
 # --- report ----------------------------------------------------------------------------------
@@ -448,7 +696,7 @@ def main() -> int:
         print(file=sys.stderr)
         references = {}
         for kind, make in KILL_RUNS.items():
-            ref = tmp / f"{kind}_ref.csv"
+            ref = tmp / f"{kind.replace(' --', '_')}_ref.csv"
             run = subprocess.run([*GRANFLOW, *make(ref, tmp / f"{kind}_ref.npz")],
                                  capture_output=True, text=True, timeout=300)
             assert run.returncode == 0, run.stderr
@@ -465,6 +713,10 @@ def main() -> int:
             outcomes.append(interrupt_case(rng, argv))
         outcomes.append(pipe_case())
         outcomes.append(jit_case(tmp))
+        for o in answer_cases(tmp):
+            outcomes.append(o)
+            print(f"\ranswer cases: {o.command} {time.perf_counter() - t0:.0f} s", end="",
+                  file=sys.stderr)
         print(file=sys.stderr)
     seconds = time.perf_counter() - t0
     text = report(outcomes, seconds)

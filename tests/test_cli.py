@@ -132,7 +132,6 @@ BAD_INPUT = [
     (["haff", "--d", "-0.1"], "d = -0.1"),
     (["locked", "--depth", "-1"], "depth = -1"),
     (["locked", "--e-w", "0", "--depth", "9.89"], "e_w = 0"),
-    (["locked", "--theta", "26", "--depth", "9.89"], "tan(theta)"),
 ]
 
 

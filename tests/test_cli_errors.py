@@ -93,6 +93,10 @@ CASES = [
      "--pf 1 contradicts --theory collisional"),
     (["stability", "--depth", "9.89", "--relax", "inf"], 2, "relax = inf"),
     (["haff", "--theta", "15.5"], 1, "theta0 = 15.49"),
+    # a physical outcome (no locked flow at 26 deg) is no result, as Haff's: exit 1, not 2
+    (["locked", "--theta", "26", "--depth", "9.89"], 1, "no locked flow: tan(theta)"),
+    (["transient", "--holdup", "5", "--t-final", "1", "--perturb", "0.1", "--seed", "-1"], 2,
+     "seed = -1"),
     (["transient", "--holdup", "5", "--near-mdot", "3", "--t-final", "1"], 2,
      "--near-mdot picks the state of --from steady"),
     (["transient", "--holdup", "5", "--t-final", "1", "--csv", "{tmp}/x.csv", "--checkpoint",
