@@ -85,6 +85,7 @@ RESULT_KEYS = {
     "transient": ("t_final", "depth", "mdot", "T_base"),
     "haff": ("depth", "theta0_deg"),
     "locked": ("mdot", "T_base", "u_slip"),
+    "atlas": ("ranks", "wall_time_s"),
 }
 # parameter overrides tried on the finite-element subcommands (all of them on haff/locked)
 FE_OVERRIDES = ("theta", "e", "phi", "nu0", "eps", "specularity")
@@ -601,12 +602,15 @@ def message_cases(tmp: Path) -> list[Outcome]:
         cases[-1].problems.append("wrong answer: the table with a byte-order mark differs")
     for gap in (0.0, 0.02, 0.3):
         table = tmp / f"twice{gap}.csv"
-        argv = ["transient", "--holdup", "5", "--t-final", "400", "--cells", "100", "--csv",
+        argv = ["transient", "--holdup", "5", "--t-final", "4000", "--cells", "400", "--csv",
                 str(table), "--checkpoint", str(tmp / f"twice{gap}.npz"),
                 "--checkpoint-every", "1"]
         o = Outcome("answers", "transient", argv[1:] + ["(SIGINT twice)"])
         proc = granflow(argv)
-        time.sleep(3.0)
+        deadline = time.monotonic() + 120       # signalled while it writes its rows
+        while proc.poll() is None and time.monotonic() < deadline and (
+                not table.exists() or len(table.read_text().splitlines()) < 5):
+            time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
         time.sleep(gap)
         if proc.poll() is None:

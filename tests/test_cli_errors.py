@@ -97,6 +97,12 @@ CASES = [
     (["locked", "--theta", "26", "--depth", "9.89"], 1, "no locked flow: tan(theta)"),
     (["transient", "--holdup", "5", "--t-final", "1", "--perturb", "0.1", "--seed", "-1"], 2,
      "seed = -1"),
+    # solver options at the ends of their range: refused, not a changed answer
+    (["transient", "--holdup", "5", "--until-steady", "--steady-tol", "1"], 2,
+     "steady-tol = 1 is above"),
+    (["transient", "--holdup", "5", "--t-final", "1", "--rtol", "1"], 2, "rtol = 1.0 must be"),
+    (["transient", "--holdup", "5", "--t-final", "1", "--rtol", "1e-300"], 2,
+     "rtol = 1e-300 must be"),
     (["transient", "--holdup", "5", "--near-mdot", "3", "--t-final", "1"], 2,
      "--near-mdot picks the state of --from steady"),
     (["transient", "--holdup", "5", "--t-final", "1", "--csv", "{tmp}/x.csv", "--checkpoint",

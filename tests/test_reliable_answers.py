@@ -317,7 +317,7 @@ def test_a_second_ctrl_c_ends_cleanly(tmp_path) -> None:
     traceback, every CSV row whole."""
     table = tmp_path / "run.csv"
     proc = subprocess.Popen([str(BIN / "granflow"), "transient", "--holdup", "5", "--t-final",
-                             "400", "--cells", "100", "--csv", str(table), "--checkpoint",
+                             "4000", "--cells", "400", "--csv", str(table), "--checkpoint",
                              str(tmp_path / "ck.npz"), "--checkpoint-every", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120

@@ -24,11 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, _interrupted_at_start_up, load_solver_stack
+from ..core.signals import defer_interrupt
 from ..io.console import emit
 from ..io.xdmf import load_h5py
 from . import analytic, atlas, branch, stability, steady, transient
-from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE, _SIGNALS, Failed,
-                      _common_checks, _interrupted, _params, _subcommand, _where)
+from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE,
+                      _SIGNALS, Failed, _common_checks, _interrupted, _params, _subcommand,
+                      _where)
 
 _STOP = (signal.SIGINT, signal.SIGTERM)
 _READY = False               # main() has started the subcommand (before: start-up)
@@ -36,7 +38,8 @@ _READY = False               # main() has started the subcommand (before: start-
 
 def _on_signal(signum: int, frame) -> None:
     """SIGINT/SIGTERM: end the run as Ctrl-C does, once (a second signal is ignored while the
-    outputs are closed and the summary written).  During start-up (imports of compiled
+    outputs are closed and the summary written), once the file being written, if any, is
+    whole (:mod:`granflow_fem.core.signals`).  During start-up (imports of compiled
     modules, where a KeyboardInterrupt can crash the interpreter at exit) exit at once:
     nothing has been computed."""
     if not _READY:
@@ -44,7 +47,8 @@ def _on_signal(signum: int, frame) -> None:
     _SIGNALS.append(signum)
     for s in _STOP:
         signal.signal(s, signal.SIG_IGN)
-    raise KeyboardInterrupt
+    if not defer_interrupt():      # an output being written: interrupted once it is whole
+        raise KeyboardInterrupt
 
 
 def build_parser() -> argparse.ArgumentParser:

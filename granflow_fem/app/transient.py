@@ -14,6 +14,7 @@ import numpy as np
 
 from ..core.errors import ConvergenceError, NoSteadyState, ParameterError, ToleranceNotMet
 from ..core.files import load_npz, output_path
+from ..core.signals import deferred_interrupt
 from ..io.console import Progress, emit
 from ..io.tables import CheckpointExport, CsvSeries, read_csv_columns
 from ..io.xdmf import ProfileSeries
@@ -26,6 +27,8 @@ SERIES_COLUMNS = ("t", "dt", "depth", "holdup", "mdot", "T_base", "kinetic", "th
 CHECKPOINT_KEYS = ("times", "states", "dt_next", "fed", "H", "feed", "relax", "steps",
                    "metadata")
 PROFILE_COLUMNS = ("xi", "nu", "u", "T")
+RTOL_MAX = 0.1          # --rtol: the loosest local error tolerance that controls the error
+STEADY_TOL_MAX = 1e-3   # --steady-tol: RMS |dX/dt~| of a state that may be called steady
 
 
 def add_arguments(sub: argparse._SubParsersAction) -> None:
@@ -173,6 +176,13 @@ def _transient_checks(args: argparse.Namespace) -> None:
                               ("--scheme ts-pseudo (not time-accurate)",
                                args.scheme == "ts-pseudo" or None)):
             _check(given is None, f"--tol chooses the cells and rtol; {option} contradicts it")
+    from ..chute.refine import RTOL_MIN
+
+    _check(args.rtol is None or RTOL_MIN <= args.rtol <= RTOL_MAX,
+           f"rtol = {args.rtol} must be between {RTOL_MIN:g} (tighter meets the Newton "
+           f"solves' round-off) and {RTOL_MAX:g} (looser is no error control)")
+    _check(args.steady_tol <= STEADY_TOL_MAX, f"steady-tol = {args.steady_tol:g} is above "
+           f"{STEADY_TOL_MAX:g}: a layer still changing that fast is not steady")
     dt_min = StepPolicy.dt_min
     _check(args.dt >= dt_min, f"dt = {args.dt:g} is below the smallest step {dt_min:g}")
     _check(args.dt <= args.dt_max, f"dt = {args.dt:g} is above dt-max = {args.dt_max:g}")
@@ -286,13 +296,14 @@ def run(args: argparse.Namespace) -> int:
         steps += 1
         obs = flow.observe()
         peak = max(peak, obs["mdot"])
-        if table:
-            table.write(dict(obs, t=rec.t, dt=rec.dt, rate=rec.rate,
-                             newton_iterations=rec.newton_its))
-        if flow.steps % args.every == 0:
-            write_profiles(rec.t)
-        if checkpoints:
-            checkpoints.step(flow.steps)
+        with deferred_interrupt():     # the step's row, profiles and checkpoint, all or none
+            if table:
+                table.write(dict(obs, t=rec.t, dt=rec.dt, rate=rec.rate,
+                                 newton_iterations=rec.newton_its))
+            if flow.steps % args.every == 0:
+                write_profiles(rec.t)
+            if checkpoints:
+                checkpoints.step(flow.steps)
         progress.update(f"transient: step {steps}, t~ = {rec.t:.4g}, dt = {rec.dt:.3g}, "
                         f"h/d = {obs['depth']:.4f}, mdot* = {obs['mdot']:.4f}, "
                         f"rate {rec.rate:.2e}")

@@ -15,6 +15,7 @@ from petsc4py import PETSc
 
 from ..core.errors import ConvergenceError, NoSteadyState
 from ..core.parameters import CONTINUATION, Parameters
+from ..core.signals import deferred_interrupt
 from ..discretize.model import TOL_CELLS, Discretization
 from ..solvers.continuation import Event, Point, save_checkpoint
 from .metadata import run_metadata
@@ -156,8 +157,9 @@ class BranchRun:
             return
         events = r.events if summary is not None else \
             [e for e in r.events if e["index"] < r.points - 1]
-        save_checkpoint(self.checkpoint, r.last, dict(self.meta, points=r.points, events=events,
-                                                      summary=summary))
+        with deferred_interrupt():           # an interrupt waits for the file to be whole
+            save_checkpoint(self.checkpoint, r.last, dict(self.meta, points=r.points,
+                                                          events=events, summary=summary))
 
 
 def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str = "depth",

@@ -25,6 +25,7 @@ from dolfinx import fem
 from ..core.errors import ConvergenceError
 from ..core.files import atomic_savez
 from ..core.parameters import metadata_changes
+from ..core.signals import deferred_interrupt
 from ..discretize.model import ChuteModel
 from ..physics import closures as cl
 from ..solvers.stability import rightmost
@@ -235,9 +236,10 @@ class ChuteFlow:
         """Write the run's history (enough to continue exactly) to an .npz file, with the
         physics and numerics of the run (:func:`.metadata.run_metadata`, as JSON)."""
         m = self.model
-        atomic_savez(path, **self.integrator.checkpoint(), fed=self.fed, H=m.scalar("H"),
-                     feed=self.feed_rate, relax=self.relax, steps=self.steps,
-                     metadata=json.dumps(run_metadata(m)))
+        with deferred_interrupt():           # an interrupt waits for the file to be whole
+            atomic_savez(path, **self.integrator.checkpoint(), fed=self.fed, H=m.scalar("H"),
+                         feed=self.feed_rate, relax=self.relax, steps=self.steps,
+                         metadata=json.dumps(run_metadata(m)))
 
     def load(self, path: Path | str) -> None:
         """Continue from a checkpoint written by ``save``: the same physics and numerics and
