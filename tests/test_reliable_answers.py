@@ -135,13 +135,14 @@ def test_sweep_of_close_values_writes_every_task(capsys, tmp_path) -> None:
 
 
 # --- item 10: diagnoses that follow from the state --------------------------------------------
-def _fate(mdot: float, T_base: float, peak: float, reason: str = "t_final") -> str:
+def _fate(mdot: float, T_base: float, peak: float, reason: str = "t_final",
+          depth: float = 10.0, start: float = 5.0) -> str:
     from granflow_fem.chute.transient import ChuteFlow
 
-    state = {"mdot": mdot, "T_base": T_base, "depth": 10.0}
+    state = {"mdot": mdot, "T_base": T_base, "depth": depth}
     flow = SimpleNamespace(model=SimpleNamespace(evaluate=lambda: state),
                            integrator=SimpleNamespace(t=1e4))
-    return ChuteFlow.fate(flow, peak, reason)
+    return ChuteFlow.fate(flow, peak, reason, start)
 
 
 def test_a_layer_arrests_only_when_its_flow_stops() -> None:
@@ -151,7 +152,11 @@ def test_a_layer_arrests_only_when_its_flow_stops() -> None:
     assert "arrests" not in _fate(5.0, 1e-6, 6.0) and "keeps" in _fate(5.0, 1e-6, 6.0)
     assert "arrests" not in _fate(5.0, 1e-6, 5.0) and "accelerates" in _fate(5.0, 1e-6, 5.0)
     assert "arrests" not in _fate(0.0, 1.0, 0.0)
-    assert "without bound" in _fate(1e3, 5e3, 1e3, "runaway: depth 1.2e4")
+    assert "without bound" in _fate(1e3, 5e3, 1e3, "runaway: depth 1.2e4", 1.2e4, 3.0)
+    # a layer deeper than the runaway limit from its start (steady --depth 9999 released a
+    # layer of h/d 1.04e4) has not accelerated: "accelerates without bound" was said
+    deep = _fate(0.319, 1e-3, 0.319, "runaway: depth 1.04e4", 1.042e4, 1.04e4)
+    assert "accelerates" not in deep and "beyond what can be followed" in deep
     assert "cannot be followed" in _fate(0.3, 1e-7, 0.3, "step size below 1e-06 at t = 0.1")
 
 

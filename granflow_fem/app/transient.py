@@ -281,7 +281,8 @@ def run(args: argparse.Namespace) -> int:
         if args.checkpoint else None
     frames = _spacetime_frames(args.spacetime)
     progress = Progress()
-    steps, peak = 0, flow.observe()["mdot"]      # peak: the largest mdot* of the run
+    begin = flow.observe()
+    steps, peak = 0, begin["mdot"]      # peak: the largest mdot* of the run
 
     def write_profiles(t: float, to_series: bool = True) -> None:
         if series and to_series:
@@ -363,7 +364,7 @@ def run(args: argparse.Namespace) -> int:
         status = EXIT_FAILED
         what = "not steady" if args.until_steady else \
             f"stopped at t~ = {out['t_final']:.6g} before --t-final {args.t_final:g}"
-        print(f"granflow transient: {what}: {reason}; the layer {flow.fate(peak, reason)} "
+        print(f"granflow transient: {what}: {reason}; the layer {flow.fate(peak, reason, begin['depth'])} "
               f"{_where(args)}", file=sys.stderr)
     emit(out, args.json)
     return status

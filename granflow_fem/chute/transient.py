@@ -39,6 +39,7 @@ RELEASE_TIME = 1e4   # t~ a layer released from rest is followed (ChuteFlow.rele
 RELEASE_STEPS = 1000  # in at most this many steps,
 RELEASE_DT_MIN = 1e-6 # none shorter than this (else it cannot be followed)
 ARREST_MDOT = 1e-3   # mdot* below which a layer with T* at the plane below T_REST is at rest
+RUNAWAY_GROWTH = 2.0  # a runaway dilates the layer at least this many times its start depth
 
 
 class ChuteFlow:
@@ -115,7 +116,7 @@ class ChuteFlow:
         """Run the transient (docs/model.md §5a) from rest at hold-up H until steady or
         t_final: whether it became steady, and what it did (the state is left in the model)."""
         self.rest(H)
-        peak = [0.0]
+        peak, start = [0.0], self.model.evaluate()["depth"]
 
         def watch(_record) -> None:
             peak[0] = max(peak[0], self.model.evaluate()["mdot"])
@@ -128,22 +129,28 @@ class ChuteFlow:
         if res.steady:
             v = self.model.evaluate()
             return True, f"settles at h/d {v['depth']:.4g}, mdot* {v['mdot']:.3g}"
-        return False, self.fate(peak[0], res.reason)
+        return False, self.fate(peak[0], res.reason, start)
 
-    def fate(self, peak: float, reason: str) -> str:
+    def fate(self, peak: float, reason: str, start: float) -> str:
         """What the layer of a run that ended unsettled (``reason``: RunResult.reason) does,
-        each word following from the current state's numbers and ``peak``, the largest mdot*
-        of the run: it "accelerates without bound" when the run ran away (h/d beyond
-        RUNAWAY_DEPTH or a non-finite state), "cannot be followed in time" when the time
+        each word following from the current state's numbers, ``peak``, the largest mdot* of
+        the run, and ``start``, its h/d at the start: after a runaway (h/d beyond
+        RUNAWAY_DEPTH or a non-finite state) it "accelerates without bound" if it dilated
+        there (h/d at least RUNAWAY_GROWTH times its start) with mdot* at its peak, else it
+        "is beyond what can be followed"; "cannot be followed in time" when the time
         stepping stopped; at t_final it "arrests or stays at rest: the layer locks" only if
         mdot* < ARREST_MDOT and T* at the plane < T_REST (at most the creep of a regularized
         friction law), else it "accelerates" while mdot* is at the run's peak, else it "keeps
         flowing without settling"."""
         v = self.model.evaluate()
-        state = (f"mdot* {v['mdot']:.3g} (peak {peak:.3g}), h/d {v['depth']:.4g}, T* at the "
-                 f"plane {v['T_base']:.3g} at t~ = {self.integrator.t:.4g}")
+        state = (f"mdot* {v['mdot']:.3g} (peak {peak:.3g}), h/d {v['depth']:.4g} (from "
+                 f"{start:.4g}), T* at the plane {v['T_base']:.3g} at t~ = "
+                 f"{self.integrator.t:.4g}")
         if reason.startswith("runaway"):
-            return f"accelerates without bound ({state})"
+            if not math.isfinite(v["mdot"]) or (v["depth"] >= RUNAWAY_GROWTH * start
+                                               and v["mdot"] >= peak):
+                return f"accelerates without bound ({state})"
+            return (f"is beyond what can be followed: h/d above {RUNAWAY_DEPTH:g} ({state})")
         if reason != "t_final":
             return f"cannot be followed in time ({reason}; {state})"
         if v["mdot"] < ARREST_MDOT and v["T_base"] < T_REST:
