@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
 import shutil
 import subprocess
@@ -99,25 +100,35 @@ class Settings:
     eps_special: float = 1e-9      # EPSS, relative arclength tolerance of LP/UZ location
     ds: float = 0.01
     ds_max: float = 0.5
+    jac: int = 0                   # JAC: 0 all derivatives by differences, -1 exact in the state
+
+
+def fort2(params: Parameters, s: Settings, icp: list[int], irs: int = 0, isw: int = 1,
+          ds: float | None = None, **extra: str) -> str:
+    """The AUTO constants (fort.2) of a run with continuation parameters ``icp``: from the
+    model's starting guess (``irs`` 0, with Table 1's parameters) or restarted at label ``irs``
+    of fort.3 (its parameters kept); ``extra`` adds constants (UZR, UZSTOP, STOP, ...)."""
+    par = {i: (params.Fr_star if name == "Fr_star" else float(getattr(params, name)))
+           for name, i in PHYSICAL.items()}
+    return "\n".join([
+        f"NDIM= 5, IPS= 4, IRS= {irs}, ILP= 1, ISP= 0, ISW= {isw}, IPLT= 0, NBC= 6, NINT= 0, "
+        f"JAC= {s.jac}",
+        f"ICP= {icp}",
+        f"NTST= {s.ntst}, NCOL= {s.ncol}, IAD= 3, NMX= 5000, NPR= 0, MXBF= 0, IID= 2",
+        "ITMX= 30, ITNW= 10, NWTN= 3",
+        f"EPSL= {s.eps_newton:g}, EPSU= {s.eps_newton:g}, EPSS= {s.eps_special:g}",
+        f"DS= {s.ds if ds is None else ds:g}, DSMIN= 1e-7, DSMAX= {s.ds_max:g}, IADS= 1",
+        *(["PAR= {" + ", ".join(f"{i}: {v!r}" for i, v in par.items()) + "}"] if irs == 0
+          else []),
+        *(f"{key}= {value}" for key, value in extra.items()),
+        ""])
 
 
 def constants(params: Parameters, principal: str, s: Settings) -> str:
     """The AUTO constants (fort.2) of one run with ``principal`` ("depth" or "mdot") first."""
     first = OUTPUTS[principal]
     icp = [first] + [i for i in OUTPUTS.values() if i != first]
-    par = {i: (params.Fr_star if name == "Fr_star" else float(getattr(params, name)))
-           for name, i in PHYSICAL.items()}
-    return "\n".join([
-        "NDIM= 5, IPS= 4, IRS= 0, ILP= 1, ISP= 0, ISW= 1, IPLT= 0, NBC= 6, NINT= 0, JAC= 0",
-        f"ICP= {icp}",
-        f"NTST= {s.ntst}, NCOL= {s.ncol}, IAD= 3, NMX= 5000, NPR= 0, MXBF= 0, IID= 2",
-        "ITMX= 30, ITNW= 10, NWTN= 3",
-        f"EPSL= {s.eps_newton:g}, EPSU= {s.eps_newton:g}, EPSS= {s.eps_special:g}",
-        f"DS= {s.ds:g}, DSMIN= 1e-7, DSMAX= {s.ds_max:g}, IADS= 1",
-        "PAR= {" + ", ".join(f"{i}: {v!r}" for i, v in par.items()) + "}",
-        f"UZR= {{1: {TABLE3!r}}}",
-        f"UZSTOP= {{1: {END!r}}}",
-        ""])
+    return fort2(params, s, icp, UZR=f"{{1: {TABLE3!r}}}", UZSTOP=f"{{1: {END!r}}}")
 
 
 @dataclass
@@ -134,9 +145,14 @@ class Run:
         return [p for p in self.points if abs(p["type"]) == kind]
 
 
-def run_auto(exe: Path, text: str, work: Path) -> Run:
-    """Run the AUTO executable with constants ``text`` in ``work``; parse fort.7."""
+def run_auto(exe: Path, text: str, work: Path, restart: Path | None = None,
+             columns: dict[str, int] = OUTPUTS) -> Run:
+    """Run the AUTO executable with constants ``text`` in ``work``, restarting from the
+    solutions file ``restart`` (a fort.8 kept, copied to fort.3); parse fort.7 (``columns``
+    as in parse_branch)."""
     (work / "fort.2").write_text(text)
+    if restart is not None:
+        shutil.copyfile(restart, work / "fort.3")
     for name in ("fort.7", "fort.8", "fort.9"):
         (work / name).unlink(missing_ok=True)
     env = dict(os.environ, OMP_NUM_THREADS="1")
@@ -148,28 +164,29 @@ def run_auto(exe: Path, text: str, work: Path) -> Run:
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if res.returncode != 0:
         raise AutoError(f"AUTO exited with {res.returncode}: {res.stderr.strip()[-400:]}")
-    points = parse_branch(work / "fort.7")
+    points = parse_branch(work / "fort.7", columns)
     if not points:
         raise AutoError(f"AUTO wrote no branch points: {res.stdout.strip()[-400:]}")
     return Run(points, wall, cpu, work, res.stdout)
 
 
-def parse_branch(path: Path) -> list[dict]:
-    """The points of a fort.7 (b-file): type, label and the PAR columns by name."""
+def parse_branch(path: Path, columns: dict[str, int] = OUTPUTS) -> list[dict]:
+    """The points of a fort.7 (b-file): type, label and the PAR columns by name
+    (``columns``: name -> PAR index)."""
     points, names = [], None
     for line in path.read_text().splitlines():
         cols = line.split()
         if not cols:
             continue
         if cols[0] == "0":
-            if len(cols) > 1 and cols[1] == "PT":
-                names = cols[4:]
+            if len(cols) > 1 and cols[1] == "PT":        # names such as "MAX U(1)" hold a space
+                names = re.split(r"\s{2,}", line.strip())[4:]
             continue
         if names is None:
             continue
         par = dict(zip(names, map(float, cols[4:])))
         points.append({"type": int(cols[2]), "label": int(cols[3]),
-                       **{key: par[f"PAR({i})"] for key, i in OUTPUTS.items()}})
+                       **{key: par[f"PAR({i})"] for key, i in columns.items()}})
     return points
 
 
