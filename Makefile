@@ -28,11 +28,13 @@ test: venv
 	$(BIN)/python -m pytest
 
 # work-precision benchmarks against the exact model, the collocation peer and AUTO-07p (issues
-# 5, 9, 12) and the friction laws' limit eps -> 0: regenerates benchmarks/REPORT.md,
-# results.json, FRICTION.md, friction.json and *.png, then the numbers that README.md and
-# docs/performance.md quote from them (benchmarks/docs_numbers.py; about 13 minutes).  AUTO-07p
-# and gfortran come from apt-get when missing; where that is not possible the AUTO-07p part is
-# skipped with a one-line message.
+# 5, 9, 12), the atlas against AUTO-07p's two-parameter continuation (issue 23) and the friction
+# laws' limit eps -> 0: regenerates benchmarks/REPORT.md, results.json,
+# auto07p/two_parameter.json, FRICTION.md, friction.json and *.png, then the numbers that
+# README.md and docs/performance.md quote from them (benchmarks/docs_numbers.py; about 25
+# minutes).  AUTO-07p and gfortran come from apt-get when missing; where that is not possible
+# the AUTO-07p parts are skipped with a one-line message (the two-parameter section of REPORT.md
+# then keeps the numbers of its last run).
 AUTO_DIR ?= /usr/lib/auto-07p
 bench: venv
 	@if ! command -v gfortran >/dev/null 2>&1 || ! ls $(AUTO_DIR)/lib/*.o >/dev/null 2>&1; then \
@@ -40,6 +42,7 @@ bench: venv
 	  || echo "make bench: could not apt-get install auto-07p gfortran; the AUTO-07p part is skipped"; \
 	fi
 	AUTO_DIR=$(AUTO_DIR) $(BIN)/python benchmarks/work_precision.py
+	AUTO_DIR=$(AUTO_DIR) $(BIN)/python benchmarks/auto07p/compare.py || [ $$? -eq 3 ]
 	$(BIN)/python benchmarks/friction_limit.py
 	$(BIN)/python benchmarks/docs_numbers.py
 
