@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 from dataclasses import dataclass
 
@@ -30,6 +32,37 @@ def pytest_unconfigure(config: pytest.Config) -> None:
         del os.environ["GRANFLOW_CACHE"]
 
 TABLE3_DEPTH = 9.89
+
+
+# granflow's main in a new process; "Class.method" of granflow_fem.io or granflow_fem.chute
+# raises KeyboardInterrupt at its k-th call (a Ctrl-C at a known point of a run)
+_INTERRUPTED = """
+import sys
+from granflow_fem.app import main as cli
+from granflow_fem.chute import branch, transient
+from granflow_fem.io import console, tables, xdmf
+if sys.argv[1]:
+    owner, name = sys.argv[1].split(".")
+    cls = next(getattr(m, owner) for m in (console, tables, xdmf, branch, transient)
+               if hasattr(m, owner))
+    original, count = getattr(cls, name), [0]
+    def wrapper(self, *args, **kwargs):
+        count[0] += 1
+        if count[0] == int(sys.argv[2]):
+            raise KeyboardInterrupt
+        return original(self, *args, **kwargs)
+    setattr(cls, name, wrapper)
+sys.exit(cli.main(sys.argv[3:]))
+"""
+
+
+def run_interrupted(argv: list[str], interrupt: str = "", at: int = 0,
+                    timeout: float = 600) -> subprocess.CompletedProcess:
+    """``granflow argv`` in a new process (the library allows a few hundred models per process,
+    and the suite is near that), interrupted at the ``at``-th call of ``interrupt``
+    ("Class.method") when one is named."""
+    return subprocess.run([sys.executable, "-c", _INTERRUPTED, interrupt, str(at), *argv],
+                          capture_output=True, text=True, timeout=timeout)
 
 
 def rel(a: float, b: float) -> float:

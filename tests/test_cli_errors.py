@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_interrupted
 
 from granflow_fem.app import main as cli
 from granflow_fem.io.xdmf import read_profile_series
@@ -164,32 +165,10 @@ def test_failure_json_has_the_reason(capsys) -> None:
     assert code == 1 and "theta0 = 15.49" in data["reason"] and data["depth"] is None
 
 
-# a run in its own process (the library allows a few hundred models per process, and the
-# suite is near that), Ctrl-C raised at the given call of an io method when one is named
-_RUN = """
-import sys
-from granflow_fem.app import main as cli
-from granflow_fem.chute import branch
-from granflow_fem.io import console, tables, xdmf
-if sys.argv[1]:
-    owner, name = sys.argv[1].split(".")
-    cls = next(getattr(m, owner) for m in (console, tables, xdmf, branch) if hasattr(m, owner))
-    original, count = getattr(cls, name), [0]
-    def wrapper(self, *args, **kwargs):
-        count[0] += 1
-        if count[0] == int(sys.argv[2]):
-            raise KeyboardInterrupt
-        return original(self, *args, **kwargs)
-    setattr(cls, name, wrapper)
-sys.exit(cli.main(sys.argv[3:]))
-"""
-
-
 def _run(argv: list[str], interrupt: str = "", at: int = 0) -> tuple[int, str]:
     """(exit status, stderr) of ``cli.main(argv)`` in a new process; ``interrupt`` is
     "Class.method" of granflow_fem.io that raises KeyboardInterrupt on its ``at``-th call."""
-    run = subprocess.run([sys.executable, "-c", _RUN, interrupt, str(at), *argv],
-                         capture_output=True, text=True, timeout=300)
+    run = run_interrupted(argv, interrupt, at, timeout=300)
     return run.returncode, run.stderr
 
 

@@ -250,7 +250,7 @@ def test_a_checkpoint_names_its_closure_set(tmp_path):
     flow.save(path)
     flow.load(path)
     paper_flow = ChuteFlow(ChuteModel(params, Discretization(cells=8)))
-    with pytest.raises(ValueError, match="closure set 'carnahan-starling'"):
+    with pytest.raises(ValueError, match="other physics.*closures.*'carnahan-starling'"):
         paper_flow.load(path)
 
 

@@ -15,6 +15,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import run_interrupted
 
 from granflow_fem.app import main as cli
 from granflow_fem.chute.metadata import DEFAULT_CLOSURES, physics_metadata
@@ -27,31 +28,8 @@ BIN = Path(sys.executable).parent
 MPIEXEC = BIN / "mpiexec"
 FAST = ["--cells", "40"]
 
-# cli.main in a new process; "Class.method" of granflow_fem.io / chute raises KeyboardInterrupt
-# (or, with a third word, that exception) at its k-th call
-_RUN = """
-import sys
-from granflow_fem.app import main as cli
-from granflow_fem.chute import branch, transient
-from granflow_fem.io import console, tables, xdmf
-if sys.argv[1]:
-    owner, name = sys.argv[1].split(".")
-    cls = next(getattr(m, owner) for m in (console, tables, xdmf, branch, transient)
-               if hasattr(m, owner))
-    original, count = getattr(cls, name), [0]
-    def wrapper(self, *args, **kwargs):
-        count[0] += 1
-        if count[0] == int(sys.argv[2]):
-            raise KeyboardInterrupt
-        return original(self, *args, **kwargs)
-    setattr(cls, name, wrapper)
-sys.exit(cli.main(sys.argv[3:]))
-"""
-
-
 def _run(argv: list[str], interrupt: str = "", at: int = 0) -> tuple[int, str, str]:
-    run = subprocess.run([sys.executable, "-c", _RUN, interrupt, str(at), *argv],
-                         capture_output=True, text=True, timeout=600)
+    run = run_interrupted(argv, interrupt, at)
     return run.returncode, run.stdout, run.stderr
 
 

@@ -91,10 +91,11 @@ def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
     return kw, defining
 
 
-def _branch_resume(state: str, defining: dict, params: Parameters, degree: int):
+def _branch_resume(state: str, defining: dict, params: Parameters, degree: int,
+                   closures: dict):
     """The checkpoint point and meta of --resume, checked against this run's physics and
     numerics (:func:`granflow_fem.chute.metadata.run_metadata` of the checkpoint's mesh) and
-    then its arguments."""
+    then its arguments; ``closures``: the metadata of this run's closure set."""
     from ..chute.branch import BRANCH_STATE_KEYS
     from ..chute.metadata import numerics_metadata, physics_metadata
     from ..discretize.model import Discretization
@@ -109,7 +110,7 @@ def _branch_resume(state: str, defining: dict, params: Parameters, degree: int):
         resume, meta = load_checkpoint(state)
         meta["args"], meta["points"], meta["events"], meta["history"]
         ran = meta["metadata"]
-        run = dict(physics_metadata(params),
+        run = dict(physics_metadata(params, closures),
                    **numerics_metadata(Discretization(cells=meta["cells"], degree=degree)))
     except (ValueError, KeyError, TypeError):
         raise ParameterError(f"--resume {state}: not a checkpoint of this granflow version"
@@ -151,7 +152,8 @@ def _trace(args: argparse.Namespace, kw: dict, defining: dict, state: str) -> in
     where_keys = tuple(dict.fromkeys((label, "depth")))
     resume = None
     if args.resume:
-        resume = _branch_resume(state, defining, params, args.degree)
+        resume = _branch_resume(state, defining, params, args.degree,
+                                _closures(args).metadata())
         summary = resume[1]["summary"]
         if summary is not None:                # that run had finished: nothing to add
             emit(dict(summary, wall_time_s=0.0), args.json)

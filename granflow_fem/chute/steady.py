@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import ConvergenceError, NoSteadyState
-from ..core.parameters import CONTINUATION, REGISTRY, Parameters, continuation
+from ..core.parameters import CONTINUATION, REGISTRY, Parameters, StateValues, continuation
 from ..discretize.model import ChuteModel, Discretization
 from ..physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ..solvers.bordered import BorderedSystem
@@ -51,7 +51,7 @@ _SOURCE = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(
 
 
 @dataclass
-class Solution:
+class Solution(StateValues):
     """A located steady state: its values and where it sits among the states found."""
 
     values: dict
@@ -59,21 +59,6 @@ class Solution:
     index: int
     candidates: list[dict]
     error_estimate: float | None = None     # relative, of mdot* (solve_to_tolerance)
-
-    @property
-    def mdot(self) -> float:
-        """mdot* = mdot/(rho_p sqrt(g d^3)) of the state."""
-        return self.values["mdot"]
-
-    @property
-    def holdup(self) -> float:
-        """The hold-up H = mass per unit area/(rho_p d) of the state."""
-        return self.values["holdup"]
-
-    @property
-    def depth(self) -> float:
-        """The depth h/d of the state."""
-        return self.values["depth"]
 
 
 @dataclass

@@ -25,7 +25,7 @@ from dolfinx import fem
 
 from ..core.errors import ConvergenceError
 from ..core.files import atomic_savez
-from ..core.parameters import metadata_changes
+from ..core.parameters import StateValues, metadata_changes
 from ..core.signals import deferred_interrupt
 from ..discretize.model import ChuteModel
 from ..solvers.stability import rightmost
@@ -43,23 +43,11 @@ RUNAWAY_GROWTH = 2.0  # a runaway dilates the layer at least this many times its
 
 
 @dataclass
-class FlowResult(RunResult):
+class FlowResult(RunResult, StateValues):
     """A run of a chute: what the time stepper did and the state it ended in (``values``:
     :meth:`ChuteFlow.observe`, with mdot*, the hold-up and the depth as attributes too)."""
 
     values: dict = field(default_factory=dict)
-
-    @property
-    def mdot(self) -> float:
-        return self.values["mdot"]
-
-    @property
-    def holdup(self) -> float:
-        return self.values["holdup"]
-
-    @property
-    def depth(self) -> float:
-        return self.values["depth"]
 
 
 class ChuteFlow:

@@ -186,6 +186,29 @@ REGISTRY: dict[str, Param] = {p.name: p for p in (
           choices=FRICTION_LAWS, option_default=True),
 )}
 
+
+class StateValues:
+    """The values of a steady or computed state (``values``: BRANCH_COLUMNS and more) with the
+    paper's three reported quantities as attributes."""
+
+    values: dict
+
+    @property
+    def mdot(self) -> float:
+        """mdot* = mdot/(rho_p sqrt(g d^3))."""
+        return self.values["mdot"]
+
+    @property
+    def holdup(self) -> float:
+        """The hold-up H = mass per unit area/(rho_p d)."""
+        return self.values["holdup"]
+
+    @property
+    def depth(self) -> float:
+        """The depth h/d."""
+        return self.values["depth"]
+
+
 PLANES = {plane: {p.name: p.value(plane) for p in REGISTRY.values()
                   if isinstance(p.default, Mapping)} for plane in PLANE_NAMES}
 UNITS = {"cgs": {p.name: p.unit for p in REGISTRY.values() if p.si_unit},
