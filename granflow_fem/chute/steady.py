@@ -92,6 +92,7 @@ def nearest(values: Sequence[float], target: float) -> int:
         return int(np.argmin(v))
     return int(np.argmin(np.abs(v - target)))
 
+
 class Chute:
     """One chute configuration (parameters, discretization, closure set) and its steady
     states."""
