@@ -264,7 +264,7 @@ def steady(d: Data) -> str:
         f"Newton solve from a nearby state takes {1e3 * r['warm_cpu_s']:.1f} ms CPU "
         f"({r['warm_its']} iterations), from the explicit locked-flow solution "
         f"(`analytic.locked_flow`) {1e3 * r['locked_cpu_s']:.1f} ms ({r['locked_its']} "
-        f"iterations), and `Chute.solve` from a thin layer {r['cold_cpu_s']:.2f} s.")
+        f"iterations), and `SteadyStates.solve` from a thin layer {r['cold_cpu_s']:.2f} s.")
 
 
 PROFILES = {"branch": "the Fig 7a branch, P2 200 cells", "steady_x50": "50 warm steady solves"}

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.solvers.continuation import Event, Point
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import DEFAULT_EPS, make_parameters
@@ -46,7 +46,7 @@ DEFAULT_CELLS = Discretization().cells
 
 def table3_sweep(friction: str, cells: int, eps_list) -> dict[float, dict]:
     """Table 3 quantities at each eps (from the first by Newton at the fixed depth)."""
-    chute = Chute(make_parameters(friction=friction, eps=eps_list[0]), Discretization(cells=cells))
+    chute = SteadyStates(make_parameters(friction=friction, eps=eps_list[0]), Discretization(cells=cells))
     chute.solve("depth", DEPTH)
     sys_, cont = chute.system("depth")
     out = {}
@@ -75,7 +75,7 @@ def second_order(by_eps: dict, key: str) -> float:
 def fig7a(friction: str, eps: float, cells: int = DEFAULT_CELLS, repeats: int = 3) -> dict:
     best = None
     for _ in range(repeats):
-        chute = Chute(make_parameters(friction=friction, eps=eps), Discretization(cells=cells))
+        chute = SteadyStates(make_parameters(friction=friction, eps=eps), Discretization(cells=cells))
         t0 = time.perf_counter()
         points, events = 0, []
         for item in chute.branch(1.0, 30.0):

@@ -9,7 +9,7 @@ limit is a *defect* and is listed in the report with the command that reproduces
 Sampling (deterministic, seeded): regions plane (smooth, rough) x inclination band x depth band;
 inside a region theta, h/d (log-uniform), e, e_w, phi' (specularity) and p_f are drawn at
 random (p_f is 0 or 1 with probability 1/3 each, else uniform; phi' = 0 with probability 0.15).
-Each point is solved through the Python API (``Chute(...).solve("depth", D)``, in a persistent
+Each point is solved through the Python API (``SteadyStates(...).solve("depth", D)``, in a persistent
 worker process with a per-point alarm) and, for every ``--cli-every``-th point, also through
 ``granflow steady ... --json`` in a subprocess with a timeout.
 
@@ -108,7 +108,7 @@ def solve_point(pt: dict, timeout: float) -> dict:
     """One API solve; returns status converged | failed | defect with details."""
     import signal
 
-    from granflow_fem.chute.steady import Chute
+    from granflow_fem.chute.steady import SteadyStates
     from granflow_fem.core.errors import NoSteadyState
     from granflow_fem.core.errors import ParameterError
     from granflow_fem.core.parameters import make_parameters
@@ -120,7 +120,7 @@ def solve_point(pt: dict, timeout: float) -> dict:
     try:
         params = make_parameters(pt["plane"], theta=pt["theta"], e=pt["e"], e_w=pt["e_w"],
                                  specularity=pt["specularity"], p_f=pt["p_f"])
-        chute = Chute(params)
+        chute = SteadyStates(params)
         sol = chute.solve("depth", pt["depth"])
         sys_, _ = chute.system("depth")
         res, corr = newton_check(sys_, pt["depth"])

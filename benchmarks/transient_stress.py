@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.chute.transient import Transient
 from granflow_fem.discretize.model import ChuteModel, Discretization
 from granflow_fem.core.parameters import make_parameters
 from granflow_fem.solvers.timestep import StepPolicy
@@ -31,8 +31,8 @@ H0 = 5.610658761557587
 OUT = Path(__file__).with_name("TRANSIENT_STRESS.md")
 
 
-def flow_of(plane: str, theory: str, theta: float, cells: int) -> ChuteFlow:
-    return ChuteFlow(ChuteModel(make_parameters(plane, theory, theta=theta),
+def flow_of(plane: str, theory: str, theta: float, cells: int) -> Transient:
+    return Transient(ChuteModel(make_parameters(plane, theory, theta=theta),
                                 Discretization(cells=cells)))
 
 

@@ -19,7 +19,7 @@ What is measured (smooth plane, 15 deg; Table 3 point h/d = 9.89, frictional-col
      - a *warm* solve: Newton at h/d = 9.89 from the converged state at h/d = 9.79, plus
        evaluate(); min over repeats after a warm-up; the same from h/d = 9.49;
      - a solve from the explicit locked-flow solution (analytic.locked_flow) as initial guess;
-     - a *cold* solve: Chute.solve("depth", 9.89), after the first (JIT) call.
+     - a *cold* solve: SteadyStates.solve("depth", 9.89), after the first (JIT) call.
    The exact collocation peer at several solve_bvp tolerances.
 2. Whole branch: Fig 7a from h/d = 1 to 30 with both folds and both mdot* extrema located, for
    the package defaults of both laws and for discretizations / step policies chosen for 1e-6;
@@ -65,7 +65,7 @@ from benchmarks.auto07p import run as auto07p  # noqa: E402
 from benchmarks.peer_bvp import PeerBVP, PeerError, PeerState  # noqa: E402
 from granflow_fem.physics import analytic  # noqa: E402
 from granflow_fem.chute.refine import solve_to_tolerance
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.core.errors import NoSteadyState  # noqa: E402
 from granflow_fem.solvers.continuation import Point  # noqa: E402
 from granflow_fem.discretize.model import Discretization  # noqa: E402
@@ -150,16 +150,16 @@ def profile_error(f: dict, ref: dict) -> float:
     return max(float(np.max(np.abs(f[k] - ref[k])) / np.max(np.abs(ref[k]))) for k in FIELDS)
 
 
-def fe_solve_depth(chute: Chute, depth: float, near_mdot: float | None = None):
+def fe_solve_depth(chute: SteadyStates, depth: float, near_mdot: float | None = None):
     sol = chute.solve("depth", depth, near_mdot=near_mdot)
     sys_, _ = chute.system("depth")
     return sol, sys_.get()
 
 
-def fe_refine(params, coarse: Chute, disc: Discretization, depth: float) -> Chute:
-    """A Chute on ``disc`` at ``depth``, started from the coarse solution interpolated in xi (a
+def fe_refine(params, coarse: SteadyStates, disc: Discretization, depth: float) -> SteadyStates:
+    """A SteadyStates on ``disc`` at ``depth``, started from the coarse solution interpolated in xi (a
     cold start on a very fine mesh would walk the whole S-curve)."""
-    fine = Chute(params, disc)
+    fine = SteadyStates(params, disc)
     m, c = fine.model, coarse.model
     xs = np.linspace(0, 1, 20001)
     f = fe_fields(c, xs)
@@ -174,7 +174,7 @@ def fe_refine(params, coarse: Chute, disc: Discretization, depth: float) -> Chut
     return fine
 
 
-def locked_guess(chute: Chute, params, depth: float) -> np.ndarray:
+def locked_guess(chute: SteadyStates, params, depth: float) -> np.ndarray:
     """The bordered-system unknowns of the explicit locked-flow solution (Appendix A9-A22):
     uniform nu, T* = T0* exp(-2 lambda Y/3) (A13), u* rising from u_sl* to u_L* over Y_L."""
     lf = analytic.locked_flow(params, depth)
@@ -203,7 +203,7 @@ def steady_fe(params, configs, ref, exact, repeats, log) -> list[dict]:
         disc = Discretization(cells=cells, degree=deg, grading=grading)
         row = dict(solver=f"FE P{deg}", degree=deg, cells=cells, grading=grading,
                    friction=params.friction)
-        chute = Chute(params, disc)
+        chute = SteadyStates(params, disc)
         t0 = time.perf_counter()
         try:
             sol, X = fe_solve_depth(chute, TABLE3)
@@ -255,7 +255,7 @@ def steady_fe(params, configs, ref, exact, repeats, log) -> list[dict]:
             row["locked_error"] = str(err)
         if timed_cold:
             row["cold_s"], row["cold_cpu_s"] = best_time(
-                lambda: Chute(params, disc).solve("depth", TABLE3), 1, 0)
+                lambda: SteadyStates(params, disc).solve("depth", TABLE3), 1, 0)
         log(f"  {params.friction} {row['solver']} {cells:4d} cells grading {grading:g}: mdot err "
             f"{row['mdot_err']:.2e} (discretization {row['mdot_err_disc']:.2e}), "
             f"profile err {row['profile_err']:.2e}, warm {1e3 * row['warm_s']:.2f} ms "
@@ -297,7 +297,7 @@ def fe_branch(params, disc, ds_max=None, refine_tol=None, runs=1):
     result = {}
 
     def run():
-        chute = Chute(params, disc)
+        chute = SteadyStates(params, disc)
         _, cont = chute.system("depth")
         if ds_max is not None:
             cont.control.ds_max = ds_max
@@ -315,7 +315,7 @@ def fe_branch(params, disc, ds_max=None, refine_tol=None, runs=1):
         except ConvergenceError as err:
             result["stop"] = str(err)
         result["points"], result["events"] = pts, events
-    Chute(params, disc).solve("depth", 1.0)   # JIT of these forms
+    SteadyStates(params, disc).solve("depth", 1.0)   # JIT of these forms
     t = best_time(run, runs, 0)
     return t, result
 
@@ -570,7 +570,7 @@ def compare_branch(params, fe_points, tol, min_slip, log) -> dict:
 def spot_check(params, depth: float, mdot_hint: float, log) -> dict:
     """Both solvers tightened at one branch point: FE P2 800 cells against the peer at tol 1e-8
     (the crossing of h/d = depth nearest mdot_hint)."""
-    fe = Chute(params, Discretization(cells=800)).solve("depth", depth, near_mdot=mdot_hint).values
+    fe = SteadyStates(params, Discretization(cells=800)).solve("depth", depth, near_mdot=mdot_hint).values
     peer = PeerBVP(params, tol=1e-8)
     br = peer.branch(depth * 1.05)
     best = None
@@ -590,7 +590,7 @@ def spot_check(params, depth: float, mdot_hint: float, log) -> dict:
 # --- 4. profiles --------------------------------------------------------------------------------
 def profile_hot_path(params, disc) -> dict:
     out = {}
-    chute = Chute(params, disc)
+    chute = SteadyStates(params, disc)
     list(chute.branch(1.0, 1.5))
     prof = cProfile.Profile()
     prof.enable()
@@ -632,7 +632,7 @@ def _top(prof, n=12) -> list[tuple]:
 # --- 5. transient hook ----------------------------------------------------------------------------
 def transient_section(quick: bool, log=print) -> dict | None:
     """Transient work-precision with granflow_fem.timestep / granflow_fem.dynamics (issue 4's
-    integrator; its API: ChuteFlow(model).rest(H), .run(scheme, t_final, until_steady, policy=
+    integrator; its API: Transient(model).rest(H), .run(scheme, t_final, until_steady, policy=
     StepPolicy(rtol, atol)), .observe()).
 
     Closed chute at the Table 3 hold-up, from rest, FE P2 100 cells: (a) error of mdot* and of the
@@ -641,7 +641,7 @@ def transient_section(quick: bool, log=print) -> dict | None:
     1e-9) and the steady mdot* against the steady solver.  Returns None without the module.
     """
     try:
-        from granflow_fem.chute.transient import ChuteFlow
+        from granflow_fem.chute.transient import Transient
         from granflow_fem.discretize.model import ChuteModel
         from granflow_fem.solvers.timestep import StepPolicy
     except ImportError:
@@ -649,11 +649,11 @@ def transient_section(quick: bool, log=print) -> dict | None:
     T_FIXED = 100.0
     params = make_parameters("smooth", "frictional-collisional", theta=15.0)
     disc = Discretization(cells=100)
-    chute = Chute(params, disc)
+    chute = SteadyStates(params, disc)
     steady = chute.solve("depth", TABLE3).values
     H = steady["holdup"]
     model = ChuteModel(params, disc)
-    flow = ChuteFlow(model)
+    flow = Transient(model)
 
     def run(scheme, tol, t_final, until_steady):
         flow.rest(H)
@@ -877,7 +877,7 @@ def write_report(R: dict, path: Path) -> None:
       f"warm: Newton from the converged state at h/d = {NEIGHBOUR} (a nearby earlier solve) + "
       f"evaluate(); from h/d = {FAR_NEIGHBOUR}: the same from one step of the package's branch "
       "trace there; locked: from the explicit locked-flow solution (analytic.locked_flow); "
-      "cold: Chute.solve from a thin layer.\n")
+      "cold: SteadyStates.solve from a thin layer.\n")
     w(f"| law | solver | cells | grading | unknowns | mdot* error (disc.) | profile error (disc.) "
       f"| warm cpu/wall [ms] (its) | from h/d = {FAR_NEIGHBOUR} cpu/wall [ms] (its) | from "
       "locked flow cpu/wall [ms] (its) | cold cpu/wall [s] |")
@@ -1123,7 +1123,7 @@ def main(argv=None) -> int:
     refs = {}
     for prm in (fc, fc_reg):
         log(f"discretization reference ({prm.friction}, eps {prm.eps:g}): P2 {4 * finest} cells")
-        base = Chute(prm, Discretization(cells=finest))
+        base = SteadyStates(prm, Discretization(cells=finest))
         fe_solve_depth(base, TABLE3)
         ref_chute = fe_refine(prm, base, Discretization(cells=4 * finest), TABLE3)
         v = ref_chute.model.evaluate()
@@ -1252,7 +1252,7 @@ def main(argv=None) -> int:
         if cold:
             c = min(cold, key=lambda r: r["cold_cpu_s"])
             targets.append(dict(
-                target="(same, cold start from a thin layer, Chute.solve)",
+                target="(same, cold start from a thin layer, SteadyStates.solve)",
                 measured=f"{c['cold_cpu_s']:.2f} s cpu, {c['cold_s']:.2f} wall ({c['solver']}, {c['cells']} cells)",
                 met=c["cold_cpu_s"] < 0.010))
     if best_fb:

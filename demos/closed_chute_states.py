@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.solvers.continuation import Point
-from granflow_fem.chute.transient import ChuteFlow, branch_stability
+from granflow_fem.chute.transient import Transient, branch_stability
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
 from granflow_fem.solvers.timestep import StepPolicy
@@ -53,11 +53,11 @@ t_start = time.perf_counter()
 # ## The steady branch and its stability with H fixed
 
 # +
-chute = Chute(params, disc)
+chute = SteadyStates(params, disc)
 model = chute.model
 depth_system, _ = chute.system("depth")
 points = [p for p in chute.branch(1.0, 9.0) if isinstance(p, Point)]
-flow = ChuteFlow(model)
+flow = Transient(model)
 growth = np.array([s[0].real for s in branch_stability(flow, depth_system.set,
                                                        [p.X for p in points], nev=2)])
 branch = {k: np.array([p.values[k] for p in points]) for k in ("depth", "holdup", "mdot")}

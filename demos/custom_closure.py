@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.core.parameters import make_parameters
 from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON
 from granflow_fem.physics.modelfile import load_model
@@ -56,14 +56,15 @@ for v, g_p, g_c, f_p, f_c in zip(nu, paper.g0(nu, params.nu0), custom.g0(nu, par
 # -
 
 # ## The steady state at h/d = 9.89 with each set
-# `Chute(params, closures=...)` builds the residual from the set; the cold start, continuation
+# `SteadyStates(params, closures=...)` builds the residual from the set; the cold start,
+# continuation
 # and walk cache are the same for every set (the cache key holds the set's fingerprint).
 
 # +
 states = {}
 for closures in (paper, custom):
     t0 = time.perf_counter()
-    values = Chute(params, closures=closures).solve("depth", DEPTH).values
+    values = SteadyStates(params, closures=closures).solve("depth", DEPTH).values
     states[closures.name] = dict(values, wall_time_s=time.perf_counter() - t0)
 
 print(f"\nsteady state at h/d = {DEPTH} (smooth plane, 15 deg, frictional-collisional)")

@@ -43,7 +43,7 @@ import numpy as np
 from granflow_fem.chute.branch import trace_branch
 from granflow_fem.io import figures
 from granflow_fem.physics.analytic import haff
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
 
@@ -60,7 +60,7 @@ MARKS = [1.5, 4.0, 8.0, "max", 14.0, 16.0, "end"]     # the numbered points of p
 # +
 params = make_parameters("smooth", "collisional", theta=THETA)
 t0 = time.perf_counter()
-chute = Chute(params, DISC)
+chute = SteadyStates(params, DISC)
 branch = trace_branch(chute, 1.0, 30.0, marks=MARKS, ds_max=0.3,
                               stability=True)
 elapsed = time.perf_counter() - t0

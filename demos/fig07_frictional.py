@@ -46,7 +46,7 @@ import numpy as np
 
 from granflow_fem.chute.branch import trace_branch
 from granflow_fem.io import figures
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
 
@@ -72,11 +72,11 @@ def shear_layer(profiles: dict) -> float:
 # +
 params = make_parameters("smooth", "frictional-collisional", theta=THETA)
 t0 = time.perf_counter()
-chute = Chute(params, DISC)
+chute = SteadyStates(params, DISC)
 branch = trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.3,
                               stability=True)
 PROBE = [2.0, 4.0]                  # numbered points where the two theories are compared
-collisional = trace_branch(Chute(params.replace(p_f=0.0), DISC), 1.0, 7.0,
+collisional = trace_branch(SteadyStates(params.replace(p_f=0.0), DISC), 1.0, 7.0,
                                    marks=PROBE, ds_max=0.3)
 elapsed = time.perf_counter() - t0
 

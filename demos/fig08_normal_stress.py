@@ -33,7 +33,7 @@ from matplotlib.figure import Figure
 
 from granflow_fem.chute.branch import trace_branch
 from granflow_fem.io import figures
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON
 from granflow_fem.core.parameters import make_parameters
@@ -53,9 +53,9 @@ UPPER_7 = 21.0 if CI else 30.0
 # +
 t0 = time.perf_counter()
 coll_params = make_parameters("smooth", "collisional", theta=THETA)
-coll = trace_branch(Chute(coll_params, DISC), 1.0, 30.0, marks=MARKS_6, ds_max=0.3)
+coll = trace_branch(SteadyStates(coll_params, DISC), 1.0, 30.0, marks=MARKS_6, ds_max=0.3)
 fric_params = make_parameters("smooth", "frictional-collisional", theta=THETA)
-fric = trace_branch(Chute(fric_params, DISC), 1.0, UPPER_7, marks=MARKS_7, ds_max=0.3)
+fric = trace_branch(SteadyStates(fric_params, DISC), 1.0, UPPER_7, marks=MARKS_7, ds_max=0.3)
 elapsed = time.perf_counter() - t0
 nu0 = fric_params.nu0
 

@@ -28,7 +28,7 @@ from matplotlib.figure import Figure
 
 from granflow_fem.chute.branch import trace_branch
 from granflow_fem.io import figures
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
 
@@ -51,7 +51,7 @@ for p_f in P_F:
     params = make_parameters("smooth", theta=THETA, p_f=p_f)
     # at p_f = 1e-6 the two folds are 0.02 apart in h/d (11.506, 11.487): the step control
     # resolves them by the branch's curvature there
-    branches[p_f] = trace_branch(Chute(params, DISC), 1.0, UPPER, marks=[2.0],
+    branches[p_f] = trace_branch(SteadyStates(params, DISC), 1.0, UPPER, marks=[2.0],
                                          ds_max=DS_MAX)
 elapsed = time.perf_counter() - t0
 

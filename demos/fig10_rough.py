@@ -42,7 +42,7 @@ import numpy as np
 
 from granflow_fem.chute.branch import trace_branch
 from granflow_fem.io import figures
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
 
@@ -59,10 +59,10 @@ MARKS = [1.5, 3.0, 5.0, 10.0, 20.0] + ([] if CI else [30.0])
 
 t0 = time.perf_counter()
 params = make_parameters("rough", "frictional-collisional", theta=THETA)
-chute = Chute(params, DISC)
+chute = SteadyStates(params, DISC)
 branch = trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.1,
                               stability=True)
-smooth_chute = Chute(make_parameters("smooth", "frictional-collisional", theta=15.0),
+smooth_chute = SteadyStates(make_parameters("smooth", "frictional-collisional", theta=15.0),
                      DISC)
 smooth = smooth_chute.solve("depth", 10.0).values
 smooth_prof = smooth_chute.model.profiles()

@@ -29,7 +29,7 @@ import numpy as np
 from granflow_fem.chute.branch import trace_branch
 from granflow_fem.io import figures
 from granflow_fem.physics.analytic import haff
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
 
@@ -46,7 +46,7 @@ MARKS = [2.0, 5.0, 10.0, 15.0, 20.0] + ([] if CI else [30.0, 40.0])
 # +
 params = make_parameters("smooth", "collisional", theta=THETA)
 t0 = time.perf_counter()
-chute = Chute(params, DISC)
+chute = SteadyStates(params, DISC)
 branch = trace_branch(chute, 1.0, UPPER, marks=MARKS, ds_max=0.5)
 elapsed = time.perf_counter() - t0
 h = haff(params)

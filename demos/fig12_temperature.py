@@ -37,7 +37,7 @@ from matplotlib.figure import Figure
 
 from granflow_fem.io import figures
 from granflow_fem.physics.analytic import locked_flow, locked_temperature
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.io.xdmf import ProfileSeries
 from granflow_fem.core.parameters import make_parameters
@@ -55,7 +55,7 @@ PAPER_T0 = 0.1192                                   # Table 3, numerical solutio
 # +
 params = make_parameters("smooth", "frictional-collisional", theta=15.0)
 t0 = time.perf_counter()
-chute = Chute(params, DISC)
+chute = SteadyStates(params, DISC)
 values = chute.solve("depth", DEPTH).values
 prof = chute.model.profiles()
 elapsed = time.perf_counter() - t0

@@ -60,8 +60,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from granflow_fem.chute.steady import Chute
-from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.chute.steady import SteadyStates
+from granflow_fem.chute.transient import Transient
 from granflow_fem.io.figures import plot_branch, plot_feed_jumps
 from granflow_fem.chute.branch import BranchRecorder, branch_growth
 from granflow_fem.io.xdmf import ProfileSeries
@@ -89,12 +89,12 @@ t_start = time.perf_counter()
 
 # ## 1. The steady branch and its stability under flow-rate control
 #
-# `Chute.branch` yields the points and the events (folds, extrema) of the branch from a thin
+# `SteadyStates.branch` yields the points and the events (folds, extrema) of the branch from a thin
 # layer; a `BranchRecorder` sorts them and adds the rightmost eigenvalue of each point for the
 # fed chute (`branch_growth`).
 
 # +
-chute = Chute(params, disc)
+chute = SteadyStates(params, disc)
 system, _ = chute.system("depth")
 recorder = BranchRecorder(branch_growth(chute, relax=RELAX))    # fed chute stability
 points, rows = [], []
@@ -106,7 +106,7 @@ extremum = {e["kind"]: e for e in recorder.of_kind("max", "min") if e["name"] ==
 fold = sorted(recorder.of_kind("fold"), key=lambda v: v["depth"])
 folds = [v["depth"] for v in fold]
 T_TURN = (FEED_HIGH - FEED_LOW) / RAMP                       # time of the top of the ramp
-flow = ChuteFlow(chute.model, fed=True, relax=RELAX,
+flow = Transient(chute.model, fed=True, relax=RELAX,
                  feed=lambda t: FEED_LOW + RAMP * min(t, 2 * T_TURN - t))
 branch = {k: np.array([r[k] for r in rows]) for k in ("depth", "holdup", "mdot", "growth_rate")}
 stable = branch["growth_rate"] < 0

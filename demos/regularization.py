@@ -43,8 +43,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from granflow_fem.chute.steady import Chute
-from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.chute.steady import SteadyStates
+from granflow_fem.chute.transient import Transient
 from granflow_fem.core.parameters import DEFAULT_EPS, make_parameters
 from granflow_fem.solvers.timestep import StepPolicy
 
@@ -56,7 +56,7 @@ KEYS = ("mdot", "u_surface", "u_slip", "T_base")
 t_start = time.perf_counter()
 
 
-def observe(chute: Chute, law: str, eps: float, steps: int = 0) -> dict:
+def observe(chute: SteadyStates, law: str, eps: float, steps: int = 0) -> dict:
     """The Table 3 quantities and the shear rates of the block (y/h > 0.5) and at the plane."""
     v = chute.model.evaluate()
     prof = chute.model.profiles()
@@ -75,7 +75,7 @@ def observe(chute: Chute, law: str, eps: float, steps: int = 0) -> dict:
 # The inverse law: Newton at the fixed depth h/d = 9.89 for each eps, from the previous state.
 
 # +
-inverse = Chute(make_parameters(friction="inverse", eps=EPS_INVERSE[0]))
+inverse = SteadyStates(make_parameters(friction="inverse", eps=EPS_INVERSE[0]))
 inverse.solve("depth", 9.89)
 system, continuation = inverse.system("depth")
 rows = []
@@ -90,9 +90,9 @@ limit = {k: rows[-1][k] for k in KEYS}         # eps = 1e-8: O(eps^2) error ~ 1e
 # The regularized law: the closed chute at the Table 3 hold-up relaxed in time at each eps.
 
 # +
-regular = Chute(make_parameters(friction="regularized"))
+regular = SteadyStates(make_parameters(friction="regularized"))
 regular.solve("depth", 9.89)
-flow = ChuteFlow(regular.model)
+flow = Transient(regular.model)
 for eps in EPS_REGULARIZED:
     regular.model.set_scalar("eps", eps)
     flow.reset()

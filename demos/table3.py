@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from granflow_fem.physics.analytic import locked_flow
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.core.parameters import make_parameters
 
 OUT = Path(os.environ.get("GRANFLOW_OUT", "out"))
@@ -36,7 +36,7 @@ LABELS = {"nu_mean": "nu", "T_base": "T0*", "u_slip": "u_sl*", "Y_L": "Y_L", "u_
 # +
 params = make_parameters("smooth", "frictional-collisional", theta=15.0)
 t0 = time.perf_counter()
-chute = Chute(params)
+chute = SteadyStates(params)
 fem_values = chute.solve("depth", DEPTH).values
 elapsed = time.perf_counter() - t0
 explicit = locked_flow(params, DEPTH)

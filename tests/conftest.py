@@ -85,13 +85,13 @@ class Steady:
 
 def _solve(theory: str, parameter: str, target: float, cells: int | None = None,
            near_mdot: float | None = None) -> Steady:
-    from granflow_fem.chute.steady import Chute
+    from granflow_fem.chute.steady import SteadyStates
     from granflow_fem.discretize.model import Discretization
     from granflow_fem.core.parameters import make_parameters
 
     params = make_parameters("smooth", theory, theta=15.0)
     disc = Discretization() if cells is None else Discretization(cells=cells)
-    chute = Chute(params, disc)
+    chute = SteadyStates(params, disc)
     sol = chute.solve(parameter, target, near_mdot=near_mdot)
     values = {k: float(v) for k, v in sol.values.items()}
     profiles = {k: v.copy() for k, v in chute.model.profiles().items()}
@@ -137,12 +137,12 @@ def table3_fine(steady) -> Steady:
 
 @pytest.fixture(scope="session")
 def settled_flow():
-    """settled_flow(state, cells=None, normal_inertia=False): a ChuteFlow at the steady state of
+    """settled_flow(state, cells=None, normal_inertia=False): a Transient at the steady state of
     a Steady above, its profiles interpolated into a new model (5a or 5b, any mesh) and settled
     by Newton on the steady problem."""
     import numpy as np
 
-    from granflow_fem.chute.transient import ChuteFlow
+    from granflow_fem.chute.transient import Transient
     from granflow_fem.discretize.model import ChuteModel, Discretization
 
     def make(state: Steady, cells: int | None = None, normal_inertia: bool = False):
@@ -154,7 +154,7 @@ def settled_flow():
         m.set_scalar("reaction", H + m.closures.surface_load(nu_s, m.nu0, m.fixed["k"]))
         prof = state.profiles
         m.set_state(*(lambda x, k=k: np.interp(x, prof["xi"], prof[k]) for k in ("nu", "u", "T")))
-        flow = ChuteFlow(m)
+        flow = Transient(m)
         flow.settle()
         return flow
 

@@ -1,7 +1,7 @@
 """Regime atlas (issue 13): curves of folds and extrema in two parameters, cusps, MPI sweeps.
 
 The curves are checked against plain one-parameter continuation: the atlas points at a given
-inclination must be the folds and extrema of the branch traced there (``Chute.branch``, the
+inclination must be the folds and extrema of the branch traced there (``SteadyStates.branch``, the
 hold-up branch for the hold-up extrema), and each cusp must separate an inclination with a pair
 of folds near it from one with none, with the pair closing up as the cusp is approached.  A
 coarse mesh (40 cells) keeps this fast; the measured numbers at the default mesh are in
@@ -21,7 +21,7 @@ import pytest
 
 from granflow_fem.chute.atlas import KINDS, Atlas, Curve
 from granflow_fem.chute.sweep import CostlyEndFirst
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.app.main import main
 from granflow_fem.solvers.continuation import Event
 from granflow_fem.discretize.model import Discretization
@@ -32,7 +32,7 @@ MPIEXEC = Path(sys.executable).parent / "mpiexec"
 
 
 def _events(params, lower, upper, parameter="depth"):
-    chute = Chute(params, Discretization(cells=CELLS))
+    chute = SteadyStates(params, Discretization(cells=CELLS))
     return [e for e in chute.branch(lower, upper, parameter=parameter) if isinstance(e, Event)]
 
 

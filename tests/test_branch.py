@@ -15,7 +15,7 @@ import math
 import pytest
 
 from granflow_fem.physics.analytic import haff
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.app.main import main
 from granflow_fem.solvers.continuation import Event, Point
 from granflow_fem.discretize.model import Discretization
@@ -60,7 +60,7 @@ def fold_region(cells: int, degree: int = 2, points: int = 30):
     ``points`` points): (chute, points, events), computed once per mesh."""
     key = (cells, degree)
     if key not in _REGIONS:
-        chute = Chute(make_parameters("smooth", "frictional-collisional", theta=15.0),
+        chute = SteadyStates(make_parameters("smooth", "frictional-collisional", theta=15.0),
                       Discretization(cells=cells, degree=degree))
         found: list[Point] = []
         events: list[Event] = []
@@ -184,7 +184,7 @@ def test_parameter_branch_values_match_a_steady_solve() -> None:
     layer below the S-shaped range) is the steady state solved directly at 15.5 deg: every
     value, u* scaled with the new tan(theta)."""
     disc = Discretization(cells=100)
-    chute = Chute(make_parameters("smooth", "frictional-collisional", theta=15.0), disc)
+    chute = SteadyStates(make_parameters("smooth", "frictional-collisional", theta=15.0), disc)
     _, cont = chute.system("theta", "depth")
     prev = None
     for item in chute.branch(15.0, 16.0, parameter="theta", hold="depth", at=3.0):
@@ -193,7 +193,7 @@ def test_parameter_branch_values_match_a_steady_solve() -> None:
                 reached = cont.solve_at(prev.X, math.radians(15.5)).values
                 break
             prev = item
-    direct = Chute(make_parameters("smooth", "frictional-collisional", theta=15.5), disc)
+    direct = SteadyStates(make_parameters("smooth", "frictional-collisional", theta=15.5), disc)
     values = direct.solve("depth", 3.0).values
     for key in COLUMNS:
         assert reached[key] == pytest.approx(values[key], rel=1e-7), key

@@ -9,7 +9,7 @@ import json
 
 import pytest
 
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.app.main import main
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
@@ -21,7 +21,7 @@ REFERENCE_CELLS = 800
 @pytest.fixture(scope="module")
 def reference() -> dict:
     """Folds, extrema and the first point of the branch on 800 cells (error about 1e-9)."""
-    items = list(Chute(make_parameters(), Discretization(cells=REFERENCE_CELLS))
+    items = list(SteadyStates(make_parameters(), Discretization(cells=REFERENCE_CELLS))
                  .branch(LOWER, UPPER))
     events = [i for i in items if hasattr(i, "kind")]
     first = next(i for i in items if not hasattr(i, "kind"))

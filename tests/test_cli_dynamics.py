@@ -18,7 +18,7 @@ from conftest import rel
 import granflow_fem.io.console
 from granflow_fem.app import main as cli
 from granflow_fem.app.transient import SERIES_COLUMNS
-from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.chute.transient import Transient
 from granflow_fem.io.xdmf import read_profile_series
 from granflow_fem.discretize.model import ChuteModel
 from granflow_fem.solvers.timestep import StepPolicy
@@ -116,7 +116,7 @@ def test_transient_checkpoint_restart_bit_for_bit(coarse, capsys, tmp_path) -> N
     resumed = json.loads(out)
     assert resumed["t_final"] == 40.0 and resumed["start"].startswith("checkpoint")
 
-    flow = ChuteFlow(ChuteModel(coarse.params, coarse.disc))   # the CLI's defaults
+    flow = Transient(ChuteModel(coarse.params, coarse.disc))   # the CLI's defaults
     flow.rest(H)
     policy = StepPolicy(dt=1e-3, dt_max=1e6, rtol=1e-4, atol=1e-4)
     first = flow.run("bdf2", t_final=20.0, until_steady=False, policy=policy)

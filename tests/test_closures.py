@@ -172,7 +172,7 @@ def mdot(closures: ClosureSet, walks: Path, monkeypatch) -> tuple[float, set[str
 
     monkeypatch.setattr(steady, "WALKS", walks)
     params = make_parameters("smooth", "frictional-collisional", theta=15.0)
-    chute = steady.Chute(params, Discretization(cells=40), closures=closures)
+    chute = steady.SteadyStates(params, Discretization(cells=40), closures=closures)
     value = chute.solve("depth", 9.89).values["mdot"]
     return value, {f.name for f in walks.iterdir()}
 
@@ -239,17 +239,17 @@ def test_unreadable_model_file(tmp_path):
 
 def test_a_checkpoint_names_its_closure_set(tmp_path):
     """A transient checkpoint holds the set's metadata; another set refuses to continue it."""
-    from granflow_fem.chute.transient import ChuteFlow
+    from granflow_fem.chute.transient import Transient
     from granflow_fem.discretize.model import ChuteModel, Discretization
 
     params = make_parameters("smooth", "frictional-collisional", theta=15.0)
     cs = load_model(CS_FILE)
-    flow = ChuteFlow(ChuteModel(params, Discretization(cells=8), closures=cs))
+    flow = Transient(ChuteModel(params, Discretization(cells=8), closures=cs))
     flow.rest(1.0)
     path = tmp_path / "cs.npz"
     flow.save(path)
     flow.load(path)
-    paper_flow = ChuteFlow(ChuteModel(params, Discretization(cells=8)))
+    paper_flow = Transient(ChuteModel(params, Discretization(cells=8)))
     with pytest.raises(ValueError, match="other physics.*closures.*'carnahan-starling'"):
         paper_flow.load(path)
 

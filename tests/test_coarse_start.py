@@ -1,5 +1,5 @@
-"""The cold start of Chute.solve from a coarse walk (issue 12): where it is taken it returns the
-state the walk on the mesh itself returns (the first crossing of the target on the branch from a
+"""The cold start of SteadyStates.solve from a coarse walk (issue 12): where it is taken it returns
+the state the walk on the mesh itself returns (the first crossing of the target on the branch from a
 thin layer, or the one nearest --near-mdot), also in the depth range of three steady states;
 near a fold it declines and the walk decides.  And the ``granflow`` command imports no
 MPI/PETSc/DOLFINx before its arguments are parsed."""
@@ -12,7 +12,7 @@ import sys
 import pytest
 
 import granflow_fem.chute.steady as chute_module
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
 
@@ -28,21 +28,21 @@ def fresh_walks(tmp_path, monkeypatch):
     """An empty walk table, and a record of whether each solve took the coarse start."""
     monkeypatch.setattr(chute_module, "WALKS", tmp_path)
     taken: list[bool] = []
-    real = Chute._by_coarse_walk
+    real = SteadyStates._by_coarse_walk
 
     def spy(self, *args):
         found = real(self, *args)
         taken.append(found is not None)
         return found
 
-    monkeypatch.setattr(Chute, "_by_coarse_walk", spy)
+    monkeypatch.setattr(SteadyStates, "_by_coarse_walk", spy)
     return taken
 
 
 def both(params, disc, parameter, target, near_mdot=None):
     """The solution by the coarse start and by the walk on the mesh itself."""
-    fast = Chute(params, disc).solve(parameter, target, near_mdot=near_mdot)
-    walked = Chute(params, disc).solve(parameter, target, near_mdot=near_mdot, walk=True)
+    fast = SteadyStates(params, disc).solve(parameter, target, near_mdot=near_mdot)
+    walked = SteadyStates(params, disc).solve(parameter, target, near_mdot=near_mdot, walk=True)
     return fast, walked
 
 
@@ -86,8 +86,8 @@ def test_three_states_the_first_is_the_agitated_one(fresh_walks):
     3.9), not the dense state that Newton from the locked flow reaches (mdot* 1.85), and with
     --near-mdot 1.5 that dense state."""
     params = make_parameters("smooth", None, "cgs")
-    first = Chute(params, MESH).solve("depth", 5.5).values
-    dense = Chute(params, MESH).solve("depth", 5.5, near_mdot=1.5).values
+    first = SteadyStates(params, MESH).solve("depth", 5.5).values
+    dense = SteadyStates(params, MESH).solve("depth", 5.5, near_mdot=1.5).values
     assert all(fresh_walks)
     assert first["mdot"] == pytest.approx(3.908, abs=5e-3)
     assert dense["mdot"] == pytest.approx(1.851, abs=5e-3)
@@ -98,7 +98,7 @@ def test_near_a_fold_the_walk_decides(fresh_walks):
     """h/d 7.0 is 2 % above the fold at 6.856: the coarse start declines and the walk returns
     the dense state (the agitated branch has turned back at the fold)."""
     params = make_parameters("smooth", None, "cgs")
-    v = Chute(params, MESH).solve("depth", 7.0).values
+    v = SteadyStates(params, MESH).solve("depth", 7.0).values
     assert fresh_walks == [False]
     assert v["mdot"] == pytest.approx(2.550, abs=5e-3)
 

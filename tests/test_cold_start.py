@@ -1,5 +1,5 @@
-"""The cold start of Chute.solve: states past folds and in thin layers are found, distinct states
-are distinct, and where there is none the reason is what a transient run does (issue 10, items
+"""The cold start of SteadyStates.solve: states past folds and in thin layers are found, distinct
+states are distinct, and where there is none the reason is what a transient run does (issue 10, items
 1, 2 and 9)."""
 
 from __future__ import annotations
@@ -7,29 +7,29 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.core.errors import NoSteadyState
-from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.chute.transient import Transient
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
 
 COARSE = Discretization(cells=60)
 
 
-def chute(plane: str = "smooth", disc: Discretization = Discretization(), **over) -> Chute:
-    return Chute(make_parameters(plane, None, "cgs", **over), disc)
+def chute(plane: str = "smooth", disc: Discretization = Discretization(), **over) -> SteadyStates:
+    return SteadyStates(make_parameters(plane, None, "cgs", **over), disc)
 
 
-def steady_residual(c: Chute) -> float:
+def steady_residual(c: SteadyStates) -> float:
     """Max-norm of the discrete steady equations (A1-A6 and the closures) at the solved state."""
     sys_, _ = c.system("depth")
     return float(np.max(np.abs(sys_.residual(sys_.get())[:-1])))
 
 
-def released(c: Chute, H: float, t_final: float = 1e4) -> tuple[bool, dict, float]:
+def released(c: SteadyStates, H: float, t_final: float = 1e4) -> tuple[bool, dict, float]:
     """A transient run from rest at hold-up H on the chute's model: steady?, the final values
     and the largest mdot* met on the way."""
-    flow = ChuteFlow(c.model)
+    flow = Transient(c.model)
     flow.rest(H)
     peak = [0.0]
     res = flow.run(t_final=t_final, until_steady=True,
@@ -167,17 +167,17 @@ def test_walk_table_gives_the_continuation_state(tmp_path, monkeypatch, plane, t
     real = Continuation._correct
     monkeypatch.setattr(Continuation, "_correct",
                         lambda self, *a, **k: corrections.append(1) or real(self, *a, **k))
-    marched = Chute(params, COARSE).solve(parameter, target)
+    marched = SteadyStates(params, COARSE).solve(parameter, target)
     cold = len(corrections)
     assert list(tmp_path.glob("*.npz"))
     corrections.clear()
-    table = Chute(params, COARSE).solve(parameter, target)
+    table = SteadyStates(params, COARSE).solve(parameter, target)
     assert len(corrections) < cold / 2
     # the same points; the Newton solves at the target differ only in round-off (measured
     # 2.5e-15: the LU factorizations before them are not the same ones)
     assert table.values["mdot"] == pytest.approx(marched.values["mdot"], rel=1e-13)
     assert table.values["depth"] == pytest.approx(marched.values["depth"], rel=1e-13)
-    deeper = Chute(params, COARSE).solve(parameter, 2.0 * target)
+    deeper = SteadyStates(params, COARSE).solve(parameter, 2.0 * target)
     monkeypatch.setattr(chute_module, "WALKS", tmp_path / "none")
-    assert Chute(params, COARSE).solve(parameter, 2.0 * target).values["mdot"] == \
+    assert SteadyStates(params, COARSE).solve(parameter, 2.0 * target).values["mdot"] == \
         pytest.approx(deeper.values["mdot"], rel=1e-13)

@@ -35,11 +35,11 @@ def test_version_and_module_entry_point() -> None:
 
 def steady_system():
     """The bordered system of `granflow steady --depth` with the default parameters."""
-    from granflow_fem.chute.steady import Chute
+    from granflow_fem.chute.steady import SteadyStates
     from granflow_fem.discretize.model import Discretization
     from granflow_fem.core.parameters import make_parameters
 
-    return Chute(make_parameters(), Discretization(cells=8)).system("depth")[0]
+    return SteadyStates(make_parameters(), Discretization(cells=8)).system("depth")[0]
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ import pytest
 
 from granflow_fem.chute.atlas import Atlas, Curve
 from granflow_fem.chute.refine import fitted
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.app.main import main
 from granflow_fem.discretize.model import ChuteModel, Discretization
 from granflow_fem.core.parameters import make_parameters
@@ -25,8 +25,8 @@ PARAMS = make_parameters("smooth", "frictional-collisional")
 DEPTH = 30.0
 
 
-def _solved(cells: int, fit: bool) -> Chute:
-    chute = Chute(PARAMS, Discretization(cells=cells))
+def _solved(cells: int, fit: bool) -> SteadyStates:
+    chute = SteadyStates(PARAMS, Discretization(cells=cells))
     chute.solve("depth", DEPTH)
     if fit:
         chute = fitted(chute)
@@ -35,7 +35,7 @@ def _solved(cells: int, fit: bool) -> Chute:
     return chute
 
 
-def _mdot(chute: Chute) -> float:
+def _mdot(chute: SteadyStates) -> float:
     return chute.model.evaluate()["mdot"]
 
 
@@ -85,7 +85,7 @@ def test_yield_vertices_are_checked():
         ChuteModel(PARAMS, Discretization(cells=10), yield_vertices=(0,))
     with pytest.raises(ValueError, match="increasing"):
         ChuteModel(PARAMS, Discretization(cells=10), yield_vertices=(5, 3))
-    thin = Chute(PARAMS, Discretization(cells=40))
+    thin = SteadyStates(PARAMS, Discretization(cells=40))
     thin.solve("depth", 3.0)                 # a thin layer shears throughout
     with pytest.raises(ValueError, match="yield surface"):
         fitted(thin)

@@ -24,9 +24,9 @@ from conftest import rel
 
 from granflow_fem.physics import closures as cl
 from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON as paper
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.solvers.continuation import Point
-from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.chute.transient import Transient
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import DEFAULT_EPS, make_parameters
 
@@ -60,7 +60,8 @@ def test_coulomb_excess_is_odd_and_tends_to_the_exact_law():
 # --- order in eps ------------------------------------------------------------------------------
 def table3_by_eps(friction: str, eps_list, cells: int) -> list[dict]:
     """Table 3 quantities at each eps, by Newton at the fixed depth from the previous eps."""
-    chute = Chute(make_parameters(friction=friction, eps=eps_list[0]), Discretization(cells=cells))
+    chute = SteadyStates(make_parameters(friction=friction, eps=eps_list[0]),
+                         Discretization(cells=cells))
     chute.solve("depth", DEPTH)
     system, continuation = chute.system("depth")
     out = []
@@ -130,9 +131,9 @@ TARGETS = ((3.0, 1), (5.5, -1), (5.0, 1), (9.89, 1), (20.0, 1))
 
 def growth_rates_on_fig7a(friction: str) -> list[tuple[float, float]]:
     """(closed, fed) growth rates at the TARGETS met in order along the Fig 7a branch."""
-    chute = Chute(make_parameters(friction=friction))
+    chute = SteadyStates(make_parameters(friction=friction))
     system, continuation = chute.system("depth")
-    closed, fed = ChuteFlow(chute.model), ChuteFlow(chute.model, fed=True)
+    closed, fed = Transient(chute.model), Transient(chute.model, fed=True)
     fed.set_feed(0.0, relax=10.0)
     crossings, prev, wanted = [], None, list(TARGETS)
     for item in chute.branch(1.0, 25.0):

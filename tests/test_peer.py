@@ -43,10 +43,10 @@ def test_table3_point_agrees(table3, peer_fc) -> None:
 
 def test_thin_layer_start_agrees(peer_fc) -> None:
     """The first point of both branches (h/d = 1), each from its own cold start."""
-    from granflow_fem.chute.steady import Chute
+    from granflow_fem.chute.steady import SteadyStates
 
     peer, branch = peer_fc
-    chute = Chute(make_parameters("smooth", "frictional-collisional", theta=15.0))
+    chute = SteadyStates(make_parameters("smooth", "frictional-collisional", theta=15.0))
     fe = chute.solve("depth", 1.0).values
     diff = _relative(fe, branch[0].values)
     assert max(diff.values()) < 1e-5, diff

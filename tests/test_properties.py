@@ -226,12 +226,12 @@ def test_dense_limit_at_table3_nu():
 def test_specularity_zero_needs_the_regularized_wall_law():
     """phi' = 0: no collisional wall drag, so the inverse wall law cannot give the slip; the
     model refuses it by name; the regularized law takes it."""
-    from granflow_fem.chute.steady import Chute
+    from granflow_fem.chute.steady import SteadyStates
     from granflow_fem.discretize.model import Discretization
 
     with pytest.raises(ParameterError, match="specularity = 0.*--friction regularized"):
-        Chute(make_parameters("smooth", specularity=0.0), Discretization(cells=40))
-    chute = Chute(make_parameters("smooth", specularity=0.0, friction="regularized"),
+        SteadyStates(make_parameters("smooth", specularity=0.0), Discretization(cells=40))
+    chute = SteadyStates(make_parameters("smooth", specularity=0.0, friction="regularized"),
                   Discretization(cells=40))
     assert not chute.model.inverse
 
@@ -250,7 +250,7 @@ def test_steady_solve_converges_or_fails_cleanly(plane, theta, e, e_w, speculari
                                                   log_depth):
     """Any parameters in range: a steady state with a small residual and finite outputs, or a
     one-line NoSteadyState/ConvergenceError -- never another exception or a NaN."""
-    from granflow_fem.chute.steady import Chute
+    from granflow_fem.chute.steady import SteadyStates
     from granflow_fem.core.errors import NoSteadyState
     from granflow_fem.discretize.model import Discretization
     from granflow_fem.core.errors import ConvergenceError
@@ -258,7 +258,7 @@ def test_steady_solve_converges_or_fails_cleanly(plane, theta, e, e_w, speculari
     params = make_parameters(plane, theta=theta, e=e, e_w=e_w, specularity=specularity,
                              p_f=p_f)
     depth = math.exp(log_depth)
-    chute = Chute(params, Discretization(cells=40))
+    chute = SteadyStates(params, Discretization(cells=40))
     try:
         sol = chute.solve("depth", depth)
     except (NoSteadyState, ConvergenceError) as err:

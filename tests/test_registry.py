@@ -7,7 +7,7 @@ point of every parameter branch (issue 19 item 2).
   bounds and takes its closed ones, with the messages of tests/test_params.py; the metadata
   holds every parameter, and metadata_changes lists the items two of them differ in.
 - Branch start: for every continuable parameter, the first point of its branch from a FROM
-  other than the plane's value is the state Chute(params with FROM).solve(hold, at) finds
+  other than the plane's value is the state SteadyStates(params with FROM).solve(hold, at) finds
   (mdot*, depth, hold-up to 1e-9), on a 40-cell mesh (which takes the coarse walk of a cold
   start); the branch leaves the walk table of the plane's parameters as it was (a walk of the
   FROM parameters stored under their key made the next steady solve at the plane's values fail);
@@ -24,7 +24,7 @@ import math
 import pytest
 
 from granflow_fem.chute import steady as chute_module
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.core.errors import NoSteadyState, ParameterError
 from granflow_fem.core.parameters import (CONTINUATION, REGISTRY, UNITS, Parameters, continuation,
                                           make_parameters, metadata_changes, option_specs,
@@ -191,7 +191,7 @@ def plane_state(tmp_path_factory) -> dict:
     """The steady state at h/d 9.89 for the plane's parameters, from an empty walk table."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(chute_module, "WALKS", tmp_path_factory.mktemp("plane"))
-        return Chute(PLANE, DISC).solve("depth", DEPTH).values
+        return SteadyStates(PLANE, DISC).solve("depth", DEPTH).values
 
 
 def test_every_continuable_parameter_has_a_from() -> None:
@@ -206,7 +206,7 @@ def test_branch_starts_at_the_steady_state_of_from(label, tmp_path, monkeypatch,
     c = CONTINUATION[label]
     value = FROM[label]
     monkeypatch.setattr(chute_module, "WALKS", tmp_path / "branch")
-    chute = Chute(PLANE, DISC)
+    chute = SteadyStates(PLANE, DISC)
     items = chute.branch(value, value * 1.01, parameter=label, hold="depth", at=DEPTH)
     first = next(items)
     assert chute.params == c.at(PLANE, value)         # the parameters in use while it runs
@@ -214,9 +214,9 @@ def test_branch_starts_at_the_steady_state_of_from(label, tmp_path, monkeypatch,
     assert chute.params == PLANE
     assert first.values[label] == pytest.approx(value, rel=1e-14)
     # the walk table the branch wrote leaves the plane's own state as it was
-    assert close(Chute(PLANE, DISC).solve("depth", DEPTH).values, plane_state)
+    assert close(SteadyStates(PLANE, DISC).solve("depth", DEPTH).values, plane_state)
     monkeypatch.setattr(chute_module, "WALKS", tmp_path / "steady")
-    direct = Chute(c.at(PLANE, value), DISC).solve("depth", DEPTH).values
+    direct = SteadyStates(c.at(PLANE, value), DISC).solve("depth", DEPTH).values
     assert close(first.values, direct), (first.values, direct)
     assert not close(direct, plane_state)              # FROM is a different state
 
@@ -224,11 +224,11 @@ def test_branch_starts_at_the_steady_state_of_from(label, tmp_path, monkeypatch,
 def test_branch_at_fixed_holdup_starts_at_the_steady_state_of_from(tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(chute_module, "WALKS", tmp_path / "branch")
     holdup = 3.57
-    items = Chute(PLANE, DISC).branch(16.0, 15.9, parameter="theta", hold="H", at=holdup)
+    items = SteadyStates(PLANE, DISC).branch(16.0, 15.9, parameter="theta", hold="H", at=holdup)
     first = next(items)
     items.close()
     monkeypatch.setattr(chute_module, "WALKS", tmp_path / "steady")
-    direct = Chute(PLANE.replace(theta=16.0), DISC).solve("H", holdup).values
+    direct = SteadyStates(PLANE.replace(theta=16.0), DISC).solve("H", holdup).values
     assert close(first.values, direct), (first.values, direct)
 
 
@@ -236,7 +236,7 @@ def test_no_first_point_names_from(tmp_path, monkeypatch) -> None:
     """At theta 12 deg the layer of h/d 9.89 locks: the failure names theta = 12, not the
     plane's 15."""
     monkeypatch.setattr(chute_module, "WALKS", tmp_path)
-    chute = Chute(PLANE, DISC)
+    chute = SteadyStates(PLANE, DISC)
     with pytest.raises(NoSteadyState, match=r"^no first point of the theta branch at theta = 12 "
                                             r"deg: no steady state at depth = 9.89"):
         next(chute.branch(12.0, 12.5, parameter="theta", hold="depth", at=DEPTH))

@@ -115,12 +115,12 @@ def test_sweep_of_close_values_writes_every_task(capsys, tmp_path) -> None:
 # --- item 10: diagnoses that follow from the state --------------------------------------------
 def _fate(mdot: float, T_base: float, peak: float, reason: str = "t_final",
           depth: float = 10.0, start: float = 5.0) -> str:
-    from granflow_fem.chute.transient import ChuteFlow
+    from granflow_fem.chute.transient import Transient
 
     state = {"mdot": mdot, "T_base": T_base, "depth": depth}
     flow = SimpleNamespace(model=SimpleNamespace(evaluate=lambda: state),
                            integrator=SimpleNamespace(t=1e4))
-    return ChuteFlow.fate(flow, peak, reason, start)
+    return Transient.fate(flow, peak, reason, start)
 
 
 def test_a_layer_arrests_only_when_its_flow_stops() -> None:

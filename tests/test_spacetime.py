@@ -19,11 +19,11 @@ from granflow_fem.io.spacetime import (LOG_DECADES, log_time, render_spacetime, 
 def frames(coarse) -> list:
     """(t~, profiles) of a closed chute at the Table 3 hold-up, relaxing from rest (60 cells):
     the layer dilates and deepens, so y~ and every field change with time."""
-    from granflow_fem.chute.transient import ChuteFlow
+    from granflow_fem.chute.transient import Transient
     from granflow_fem.discretize.model import ChuteModel
     from granflow_fem.solvers.timestep import StepPolicy
 
-    flow = ChuteFlow(ChuteModel(coarse.params, coarse.disc))
+    flow = Transient(ChuteModel(coarse.params, coarse.disc))
     flow.rest(coarse.values["holdup"])
     out = [(0.0, flow.model.profiles())]
     flow.run("bdf2", t_final=40.0, until_steady=False, policy=StepPolicy(dt=1e-2, dt_max=2.0),

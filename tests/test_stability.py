@@ -30,9 +30,9 @@ import numpy as np
 import pytest
 from conftest import rel
 
-from granflow_fem.chute.steady import Chute
+from granflow_fem.chute.steady import SteadyStates
 from granflow_fem.solvers.continuation import Point
-from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.chute.transient import Transient
 from granflow_fem.discretize.model import Discretization
 from granflow_fem.core.parameters import make_parameters
 from granflow_fem.solvers.stability import rightmost
@@ -46,10 +46,10 @@ GROWTH_RTOL = 0.03       # measured growth vs sigma (measured: within 0.1 %)
 class Traced:
     """A steady branch from h/d = 1 with the rightmost eigenvalues at every point."""
 
-    chute: Chute
+    chute: SteadyStates
     points: list[Point]
-    closed: ChuteFlow
-    fed: ChuteFlow
+    closed: Transient
+    fed: Transient
     sigma_closed: np.ndarray       # rightmost eigenvalue at each point
     sigma_fed: np.ndarray
 
@@ -86,9 +86,9 @@ class Traced:
 
 
 def _trace(plane: str, theory: str, theta: float, upper: float) -> Traced:
-    chute = Chute(make_parameters(plane, theory, theta=theta), Discretization(cells=CELLS))
+    chute = SteadyStates(make_parameters(plane, theory, theta=theta), Discretization(cells=CELLS))
     points = [p for p in chute.branch(1.0, upper) if isinstance(p, Point)]
-    closed, fed = ChuteFlow(chute.model), ChuteFlow(chute.model, fed=True)
+    closed, fed = Transient(chute.model), Transient(chute.model, fed=True)
     sigma = {}
     for name, flow in (("closed", closed), ("fed", fed)):
         out = []

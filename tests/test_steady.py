@@ -284,15 +284,15 @@ def test_holdup_solve_returns_table3_depth(steady, table3):
 
 def test_one_vocabulary_for_the_hold_up(table3) -> None:
     """The Python API takes "holdup" as the command line and the CSV/JSON keys do, and its
-    results carry mdot*, the hold-up and the depth as attributes: Chute.solve's Solution and
-    ChuteFlow.run's result."""
-    from granflow_fem.chute.steady import Chute
-    from granflow_fem.chute.transient import ChuteFlow
+    results carry mdot*, the hold-up and the depth as attributes: SteadyStates.solve's Solution and
+    Transient.run's result."""
+    from granflow_fem.chute.steady import SteadyStates
+    from granflow_fem.chute.transient import Transient
 
-    chute = Chute(table3.params, table3.disc)
+    chute = SteadyStates(table3.params, table3.disc)
     sol = chute.solve("holdup", table3.values["holdup"])
     assert (sol.mdot, sol.holdup, sol.depth) == (sol.values["mdot"], sol.values["holdup"],
                                                  sol.values["depth"])
     assert rel(sol.mdot, table3.values["mdot"]) < 1e-9
-    run = ChuteFlow(chute.model).run(t_final=1.0, until_steady=False)
+    run = Transient(chute.model).run(t_final=1.0, until_steady=False)
     assert run.mdot == pytest.approx(sol.mdot, rel=1e-9) and run.holdup == sol.holdup

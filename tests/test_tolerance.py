@@ -13,7 +13,7 @@ from scipy.interpolate import CubicSpline
 from granflow_fem.app import main as cli
 from granflow_fem.app.options import EXIT_DONE, EXIT_INPUT
 from granflow_fem.chute.refine import run_to_tolerance, series_difference, solve_to_tolerance
-from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.chute.transient import Transient
 from granflow_fem.core.errors import ToleranceNotMet
 from granflow_fem.discretize.model import ChuteModel, Discretization
 from granflow_fem.core.parameters import make_parameters
@@ -55,8 +55,8 @@ def test_holdup_target_and_bad_tolerance():
 TABLE3_HOLDUP = 5.6107      # h/d = 9.89
 
 
-def _from_rest(cells: int) -> ChuteFlow:
-    flow = ChuteFlow(ChuteModel(make_parameters("smooth", None, "cgs"),
+def _from_rest(cells: int) -> Transient:
+    flow = Transient(ChuteModel(make_parameters("smooth", None, "cgs"),
                                 Discretization(cells=cells)))
     flow.rest(TABLE3_HOLDUP)
     return flow

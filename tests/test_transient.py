@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import rel
 
-from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.chute.transient import Transient
 from granflow_fem.discretize.model import ChuteModel, Discretization
 from granflow_fem.solvers.timestep import SCHEMES, StepPolicy
 
@@ -22,11 +22,11 @@ COARSE = 60
 
 
 
-def _flow(state, fed: bool = False) -> ChuteFlow:
-    return ChuteFlow(ChuteModel(state.params, state.disc), fed=fed)
+def _flow(state, fed: bool = False) -> Transient:
+    return Transient(ChuteModel(state.params, state.disc), fed=fed)
 
 
-def _check_reached(flow: ChuteFlow, state, res) -> None:
+def _check_reached(flow: Transient, state, res) -> None:
     """flow's current state is the steady state ``state`` of the steady solver."""
     obs = flow.observe()
     assert res.steady and res.reason == "steady", res.reason
@@ -41,7 +41,7 @@ def _check_reached(flow: ChuteFlow, state, res) -> None:
 
 
 @pytest.fixture(scope="module")
-def coarse_flow(coarse) -> ChuteFlow:
+def coarse_flow(coarse) -> Transient:
     return _flow(coarse)
 
 
@@ -106,7 +106,7 @@ def test_checkpoint_restart_is_bit_for_bit(coarse, tmp_path, scheme, fed) -> Non
     The fed chute (feed 3, L~ = 10) has H among the unknowns."""
     H = coarse.values["holdup"]
 
-    def start() -> ChuteFlow:
+    def start() -> Transient:
         flow = _flow(coarse, fed=fed)
         flow.rest(H)
         if fed:
@@ -144,7 +144,7 @@ def test_checkpoint_of_another_discretization_or_chute_is_refused(coarse, tmp_pa
     path = tmp_path / "c.npz"
     flow.save(path)
     with pytest.raises(ValueError, match="P2"):
-        ChuteFlow(ChuteModel(coarse.params, Discretization(cells=COARSE + 2))).load(path)
+        Transient(ChuteModel(coarse.params, Discretization(cells=COARSE + 2))).load(path)
     with pytest.raises(ValueError, match="closed"):
         _flow(coarse, fed=True).load(path)
 

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from conftest import rel
 
-from granflow_fem.chute.transient import ChuteFlow
+from granflow_fem.chute.transient import Transient
 from granflow_fem.discretize.model import ChuteModel, Discretization
 from granflow_fem.core.parameters import make_parameters
 from granflow_fem.solvers.timestep import StepPolicy
@@ -73,7 +73,7 @@ class Budgets:
         return kin["gravity"] - kin["dissipation"] - kin["wall"] + kin["surface"]
 
 
-def _polish(flow: ChuteFlow, steps: int = 2) -> float:
+def _polish(flow: Transient, steps: int = 2) -> float:
     """Full Newton steps on the steady problem F(w, 0) = 0 from the current state (SNES would
     stop at once: its atol 1e-9 is the steady tolerance); returns the last correction (RMS)."""
     integ, sys_ = flow.integrator, flow.integrator.sys
@@ -86,12 +86,12 @@ def _polish(flow: ChuteFlow, steps: int = 2) -> float:
     return float(np.sqrt(np.mean(dX[:sys_.n] ** 2)))
 
 
-def _flow(plane: str, theory: str, theta: float, cells: int) -> ChuteFlow:
+def _flow(plane: str, theory: str, theta: float, cells: int) -> Transient:
     params = make_parameters(plane, theory, theta=theta)
-    return ChuteFlow(ChuteModel(params, Discretization(cells=cells)))
+    return Transient(ChuteModel(params, Discretization(cells=cells)))
 
 
-def _guarded_run(flow: ChuteFlow, scheme: str = "bdf2", on_step=None, **kw):
+def _guarded_run(flow: Transient, scheme: str = "bdf2", on_step=None, **kw):
     """flow.run with finite-state, hold-up and wall-clock checks at every accepted step;
     returns (result, worst mass error)."""
     start, worst = time.perf_counter(), [0.0]
@@ -116,7 +116,7 @@ def _guarded_run(flow: ChuteFlow, scheme: str = "bdf2", on_step=None, **kw):
 
 # --- fixtures ----------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def flow60() -> ChuteFlow:
+def flow60() -> Transient:
     """Smooth plane 15 deg frictional-collisional, 60 P2 cells."""
     return _flow("smooth", "frictional-collisional", 15.0, CELLS)
 
@@ -135,7 +135,7 @@ def default_run(coarse, flow60) -> dict:
     return dict(res=res, obs=flow60.observe(), X=flow60.integrator.sys.get())
 
 
-def _check_steady_solver_state(flow: ChuteFlow, state, tol: float = 1e-6,
+def _check_steady_solver_state(flow: Transient, state, tol: float = 1e-6,
                                residual: float = 1e-9) -> None:
     obs = flow.observe()
     assert rel(obs["mdot"], state.values["mdot"]) < tol, (obs["mdot"], state.values["mdot"])
@@ -199,7 +199,7 @@ def test_discrete_budgets_close_at_every_step(flow60, budgets) -> None:
     assert out["tight"][0] < 1e-9 and out["tight"][1] < 1e-9, out["tight"]
 
 
-def _continuous_budget_error(flow: ChuteFlow, budgets: Budgets, scheme: str,
+def _continuous_budget_error(flow: Transient, budgets: Budgets, scheme: str,
                              rtol: float) -> tuple[float, float, int]:
     """max_k |Y(t_k) - Y(t_1) - int_{t_1}^{t_k} source dt| / max_k |Y(t_k) - Y(t_1)| for
     Y = E (thermal) and K (kinetic) over a run from rest to t~ = 40, sources by the trapezoid
@@ -263,7 +263,7 @@ CONFIGS = {   # (plane, theory): (theta, H); rough H = 1.2: h/d 2.2-2.3, below t
 DENSE = 0.999          # nu / nu0 of the dense start
 
 
-def _start(flow: ChuteFlow, kind: str, H: float) -> None:
+def _start(flow: Transient, kind: str, H: float) -> None:
     """rest: T* = 1e-3; hot: T* = 10; dense: nu = 0.999 nu0 with T* from the normal balance
     (collisional), or, where friction alone outweighs the load at that packing (frictional-
     collisional: N_f(0.999 nu0) ~ 1e14), the coldest frictionally packed state (T* = 1e-6,
@@ -330,7 +330,7 @@ def test_far_from_equilibrium_starts_end_steady_or_cleanly(plane, theory) -> Non
 def test_inconsistent_dense_start_is_made_consistent(plane) -> None:
     """nu = 0.999 nu0 with T* = 1e-3 on the frictional-collisional theory violates the algebraic
     normal balance by ~1e14 (N_f).  No step size can repair an algebraic equation (without
-    ChuteFlow.balance such a run stops at t = 0 after 12 rejections): reset() solves the
+    Transient.balance such a run stops at t = 0 after 12 rejections): reset() solves the
     normal balance for nu at the given T*, H first, and the run reaches the steady state of the
     rest start."""
     theta, H = CONFIGS[(plane, "frictional-collisional")]
@@ -386,7 +386,7 @@ def nearby(coarse, flow60, default_run) -> np.ndarray:
     return flow60.integrator.sys.get()
 
 
-def _from_nearby(flow: ChuteFlow, X: np.ndarray, H: float) -> np.ndarray:
+def _from_nearby(flow: Transient, X: np.ndarray, H: float) -> np.ndarray:
     flow.integrator.sys.set(X)
     flow.model.set_scalar("H", H)
     flow.reset()
@@ -429,7 +429,7 @@ def test_tiny_first_step_from_a_nearby_state_reaches_steady(coarse, flow60, defa
     perturbed starts each, BDF2 and BE; the Newton correction there is 1.2e-13 / 4e-14 in u~,
     2.7e-7 / 8.0e-6 in S, whose values reach 1.6), and the run reaches the steady solver's
     state (mdot* 3.6e-10 - 6.6e-10 from the default run) in 42-47 steps, none rejected.
-    (Before ChuteFlow.balance, a jump of nu demanded by the algebraic normal balance stalled
+    (Before Transient.balance, a jump of nu demanded by the algebraic normal balance stalled
     the line search at t~ = 0.)"""
     _from_nearby(flow60, nearby, coarse.values["holdup"])
     sys_ = flow60.integrator.sys

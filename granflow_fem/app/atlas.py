@@ -178,9 +178,9 @@ def _one_atlas(args, params: Parameters, disc: Discretization, progress) -> int:
 
 def _table3(params: Parameters, disc: Discretization, closures: ClosureSet) -> dict:
     """The paper's Table 3 point (15 deg, h/d = 9.89), the first state from a thin layer."""
-    from ..chute.steady import Chute
+    from ..chute.steady import SteadyStates
 
-    chute = Chute(params.replace(theta=FIG7_THETA), disc, closures=closures)
+    chute = SteadyStates(params.replace(theta=FIG7_THETA), disc, closures=closures)
     v = chute.solve("depth", TABLE3_DEPTH).values
     return {"theta": FIG7_THETA, "depth": v["depth"], "mdot": v["mdot"], "holdup": v["holdup"]}
 

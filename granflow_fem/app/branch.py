@@ -59,7 +59,7 @@ def add_arguments(sub: argparse._SubParsersAction) -> None:
 
 
 def _branch_setup(args: argparse.Namespace) -> tuple[dict, dict]:
-    """Check the branch arguments; the keyword arguments of Chute.branch and the run's
+    """Check the branch arguments; the keyword arguments of SteadyStates.branch and the run's
     defining arguments (those a resumed run must repeat)."""
     depth_like = args.parameter in ("depth", "holdup")
     if depth_like:

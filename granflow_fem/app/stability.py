@@ -48,7 +48,7 @@ def _growth_rates(flow, nev: int) -> np.ndarray:
 
 def run(args: argparse.Namespace) -> int:
     """Solve the steady state and print its rightmost eigenvalues."""
-    from ..chute.transient import ChuteFlow
+    from ..chute.transient import Transient
     from ..discretize.model import ChuteModel
 
     chute, sol = _steady_state(args, check=((args.nev < 1,
@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         model = ChuteModel(chute.params, chute.model.disc, normal_inertia=True,
                            closures=chute.closures)
         model.load_state(chute.model)
-    flow = ChuteFlow(model, fed=fed)
+    flow = Transient(model, fed=fed)
     if fed:
         flow.set_feed(sol.values["mdot"], args.relax)
     if args.normal_inertia:

@@ -36,7 +36,7 @@ def _steady_state(args: argparse.Namespace, check: tuple = ()):
     """The chute and its steady state at --depth or --holdup (exactly one), from a cold start;
     ``check`` are extra (condition, message) input checks.  Raises Failed when not found."""
     from ..chute.refine import solve_to_tolerance
-    from ..chute.steady import Chute
+    from ..chute.steady import SteadyStates
     from ..discretize.model import Discretization
 
     _check((args.depth is None) != (args.holdup is None), "give exactly one of --depth and "
@@ -52,7 +52,7 @@ def _steady_state(args: argparse.Namespace, check: tuple = ()):
             with Progress().ticking(f"{args.command}: solving to tol {tol:g}"):
                 return solve_to_tolerance(_params(args), parameter, target, tol,
                                           args.near_mdot, args.degree, closures=_closures(args))
-        chute = Chute(_params(args), Discretization(cells=args.cells, degree=args.degree),
+        chute = SteadyStates(_params(args), Discretization(cells=args.cells, degree=args.degree),
                       closures=_closures(args))
         with Progress().ticking(f"{args.command}: solving on {args.cells} cells"):
             return chute, chute.solve(parameter, target, near_mdot=args.near_mdot)

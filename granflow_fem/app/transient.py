@@ -144,7 +144,7 @@ def _read_start(args: argparse.Namespace) -> dict | None:
 def _initial_state(args: argparse.Namespace, flow, data: dict | None) -> str:
     """Load the initial state named by --from (its arrays ``data`` from _read_start) into the
     flow; returns its description."""
-    from ..chute.steady import Chute
+    from ..chute.steady import SteadyStates
 
     source, m = args.start, flow.model
     if source.endswith(".npz"):
@@ -156,7 +156,7 @@ def _initial_state(args: argparse.Namespace, flow, data: dict | None) -> str:
     if source == "rest":
         flow.rest(args.holdup)
     elif source == "steady":
-        chute = Chute(m.params, m.disc, closures=m.closures)
+        chute = SteadyStates(m.params, m.disc, closures=m.closures)
         try:
             chute.solve("H", args.holdup, near_mdot=args.near_mdot)
         except NoSteadyState as err:
@@ -254,17 +254,17 @@ def _integrate(args: argparse.Namespace, data: dict | None, opened: contextlib.E
                ) -> int:
     """The run of :func:`run`; the series it writes are entered in ``opened`` (an output that
     cannot be opened drops those opened before it, unwritten)."""
-    from ..chute.transient import ChuteFlow
+    from ..chute.transient import Transient
     from ..discretize.model import ChuteModel, Discretization
     from ..io.spacetime import write_spacetime
     from ..solvers.timestep import StepPolicy
 
     fed = args.feed is not None
 
-    def start_on(cells: int) -> tuple[ChuteFlow, str]:
+    def start_on(cells: int) -> tuple[Transient, str]:
         model = ChuteModel(_params(args), Discretization(cells=cells, degree=args.degree),
                            normal_inertia=args.normal_inertia, closures=_closures(args))
-        flow = ChuteFlow(model, fed=fed)
+        flow = Transient(model, fed=fed)
         start = _initial_state(args, flow, data)
         if fed:
             flow.set_feed(args.feed, args.relax)

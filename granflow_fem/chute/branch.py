@@ -1,6 +1,6 @@
-"""Branches as a user asks for them: the items of :meth:`Chute.branch` sorted into points and
-events with each point's stability, a branch traced as a run that checkpoints, resumes and meets
-a tolerance (:func:`run_branch`), and traced branches with the paper's numbered points."""
+"""Branches as a user asks for them: the items of :meth:`SteadyStates.branch` sorted into points
+and events with each point's stability, a branch traced as a run that checkpoints, resumes and
+meets a tolerance (:func:`run_branch`), and traced branches with the paper's numbered points."""
 
 from __future__ import annotations
 
@@ -21,14 +21,14 @@ from ..physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ..solvers.continuation import Event, Point, save_checkpoint
 from .metadata import run_metadata
 from .refine import BranchMarks, branch_change, refine
-from .steady import Chute
-from .transient import ChuteFlow, growth_rate
+from .steady import SteadyStates
+from .transient import Transient, growth_rate
 
 
 
 # --- branches ---------------------------------------------------------------------------------
 class BranchRecorder:
-    """The consumer of :meth:`granflow_fem.chute.Chute.branch` items.
+    """The consumer of :meth:`granflow_fem.chute.SteadyStates.branch` items.
 
     ``add(item)`` returns the values of a point (its evaluate() values, plus growth_rate and
     stable when a ``growth`` function is given) or None for an event, which is kept in
@@ -84,7 +84,7 @@ def branch_growth(chute, parameter: str = "depth", hold: str | None = None,
     """X -> growth_rate (rightmost Re sigma, unit sqrt(g cos theta/d)) and stable (1/0) of a
     point of ``chute``'s branch in ``parameter``: the closed chute (H fixed), or with ``relax``
     the fed chute of MODEL.md 5c with that relaxation length."""
-    flow = ChuteFlow(chute.model, fed=relax is not None)
+    flow = Transient(chute.model, fed=relax is not None)
     if relax is not None:
         flow.set_feed(0.0, relax)
     system, _ = chute.system(CONTINUATION[parameter].scalar, hold or "depth")
@@ -173,11 +173,11 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
                on_point: Callable[[dict, BranchRecorder, int], None] | None = None,
                on_check: Callable[[int], None] | None = None,
                signalled: Callable[[], bool] | None = None) -> BranchRun:
-    """The steady branch of :meth:`Chute.branch` traced as a run that can stop and go on.
+    """The steady branch of :meth:`SteadyStates.branch` traced as a run that can stop and go on.
 
     Args:
         params: the parameter set.
-        lower, upper, parameter, hold, at: the branch, as :meth:`Chute.branch` takes them.
+        lower, upper, parameter, hold, at: the branch, as :meth:`SteadyStates.branch` takes them.
         cells, degree: the mesh; with ``tol`` the cells are chosen, from TOL_CELLS[0].
         tol: relative accuracy of what the branch reports (mdot* at its first and last points,
             the parameter and mdot* at its folds, its mdot* extrema): each pass is checked
@@ -225,7 +225,7 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
             meta, start = dict(first, points=0, events=[], summary=None, cells=n,
                                history=[list(h) for h in passes]), None
         disc = Discretization(cells=n, degree=degree)
-        chute = Chute(params, disc, closures=closures)
+        chute = SteadyStates(params, disc, closures=closures)
         meta = dict(meta, metadata=run_metadata(chute.model))   # what a resume must repeat
         marks = BranchMarks()
         items = marks.watch(chute.branch(lower, upper, resume=start, **kw))
@@ -257,12 +257,12 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
             if run.completed and tol is not None:
                 if start is not None:      # the events before the checkpoint, found again
                     marks = BranchMarks()
-                    again = Chute(params, disc, closures=closures)
+                    again = SteadyStates(params, disc, closures=closures)
                     for _ in marks.watch(again.branch(lower, upper, **kw)):
                         pass
                 if on_check:
                     on_check(n)
-                finer = Chute(params, Discretization(cells=2 * n, degree=degree),
+                finer = SteadyStates(params, Discretization(cells=2 * n, degree=degree),
                               closures=closures)
                 estimate = 2.0 * branch_change(finer, chute, parameter, hold, marks)
                 interrupted()
@@ -384,7 +384,7 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
     """Trace the depth branch of ``chute`` from h/d = lower up until it leaves [lower, upper].
 
     Args:
-        chute: a :class:`granflow_fem.chute.Chute`.
+        chute: a :class:`granflow_fem.chute.SteadyStates`.
         lower, upper: the depth range.
         marks: the numbered points, each one of
             ``depth`` (float): the state where the branch first crosses that h/d (solved there);
@@ -393,10 +393,10 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
             ``"max"``, ``"min"``, ``"fold"``: the first located event of that kind;
             ``"end"``: the last point of the branch.
             They are numbered 1, 2, ... in branch order.
-        max_points: passed to Chute.branch.
+        max_points: passed to SteadyStates.branch.
         ds_max: largest arclength step (default: the chute's); smaller gives a smoother curve.
         stability: also compute each point's growth rate (rightmost eigenvalue, closed chute
-            with H fixed: :meth:`granflow_fem.dynamics.ChuteFlow.growth_rates`), stored as the
+            with H fixed: :meth:`granflow_fem.dynamics.Transient.growth_rates`), stored as the
             value "growth_rate"; :meth:`Branch.stable` is then growth_rate < 0.
 
     The trace ends when the branch leaves the range, at an "asymptote"/"end" event of the

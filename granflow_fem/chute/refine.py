@@ -27,8 +27,8 @@ from ..discretize.model import TOL_CELLS, Discretization, graded_points
 from ..physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ..solvers.continuation import Event, Point
 from ..solvers.timestep import Record, StepPolicy
-from .steady import Chute, Solution
-from .transient import ChuteFlow
+from .steady import SteadyStates, Solution
+from .transient import Transient
 
 # run_to_tolerance: the share of the tolerance given to the time error; the measured law
 # max_t |mdot* error| / max mdot* ~ 0.4 rtol^(2/3) (BDF2 from rest at the Table 3 hold-up, rtol
@@ -94,7 +94,7 @@ def refine(solve: Callable[[int, R | None], tuple[R, float | None]], tol: float,
 
 
 # --- steady states --------------------------------------------------------------------------
-def refined(fine: Chute, coarse: Chute, parameter: str, target: float) -> Solution:
+def refined(fine: SteadyStates, coarse: SteadyStates, parameter: str, target: float) -> Solution:
     """The state of ``coarse`` (solved at ``parameter`` = target) on the mesh of ``fine``:
     interpolated and solved by Newton at the target."""
     m = fine.model
@@ -107,7 +107,8 @@ def refined(fine: Chute, coarse: Chute, parameter: str, target: float) -> Soluti
 
 def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: float,
                        near_mdot: float | None = None, degree: int = 2,
-                       closures: ClosureSet = LUN_JOHNSON_JACKSON) -> tuple[Chute, Solution]:
+                       closures: ClosureSet = LUN_JOHNSON_JACKSON
+                       ) -> tuple[SteadyStates, Solution]:
     """The steady state at ``parameter`` = target with mdot* to the relative accuracy ``tol``.
 
     Solved from a cold start on TOL_CELLS[0] cells, then on twice the cells at a time (the
@@ -120,9 +121,9 @@ def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: f
     if not (math.isfinite(tol) and 0 < tol < 1):
         raise ValueError(f"tol = {tol} must be in (0, 1)")
 
-    def solve(cells: int, coarse: tuple[Chute, Solution] | None
-              ) -> tuple[tuple[Chute, Solution], float]:
-        chute = Chute(params, Discretization(cells=cells, degree=degree), closures=closures)
+    def solve(cells: int, coarse: tuple[SteadyStates, Solution] | None
+              ) -> tuple[tuple[SteadyStates, Solution], float]:
+        chute = SteadyStates(params, Discretization(cells=cells, degree=degree), closures=closures)
         if coarse is None:
             return (chute, chute.solve(parameter, target, near_mdot=near_mdot)), math.inf
         try:
@@ -145,7 +146,7 @@ def solve_to_tolerance(params: Parameters, parameter: str, target: float, tol: f
 class BranchMarks:
     """What a mesh check of a branch needs from its march (:func:`branch_change`): each
     located fold and extremum with the points before and after it (``marks``) and the first and
-    last points.  ``watch(items)`` passes the items of :meth:`Chute.branch` through."""
+    last points.  ``watch(items)`` passes the items of :meth:`SteadyStates.branch` through."""
 
     def __init__(self) -> None:
         self.marks: list[tuple[Event, Point, Point]] = []
@@ -165,7 +166,7 @@ class BranchMarks:
             yield item
 
 
-def branch_change(fine: Chute, coarse: Chute, label: str, hold: str | None,
+def branch_change(fine: SteadyStates, coarse: SteadyStates, label: str, hold: str | None,
                   marks: BranchMarks) -> float:
     """The largest relative change, from the mesh of ``coarse`` to that of ``fine``, of what
     the branch of ``coarse`` in ``label`` reports: at each fold the parameter and mdot*, at
@@ -239,11 +240,11 @@ def series_difference(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.
     return float(np.max(np.abs(at[0] - at[1])))
 
 
-def run_to_tolerance(start: Callable[[int], ChuteFlow], tol: float, scheme: str = "bdf2",
+def run_to_tolerance(start: Callable[[int], Transient], tol: float, scheme: str = "bdf2",
                      t_final: float = math.inf, until_steady: bool = True,
                      steady_tol: float = 1e-9, policy: StepPolicy | None = None,
                      max_steps: int = 100000) -> Accuracy:
-    """The cells and local error tolerance rtol for which mdot*(t~) of the run (``ChuteFlow.run``
+    """The cells and local error tolerance rtol for which mdot*(t~) of the run (``Transient.run``
     with these arguments) is accurate to ``tol`` relative to max |mdot*| over the run.
 
     ``start(cells)`` is the flow on that many cells in its initial state.  The time error is
@@ -310,7 +311,7 @@ def run_to_tolerance(start: Callable[[int], ChuteFlow], tol: float, scheme: str 
 
 
 # --- meshes fitted to the yield surfaces (docs/model.md 5a) ------------------------------
-def yield_fit(chute: Chute, disc: Discretization | None = None, gap: int = 1
+def yield_fit(chute: SteadyStates, disc: Discretization | None = None, gap: int = 1
               ) -> tuple[tuple[int, ...], np.ndarray]:
     """The yield surfaces of the state of ``chute``, S = N_f* sin(phi) (sign changes of the
     nodal S - N_f* sin(phi), interpolated linearly), as positions xi and the vertices of
@@ -334,14 +335,14 @@ def yield_fit(chute: Chute, disc: Discretization | None = None, gap: int = 1
                          "apart")
     return tuple(int(k) for k in vertices), roots
 
-def fitted(chute: Chute, disc: Discretization | None = None, gap: int = 1) -> Chute:
+def fitted(chute: SteadyStates, disc: Discretization | None = None, gap: int = 1) -> SteadyStates:
     """A chute of the parameters of ``chute`` on ``disc`` (default its mesh) whose vertices
     nearest the yield surfaces of its state follow them (ChuteModel ``yield_vertices``;
     :func:`yield_fit`, whose ValueError it raises), loaded with this state.  Its steady
     systems (depth, hold-up and parameter branches) have the vertex positions as unknowns;
     the time stepper does not take them."""
     vertices, roots = yield_fit(chute, disc, gap)
-    fit = Chute(chute.params, disc or chute.model.disc, yield_vertices=vertices,
+    fit = SteadyStates(chute.params, disc or chute.model.disc, yield_vertices=vertices,
                 closures=chute.closures)
     for name, root in zip(fit.model.yield_names, roots):
         fit.model.set_scalar(name, float(root))

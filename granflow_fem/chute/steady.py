@@ -26,12 +26,13 @@ from ..discretize.model import ChuteModel, Discretization
 from ..physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ..solvers.bordered import BorderedSystem
 from ..solvers.continuation import Continuation, Event, Point, StepControl, load_points, save_points
-from .transient import ChuteFlow
+from .transient import Transient
 
 THIN_HOLDUPS = (0.5, 0.1)  # hold-ups of the cold-start layer (up to about two diameters deep)
 MAX_POINTS = 4000
 LOCKED = 1e-7              # 1 - nu_mean/nu0 below this: the layer has locked (dense limit)
-# the coarse walk of a cold start (Chute._by_coarse_walk): its mesh, the least relative distance
+# the coarse walk of a cold start (SteadyStates._by_coarse_walk): its mesh, the least relative
+# distance
 # of the target from the folds on it, the least slope of the crossing and the largest relative
 # difference of mdot* from the finer mesh's state
 COARSE_CELLS = 16
@@ -63,7 +64,7 @@ class Solution(StateValues):
 
 @dataclass
 class Traced:
-    """The crossings of a target found on the depth branch from a thin layer (Chute.solve).
+    """The crossings of a target found on the depth branch from a thin layer (SteadyStates.solve).
 
     Attributes:
         crossings: the distinct states at the target, in the order the walk met them.
@@ -93,7 +94,7 @@ def nearest(values: Sequence[float], target: float) -> int:
     return int(np.argmin(np.abs(v - target)))
 
 
-class Chute:
+class SteadyStates:
     """One chute configuration (parameters, discretization, closure set) and its steady
     states."""
 
@@ -187,7 +188,7 @@ class Chute:
         the state a released layer settled in).
 
         Newton from uniform guesses at the hold-ups THIN_HOLDUPS; where none converges, a layer
-        of hold-up ``release_at`` is released from rest (:meth:`ChuteFlow.release`) and its
+        of hold-up ``release_at`` is released from rest (:meth:`Transient.release`) and its
         steady state, if it reaches one, is taken.  Raises NoSteadyState with what the released
         layer does otherwise (it arrests or accelerates without bound), or at once if
         ``release_at`` is None.
@@ -210,7 +211,7 @@ class Chute:
         if release_at is None:
             raise NoSteadyState("no steady thin layer")
         H = release_at
-        steady, fate = ChuteFlow(self.model).release(H)
+        steady, fate = Transient(self.model).release(H)
         if steady:
             m.set_scalar("depth", m.evaluate()["depth"])
             try:
@@ -315,7 +316,7 @@ class Chute:
         first crossing is returned (the state reached by thickening a thin layer); with it, the
         branch is traced on until ``parameter`` passes ``search_to`` (default 2 target + 5)
         and the distinct state whose mdot* is nearest is chosen.  Without a crossing, a layer
-        of the target's size is released from rest (:meth:`ChuteFlow.release`): for a hold-up
+        of the target's size is released from rest (:meth:`Transient.release`): for a hold-up
         target the state it settles in is returned, else NoSteadyState says what the branch and
         the released layer do instead (the layer locks, or accelerates without bound).
 
@@ -341,7 +342,7 @@ class Chute:
         crossings = traced.crossings
         if not crossings:        # what the physics does instead: a layer released from rest
             H = traced.release_at
-            steady, fate = ChuteFlow(self.model).release(H)
+            steady, fate = Transient(self.model).release(H)
             if steady and parameter == "H":   # a stable state off the thin-layer branch
                 self.model.set_scalar("depth", self.model.evaluate()["depth"])
                 crossings.append(cont.solve_at(sys_.get(), target, self.column(sys_, parameter)))
@@ -462,7 +463,7 @@ class Chute:
         the fold depths (6.8525 and 4.1853 against 6.8560 and 4.1844 at Fig 7a) and 5e-4 of
         mdot* (at Table 3).
         """
-        coarse = Chute(self.params, replace(self.model.disc, cells=COARSE_CELLS),
+        coarse = SteadyStates(self.params, replace(self.model.disc, cells=COARSE_CELLS),
                        closures=self.closures)
         try:
             traced = coarse._trace_to(parameter, target, near_mdot, search_to,

@@ -35,7 +35,7 @@ from .metadata import run_metadata
 T_REST = 1e-3        # T* of the "rest" initial state (a still, barely agitated layer)
 RUNAWAY_DEPTH = 1e4  # h/d beyond which a run is reported as running away
 BALANCE_TOL = 1e-6   # a start whose normal balance is off by more is made consistent
-RELEASE_TIME = 1e4   # t~ a layer released from rest is followed (ChuteFlow.release),
+RELEASE_TIME = 1e4   # t~ a layer released from rest is followed (Transient.release),
 RELEASE_STEPS = 1000  # in at most this many steps,
 RELEASE_DT_MIN = 1e-6 # none shorter than this (else it cannot be followed)
 ARREST_MDOT = 1e-3   # mdot* below which a layer with T* at the plane below T_REST is at rest
@@ -45,12 +45,12 @@ RUNAWAY_GROWTH = 2.0  # a runaway dilates the layer at least this many times its
 @dataclass
 class FlowResult(RunResult, StateValues):
     """A run of a chute: what the time stepper did and the state it ended in (``values``:
-    :meth:`ChuteFlow.observe`, with mdot*, the hold-up and the depth as attributes too)."""
+    :meth:`Transient.observe`, with mdot*, the hold-up and the depth as attributes too)."""
 
     values: dict = field(default_factory=dict)
 
 
-class ChuteFlow:
+class Transient:
     """Transient flow of one ChuteModel, closed (fixed H) or fed (H obeys 5c).
 
     Args:
@@ -281,7 +281,7 @@ class ChuteFlow:
         self.steps = int(data["steps"])
 
 
-def branch_stability(flow: ChuteFlow, set_state: Callable[[np.ndarray], None],
+def branch_stability(flow: Transient, set_state: Callable[[np.ndarray], None],
                      states: list[np.ndarray], nev: int = 4) -> list[np.ndarray]:
     """Rightmost eigenvalues at each state of a branch: ``set_state(X)`` loads a branch point
     (e.g. a continuation system's ``set``) into ``flow.model``."""
@@ -292,6 +292,6 @@ def branch_stability(flow: ChuteFlow, set_state: Callable[[np.ndarray], None],
     return out
 
 
-def growth_rate(flow: ChuteFlow, set_state: Callable[[np.ndarray], None], X: np.ndarray) -> float:
+def growth_rate(flow: Transient, set_state: Callable[[np.ndarray], None], X: np.ndarray) -> float:
     """The growth rate (rightmost Re sigma) of the branch point X, loaded by ``set_state``."""
     return float(branch_stability(flow, set_state, [X], nev=3)[0][0].real)

@@ -1,8 +1,8 @@
 """Shared pieces of the figure demos: a traced branch with numbered points, and its plots.
 
 Data side
-    :func:`trace_branch` runs :meth:`granflow_fem.chute.Chute.branch` and keeps, per point, the
-    values of :meth:`~granflow_fem.model.ChuteModel.evaluate` (depth h/d, hold-up H, mdot*, T0*,
+    :func:`trace_branch` runs :meth:`granflow_fem.chute.steady.SteadyStates.branch` and keeps, per
+    point, the values of :meth:`~granflow_fem.model.ChuteModel.evaluate` (depth h/d, hold-up H, mdot*, T0*,
     u_sl*, u_L*, mean and surface nu), the located folds and extrema, and the profiles
     (:meth:`~granflow_fem.model.ChuteModel.profiles`) at the numbered points the paper marks by
     circles on its mdot*-h/d curves (figures 6, 7, 10, 11).  :func:`write_branch_csv`,

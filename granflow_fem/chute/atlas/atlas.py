@@ -14,7 +14,7 @@ from ...discretize.model import Discretization
 from ...physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ...solvers.continuation import Event, Point
 from ..regimes import KINDS, OVER
-from ..steady import Chute
+from ..steady import SteadyStates
 from . import cusps, tracing
 from .cusps import VERIFY
 from .systems import Curve, CurveSystems, finite
@@ -41,13 +41,13 @@ class Atlas(CurveSystems):
 
     def __init__(self, params: Parameters, disc: Discretization, over: str, lower: float,
                  upper: float, depth_range: tuple[float, float] = (1.0, 40.0), seeds: int = 8,
-                 kinds: tuple[str, ...] = KINDS, chute: Chute | None = None,
+                 kinds: tuple[str, ...] = KINDS, chute: SteadyStates | None = None,
                  fit: bool = False, closures: ClosureSet = LUN_JOHNSON_JACKSON) -> None:
         self.check(params, over, lower, upper, depth_range, seeds, kinds)
         self.kinds = tuple(kinds)
         self.nseeds = seeds
         super().__init__(params, over, lower, upper, depth_range,
-                         chute or Chute(params, disc, closures=closures))
+                         chute or SteadyStates(params, disc, closures=closures))
         self.fit = fit
         self.curves: list[Curve] = []
         self.seed_failures: list[dict] = []

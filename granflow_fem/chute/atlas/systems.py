@@ -23,7 +23,7 @@ from ...discretize.model import Discretization
 from ...solvers.continuation import Point, StepControl
 from ...solvers.extended import CurveContinuation, ExtendedSystem
 from ..refine import fitted
-from ..steady import LOCKED, Chute
+from ..steady import LOCKED, SteadyStates
 
 FIT_GAP = (4, 6)          # fitted meshes keep yield surfaces 4 cells apart; the plain mesh is
                           # fitted where they are 6 apart (hysteresis against refit cycles)
@@ -61,7 +61,7 @@ class CurveSystems:
     ``over`` is overridden along the curves)."""
 
     def __init__(self, params: Parameters, over: str, lower: float, upper: float,
-                 depth_range: tuple[float, float], chute: Chute) -> None:
+                 depth_range: tuple[float, float], chute: SteadyStates) -> None:
         self.params, self.over, self.lower, self.upper = params, over, lower, upper
         self.depth_range = depth_range
         self.chute = chute
@@ -154,7 +154,7 @@ class CurveSystems:
         vertices on the yield surfaces of this chute's current state (ValueError if it has
         none, or two fewer than FIT_GAP[0] cells apart)."""
         chute = fitted(self.chute, disc, FIT_GAP[0]) if fit else \
-            Chute(self.chute.params, disc, closures=self.chute.closures)
+            SteadyStates(self.chute.params, disc, closures=self.chute.closures)
         return CurveSystems(self.params, self.over, self.lower, self.upper, self.depth_range,
                             chute)
 
