@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from granflow_fem.chute.atlas import KINDS, Atlas, Curve
+from granflow_fem.chute.atlas.cusps import classify
 from granflow_fem.chute.sweep import CostlyEndFirst
 from granflow_fem.chute.steady import Chute
 from granflow_fem.app.main import main
@@ -86,6 +87,7 @@ def test_cusps_are_verified_by_one_parameter_branches(cusped) -> None:
     atlas, result = cusped
     cusps = sorted(result["cusps"], key=lambda c: c["theta"])
     assert len(cusps) == 2 and all(c["kind"] == "depth_fold" for c in cusps)
+    assert result["candidates"] == []
     assert [c["branch_counts"] for c in cusps] == [[1, 3], [3, 1]]    # at theta -+ 2e-3
     assert all(c["verified"] for c in cusps)
     # the fold gap of the pair on the branches at 2e-3 and 5e-4 from the cusp: 4^(3/2) = 8
@@ -116,6 +118,35 @@ def test_verification_rejects_points_that_are_not_cusps(cusped) -> None:
     assert len(checked) >= 3, checked
 
 
+def test_turns_at_the_edge_of_the_window_are_candidates(cusped) -> None:
+    """A turn whose counting window (h/d -+ 0.6, theta -+ 2e-3) reaches out of the atlas's
+    h/d window or theta range is a candidate, unchecked: the states counted there are out of
+    reach."""
+    atlas, result = cusped
+    cusp = result["cusps"][0]
+    for moved, edge in ((dict(cusp, depth=atlas.depth_range[0] + 0.3), "window"),
+                        (dict(cusp, theta=atlas.upper - 1e-3), "range")):
+        row, reason = classify(atlas, atlas.curves, moved, cusp["kind"])
+        assert reason.startswith(f"at the edge of the {edge}") and row is moved
+
+
+def test_turns_among_corners_of_the_friction_law_are_candidates() -> None:
+    """Smooth plane, 15.65-15.66 deg: the mdot* extremum curve near h/d 10.6 runs through
+    corners of the inverse friction law and turns in theta between them.  The branches at
+    theta -+ 2e-3 count as many extrema on either side of each turn, so none is a cusp:
+    every turn is a candidate with the reason, one naming the corner at which the march out
+    to its pair stalls (tangents turning by more than 8 deg)."""
+    atlas = Atlas(make_parameters("smooth", "frictional-collisional"),
+                  Discretization(cells=CELLS), "theta", 15.65, 15.66, seeds=1,
+                  kinds=("mdot_extremum",))
+    result = atlas.run()
+    assert result["cusps"] == [] and result["candidates"]
+    assert all(c["verified"] is False and "branch counts do not change by two: [1, 1]"
+               in c["reason"] for c in result["candidates"])
+    assert any(c["reason"].startswith("corner of the friction law") and
+               c["stall"]["tangent_jump"] > 8.0 for c in result["candidates"])
+
+
 def test_atlas_command_writes_tables_and_map(tmp_path, capsys) -> None:
     out = tmp_path / "atlas"
     assert main(["atlas", "--from", "14.9", "--to", "15.1", "--cells", str(CELLS), "--seeds",
@@ -128,6 +159,8 @@ def test_atlas_command_writes_tables_and_map(tmp_path, capsys) -> None:
     assert result["table3"]["depth"] == pytest.approx(9.89)
     rows = list(csv.DictReader(open(out / "curves.csv")))
     assert len(rows) == sum(len(c["points"]) for c in result["curves"])
+    assert len(list(csv.DictReader(open(out / "candidates.csv")))) == \
+        len(result["candidates"])
     assert (out / "regime_map.png").stat().st_size > 10000
     assert main(["atlas", "--from", "15", "--to", "14", "--out", str(out)]) == 2
     assert main(["atlas", "--from", "14", "--to", "15", "--sweep", "e=0.9", "--out",

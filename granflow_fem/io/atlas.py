@@ -25,7 +25,8 @@ def write_json(path: Path, doc, indent: int | None = None) -> None:
 
 
 def write_atlas(result: dict, out: Path) -> None:
-    """atlas.json (the result of an atlas), curves.csv, cusps.csv and ends.csv into ``out``."""
+    """atlas.json (the result of an atlas), curves.csv, cusps.csv, candidates.csv (the turns
+    that are no verified cusp, with the reason) and ends.csv into ``out``."""
     write_json(out / "atlas.json", result, indent=1)
     over = result["parameter"]
     keys = (over, "depth", "mdot", "holdup")
@@ -34,6 +35,8 @@ def write_atlas(result: dict, out: Path) -> None:
     write_rows(out / "curves.csv", ("curve", "kind") + keys, rows)
     write_rows(out / "cusps.csv", ("kind",) + keys, [[c["kind"], *(c[k] for k in keys)]
                                                      for c in result["cusps"]])
+    write_rows(out / "candidates.csv", ("kind",) + keys + ("reason",),
+               [[c["kind"], *(c[k] for k in keys), c["reason"]] for c in result["candidates"]])
     write_rows(out / "ends.csv", ("curve", "kind") + keys + ("reason",),
                [[e["curve"], e["kind"], *(e[k] for k in keys), e["reason"]]
                 for e in result["ends"]])
@@ -80,8 +83,9 @@ def _parity(result: dict, kind: str, key: str, grid_x: np.ndarray, grid_y: np.nd
 def regime_map(result: dict, path: Path, title: str = "") -> None:
     """The regime map: h/d and mdot* against the parameter, the curves, the region of three
     steady states shaded, the bands where the branch is unstable with H fixed (between
-    hold-up extrema) and with the feed fixed (between mdot* extrema) hatched, the cusps, the
-    15 deg line of Fig 7 and the Table 3 point."""
+    hold-up extrema) and with the feed fixed (between mdot* extrema) hatched, the cusps (and
+    as small hollow squares the other turns, the candidates), the 15 deg line of Fig 7 and
+    the Table 3 point."""
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
@@ -112,6 +116,10 @@ def regime_map(result: dict, path: Path, title: str = "") -> None:
         if cusps:
             ax.plot([c[over] for c in cusps], [c[key] for c in cusps], "o", mfc="w", mec="m",
                     ms=7, label="cusp")
+        candidates = result["candidates"]
+        if candidates:      # turns that are no verified cusp: small, grey, hollow
+            ax.plot([c[over] for c in candidates], [c[key] for c in candidates], "s", mfc="none",
+                    mec="0.5", ms=4, label="turn, no cusp (candidates)")
         if over == "theta" and lo <= FIG7_THETA <= hi:
             ax.axvline(FIG7_THETA, color="g", lw=0.8, label="15 deg (Fig 7)")
         if "table3" in result:

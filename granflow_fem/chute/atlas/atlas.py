@@ -50,6 +50,7 @@ class Atlas(CurveSystems):
                          chute or Chute(params, disc, closures=closures))
         self.fit = fit
         self.curves: list[Curve] = []
+        self.confirmed: list[tuple[Curve, dict]] = []  # the cusps of the last result
         self.seed_failures: list[dict] = []
 
     @staticmethod
@@ -171,11 +172,26 @@ class Atlas(CurveSystems):
         """The check of ``cusp`` on one-parameter branches near it (:func:`cusps.verify`)."""
         return cusps.verify(self, self.curves, cusp, kind, delta, window)
 
+    def classify(self, verify: bool) -> tuple[list[dict], list[dict]]:
+        """The turns of every curve in ``over``, as cusps and candidates (each with ``kind``
+        and ``curve``, a candidate with its ``reason``: :func:`cusps.classify`); the cusps
+        with their curves are kept for :meth:`mesh_check`."""
+        self.confirmed, candidates = [], []
+        for i, curve in enumerate(self.curves):
+            for turn in curve.cusps:
+                row, reason = cusps.classify(self, self.curves, turn, curve.kind, verify)
+                row = dict(row, kind=curve.kind, curve=i)
+                if reason is None:
+                    self.confirmed.append((curve, row))
+                else:
+                    candidates.append(dict(row, reason=reason))
+        return [row for _, row in self.confirmed], candidates
+
     def mesh_check(self, cells: int, report: Callable[[str], None] = lambda s: None
                    ) -> Iterator[dict]:
-        """Every cusp located again on ``cells`` and 2 ``cells`` cells
-        (:func:`cusps.mesh_check`)."""
-        return cusps.mesh_check(self, self.curves, cells, report)
+        """Every cusp of the last verified result located again on ``cells`` and 2 ``cells``
+        cells (:func:`cusps.mesh_check`)."""
+        return cusps.mesh_check(self, self.confirmed, cells, report)
 
     # --- the whole atlas ----------------------------------------------------------------------
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
@@ -204,17 +220,18 @@ class Atlas(CurveSystems):
         return self.result(verify=True)
 
     def result(self, verify: bool = False) -> dict:
-        """The curves traced so far, their cusps (checked on one-parameter branches if
-        ``verify``) and ends (JSON-ready)."""
-        checked = [dict(c, kind=curve.kind, **(self.verify(c, curve.kind) if verify else {}))
-                   for curve in self.curves for c in curve.cusps]
+        """The curves traced so far, their cusps and the other turns in ``over``
+        (``candidates``; without ``verify`` every turn, as none is checked on one-parameter
+        branches: :meth:`classify`) and ends (JSON-ready)."""
+        checked, candidates = self.classify(verify)
         ends = [dict(e, kind=curve.kind, curve=i) for i, curve in enumerate(self.curves)
                 for e in curve.ends]
         return {"parameter": self.over, "range": [self.lower, self.upper],
                 "depth_range": list(self.depth_range),
                 "closures": self.chute.closures.metadata(),
                 "curves": [{"kind": c.kind, "points": c.points} for c in self.curves],
-                "cusps": checked, "ends": ends, "seed_failures": self.seed_failures,
+                "cusps": checked, "candidates": candidates, "ends": ends,
+                "seed_failures": self.seed_failures,
                 "corners": [dict(c, kind=curve.kind, curve=i) for i, curve in
                             enumerate(self.curves) for c in curve.corners]}
 

@@ -1,9 +1,11 @@
 """The cusps of the atlas: where a curve turns back in ``over``, two points of its kind merge
 and the S-shape (or the pair of extrema) is born.
 
-A cusp is located from the pairs of curve points born there (:func:`cusp_at`), checked
+A turn is located from the pairs of curve points born there (:func:`cusp_at`), checked
 independently on one-parameter branches in h/d on either side of it (:func:`verify`: a pair
-on one side, none on the other, closing up towards it) and located again on finer meshes
+on one side, none on the other, closing up towards it), kept as a cusp only where that check
+confirms it on a smooth stretch of the curve inside the window (:func:`classify`; the other
+turns are candidates, with the reason) and located again on finer meshes
 (:func:`mesh_check`).
 """
 
@@ -18,6 +20,7 @@ import numpy as np
 from ...core.errors import ConvergenceError
 from ...discretize.model import Discretization
 from ...solvers.continuation import Event, Point, StepControl
+from ...solvers.extended import CurveContinuation
 from ..regimes import KINDS, QUANTITY
 from .systems import Curve, CurveSystems, finite
 
@@ -29,6 +32,9 @@ PAIR = (1e-5, 1e-2, (1e-11, 1e-10, 1e-9), 40)  # the pairs a cusp is located fro
     # 1e-2, solved to the first of these tolerances reached in 40 Newton steps (the extended
     # Newton's floor grows with the mesh: at the flat cusp of docs/atlas.md 1e-11 is reached on
     # 800 cells, corrections stall near 1e-8 on 1600 and 3200; its h/d moves by 6e-8 relative)
+JUMP = (1e-5, 8.0)        # the tangents either side of a turn from 1e-5 along the curve; where
+                          # they differ by more than 8 deg the turn is a corner (the cos 0.99 of
+                          # a corner the march is passed across, chute.atlas.tracing.CORNER)
 CHECK = (1e-4, 12)        # a cusp is found again on another mesh from the curve's point at least
                           # 1e-4 of the range away, within 12 curve steps either way
 
@@ -39,6 +45,13 @@ def _values(p: Point) -> dict:
 
 
 def cusp_at(systems: CurveSystems, kind: str, turn: Point) -> dict:
+    """The cusp at a turn of ``over`` on a ``kind`` curve (:func:`from_pairs`) with the
+    ``tangent_jump`` there (:func:`tangent_jump`): a corner where it is large."""
+    return dict(from_pairs(systems, kind, turn),
+                tangent_jump=tangent_jump(systems.curves_of[kind], turn))
+
+
+def from_pairs(systems: CurveSystems, kind: str, turn: Point) -> dict:
     """The cusp at a turn of ``over`` on a ``kind`` curve, from the pairs of curve points
     born there.  The turn is where d over/ds changes sign: over - over_c ~ a s^2 along the
     curve, so its h/d carries the noise of the curve's points in over divided by 2 a
@@ -47,8 +60,12 @@ def cusp_at(systems: CurveSystems, kind: str, turn: Point) -> dict:
     points, reached by marching both ways from the turn and solved at that fixed over
     (regular there) to the tightest tolerance of PAIR[2] that Newton reaches; the mean of
     their h/d (mdot*, H) is the cusp's plus O(delta), and two offsets, delta = PAIR[0]
-    |over_c| and delta / 4, extrapolate that away.  over_c is the turn's.  The turn's own
-    values if a solve fails."""
+    |over_c| and delta / 4, extrapolate that away.  over_c is the turn's.
+
+    Where a solve fails or the two points coincide: the turn's own values with
+    ``pair_error``, why; where the march out to the pair stalls, also ``stall``: the
+    ``arclength`` of its last point from the turn and the :func:`tangent_jump` across it
+    (within twice the smallest step: above JUMP[1] a corner stopped it)."""
     cont = systems.curves_of[kind]
     reference, control = cont.sys.reference, cont.control
     tol, max_its = cont.sys.tol, cont.sys.max_its
@@ -59,16 +76,22 @@ def cusp_at(systems: CurveSystems, kind: str, turn: Point) -> dict:
                                      include_start=False, events=False)))
         bend = (float(probe.X[-1]) - mu_c) / PAIR[1] ** 2      # a, in arclength
         if bend == 0.0:
-            return systems._row(turn)
+            return dict(systems._row(turn), pair_error=f"{systems.over} does not bend there")
         delta = PAIR[0] * abs(mu_c)
         s = math.sqrt(delta / abs(bend))     # the arclength out to the pair at delta
         cont.control = StepControl(ds=s / 4, ds_min=s / 64, ds_max=s / 4)
         sides = []
         for way in (1.0, -1.0):              # along the curve past over_c + delta
             cont.sys.reference = reference
-            pts = [turn] + list(cont.march(
-                turn, lambda p: abs(float(p.X[-1]) - mu_c) >= delta, max_points=40,
-                direction=way, include_start=False, events=False))
+            pts = [turn]
+            try:
+                pts += cont.march(turn, lambda p: abs(float(p.X[-1]) - mu_c) >= delta,
+                                  max_points=40, direction=way, include_start=False,
+                                  events=False)
+            except ConvergenceError as err:  # stalled: at a corner, or Newton failed
+                return dict(systems._row(turn), pair_error=str(err), stall={
+                    "arclength": float(abs(pts[-1].arclength - turn.arclength)),
+                    "tangent_jump": tangent_jump(cont, pts[-1], 2 * cont.control.ds_min)})
             sides.append((pts, cont.sys.reference))
         cont.sys.max_its, means = PAIR[3], []
         for offset in (delta, 0.25 * delta):
@@ -85,16 +108,36 @@ def cusp_at(systems: CurveSystems, kind: str, turn: Point) -> dict:
                         if k == len(PAIR[2]) - 1:
                             raise
             if cont.norm(pair[0].X - pair[1].X) < 1e-3 * s:    # the same point twice
-                return systems._row(turn)
+                return dict(systems._row(turn), pair_error="both ways lead to the same point")
             means.append(np.array([0.5 * (pair[0].values[k] + pair[1].values[k])
                                    for k in keys]))
-    except (ConvergenceError, StopIteration):
-        return systems._row(turn)
+    except ConvergenceError as err:
+        return dict(systems._row(turn), pair_error=str(err))
+    except StopIteration:
+        return dict(systems._row(turn), pair_error="the probe step did not converge")
     finally:
         cont.sys.reference, cont.control = reference, control
         cont.sys.tol, cont.sys.max_its = tol, max_its
     cusp = (4.0 * means[1] - means[0]) / 3.0
     return {systems.over: mu_c / systems.scale, **dict(zip(keys, map(float, cusp)))}
+
+
+def tangent_jump(cont: CurveContinuation, p: Point, reach: float = JUMP[0]) -> float | None:
+    """The angle (deg) between the curve's unit tangents from the matrices at p -+ reach t
+    (t its tangent at p), in the weighted norm of its continuation: a smooth curve gives
+    2 reach times its curvature, a corner within reach of p (a threshold of the friction law
+    crossed at a quadrature point, docs/atlas.md) the angle its tangent turns by there.
+    None if a tangent is not finite.  The kernel reference of ``cont`` is kept."""
+    reference = cont.sys.reference
+    try:
+        before, after = (cont.tangent(p.X + side * reach * p.tangent, p.tangent)
+                         for side in (-1.0, 1.0))
+    finally:
+        cont.sys.reference = reference
+    if not (np.all(np.isfinite(before)) and np.all(np.isfinite(after))):
+        return None
+    cos = float(np.sum(cont.weight * before * after))
+    return math.degrees(math.acos(min(max(cos, -1.0), 1.0)))
 
 
 def nearest(atlas: CurveSystems, curves: list[Curve], point: dict) -> tuple[Curve, int]:
@@ -285,6 +328,54 @@ def verify(atlas: CurveSystems, curves: list[Curve], cusp: dict, kind: str,
     return dict(out, verified=bool(math.isfinite(closing) and closing >= VERIFY_CLOSING))
 
 
+def classify(atlas: CurveSystems, curves: list[Curve], turn: dict, kind: str,
+             check: bool = True) -> tuple[dict, str | None]:
+    """A turn of a ``kind`` curve (a row of :func:`cusp_at`) with its check (:func:`verify`)
+    and None if it is a cusp, else why it is only a candidate.
+
+    A cusp: the one-parameter branches confirm the pair born at the turn (``verified``).  The
+    curve itself may have a corner there (on a coarse plain mesh a cusp of the curve on a
+    fitted one can sit at a corner: e = 0.9133, 40 cells, 15.4373 deg: ``tangent_jump`` 27
+    deg, counts [1, 3], ``closing`` 8.2).  A candidate: a turn whose counting window (h/d
+    -+ VERIFY[1], over -+ VERIFY[0]) reaches out of the atlas's window or range (the states
+    counted there are out of reach; not checked), or a turn the branches do not confirm,
+    with what they found, after the corner of the curve at the turn (``tangent_jump`` above
+    JUMP[1]) or the one the march out to its pair stalled at (``stall``, see
+    :func:`from_pairs`) where there is one.  ``check`` False: no branch is traced (an
+    interrupted run) and no turn is a cusp."""
+    lo, hi = atlas.depth_range
+    value, depth = turn[atlas.over], turn["depth"]
+    if depth - VERIFY[1] < lo or depth + VERIFY[1] > hi:
+        return turn, (f"at the edge of the window: h/d {depth:.4g} within {VERIFY[1]:g} (the "
+                      f"counting window) of the window [{lo:g}, {hi:g}]")
+    if value - VERIFY[0] < atlas.lower or value + VERIFY[0] > atlas.upper:
+        return turn, (f"at the edge of the range: {atlas.over} {value:.6g} within "
+                      f"{VERIFY[0]:g} of [{atlas.lower:g}, {atlas.upper:g}]")
+    if not check:
+        return turn, "not checked on one-parameter branches"
+    checked = dict(turn, **verify(atlas, curves, turn, kind))
+    if checked["verified"]:
+        return checked, None
+    if checked["verified"] is None:
+        found = f"a check branch failed: {checked['verify_error']}"
+    elif abs(checked["branch_counts"][0] - checked["branch_counts"][1]) != 2:
+        found = f"branch counts do not change by two: {checked['branch_counts']}"
+    else:
+        found = (f"the pair does not close up like a cusp's: closing {checked['closing']:.3g} "
+                 f"(8 at a cusp, at least {VERIFY_CLOSING:g})")
+    jump, stall = turn.get("tangent_jump"), turn.get("stall")
+    if jump is not None and jump > JUMP[1]:
+        found = f"corner of the friction law at the turn: tangents differ by {jump:.1f} deg; " \
+            + found
+    elif stall and stall["tangent_jump"] is not None:
+        where = f"{stall['arclength']:.2g} along the curve from the turn"
+        found = (f"corner of the friction law {where}: tangents differ by "
+                 f"{stall['tangent_jump']:.1f} deg; {found}" if stall["tangent_jump"] > JUMP[1]
+                 else f"the march out to the pair stalls {where} (tangents differ by "
+                 f"{stall['tangent_jump']:.1f} deg there); {found}")
+    return checked, found
+
+
 def cusp_on(atlas: CurveSystems, curve: Curve, cusp: dict, disc: Discretization, fit: bool,
             plain: CurveSystems | None = None) -> dict:
     """``cusp`` of ``curve`` located again on the mesh ``disc``, with a vertex on the yield
@@ -320,9 +411,10 @@ def cusp_on(atlas: CurveSystems, curve: Curve, cusp: dict, disc: Discretization,
     raise ConvergenceError(f"no turn in {atlas.over} within {CHECK[1]} steps")
 
 
-def mesh_check(atlas: CurveSystems, curves: list[Curve], cells: int,
+def mesh_check(atlas: CurveSystems, found: list[tuple[Curve, dict]], cells: int,
                report: Callable[[str], None] = lambda s: None) -> Iterator[dict]:
-    """Per cusp of ``curves`` (in the order of ``Atlas.result``, one at a time) its location
+    """Per cusp of ``found`` (its curve and row, in the order of ``Atlas.result``'s ``cusps``,
+    one at a time) its location
     on ``cells`` and 2 ``cells`` cells (same elements; vertices on the yield surfaces where the
     state has them) and the relative changes of ``over``, h/d and mdot* between the two: the
     mesh error of the cusp on the coarser of the two meshes.  The plain systems of the two
@@ -330,29 +422,28 @@ def mesh_check(atlas: CurveSystems, curves: list[Curve], cells: int,
     meshes = [dataclasses.replace(atlas.chute.model.disc, cells=n) for n in (cells, 2 * cells)]
     plain: dict[Discretization, CurveSystems] = {}
     done = 0
-    for curve in curves:
-        for cusp in curve.cusps:
-            done += 1
-            report(f"mesh check of cusp {done}: {curve.kind} at {atlas.over} "
-                   f"{cusp[atlas.over]:.6g}, on {cells} and {2 * cells} cells")
-            fit, rows = True, []
-            try:
-                for mesh in meshes:
-                    if fit:
-                        try:
-                            rows.append(cusp_on(atlas, curve, cusp, mesh, True))
-                            continue
-                        except ValueError:  # no yield surface to fit: plain meshes
-                            fit = False
-                    if mesh not in plain:
-                        plain[mesh] = atlas._on(mesh, False)
-                    rows.append(cusp_on(atlas, curve, cusp, mesh, False, plain[mesh]))
-            except ConvergenceError as err:
-                yield {"cells": [cells, 2 * cells], "fitted": fit, "error": str(err)}
-                continue
-            keys = (atlas.over, "depth", "mdot")
-            yield {"cells": [cells, 2 * cells], "fitted": fit,
-                   **{k: [r[k] for r in rows] for k in keys},
-                   "change": {k: abs(rows[0][k] - rows[1][k]) / abs(rows[1][k])
-                              for k in keys}}
+    for curve, cusp in found:
+        done += 1
+        report(f"mesh check of cusp {done}: {curve.kind} at {atlas.over} "
+               f"{cusp[atlas.over]:.6g}, on {cells} and {2 * cells} cells")
+        fit, rows = True, []
+        try:
+            for mesh in meshes:
+                if fit:
+                    try:
+                        rows.append(cusp_on(atlas, curve, cusp, mesh, True))
+                        continue
+                    except ValueError:  # no yield surface to fit: plain meshes
+                        fit = False
+                if mesh not in plain:
+                    plain[mesh] = atlas._on(mesh, False)
+                rows.append(cusp_on(atlas, curve, cusp, mesh, False, plain[mesh]))
+        except ConvergenceError as err:
+            yield {"cells": [cells, 2 * cells], "fitted": fit, "error": str(err)}
+            continue
+        keys = (atlas.over, "depth", "mdot")
+        yield {"cells": [cells, 2 * cells], "fitted": fit,
+               **{k: [r[k] for r in rows] for k in keys},
+               "change": {k: abs(rows[0][k] - rows[1][k]) / abs(rows[1][k])
+                          for k in keys}}
 
