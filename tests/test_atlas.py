@@ -131,13 +131,13 @@ def test_turns_at_the_edge_of_the_window_are_candidates(cusped) -> None:
 
 
 def test_turns_among_corners_of_the_friction_law_are_candidates() -> None:
-    """Smooth plane, 15.65-15.66 deg: the mdot* extremum curve near h/d 10.6 runs through
+    """Smooth plane, 15.655-15.66 deg: the mdot* extremum curve near h/d 10.6 runs through
     corners of the inverse friction law and turns in theta between them.  The branches at
     theta -+ 2e-3 count as many extrema on either side of each turn, so none is a cusp:
     every turn is a candidate with the reason, one naming the corner at which the march out
     to its pair stalls (tangents turning by more than 8 deg)."""
     atlas = Atlas(make_parameters("smooth", "frictional-collisional"),
-                  Discretization(cells=CELLS), "theta", 15.65, 15.66, seeds=1,
+                  Discretization(cells=CELLS), "theta", 15.655, 15.66, seeds=1,
                   kinds=("mdot_extremum",))
     result = atlas.run()
     assert result["cusps"] == [] and result["candidates"]

@@ -368,7 +368,8 @@ def classify(atlas: CurveSystems, curves: list[Curve], turn: dict, kind: str,
         found = f"corner of the friction law at the turn: tangents differ by {jump:.1f} deg; " \
             + found
     elif stall and stall["tangent_jump"] is not None:
-        where = f"{stall['arclength']:.2g} along the curve from the turn"
+        where = f"{stall['arclength']:.2g} along the curve from the turn" \
+            if stall["arclength"] > 0 else "at the turn"
         found = (f"corner of the friction law {where}: tangents differ by "
                  f"{stall['tangent_jump']:.1f} deg; {found}" if stall["tangent_jump"] > JUMP[1]
                  else f"the march out to the pair stalls {where} (tangents differ by "
