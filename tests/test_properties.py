@@ -115,9 +115,9 @@ def test_make_parameters_names(word):
     if word not in ("cgs", "si"):
         with pytest.raises(ParameterError, match="units"):
             make_parameters("smooth", units=word)
-    # the parameter fields, and make_parameters' own arguments (a word drawn as "theory" is
-    # passed as the theory, not as an override)
-    known = set(RANGES) | {"nu_min", "plane", "theory", "units", "friction"}
+    # the parameter fields and their command-line names, and make_parameters' own arguments (a
+    # word drawn as "theory" is passed as the theory, not as an override)
+    known = set(RANGES) | {"nu_min", "pf", "plane", "theory", "units", "friction"}
     if word not in known:
         with pytest.raises(ParameterError, match="unknown parameter"):
             make_parameters("smooth", **{word: 1.0})

@@ -262,3 +262,10 @@ def test_branch_command_starts_where_steady_finds_the_state(tmp_path, capsys, fl
     assert float(first[label]) == float(value)
     for key in ("mdot", "holdup", "depth"):
         assert float(first[key]) == pytest.approx(steady[key], rel=1e-10), key
+
+
+def test_make_parameters_takes_the_command_line_names() -> None:
+    """make_parameters takes a parameter by its field or by its command-line name (--pf ->
+    pf), in the units of ``units`` as the options are."""
+    assert make_parameters(pf=0.5) == make_parameters(p_f=0.5)
+    assert make_parameters(units="si", rho_p=2900.0).rho_p == pytest.approx(2.9, rel=1e-15)

@@ -369,6 +369,10 @@ def to_cgs(name: str, value: float, units: str = "cgs") -> float:
     return float(value) * (REGISTRY[name].si if units == "si" else 1.0)
 
 
+# a parameter by its command-line name (--pf -> "pf"; --e-w -> "e_w" is its field already)
+_BY_OPTION = {p.flag.lstrip("-").replace("-", "_"): p.name for p in REGISTRY.values()}
+
+
 def make_parameters(plane: str = "smooth", theory: str | None = None, units: str = "cgs",
                     friction: str | None = None, **overrides: float | None) -> "Parameters":
     """Parameters of the paper's smooth or rough plane (Table 1) with overrides.
@@ -379,7 +383,8 @@ def make_parameters(plane: str = "smooth", theory: str | None = None, units: str
             ``p_f`` override wins.
         units: unit system of the dimensional overrides rho_p, d, Fr, g: "cgs" or "si".
         friction: "inverse" (default) or "regularized" (see :class:`Parameters`).
-        overrides: any field of :class:`Parameters`; ``None`` values are ignored.
+        overrides: any field of :class:`Parameters`, or its command-line name (``pf`` for
+            ``p_f``, as ``--pf``); ``None`` values are ignored.
     """
     if plane not in PLANES:
         raise ParameterError(f"plane {plane!r} is not one of {sorted(PLANES)}")
@@ -395,6 +400,7 @@ def make_parameters(plane: str = "smooth", theory: str | None = None, units: str
     for name, value in overrides.items():
         if value is None:
             continue
+        name = _BY_OPTION.get(name, name)
         if name not in REGISTRY:
             raise ParameterError(f"unknown parameter {name!r}")
         values[name] = to_cgs(name, value, units)
