@@ -209,16 +209,16 @@ def value_cases() -> list[Outcome]:
             if override and command not in ("haff", "locked") and option[2:] not in FE_OVERRIDES:
                 continue
             for value in BAD:
-                argv = with_option(base, option, value)
+                extra = []          # what the option needs beside it; the option stays last
                 if command == "transient" and option in ("--checkpoint-every", "--every"):
-                    argv += ["--checkpoint", "{tmp}/ck.npz"]
+                    extra = ["--checkpoint", "{tmp}/ck.npz"]
                 if command in ("transient",) and option == "--relax":
-                    argv += ["--feed", "1"]
+                    extra = ["--feed", "1"]
                 if command == "branch" and option in ("--depth", "--holdup"):
-                    argv += ["--parameter", "theta", "--from", "15", "--to", "15.2"]
+                    extra = ["--parameter", "theta", "--from", "15", "--to", "15.2"]
                 if command == "branch" and option == "--relax":
-                    argv += ["--stability"]
-                cases.append(Outcome("values", command, argv))
+                    extra = ["--stability"]
+                cases.append(Outcome("values", command, with_option(base + extra, option, value)))
     return cases
 
 

@@ -279,6 +279,22 @@ def _jit_cache(command: str) -> None:
     jit.DOLFINX_DEFAULT_JIT_OPTIONS["cache_dir"] = (fallback, default[1])
 
 
+def _matplotlib_folder() -> None:
+    """Where matplotlib's config or cache folder cannot be written (a read-only HOME or
+    XDG_CACHE_HOME), one of this user's in the temporary folder, set before matplotlib is
+    imported: it would otherwise warn on stderr (the JIT cache's line says what to set)."""
+    if os.environ.get("MPLCONFIGDIR"):
+        return
+    home = Path.home()
+    config = Path(os.environ.get("XDG_CONFIG_HOME") or home / ".config") / "matplotlib"
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or home / ".cache") / "matplotlib"
+    if _writable(config) is None and _writable(cache) is None:
+        return
+    folder = Path(tempfile.gettempdir()) / f"granflow-matplotlib-{os.getuid()}"
+    if _writable(folder) is None:
+        os.environ["MPLCONFIGDIR"] = str(folder)
+
+
 def _run(args: argparse.Namespace) -> int:
     """The subcommand; a form whose compile lock is held (a compile interrupted less than
     JIT_STALE_S ago, or still running in another process) is compiled in a private cache."""
@@ -288,6 +304,7 @@ def _run(args: argparse.Namespace) -> int:
     from dolfinx import jit
 
     _jit_cache(args.command)
+    _matplotlib_folder()
     _clear_stale_jit_locks()
     try:
         return args.func(args)
