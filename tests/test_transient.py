@@ -159,3 +159,18 @@ def test_fed_chute_settles_at_the_feed_rate(coarse) -> None:
     res = flow.run("bdf2")
     _check_reached(flow, coarse, res)
     assert rel(flow.model.scalar("H"), coarse.values["holdup"]) < 1e-6
+
+
+def test_a_refused_run_leaves_the_flow_as_it_was(coarse) -> None:
+    """A run without a layer, or with an unknown scheme, is refused before the state or the
+    solvers change: the same flow then takes its first step at the policy's dt (a refused
+    run that had reset a chute without a hold-up left NaN states to every later run)."""
+    flow = _flow(coarse)
+    with pytest.raises(ValueError, match="hold-up"):
+        flow.run("bdf2")
+    flow.rest(coarse.values["holdup"])
+    with pytest.raises(ValueError, match="scheme"):
+        flow.run("rk4")
+    res = flow.run("be", t_final=0.01, until_steady=False, policy=StepPolicy(dt=1e-3, grow=1.0))
+    assert res.history[0].dt == pytest.approx(1e-3, rel=1e-12)
+    assert res.t_final == pytest.approx(0.01, rel=1e-12) and res.steps == 10

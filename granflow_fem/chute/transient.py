@@ -29,7 +29,7 @@ from ..core.parameters import StateValues, metadata_changes
 from ..core.signals import deferred_interrupt
 from ..discretize.model import ChuteModel
 from ..solvers.stability import rightmost
-from ..solvers.timestep import Integrator, Record, RunResult, StepPolicy
+from ..solvers.timestep import SCHEMES, Integrator, Record, RunResult, StepPolicy
 from .metadata import run_metadata
 
 T_REST = 1e-3        # T* of the "rest" initial state (a still, barely agitated layer)
@@ -89,7 +89,11 @@ class Transient:
 
         The quasi-static normal balance (5a) is algebraic: a state that violates it (a changed
         hold-up, a user profile) is first made consistent by ``balance``, else a small first
-        step would have to jump the volume fraction and Newton would stall."""
+        step would have to jump the volume fraction and Newton would stall.  A chute without a
+        layer (no hold-up set: ``rest(H)`` or a state first) is refused, its solvers untouched."""
+        H = self.model.scalar("H")
+        if not (math.isfinite(H) and H > 0):
+            raise ValueError(f"no layer to run: hold-up {H:g} (start with rest(H) or a state)")
         if not self.model.normal_inertia and self.normal_balance_error() > BALANCE_TOL:
             self.balance()
         self.integrator.initialize(t)
@@ -203,6 +207,8 @@ class Transient:
         """Integrate from the current state (see Integrator.run); a layer that deepens beyond
         RUNAWAY_DEPTH or whose velocity grows without bound ends the run as "runaway"."""
         integ = self.integrator
+        if scheme not in SCHEMES:         # refused before the state or the solvers change
+            raise ValueError(f"scheme {scheme!r} is not one of {SCHEMES}")
         if not integ.history:
             self.reset()
 
