@@ -298,11 +298,13 @@ def _integrate(args: argparse.Namespace, data: dict | None, opened: contextlib.E
     steps, peak = 0, begin["mdot"]      # peak: the largest mdot* of the run
 
     def write_profiles(t: float, to_series: bool = True) -> None:
-        if series and to_series:
+        """The profiles at t~ = t, once: a time already written (the step an interrupt
+        followed, the checkpoint's time) is not written again."""
+        if series and to_series and not (series.keys and series.keys[-1] == t):
             obs = flow.observe()
             series.write(t, dict(model.profiles(), t=t, depth=obs["depth"], mdot=obs["mdot"],
                                  holdup=obs["holdup"]))
-        if frames is not None:
+        if frames is not None and not (frames and frames[-1][0] == t):
             frames.append((t, model.profiles()))
 
     def on_step(rec) -> None:
@@ -325,8 +327,7 @@ def _integrate(args: argparse.Namespace, data: dict | None, opened: contextlib.E
     res, status = None, EXIT_DONE
     try:
         t_start = flow.integrator.t
-        write_profiles(t_start, on_grid and not (series and series.keys
-                                                 and series.keys[-1] == t_start))
+        write_profiles(t_start, on_grid)
         res = flow.run(args.scheme, t_final=args.t_final or math.inf,
                        until_steady=args.until_steady, steady_tol=args.steady_tol,
                        policy=policy, on_step=on_step, max_steps=MAX_STEPS)
