@@ -586,6 +586,8 @@ class SteadyStates:
                                         f"{lower:g}{unit}: {err}") from err
                 point, ds = cont.solve_at(sys_.get(), lower * scale), None
             lo, hi = sorted((lower * scale, upper * scale))
+            if resume is not None and not lo <= point.X[-1] <= hi:
+                return                     # the march it resumes had left the range: done
             yield from self.trace(c.scalar, point, lambda p: not (lo <= p.X[-1] <= hi),
                                   direction=1.0 if upper > lower or resume is not None else -1.0,
                                   max_points=max_points, hold=hold or "depth", ds=ds,
