@@ -27,7 +27,7 @@ curves, result).  The kinds and the parameters are in :mod:`granflow_fem.chute.r
 """
 
 from ..regimes import KINDS, OVER
-from .atlas import Atlas
+from .map import Atlas
 from .systems import Curve
 
 __all__ = ["KINDS", "OVER", "Atlas", "Curve"]
