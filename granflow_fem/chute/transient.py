@@ -45,7 +45,8 @@ RUNAWAY_GROWTH = 2.0  # a runaway dilates the layer at least this many times its
 @dataclass
 class FlowResult(RunResult, StateValues):
     """A run of a chute: what the time stepper did and the state it ended in (``values``:
-    :meth:`Transient.observe`, with mdot*, the hold-up and the depth as attributes too)."""
+    :meth:`ChuteModel.evaluate`, with mdot*, the hold-up and the depth as attributes too; the
+    energies of :meth:`Transient.observe` need forms of their own, compiled only where asked)."""
 
     values: dict = field(default_factory=dict)
 
@@ -226,7 +227,7 @@ class Transient:
 
         res = integ.run(scheme, t_final, until_steady, steady_tol, policy, max_steps, counted,
                         stop)
-        return FlowResult(**vars(res), values=self.observe())
+        return FlowResult(**vars(res), values=self.model.evaluate())
 
     def settle(self) -> int:
         """Newton on the steady problem (rates zero) from the current state, at the current H
