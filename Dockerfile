@@ -9,7 +9,7 @@
 # main demo and the tests in it.  x86_64 only: dolfinx-solver-real is published for linux x86_64.
 FROM python:3.12.1-bookworm@sha256:0ca7e92b1ed169c62683b131f49830fa198a2b9829e4741589bed83656ea7434
 
-# EGL and Mesa's software renderer for pyvista (off-screen, headless); gcc and make are in the
+# EGL and Mesa's software renderer, which pyvista's VTK loads even headless; gcc and make are in the
 # image (FFCx compiles the forms with the C compiler at run time)
 RUN apt-get update \
     && apt-get install -y --no-install-recommends libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri \
