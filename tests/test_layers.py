@@ -100,3 +100,9 @@ def test_solvers_know_no_granular_physics() -> None:
 @pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(PACKAGE)))
 def test_no_module_over_600_lines(path: Path) -> None:
     assert len(path.read_text().splitlines()) <= MAX_LINES
+
+
+def test_no_module_is_named_as_its_package() -> None:
+    """chute/atlas/atlas.py would read as the package atlas importing itself."""
+    same = [str(p.relative_to(PACKAGE)) for p in SOURCES if p.stem == p.parent.name]
+    assert not same, same
