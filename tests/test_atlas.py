@@ -135,14 +135,17 @@ def test_turns_among_corners_of_the_friction_law_are_candidates() -> None:
     corners of the inverse friction law and turns in theta between them.  The branches at
     theta -+ 2e-3 count as many extrema on either side of each turn, so none is a cusp:
     every turn is a candidate with the reason, one naming the corner at which the march out
-    to its pair stalls (tangents turning by more than 8 deg)."""
+    to its pair stalls (tangents turning by more than 8 deg).  A turn within the counting
+    offset of the range's end is a candidate unchecked (the march may reach one at 15.6567
+    deg, among the corners)."""
     atlas = Atlas(make_parameters("smooth", "frictional-collisional"),
                   Discretization(cells=CELLS), "theta", 15.655, 15.66, seeds=1,
                   kinds=("mdot_extremum",))
     result = atlas.run()
     assert result["cusps"] == [] and result["candidates"]
-    assert all(c["verified"] is False and "branch counts do not change by two: [1, 1]"
-               in c["reason"] for c in result["candidates"])
+    checked = [c for c in result["candidates"] if "at the edge of the range" not in c["reason"]]
+    assert checked and all(c["verified"] is False and "branch counts do not change by two: "
+                           "[1, 1]" in c["reason"] for c in checked)
     assert any(c["reason"].startswith("corner of the friction law") and
                c["stall"]["tangent_jump"] > 8.0 for c in result["candidates"])
 

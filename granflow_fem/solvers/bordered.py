@@ -181,6 +181,7 @@ class BorderedSystem:
         self.m = self.n + len(self.columns)            # total unknowns
 
         self.k = len(constraints)
+        self.forms = (F, tuple(constraints))  # in UFL, for systems built on this one
         self.F = fem.form(F)
         self.J = fem.form(ufl.derivative(F, w, ufl.TrialFunction(V)))
         self.dF = [compile_form(scalar_derivative(F, s)) for s in self.columns]

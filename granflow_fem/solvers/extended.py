@@ -9,55 +9,137 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+import ufl
 from petsc4py import PETSc
 
+from dolfinx import fem
+
 from ..core.errors import ConvergenceError
-from .bordered import BorderedSystem, mumps_workspace
+from .bordered import BorderedSystem, mumps_workspace, scalar_derivative, stacked
 from .continuation import Continuation
 
 
-
 class _Factor:
-    """Sparse LU of a scipy matrix by MUMPS (threshold partial pivoting, its own fill-reducing
-    ordering), with one step of iterative refinement per solve; ConvergenceError if singular.
+    """Sparse LU by MUMPS (threshold partial pivoting, its own fill-reducing ordering) of a
+    private copy of a PETSc matrix whose values change but not its pattern: the analysis
+    (ordering, symbolic factorization) is done once, each :meth:`factor` is numeric only;
+    ConvergenceError if singular.
 
     Measured on an 800-cell extended matrix (6409 unknowns, 6 dense border rows and columns):
     10-20 ms per factorization, against 0.7-1.1 s for SuperLU in any of its orderings."""
 
-    def __init__(self, A: "sp.spmatrix") -> None:
-        csr = A.tocsr()
-        self.A = csr
-        self.M = PETSc.Mat().createAIJ(size=csr.shape, comm=PETSc.COMM_SELF, csr=(
-            csr.indptr.astype(PETSc.IntType), csr.indices.astype(PETSc.IntType), csr.data))
-        self.M.assemble()
-        self.ksp = PETSc.KSP().create(PETSc.COMM_SELF)
-        self.ksp.setType("preonly")
-        pc = self.ksp.getPC()
-        pc.setType("lu")
-        pc.setFactorSolverType("mumps")
-        mumps_workspace(pc, self.M, "granflow_extended_")
+    def __init__(self, A: PETSc.Mat, prefix: str) -> None:
+        self.M = A.copy()
+        self.prefix = prefix
+        self.ksp: PETSc.KSP | None = None
+        self.b, self.x = self.M.createVecs()
+
+    def factor(self, A: PETSc.Mat) -> None:
+        """Factorize the values of A (the pattern of the matrix it was made from)."""
+        A.copy(self.M, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        if self.ksp is None:         # new, or after a failed factorization (not reusable)
+            self.ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+            self.ksp.setType("preonly")
+            pc = self.ksp.getPC()
+            pc.setType("lu")
+            pc.setFactorSolverType("mumps")
+            mumps_workspace(pc, self.M, self.prefix)
         self.ksp.setOperators(self.M)
         try:
             self.ksp.setUp()
-        except PETSc.Error as err:
-            raise ConvergenceError(f"singular matrix (MUMPS factorization failed: {err})") \
-                from None
-        if pc.getFailedReason() != 0:
+            failed = self.ksp.getPC().getFailedReason() != 0
+        except PETSc.Error:
+            failed = True
+        if failed:
+            self.ksp.destroy()
+            self.ksp = None
             raise ConvergenceError("singular matrix (zero pivot in its LU)")
-        self.b, self.x = self.M.createVecs()
 
-    def _apply(self, rhs: np.ndarray, transpose: bool) -> np.ndarray:
+    def solve(self, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
         self.b.array[:] = rhs
         (self.ksp.solveTranspose if transpose else self.ksp.solve)(self.b, self.x)
         if self.ksp.getConvergedReason() < 0:
             raise ConvergenceError("singular matrix (zero pivot in its LU)")
         return self.x.array_r.copy()
 
-    def solve(self, rhs: np.ndarray, trans: str = "N") -> np.ndarray:
-        transpose = trans == "T"
-        y = self._apply(rhs, transpose)
-        r = rhs - (self.A.T @ y if transpose else self.A @ y)
-        return y + self._apply(r, transpose)
+    def mult(self, y: np.ndarray, transpose: bool = False) -> np.ndarray:
+        """M y (M^T y) with the values last factorized."""
+        self.x.array[:] = y
+        (self.M.multTranspose if transpose else self.M.mult)(self.x, self.b)
+        return self.b.array_r.copy()
+
+
+def _form(form: ufl.Form, *depends) -> fem.Form | None:
+    """The compiled form, None if none of ``depends`` (coefficients) appears in it, so that
+    its derivative in them vanishes.  Compiled as written, derivatives unexpanded: the JIT
+    cache's key is then the small unexpanded form (an expanded second derivative costs 0.1-1 s
+    of UFL processing per form and process, cache hit or not)."""
+    present = set(form.coefficients()) | set(form.constants())
+    return fem.form(form) if present & set(depends) else None
+
+
+class Curvature:
+    """The derivatives of R and g in the border of an extended matrix, exact from UFL, for
+    every extended system on ``base`` with the second parameter ``mu``.
+
+    With psi (the rows of R) and t held fixed, L(X; mu) = phi(X; mu) - psi . R(X; mu) has the
+    gradient c - (dR/dX)^T psi, so its derivative along t, D_t L = dL/dX . t, gives the border
+    row of g = c . t / ||t|| (the variation of ||t|| drops out where g = 0):
+
+        g_X ||t|| = d(D_t L)/dX,   g_mu ||t|| = d(D_t L)/dmu,
+
+    the second derivatives of R and phi contracted with psi and t: per part of L (psi . R
+    here, phi in :meth:`of`) one vector form, one form tested in the scalars' R^c and one
+    functional.  R_mu = dR/dmu: F and the stacked constraints differentiated in mu."""
+
+    def __init__(self, base: BorderedSystem, mu) -> None:
+        F, constraints = base.forms
+        V = base.w.function_space
+        self.base, self.mu, self.n, self.k = base, mu, base.n, base.k
+        self.psi, self.t = fem.Function(V), fem.Function(V)
+        self.psi_s = fem.Constant(V.mesh, np.zeros(base.k))
+        self.t_s = fem.Constant(V.mesh, np.zeros(len(base.columns)))
+        self._R = self._forms(ufl.action(F, self.psi) + stacked(constraints, self.psi_s))
+        G_mu = scalar_derivative(stacked(constraints, base._real(base.k)), mu)
+        self._mu = (_form(scalar_derivative(F, mu), mu), _form(G_mu, mu))
+
+    def _forms(self, L: ufl.Form) -> tuple:
+        """The forms of d(D_t L)/dX (w, then the columns' scalars) and d(D_t L)/dmu."""
+        b, w, t = self.base, self.base.w, self.t
+        DL = ufl.derivative(L, w, t) + sum(
+            (self.t_s[j] * scalar_derivative(L, s) for j, s in enumerate(b.columns)),
+            start=ufl.Form([]))
+        q = b._real(len(b.columns))
+        DL_s = sum((ufl.derivative(DL, s, q[j]) for j, s in enumerate(b.columns)),
+                   start=ufl.Form([]))
+        return (_form(ufl.derivative(DL, w, ufl.TestFunction(w.function_space)), w, t),
+                _form(DL_s, *b.columns), _form(scalar_derivative(DL, self.mu), self.mu))
+
+    def _apply(self, forms: tuple) -> tuple[np.ndarray, float]:
+        b = self.base
+        dw, ds, dmu = forms
+        g_X = np.concatenate([b._vector(dw), b._vector(ds, len(b.columns))])
+        return g_X, 0.0 if dmu is None else float(fem.assemble_scalar(dmu))
+
+    def of(self, functional: ufl.Form) -> Callable[[], tuple[np.ndarray, float]]:
+        """(Hess phi t, d(grad phi . t)/dmu) at the current state and the t of the last call,
+        for phi = ``functional`` (a UFL functional of the state, scalars and mu)."""
+        forms = self._forms(functional)
+        return lambda: self._apply(forms)
+
+    def __call__(self, t: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        """(psi^T d(dR/dX t)/dX, psi^T d(dR/dX t)/dmu, R_mu) at the current state for the
+        direction t and the multiplier psi (the rows of R: its first n + k entries)."""
+        n, k, b = self.n, self.k, self.base
+        self.t.x.array[:n] = t[:n]
+        self.psi.x.array[:n] = psi[:n]
+        self.t.x.scatter_forward()
+        self.psi.x.scatter_forward()
+        self.t_s.value[:] = t[n:]
+        self.psi_s.value[:] = psi[n:n + k]
+        H_X, H_mu = self._apply(self._R)
+        F_mu, G_mu = self._mu
+        return H_X, H_mu, np.concatenate([b._vector(F_mu), b._vector(G_mu, k)])
 
 
 class ExtendedSystem:
@@ -75,30 +157,35 @@ class ExtendedSystem:
     (dphi/ds = 0), so the solutions form a curve in (X, mu), traced by a CurveContinuation; its
     turning points in mu are where two such points merge (a cusp).
 
-    The matrix [R_X, R_mu; g_X, g_mu; l] is approximate: R_mu a central difference in mu; g_X =
-    (Hess phi t - psi^T d(dR/dX t)/dX)/||t|| with [dR/dX; l_t]^T psi = c (rows of R only), a
-    central difference along t of c(X) - (dR/dX)^T psi as in Continuation.fold_newton; g_mu the
-    same difference in mu, dotted with t.  The residual g, hence the located curve, is exact.
-    All solves are sparse LU with threshold partial pivoting (:class:`_Factor`, MUMPS): the
-    bordered matrices turn singular in their leading blocks along the curve.  (scipy is
+    The matrix [R_X, R_mu; g_X, g_mu; l] is exact where g = 0: R_mu = dR/dmu and g_X =
+    (Hess phi t - psi^T d(dR/dX t)/dX)/||t|| with [dR/dX; l_t]^T psi = c (rows of R only), g_mu
+    likewise in mu, from UFL's second derivatives of the forms (:class:`Curvature`, ``functional``
+    phi in UFL where it is nonlinear; ``curvature`` shared by the systems on one ``base``
+    and ``mu``).  Every solve is by block elimination on B = [dR/dX; l_t], the matrix of the
+    kernel direction, regular along the curve (the leading blocks of the bordered matrices turn
+    singular there): one sparse LU with threshold partial pivoting per matrix (:class:`_Factor`,
+    MUMPS).  (scipy is
     imported by this class only: a process that traces a branch need not pay its import,
     0.1-0.4 s.)
     """
 
     def __init__(self, base: BorderedSystem, mu, gradient: Callable[[], np.ndarray] | None = None,
-                 fd_step: float = 1e-6, tol: float = 1e-10, max_its: int = 12) -> None:
+                 functional: ufl.Form | None = None, curvature: Curvature | None = None,
+                 tol: float = 1e-10, max_its: int = 12) -> None:
         self.base, self.parameter, self.gradient = base, mu, gradient
         self.n, self.m = base.n, base.m + 1
         self.arclength = np.zeros(self.m)
         self.arclength_rhs = 0.0
-        self.fd_step, self.tol, self.max_its = fd_step, tol, max_its
+        self.tol, self.max_its = tol, max_its
+        self.curvature = curvature or Curvature(base, mu)
+        self._hessian = None if functional is None else self.curvature.of(functional)
         self.weight = np.ones(self.m)
         self.weight[: self.n] = 1.0 / self.n
         self.reference: np.ndarray | None = None
         self._e = np.zeros(base.m)
         self._e[-1] = 1.0
-        self.A: "sp.csr_matrix | None" = None
-        self._lu = None
+        self._lu: _Factor | None = None
+        self._border: tuple | None = None
 
     def norm(self, v: np.ndarray) -> float:
         with np.errstate(over="ignore"):         # a diverged iterate has an infinite norm
@@ -114,93 +201,95 @@ class ExtendedSystem:
     def _c(self) -> np.ndarray:
         return self._e if self.gradient is None else self.gradient()
 
-    def _base_matrix(self, X: np.ndarray) -> "sp.csr_matrix":
-        """dR/dX at X (with the current mu) and the row ``base.arclength`` last."""
-        import scipy.sparse as sp
-
+    def _kernel(self, X: np.ndarray, row: np.ndarray) -> np.ndarray:
+        """t with B t = e_last, B = [dR/dX; row] at X, factorized into ``_lu``."""
         b = self.base
+        b.arclength[:] = row
         b.jacobian(X)
-        indptr, indices, values = b.A.getValuesCSR()
-        return sp.csr_matrix((values, indices, indptr), shape=(b.m, b.m))
-
-    def _kernel(self, X: np.ndarray, row: np.ndarray):
-        """t with [dR/dX; row] t = e_last, and the LU of that matrix."""
-        self.base.arclength[:] = row
-        J = self._base_matrix(X)
-        lu = _Factor(J)
-        t = lu.solve(self._e)
+        if self._lu is None:
+            self._lu = _Factor(b.A, "granflow_extended_")
+        self._lu.factor(b.A)
+        t = self._lu.solve(self._e)
         if not np.all(np.isfinite(t)):
             raise ConvergenceError("no kernel direction of dR/dX (singular bordered matrix)")
-        return t, lu, J
+        return t
 
     def _assemble(self, Y: np.ndarray) -> np.ndarray:
-        """The residual at Y; the matrix at Y into ``A``."""
+        """The residual at Y; the border of the matrix at Y (``_border``) with B factorized."""
         if self.reference is None:
             raise ValueError("set the kernel reference first (a tangent of the base branch)")
-        import scipy.sparse as sp
-
-        b, X, mu, h = self.base, Y[:-1], Y[-1], self.fd_step
+        b, X = self.base, Y[:-1]
         self.set(Y)
         R = b.residual(X)[:-1]
-        t, lu, J = self._kernel(X, self.reference)
+        t = self._kernel(X, self.reference)
         c = self._c()
-        psi = lu.solve(c, trans="T")
-        psi[-1] = 0.0                                     # only the rows of R
+        psi = self._lu.solve(c, transpose=True)
         scale = self.norm(t)
         g = float(c @ t) / scale
-
-        def q(dX: np.ndarray | float, dmu: float) -> np.ndarray:
-            self.parameter.x.array[:] = mu + dmu
-            matrix = self._base_matrix(X + dX)
-            return self._c() - matrix.T @ psi
-
-        eps = h / scale
-        g_X = (q(eps * t, 0.0) - q(-eps * t, 0.0)) / (2.0 * eps * scale)
-        g_mu = float((q(0.0, h) - q(0.0, -h)) @ t) / (2.0 * h * scale)
-        self.parameter.x.array[:] = mu + h
-        R_mu = b.residual(X)[:-1]
-        self.parameter.x.array[:] = mu - h
-        R_mu = (R_mu - b.residual(X)[:-1]) / (2.0 * h)
-        self.set(Y)
+        H_X, H_mu, R_mu = self.curvature(t, psi)
+        if self._hessian is not None:
+            phi_X, phi_mu = self._hessian()
+            H_X, H_mu = phi_X - H_X, phi_mu - H_mu
+        else:
+            H_X, H_mu = -H_X, -H_mu
         self.reference = self.weight[: b.m] * t / scale
-        rows = sp.hstack([J[:-1], sp.csr_matrix(R_mu[:, None])])
-        border = np.vstack([np.concatenate([g_X, [g_mu]]), self.arclength])
-        self.A = sp.vstack([rows, sp.csr_matrix(border)]).tocsr()
-        self._lu = None
+        R_mu = np.append(R_mu, 0.0)
+        self._border = (t, R_mu, self._lu.solve(R_mu), H_X / scale, H_mu / scale,
+                        self.arclength.copy())
         return np.concatenate([R, [g, self.arclength @ Y - self.arclength_rhs]])
-
-    def _restart(self, Y: np.ndarray) -> None:
-        """The kernel reference at Y from the X part of the arclength row (a tangent of the
-        curve, which has a component along the kernel): the Newton iterates of a step then do
-        not depend on the references of earlier, possibly rejected, steps."""
-        self.set(Y)
-        try:
-            t = self._kernel(Y[:-1], self.arclength[:-1])[0]
-        except ConvergenceError:
-            return
-        self.reference = self.weight[: self.base.m] * t / self.norm(t)
 
     def residual(self, Y: np.ndarray | None = None) -> np.ndarray:
         return self._assemble(self.get() if Y is None else Y)
 
-    def jacobian(self, Y: np.ndarray | None = None) -> "sp.csr_matrix":
+    def jacobian(self, Y: np.ndarray | None = None) -> None:
+        """Assemble the matrix at Y (default: the current unknowns) for :meth:`solve_linear`,
+        which works on its blocks (:meth:`matrix`: the whole)."""
         self._assemble(self.get() if Y is None else Y)
-        return self.A
+
+    def matrix(self) -> "sp.csr_matrix":
+        """The last assembled matrix [R_X, R_mu; g_X, g_mu; l] as a scipy matrix."""
+        import scipy.sparse as sp
+
+        indptr, indices, values = self._lu.M.getValuesCSR()
+        B = sp.csr_matrix((values, indices, indptr), shape=(self.base.m, self.base.m))
+        _, R_mu, _, g_X, g_mu, row = self._border
+        return sp.vstack([sp.hstack([B[:-1], sp.csr_matrix(R_mu[:-1, None])]),
+                          sp.csr_matrix(np.vstack([np.append(g_X, g_mu), row]))]).tocsr()
+
+    def _eliminate(self, rhs: np.ndarray) -> np.ndarray:
+        """y with A y = rhs by block elimination on B = [R_X; l_t] (its LU): with s = l_t .
+        y_X, y_X = B^-1 [r_R; 0] - y_mu B^-1 [R_mu; 0] + s t, and the rows of g and of the
+        arclength give y_mu and s (a 2 x 2 system)."""
+        t, _, b, g_X, g_mu, row = self._border
+        a = self._lu.solve(np.append(rhs[:-2], 0.0))
+        lhs = np.array([[g_mu - g_X @ b, g_X @ t],
+                        [row[-1] - row[:-1] @ b, row[:-1] @ t]])
+        y_mu, s = np.linalg.solve(lhs, rhs[-2:] - np.array([g_X @ a, row[:-1] @ a]))
+        return np.append(a - y_mu * b + s * t, y_mu)
+
+    def _mult(self, y: np.ndarray) -> np.ndarray:
+        """A y with the blocks of the last assembled matrix."""
+        _, R_mu, _, g_X, g_mu, row = self._border
+        y_X, y_mu = y[:-1], y[-1]
+        return np.concatenate([self._lu.mult(y_X)[:-1] + y_mu * R_mu[:-1],
+                               [g_X @ y_X + g_mu * y_mu, row @ y]])
 
     def solve_linear(self, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
-        """Solve A y = rhs (or A^T y = rhs) with the last assembled matrix."""
-        if self._lu is None:
-            self._lu = _Factor(self.A)
-        return self._lu.solve(rhs, trans="T" if transpose else "N")
+        """Solve A y = rhs with the last assembled matrix (:meth:`_eliminate`, one step of
+        iterative refinement); the transposed system is not needed by the curves' march."""
+        if transpose:
+            raise ValueError("the extended matrix is solved by block elimination, untransposed")
+        y = self._eliminate(rhs)
+        return y + self._eliminate(rhs - self._mult(y))
 
     def solve(self, Y0: np.ndarray | None = None, max_it: int | None = None) -> int:
         """Newton from Y0 (default: the current unknowns) in at most ``max_it`` iterations
         (default ``max_its``); returns the iteration count.  Raises ConvergenceError (state and
-        reference restored) if the weighted correction does not fall below ``tol``."""
+        reference restored) if the weighted correction does not fall below ``tol``.  (The
+        iterates do not depend on the kernel reference, only on the kernel: g is normalized,
+        and a reference of the other sign flips g and its row together.)"""
         Y0 = self.get() if Y0 is None else Y0.copy()
         reference = self.reference
-        if np.any(self.arclength[:-1]):
-            self._restart(Y0)
         Y, dY = Y0, np.full(self.m, np.nan)
         for its in range(1, (max_it or self.max_its) + 1):
             dY = self.solve_linear(-self._assemble(Y))

@@ -21,7 +21,7 @@ from ...core.errors import ConvergenceError
 from ...core.parameters import CONTINUATION, Parameters
 from ...discretize.model import Discretization
 from ...solvers.continuation import Point, StepControl
-from ...solvers.extended import CurveContinuation, ExtendedSystem
+from ...solvers.extended import CurveContinuation, Curvature, ExtendedSystem
 from ..refine import fitted
 from ..steady import LOCKED, SteadyStates
 
@@ -78,11 +78,16 @@ class CurveSystems:
             return e
 
         self.holdup_index = holdup_index
-        gradients = {"depth_fold": None, "mdot_extremum": self.branch_cont.functionals["mdot"],
-                     "holdup_extremum": unit_holdup}
+        # kind -> (gradient of phi, phi in UFL where it is nonlinear in the unknowns)
+        gradients = {"depth_fold": (None, None),
+                     "mdot_extremum": (self.branch_cont.functionals["mdot"],
+                                       m.functionals["mdot"]),
+                     "holdup_extremum": (unit_holdup, None)}
+        curvature = Curvature(self.base, mu)
         self.curves_of = {k: CurveContinuation(
-            ExtendedSystem(self.base, mu, g, tol=1e-9), evaluate=self._evaluate,
-            control=StepControl(ds=0.02, ds_min=1e-5, ds_max=0.5)) for k, g in gradients.items()}
+            ExtendedSystem(self.base, mu, g, phi, curvature, tol=1e-9), evaluate=self._evaluate,
+            control=StepControl(ds=0.02, ds_min=1e-5, ds_max=0.5))
+            for k, (g, phi) in gradients.items()}
 
     def _evaluate(self) -> dict:
         m = self.chute.model
