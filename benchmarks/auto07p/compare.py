@@ -11,7 +11,8 @@ Writes ``two_parameter.json`` (AUTO's runs, the atlas's cusps and times, the com
 section "Atlas against AUTO-07p's two-parameter continuation" of ``benchmarks/REPORT.md``: the
 block between ``<!-- numbers:auto2p -->`` markers (docs_numbers.py's form), appended where
 REPORT.md has none (work_precision.py rewrites REPORT.md without it; ``make bench`` runs this
-after it).  ``--report-only`` renders the section from the JSON alone.  Exit codes: 0 done, 1
+after it).  ``--report-only`` renders the section from the JSON alone; ``--atlas-only``
+runs the atlas again against the AUTO runs stored there and prints the section.  Exit codes: 0 done, 1
 AUTO or the atlas failed, 2 bad input, 3 AUTO-07p or gfortran not installed (one line; the
 section is rendered from the JSON of the last run).
 """
@@ -48,10 +49,11 @@ KEYS = ("depth_fold", "mdot_extremum")
 MATCH = 1e-3              # an atlas cusp farther from AUTO's (relative theta or h/d): none
 
 
-def atlas_process(lower: float, upper: float, out: Path) -> dict:
-    """``granflow atlas`` over [lower, upper] as a process: its atlas.json and its time."""
+def atlas_process(lower: float, upper: float, out: Path, extra: tuple[str, ...] = ()) -> dict:
+    """``granflow atlas`` over [lower, upper] (and the options ``extra``) as a process: its
+    atlas.json and its time."""
     cmd = [sys.executable, "-m", "granflow_fem", "atlas", "--from", f"{lower:g}", "--to",
-           f"{upper:g}", "--out", str(out), "--json"]
+           f"{upper:g}", "--out", str(out), "--json", *extra]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
@@ -269,8 +271,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", default=str(REPORT), help="the report (default REPORT.md)")
     ap.add_argument("--report-only", action="store_true",
                     help="only render the report's section from the JSON")
+    ap.add_argument("--atlas-only", metavar="OPTIONS", nargs="?", const="",
+                    help="run only the atlas (with these extra options, one string) against "
+                    "AUTO's runs stored in the JSON, and print the section; nothing is "
+                    "written (a quick loop while working on the atlas)")
     args = ap.parse_args(argv)
     out, report = Path(args.out), Path(args.report)
+    if args.atlas_only is not None:
+        return _atlas_only(args, out)
     reason = auto.missing()
     if args.report_only or reason:
         if reason:
@@ -301,7 +309,20 @@ def main(argv: list[str] | None = None) -> int:
     except (RuntimeError, OSError, ValueError) as err:
         print(f"granflow atlas failed: {err}", file=sys.stderr)
         return 1
-    load.append(os.getloadavg()[0])
+    doc = dict(date=time.strftime("%Y-%m-%d"), machine=platform.machine(),
+               cpus=os.cpu_count(), load=load + [os.getloadavg()[0]],
+               range=[args.lower, args.upper], runs=runs, atlas=_atlas_doc(atlas))
+    out.write_text(json.dumps(doc, indent=1) + "\n")       # the measurements first
+    doc["comparison"] = comparison(runs, doc["atlas"])
+    out.write_text(json.dumps(doc, indent=1) + "\n")
+    write_report(doc, report)
+    print(section(doc))
+    return 0
+
+
+def _atlas_doc(atlas: dict) -> dict:
+    """The process record of :func:`atlas_process` with its result cut to the kinds AUTO
+    follows: the atlas's curves, cusps, ends and 15 deg sections."""
     result = atlas.pop("result")
     atlas.update(   # of the kinds AUTO follows: the atlas's curves, cusps, ends, 15 deg sections
         curves=[{"kind": c["kind"], "points": [{k: p[k] for k in tp.COLUMNS}
@@ -314,13 +335,24 @@ def main(argv: list[str] | None = None) -> int:
         sections=[{k: x[k] for k in ("kind", *tp.COLUMNS)} for x in result["sections"]
                   if x["kind"] in KEYS],
         cells=result["cells"], degree=result["degree"])
-    doc = dict(date=time.strftime("%Y-%m-%d"), machine=platform.machine(),
-               cpus=os.cpu_count(), load=load, range=[args.lower, args.upper], runs=runs,
-               atlas=atlas)
-    out.write_text(json.dumps(doc, indent=1) + "\n")       # the measurements first
-    doc["comparison"] = comparison(runs, atlas)
-    out.write_text(json.dumps(doc, indent=1) + "\n")
-    write_report(doc, report)
+    return atlas
+
+
+def _atlas_only(args, out: Path) -> int:
+    """--atlas-only: the atlas now against the AUTO runs of the JSON ``out``; the section
+    printed."""
+    doc = json.loads(out.read_text())
+    load = [os.getloadavg()[0]]
+    with tempfile.TemporaryDirectory(prefix="granflow-atlas-") as work:
+        try:
+            atlas = atlas_process(doc["range"][0], doc["range"][1], Path(work) / "atlas",
+                                  tuple(args.atlas_only.split()))
+        except (RuntimeError, OSError, ValueError) as err:
+            print(f"granflow atlas failed: {err}", file=sys.stderr)
+            return 1
+    doc.update(date=time.strftime("%Y-%m-%d"), load=load + [os.getloadavg()[0]],
+               atlas=_atlas_doc(atlas))
+    doc["comparison"] = comparison(doc["runs"], doc["atlas"])
     print(section(doc))
     return 0
 
