@@ -52,8 +52,9 @@ MATCH = 1e-3              # an atlas cusp farther from AUTO's (relative theta or
 def atlas_process(lower: float, upper: float, out: Path, extra: tuple[str, ...] = ()) -> dict:
     """``granflow atlas`` over [lower, upper] (and the options ``extra``) as a process: its
     atlas.json and its time."""
+    sections = ",".join(f"{t:g}" for t in tp.SECTIONS if lower <= t <= upper)
     cmd = [sys.executable, "-m", "granflow_fem", "atlas", "--from", f"{lower:g}", "--to",
-           f"{upper:g}", "--out", str(out), "--json", *extra]
+           f"{upper:g}", "--sections", sections, "--out", str(out), "--json", *extra]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
@@ -138,9 +139,9 @@ def comparison(runs: list[dict], atlas: dict) -> dict:
     sections = []
     for i, curve in enumerate(ref["curves"]):
         for theta, depth in curve["sections"]:
-            if theta == tp.START:
-                values = [s["depth"] for s in atlas["sections"] if s["kind"] == curve["kind"]]
-            else:
+            values = [s["depth"] for s in atlas["sections"] if s["kind"] == curve["kind"]
+                      and abs(s["theta"] - theta) < 1e-9]
+            if not values:          # a run without the section: from the curve's points
                 values = [d for c in atlas["curves"] if c["kind"] == curve["kind"]
                           for d in crossings(c["points"], theta)]
             theirs = nearest(values, depth)
@@ -322,9 +323,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def _atlas_doc(atlas: dict) -> dict:
     """The process record of :func:`atlas_process` with its result cut to the kinds AUTO
-    follows: the atlas's curves, cusps, ends and 15 deg sections."""
+    follows: the atlas's curves, cusps, ends and sections."""
     result = atlas.pop("result")
-    atlas.update(   # of the kinds AUTO follows: the atlas's curves, cusps, ends, 15 deg sections
+    atlas.update(   # of the kinds AUTO follows: the atlas's curves, cusps, ends, sections
         curves=[{"kind": c["kind"], "points": [{k: p[k] for k in tp.COLUMNS}
                                                for p in c["points"]]}
                 for c in result["curves"] if c["kind"] in KEYS],

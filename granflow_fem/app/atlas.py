@@ -30,8 +30,8 @@ if TYPE_CHECKING:
     import numpy as np
 
     from ..chute.atlas import Atlas
+    from ..chute.steady import SteadyStates
     from ..discretize.model import Discretization
-    from ..physics.closures import ClosureSet
 
 
 def add_arguments(p) -> None:
@@ -46,6 +46,9 @@ def add_arguments(p) -> None:
                    "layer that seed the curves, spread over the range (default 8)")
     p.add_argument("--kinds", default=",".join(KINDS), help="comma-separated kinds of curves "
                    f"to trace (default all: {','.join(KINDS)})")
+    p.add_argument("--sections", help="comma-separated values of --over at which every "
+                   "curve is solved exactly (the sections of the JSON; default 15 for theta "
+                   "when the range holds it, the Fig 7 inclination)")
     p.add_argument("--out", default="atlas", help="output folder (default atlas/)")
     p.add_argument("--fit", action="store_true", help="trace curves whose states have locked "
                    "parts on meshes with vertices on their yield surfaces (smooth curves)")
@@ -87,11 +90,26 @@ def _run_atlas(atlas: Atlas, args, report) -> dict:
         except KeyboardInterrupt as err:      # the verified cusps and the checks so far stay
             raise Interrupted(result) from err
     disc = atlas.chute.model.disc
-    sections = [s for c in atlas.curves for s in atlas.section(c, FIG7_THETA)] \
-        if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper else []
+    sections = [s for value in _section_values(args) for c in atlas.curves
+                for s in atlas.section(c, value)]
     result.update(sections=sections, cells=disc.cells, degree=disc.degree,
                   wall_time_s=time.perf_counter() - t0)
     return result
+
+
+def _section_values(args) -> list[float]:
+    """The values of --over of the sections (ValueError for one outside the range)."""
+    if args.sections is None:
+        return [FIG7_THETA] if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper \
+            else []
+    try:
+        values = [float(v) for v in args.sections.split(",")]
+    except ValueError:
+        raise ValueError(f"--sections {args.sections!r}: not a list of numbers") from None
+    outside = [v for v in values if not args.lower <= v <= args.upper]
+    if outside:
+        raise ValueError(f"--sections {outside} outside [{args.lower:g}, {args.upper:g}]")
+    return values
 
 
 def command(args, params: Parameters) -> int:
@@ -110,6 +128,7 @@ def command(args, params: Parameters) -> int:
         raise ValueError(f"--mesh-check {args.mesh_check}: need at least 4 cells")
     if args.resume and not args.sweep:
         raise ValueError("--resume continues a --sweep")
+    _section_values(args)
     sweep = _sweep_checks(args, params) if args.sweep else None
     from mpi4py import MPI
 
@@ -153,7 +172,7 @@ def _one_atlas(args, params: Parameters, disc: Discretization, progress) -> int:
     progress("")
     if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper \
             and args.plane == "smooth" and params.p_f == 1.0:
-        result["table3"] = _table3(params, disc, _closures(args))
+        result["table3"] = _table3(atlas.chute, params)
     write_atlas(result, out)
     try:
         regime_map(result, out / "regime_map.png", title=f"{args.plane} plane, {args.theory}")
@@ -176,11 +195,11 @@ def _one_atlas(args, params: Parameters, disc: Discretization, progress) -> int:
     return 0
 
 
-def _table3(params: Parameters, disc: Discretization, closures: ClosureSet) -> dict:
-    """The paper's Table 3 point (15 deg, h/d = 9.89), the first state from a thin layer."""
-    from ..chute.steady import SteadyStates
-
-    chute = SteadyStates(params.replace(theta=FIG7_THETA), disc, closures=closures)
+def _table3(chute: SteadyStates, params: Parameters) -> dict:
+    """The paper's Table 3 point (15 deg, h/d = 9.89), the first state from a thin layer,
+    on the atlas's chute (its forms compiled: a chute of its own cost 1.5 s of form
+    processing)."""
+    chute.params = params.replace(theta=FIG7_THETA)
     v = chute.solve("depth", TABLE3_DEPTH).values
     return {"theta": FIG7_THETA, "depth": v["depth"], "mdot": v["mdot"], "holdup": v["holdup"]}
 

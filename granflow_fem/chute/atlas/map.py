@@ -20,6 +20,7 @@ from .cusps import VERIFY
 from .systems import Curve, CurveSystems, finite
 
 SEED_SHIFTS = np.array([0.0, 1e-3, -1e-3])   # tries of a seed branch, in units of the range
+SAME_TURN = 1e-7          # two turns of a kind this close (relative, in over and h/d) are one
 
 
 class Atlas(CurveSystems):
@@ -175,10 +176,18 @@ class Atlas(CurveSystems):
     def classify(self, verify: bool) -> tuple[list[dict], list[dict]]:
         """The turns of every curve in ``over``, as cusps and candidates (each with ``kind``
         and ``curve``, a candidate with its ``reason``: :func:`cusps.classify`); the cusps
-        with their curves are kept for :meth:`mesh_check`."""
+        with their curves are kept for :meth:`mesh_check`.  A turn that repeats one classified
+        before (SAME_TURN: the same piece of a curve traced again, back and forth among
+        corners or from another seed) is left out."""
         self.confirmed, candidates = [], []
+        seen: list[tuple[str, float, float]] = []
         for i, curve in enumerate(self.curves):
             for turn in curve.cusps:
+                here = (curve.kind, turn[self.over], turn["depth"])
+                if any(k == here[0] and abs(v - here[1]) <= SAME_TURN * abs(here[1])
+                       and abs(d - here[2]) <= SAME_TURN * abs(here[2]) for k, v, d in seen):
+                    continue
+                seen.append(here)
                 row, reason = cusps.classify(self, self.curves, turn, curve.kind, verify)
                 row = dict(row, kind=curve.kind, curve=i)
                 if reason is None:
