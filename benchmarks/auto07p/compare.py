@@ -12,7 +12,9 @@ section "Atlas against AUTO-07p's two-parameter continuation" of ``benchmarks/RE
 block between ``<!-- numbers:auto2p -->`` markers (docs_numbers.py's form), appended where
 REPORT.md has none (work_precision.py rewrites REPORT.md without it; ``make bench`` runs this
 after it).  ``--report-only`` renders the section from the JSON alone; ``--atlas-only``
-runs the atlas again against the AUTO runs stored there and prints the section.  Exit codes: 0 done, 1
+runs the atlas again against the AUTO runs stored there and prints the section.  The
+breakdown of the atlas's time that ``atlas_profile.py`` wrote into the JSON (dated) is rendered
+at the section's end.  Exit codes: 0 done, 1
 AUTO or the atlas failed, 2 bad input, 3 AUTO-07p or gfortran not installed (one line; the
 section is rendered from the JSON of the last run).
 """
@@ -36,6 +38,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent.parent))
 
+from benchmarks.auto07p import atlas_profile  # noqa: E402
 from benchmarks.auto07p import run as auto  # noqa: E402
 from benchmarks.auto07p import two_parameter as tp  # noqa: E402
 from benchmarks.docs_numbers import e, para  # noqa: E402
@@ -247,6 +250,13 @@ def section(doc: dict) -> str:
                        f"{'met' if max(inner) <= TARGETS['section'] else 'missed'})"
                        + (f", {missing} sections without an atlas curve" if missing else ""))
     lines += ["", para("Issue 23's goals: " + "; ".join(verdict) + ".").rstrip("\n")]
+    if doc.get("profile"):
+        p = doc["profile"]
+        lines += ["", para(f"Where the atlas's time goes (`benchmarks/auto07p/atlas_profile.py`, "
+                           f"{p['date']}: `{re.sub(r'--out \S+ ?', '', p['command'])}` in one "
+                           f"process under cProfile, {p['cpu_s']:.1f} s CPU with the "
+                           f"profiler's overhead):").rstrip("\n"), "",
+                  atlas_profile.render(p).rstrip("\n")]
     return "\n".join(lines) + "\n"
 
 
@@ -313,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     doc = dict(date=time.strftime("%Y-%m-%d"), machine=platform.machine(),
                cpus=os.cpu_count(), load=load + [os.getloadavg()[0]],
                range=[args.lower, args.upper], runs=runs, atlas=_atlas_doc(atlas))
+    if out.exists():            # atlas_profile.py's breakdown, dated, stays until it is rerun
+        doc["profile"] = json.loads(out.read_text()).get("profile")
     out.write_text(json.dumps(doc, indent=1) + "\n")       # the measurements first
     doc["comparison"] = comparison(runs, doc["atlas"])
     out.write_text(json.dumps(doc, indent=1) + "\n")
