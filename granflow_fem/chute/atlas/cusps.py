@@ -361,7 +361,9 @@ def classify(atlas: CurveSystems, curves: list[Curve], turn: dict, kind: str,
     elif abs(checked["branch_counts"][0] - checked["branch_counts"][1]) != 2:
         found = f"branch counts do not change by two: {checked['branch_counts']}"
     else:
-        found = (f"the pair does not close up like a cusp's: closing {checked['closing']:.3g} "
+        closing = checked["closing"]        # None: no pair left on the closer branch
+        found = (f"the pair does not close up like a cusp's: closing "
+                 f"{'undetermined' if closing is None else format(closing, '.3g')} "
                  f"(8 at a cusp, at least {VERIFY_CLOSING:g})")
     jump, stall = turn.get("tangent_jump"), turn.get("stall")
     if jump is not None and jump > JUMP[1]:
