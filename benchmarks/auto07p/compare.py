@@ -253,7 +253,7 @@ def section(doc: dict) -> str:
     if doc.get("profile"):
         p = doc["profile"]
         lines += ["", para(f"Where the atlas's time goes (`benchmarks/auto07p/atlas_profile.py`, "
-                           f"{p['date']}: `{re.sub(r'--out \S+ ?', '', p['command'])}` in one "
+                           f"{p['date']}: `{re.sub(r' --out \S+', '', p['command'])}` in one "
                            f"process under cProfile, {p['cpu_s']:.1f} s CPU with the "
                            f"profiler's overhead):").rstrip("\n"), "",
                   atlas_profile.render(p).rstrip("\n")]
