@@ -138,6 +138,7 @@ def _start(argv: list[str], process: bool = False) -> argparse.Namespace:
     _READY = False
     for s in _STOP:
         signal.signal(s, _on_signal)
+        signal.siginterrupt(s, False)   # C code's system calls resume after the handler
     signal.signal(signal.SIGPIPE, signal.SIG_IGN)     # a closed pipe: BrokenPipeError
     argv, petsc = _petsc_options(argv)
     args = build_parser().parse_args(_negative_values(argv))     # --help, --version: stdout
@@ -404,6 +405,8 @@ def _status(argv: list[str], started: list[argparse.Namespace], process: bool = 
             except BrokenPipeError:
                 return _quiet_broken_pipe()
             except Failed as err:
+                if _SIGNALS:           # a failure the interrupt caused (a cut write, a solve)
+                    raise KeyboardInterrupt from err
                 if args.json and err.result is not None:
                     emit(err.result, True)
                 print(f"granflow {args.command}: {err} {_where(args)}", file=sys.stderr)
@@ -414,7 +417,9 @@ def _status(argv: list[str], started: list[argparse.Namespace], process: bool = 
                 if not _quiet_rank():
                     print(f"granflow {args.command}: error: {err}", file=sys.stderr)
                 return EXIT_INPUT
-            except MemoryError:
+            except MemoryError as err:
+                if _SIGNALS:
+                    raise KeyboardInterrupt from err
                 print(f"granflow {args.command}: out of memory; use fewer --cells",
                       file=sys.stderr)
                 return EXIT_FAILED
@@ -433,9 +438,9 @@ def _status(argv: list[str], started: list[argparse.Namespace], process: bool = 
               file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
-        _READY = False
-        for s, handler in previous.items():
+        for s, handler in previous.items():   # first: a signal now must not end the exit
             signal.signal(s, signal.SIG_IGN if process else handler)
+        _READY = False
 
 
 if __name__ == "__main__":

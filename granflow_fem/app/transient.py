@@ -300,12 +300,13 @@ def _integrate(args: argparse.Namespace, data: dict | None, opened: contextlib.E
     def write_profiles(t: float, to_series: bool = True) -> None:
         """The profiles at t~ = t, once: a time already written (the step an interrupt
         followed, the checkpoint's time) is not written again."""
-        if series and to_series and not (series.keys and series.keys[-1] == t):
-            obs = flow.observe()
-            series.write(t, dict(model.profiles(), t=t, depth=obs["depth"], mdot=obs["mdot"],
-                                 holdup=obs["holdup"]))
-        if frames is not None and not (frames and frames[-1][0] == t):
-            frames.append((t, model.profiles()))
+        with deferred_interrupt():     # a step of the series is written whole
+            if series and to_series and not (series.keys and series.keys[-1] == t):
+                obs = flow.observe()
+                series.write(t, dict(model.profiles(), t=t, depth=obs["depth"],
+                                     mdot=obs["mdot"], holdup=obs["holdup"]))
+            if frames is not None and not (frames and frames[-1][0] == t):
+                frames.append((t, model.profiles()))
 
     def on_step(rec) -> None:
         nonlocal steps, peak
@@ -340,17 +341,22 @@ def _integrate(args: argparse.Namespace, data: dict | None, opened: contextlib.E
         reason, status = "interrupted", EXIT_INTERRUPTED
     finally:
         progress.done()
-    if checkpoints:
-        checkpoints.close()
-    if (series or frames is not None) and (res is None or flow.steps % args.every) and steps:
-        write_profiles(flow.integrator.t)
     spacetime = None
-    if frames is not None and len({t for t, _ in frames}) > 1:   # no step taken: no mesh
-        spacetime = args.spacetime
-        write_spacetime(spacetime, frames)
-    for export in (table, series):
-        if export:
-            export.close()
+    try:
+        with deferred_interrupt():     # the outputs are closed whole, also when interrupted
+            if checkpoints:
+                checkpoints.close()
+            if (series or frames is not None) and (res is None or flow.steps % args.every) \
+                    and steps:
+                write_profiles(flow.integrator.t)
+            if frames is not None and len({t for t, _ in frames}) > 1:   # no step: no mesh
+                spacetime = args.spacetime
+                write_spacetime(spacetime, frames)
+            for export in (table, series):
+                if export:
+                    export.close()
+    except KeyboardInterrupt:
+        reason, status = "interrupted", EXIT_INTERRUPTED
     obs = flow.observe()
     out = dict(t_final=flow.integrator.t, steps=res.steps if res else steps,
                rejected_steps=res.rejected_steps if res else None, depth=obs["depth"],

@@ -25,6 +25,7 @@ from petsc4py import PETSc
 from dolfinx import fem
 
 from ..core.errors import ConvergenceError
+from ..core.signals import deferred_interrupt, interrupt_pending
 
 
 # The MUMPS controls (ICNTL) of the solvers, where the user's PETSc options do not set them.
@@ -265,10 +266,11 @@ class BorderedSystem:
             row[n:] = self._vector(self.dGds[i], len(self.columns))
         if self.parameter is not None:
             d[start + self.k * m:] = self.arclength
-        self.A.setValuesCSR(self._indptr, self._indices, d)
-        self.A.assemble()
-        if self._scaled is not None:
-            self._scaled.update(self.A)
+        with deferred_interrupt():       # A and its scaled copy are assembled whole
+            self.A.setValuesCSR(self._indptr, self._indices, d)
+            self.A.assemble()
+            if self._scaled is not None:
+                self._scaled.update(self.A)
         return self.A
 
     def gradient(self, functional: ufl.Form):
@@ -367,9 +369,13 @@ class BorderedSystem:
             self.jacobian(xl.array_r.copy())
 
     def _watch(self, snes, its: int, fnorm: float) -> None:
-        """SNES monitor (called after the convergence test of each iteration): with a
+        """SNES monitor (called after the convergence test of each iteration): an interrupt
+        ends Newton here (:mod:`granflow_fem.core.signals`; :meth:`solve` raises it); with a
         ``contraction`` factor set, Newton is given up (DIVERGED_DTOL) once an iteration from
         the second on reduces the residual norm by less than it."""
+        if interrupt_pending():
+            snes.setConvergedReason(PETSc.SNES.ConvergedReason.DIVERGED_FUNCTION_COUNT)
+            return
         if its == 0:
             self._fnorm = fnorm
             return
@@ -384,18 +390,24 @@ class BorderedSystem:
         (default: the SNES option); returns the iteration count.  ``contraction``: give up as
         soon as an iteration (the second or later) reduces the residual norm by less than
         this factor -- for a trial step that is rejected anyway when Newton is slow (a Newton
-        that converges from a good guess reduces it by orders of magnitude per iteration)."""
+        that converges from a good guess reduces it by orders of magnitude per iteration).
+        An interrupt (SIGINT, SIGTERM) ends Newton after the iteration under way and is raised
+        as KeyboardInterrupt with the state left at X0."""
         X0 = self.get() if X0 is None else X0
         self._x.array[:] = X0
         default = self.snes.getTolerances()[3]
         self.snes.setTolerances(max_it=max_it or default)
         self._contraction = contraction
         try:
-            self.snes.solve(None, self._x)
+            with deferred_interrupt():      # not inside PETSc's frames: core.signals
+                self.snes.solve(None, self._x)
         except PETSc.Error as err:          # the linear solver failed inside Newton
             self.set(X0)
             raise ConvergenceError(f"Newton did not converge (linear solver error {err.ierr})") \
                 from None
+        except KeyboardInterrupt:
+            self.set(X0)
+            raise
         finally:
             self.snes.setTolerances(max_it=default)
             self._contraction = None
@@ -427,5 +439,6 @@ class BorderedSystem:
         ksp = self.snes.getKSP()
         self._rhs.array[:] = rhs
         ksp.setOperators(self.A)
-        ksp.solve(self._rhs, self._sol)
+        with deferred_interrupt():          # its preconditioner may be Python's: _ScaledLU
+            ksp.solve(self._rhs, self._sol)
         return self._sol.array_r.copy()

@@ -59,6 +59,7 @@ from petsc4py import PETSc
 from dolfinx import fem
 
 from ..core.errors import ConvergenceError
+from ..core.signals import deferred_interrupt, interrupt_pending
 from .bordered import BorderedSystem
 
 SCHEMES = ("be", "bdf2", "ts-bdf", "ts-arkimex", "ts-pseudo")
@@ -326,6 +327,9 @@ class Integrator:
             its = self.sys.solve(guess)
         except ConvergenceError:
             its = policy.max_newton + 1
+        except KeyboardInterrupt:            # interrupted: the step is not taken
+            self.sys.set(Xn)
+            raise
         finally:
             self.sys.step_atol = None
             self.sys.snes.setTolerances(atol=atol)
@@ -481,13 +485,14 @@ class Integrator:
                 on_step(rec)
             why = "steady" if until_steady and self.is_steady(rate, steady_tol) else \
                 (stop() if stop else None)
-            if why:
+            if why or interrupt_pending():       # ts.solve's section raises the interrupt
                 state["reason"] = why
                 ts_.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
 
         ts.setMonitor(monitor)
         x.array[:] = self.history[-1][1]
-        ts.solve(x)
+        with deferred_interrupt():       # not inside PETSc's frames: core.signals
+            ts.solve(x)
         names = {v: k for k, v in PETSc.TS.ConvergedReason.__dict__.items() if k.isupper()}
         reason = state["reason"] or names.get(ts.getConvergedReason(), str(ts.getConvergedReason()))
         return RunResult(self.t, len(records), ts.getStepRejections(), reason == "steady",
