@@ -104,13 +104,13 @@ def test_resume_continues_an_interrupted_branch(tmp_path, capsys) -> None:
     _, points, events = fold_region(Discretization().cells)
     out = tmp_path / "b.csv"
     args = ["branch", "--from", "3.5", "--to", "8", "--out", str(out), "--json"]
-    assert main(args + ["--max-points", "15"]) == 0
+    assert main(args + ["--max-points", "15"]) == 3           # incomplete: stopped before --to
     first = json.loads(capsys.readouterr().out)
     assert first["points"] == 15 and first["completed"] is False
     assert len(first["folds"]) == 1                       # the upper fold, before the stop
     with open(out, "a") as f:                             # a row the checkpoint did not see
         f.write("1,2,3,4,5,6,7,8,9\n")
-    assert main(args + ["--resume", "--max-points", "30"]) == 0
+    assert main(args + ["--resume", "--max-points", "30"]) == 3
     second = json.loads(capsys.readouterr().out)
     assert second["points"] == 30
     rows = list(csv.DictReader(open(out)))

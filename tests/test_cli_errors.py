@@ -108,6 +108,9 @@ CASES = [
      "--near-mdot picks the state of --from steady"),
     (["transient", "--holdup", "5", "--t-final", "1", "--csv", "{tmp}/x.csv", "--checkpoint",
       "{tmp}/x.csv"], 2, "different files"),
+    # incomplete: a branch stopped by --max-points before --to is not done (exit 3, where)
+    (["branch", "--from", "3", "--to", "3.5", "--cells", "20", "--max-points", "2", "--out",
+      "{tmp}/mp.csv"], 3, "stopped after 2 points (--max-points) at depth = 3.0"),
     # done: a valid run still exits 0 (no false failure)
     (["transient", "--holdup", "5", "--t-final", "0.05", *FAST], 0, None),
 ]

@@ -223,7 +223,7 @@ def test_resume_under_other_physics_is_refused(capsys, tmp_path) -> None:
     csv = tmp_path / "b.csv"
     branch = ["branch", "--from", "3", "--to", "3.5", *FAST, "--out", str(csv),
               "--max-points", "2"]
-    assert _main(capsys, branch)[0] == 0                   # stopped by --max-points
+    assert _main(capsys, branch)[0] == 3                   # incomplete: --max-points
     code, out, err = _main(capsys, branch + ["--resume", "--theta", "15.5"])
     assert code == 2 and "theta 15.0 -> 15.5" in err, err
     atlas = ["atlas", "--from", "14", "--to", "15", "--cells", "20", "--seeds", "2",

@@ -17,7 +17,8 @@ from ..core.errors import ParameterError
 from ..core.files import load_npz
 from ..core.parameters import (BRANCH_COLUMNS, CONTINUATION, Parameters, metadata_changes,
                                to_cgs)
-from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, MAX_DEPTH, _SIGNALS, Output,
+from .options import (EXIT_DONE, EXIT_FAILED, EXIT_INCOMPLETE, EXIT_INTERRUPTED, MAX_DEPTH,
+                      _SIGNALS, Output,
                       _check, _closures, _params, _positive, _subcommand, _where, writing)
 
 
@@ -161,6 +162,7 @@ def _trace(args: argparse.Namespace, kw: dict, defining: dict, state: str) -> in
     progress = Progress()
     t0 = time.perf_counter()
     tables: list[CsvSeries] = []           # the CSV of the pass under way
+    last: dict = {}                        # the values of the last point written
 
     def on_pass(cells: int, keep: int | None) -> None:
         while tables:
@@ -169,6 +171,7 @@ def _trace(args: argparse.Namespace, kw: dict, defining: dict, state: str) -> in
 
     def on_point(values: dict, record, cells: int) -> None:
         tables[-1].write(values)
+        last.update(values)
         progress.update(f"branch: {record.points} points on {cells} cells, {label} "
                         f"= {values[label]:.6g}, h/d = {values['depth']:.4f}, mdot* = "
                         f"{values['mdot']:.4f}, folds {len(record.of_kind('fold'))}, "
@@ -189,11 +192,15 @@ def _trace(args: argparse.Namespace, kw: dict, defining: dict, state: str) -> in
             table.close()
     record = result.record
     status = EXIT_INTERRUPTED if result.interrupted else EXIT_FAILED if result.failed \
-        else EXIT_DONE
+        else EXIT_DONE if result.completed else EXIT_INCOMPLETE
+    resumable = f" (--resume continues from {state})" if Path(state).is_file() else ""
     if result.error is not None:
-        resumable = f" (--resume continues from {state})" if Path(state).is_file() else ""
         print(f"\ngranflow branch: stopped early: {result.reason} {_where(args)}; "
               f"{record.points} points kept in {args.out}{resumable}", file=sys.stderr)
+    elif status == EXIT_INCOMPLETE:        # --max-points: not the branch asked for
+        print(f"granflow branch: stopped after {record.points} points (--max-points) at "
+              f"{label} = {last[label]:.6g}, before --to {args.upper:g}; {record.points} points "
+              f"kept in {args.out}{resumable}", file=sys.stderr)
     progress.done()
     reason = result.reason or record.end
     estimate = result.estimate

@@ -3,8 +3,10 @@ analytic theory, the explicit locked flow and the regime atlas (one module per s
 they share in :mod:`.options`).
 
 Exit status: 0 done; 1 the run failed or there is no steady state (the reason on stderr, and
-in the JSON with --json); 2 bad input (the option or file is named); 130 interrupted by Ctrl-C
-or kill (what was kept is listed); 141 stdout closed by its reader (``| head``), quietly.
+in the JSON with --json); 2 bad input (the option or file is named); 3 incomplete: stopped at a
+limit of its options (branch --max-points) before the end asked for (where, on stderr); 130
+interrupted by Ctrl-C or kill (what was kept is listed); 141 stdout closed by its reader
+(``| head``), quietly.
 Every output goes through :mod:`granflow_fem.io`; see docs/cli.md."""
 
 from __future__ import annotations
@@ -333,8 +335,9 @@ def _quiet_broken_pipe() -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; the exit status is 0 done, 1 failed (the reason on stderr),
-    2 bad input (the option or file named), 130 interrupted (what was kept on stderr), 141
-    stdout closed by its reader.
+    2 bad input (the option or file named), 3 stopped at an option's limit before the end
+    (where, on stderr), 130 interrupted (what was kept on stderr), 141 stdout closed by its
+    reader.
 
     As the ``granflow`` command (no ``argv``) the process then ends at once: every output is
     closed and synced, and the interpreter's shutdown (MPI/PETSc finalization, where a signal

@@ -2,8 +2,10 @@
 input checks, the exit statuses and the failure of a run.
 
 Exit status: 0 done; 1 the run failed or there is no steady state (the reason on stderr, and
-in the JSON with --json); 2 bad input (the option or file is named); 130 interrupted by Ctrl-C
-or kill (what was kept is listed); 141 stdout closed by its reader (``| head``), quietly."""
+in the JSON with --json); 2 bad input (the option or file is named); 3 incomplete: stopped at a
+limit of its options (branch --max-points) before the end asked for (where, on stderr); 130
+interrupted by Ctrl-C or kill (what was kept is listed); 141 stdout closed by its reader
+(``| head``), quietly."""
 
 from __future__ import annotations
 
@@ -114,7 +116,8 @@ def _varied(args: argparse.Namespace) -> list[str]:
 
 
 # --- exit statuses and failures -----------------------------------------------------------------
-EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_PIPE = 0, 1, 2, 130, 141
+EXIT_DONE, EXIT_FAILED, EXIT_INPUT, EXIT_INCOMPLETE = 0, 1, 2, 3
+EXIT_INTERRUPTED, EXIT_PIPE = 130, 141
 MAX_CELLS = 20000      # mesh cells accepted (a steady state on 8000 P2 cells: 0.42 GB, 5 min)
 MAX_DEPTH = 1e4        # h/d, hold-up and feed bound: the transient calls deeper layers runaway
 MAX_STEPS = 100000     # time steps of one transient run

@@ -485,9 +485,11 @@ class Integrator:
                 on_step(rec)
             why = "steady" if until_steady and self.is_steady(rate, steady_tol) else \
                 (stop() if stop else None)
-            if why or interrupt_pending():       # ts.solve's section raises the interrupt
+            if why:
                 state["reason"] = why
                 ts_.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
+            if interrupt_pending():          # the last step: ts.solve's section raises it
+                ts_.setMaxSteps(k)
 
         ts.setMonitor(monitor)
         x.array[:] = self.history[-1][1]

@@ -1,0 +1,95 @@
+"""Signals at deterministic points of a run (issue 20): SIGINT/SIGTERM sent from inside a PETSc
+solve's Python callback (a SNES Jacobian or residual, the TS's) end the run at once with exit
+130 -- the solve is not taken for a failed Newton solve and retried -- and the sections of
+:mod:`granflow_fem.core.signals` raise a deferred interrupt where they end."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from granflow_fem.core.signals import defer_interrupt, deferred_interrupt, interrupt_pending
+
+# granflow's main in a new process; the k-th call of BorderedSystem.METHOD (a callback of the
+# SNES or TS solve) sends SIG to the process itself; the calls of METHOD after it are counted
+_SIGNALLED = """
+import os, sys
+from granflow_fem.app import main as cli
+from granflow_fem.solvers import bordered
+method, k, sig = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+original, calls = getattr(bordered.BorderedSystem, method), [0]
+def wrapper(self, *args, **kwargs):
+    calls[0] += 1
+    if calls[0] == k:
+        os.kill(os.getpid(), sig)
+    return original(self, *args, **kwargs)
+setattr(bordered.BorderedSystem, method, wrapper)
+status = cli.main(sys.argv[4:])
+print(f"calls after the signal: {calls[0] - k}", file=sys.stderr)
+sys.exit(status)
+"""
+
+
+def _signalled(method: str, k: int, sig: int, argv: list[str]) -> tuple[int, str, int]:
+    """(exit status, stderr, calls of ``method`` after the signal) of ``granflow argv``."""
+    run = subprocess.run([sys.executable, "-c", _SIGNALLED, method, str(k), str(sig), *argv],
+                         capture_output=True, text=True, timeout=300)
+    after = int(run.stderr.rsplit("calls after the signal: ", 1)[1].split()[0])
+    return run.returncode, run.stderr, after
+
+
+@pytest.mark.parametrize("method, sig", [("_snes_J", signal.SIGINT),
+                                         ("_snes_F", signal.SIGTERM)])
+def test_a_signal_inside_a_newton_solve_ends_the_run_at_once(method, sig) -> None:
+    """On 400 cells the steady solve marches from a cold start through several Newton solves;
+    a signal in the second callback ends it after the iteration under way: no further
+    Jacobian (the interrupt taken for a failed solve was retried, for 36-46 s on 6000 cells)."""
+    code, err, after = _signalled(method, 2, sig, ["steady", "--depth", "9.89", "--cells",
+                                                   "400"])
+    assert code == 130, err
+    assert "interrupted before a result; nothing was written" in err
+    assert "Traceback" not in err and "PETSC ERROR" not in err
+    assert after <= (0 if method == "_snes_J" else 2), err
+
+
+@pytest.mark.parametrize("scheme", ["bdf2", "ts-bdf"])
+def test_a_signal_inside_a_time_step_keeps_the_rows_and_the_state(tmp_path, scheme) -> None:
+    """SIGTERM in the 30th Jacobian of a transient (our BDF2 or PETSc's TS): exit 130 naming
+    the kept CSV, whose rows are whole, one per step taken.  BDF2 stops in the Newton
+    iteration under way, PETSc's TS after the step under way (its Newton iterations and
+    retries: 11 Jacobians), where it went on to t~ = 40 (200 more)."""
+    table = tmp_path / "run.csv"
+    code, err, after = _signalled("jacobian", 30, signal.SIGTERM, [
+        "transient", "--holdup", "5", "--t-final", "40", "--cells", "40", "--scheme", scheme,
+        "--csv", str(table)])
+    assert code == 130, err
+    assert f"kept {table}" in err and "Traceback" not in err and "PETSC ERROR" not in err
+    assert after <= (1 if scheme == "bdf2" else 20), err
+    rows = table.read_text().splitlines()
+    assert len(rows) >= 2 and all(len(r.split(",")) == len(rows[0].split(",")) for r in rows)
+    steps = int(err.split(" steps; kept")[0].rsplit("after ", 1)[1])
+    assert steps == len(rows) - 1
+
+
+def test_a_section_raises_a_deferred_interrupt_where_it_ends() -> None:
+    """Outside a section the handler interrupts at once; inside one the interrupt waits for the
+    outermost section's end, also where the section raises (then from that error)."""
+    assert not defer_interrupt() and not interrupt_pending()
+    with pytest.raises(KeyboardInterrupt):
+        with deferred_interrupt():
+            with deferred_interrupt():
+                assert defer_interrupt() and interrupt_pending()
+            assert interrupt_pending()              # the inner end is not the outermost
+    assert not interrupt_pending()
+    with pytest.raises(KeyboardInterrupt) as caught:
+        with deferred_interrupt():
+            defer_interrupt()
+            raise ValueError("a solve the interrupt stopped")
+    assert isinstance(caught.value.__cause__, ValueError)
+    with pytest.raises(ValueError):                # no interrupt: the error goes on
+        with deferred_interrupt():
+            raise ValueError("a failure")
+    assert not interrupt_pending()
