@@ -21,7 +21,13 @@ Cases
              cache       an unwritable HOME or XDG_CACHE_HOME: the run works, one line says
                          where it compiles;
              paths       names too long, folders for files and files for folders, parents
-                         that cannot be made: exit 2 naming the option; a missing folder made.
+                         that cannot be made: exit 2 naming the option; a missing folder made;
+             signals     SIGINT/SIGTERM sent from inside a PETSc solve's Python callback (a
+                         SNES Jacobian or residual of steady, transient with BDF2 and PETSc's
+                         TS, branch, atlas): 130 without a further Newton iteration; random
+                         kills of a transient with every output and of 1500- and 6000-cell
+                         steady solves, branches and atlases: 130 within INTERRUPT_S; a branch
+                         stopped by --max-points: exit 3 saying where.
     answers  (issue 20, items 7-14) solver options at the ends of their range (--nev up to and
              beyond its limit) and selectors at extreme magnitudes (--near-mdot +-1e300, 1e17)
              keep the answer or are refused naming the option; sweep values that differ in
@@ -76,7 +82,7 @@ SEED = 20261215
 CELLS = ["--cells", "20"]
 BAD = ["nan", "inf", "-1", "0", "1e-300", "1e300", "abc"]
 CASE_TIME = 90          # s before an in-process case is called a hang
-EXIT_OK = {0, 1, 2}
+EXIT_OK = {0, 1, 2, 3}
 START_UP = 0.2          # s: signals before granflow's handlers are in place (Python start-up,
                         # ~0.05 s) have their default effect; kills come later
 
@@ -145,7 +151,7 @@ def judge_output(o: Outcome, out: str, err: str, bad_input: bool = False) -> Non
             o.problems.append(f"false success: non-finite {bad or 'points'}")
         if bad_input:
             o.problems.append("false success: bad input accepted")
-    elif o.status in (1, 2):
+    elif o.status in (1, 2, 3):
         lines = err.strip().splitlines()
         if not lines or not lines[-1].startswith(f"granflow {o.command}"):
             o.problems.append("failure without a reason")
@@ -424,7 +430,7 @@ def jit_case(tmp: Path) -> Outcome:
 # Subprocess cases over the outputs of a run: collisions of outputs and their companions,
 # refused runs that must change no file, two runs on one output, a full disk (a 1 MiB tmpfs,
 # where mount works), an unwritable HOME or JIT cache, and output paths the file system refuses.
-OUTPUT_GROUPS = ("collisions", "refused", "concurrency", "enospc", "cache", "paths")
+OUTPUT_GROUPS = ("collisions", "refused", "concurrency", "enospc", "cache", "paths", "signals")
 SHORT = ["transient", "--holdup", "2", "--t-final", "0.5", *CELLS]
 LONG = ["transient", "--holdup", "5", "--t-final", "100", "--dt-max", "0.01", *CELLS]
 
@@ -717,9 +723,127 @@ def path_cases(tmp: Path) -> list[Outcome]:
     return cases
 
 
+# granflow's main in a new process; the k-th call of BorderedSystem.METHOD (a callback of a
+# PETSc solve) sends SIG to the process; the calls of METHOD after it are counted on stderr
+SIGNALLED = """
+import os, sys
+from granflow_fem.app import main as cli
+from granflow_fem.solvers import bordered
+method, k, sig = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+original, calls = getattr(bordered.BorderedSystem, method), [0]
+def wrapper(self, *args, **kwargs):
+    calls[0] += 1
+    if calls[0] == k:
+        os.kill(os.getpid(), sig)
+    return original(self, *args, **kwargs)
+setattr(bordered.BorderedSystem, method, wrapper)
+status = cli.main(sys.argv[4:])
+print(f"calls after the signal: {calls[0] - k}", file=sys.stderr)
+sys.exit(status)
+"""
+INTERRUPT_S = 2.0       # s from a SIGINT/SIGTERM to the exit (a Newton iteration, one step)
+TRANSIENT_ALL = ["transient", "--holdup", "5", "--t-final", "60", "--cells", "40", "--csv",
+                 "{o}.csv", "--checkpoint", "{o}.npz", "--checkpoint-every", "3", "--xdmf",
+                 "{o}.xdmf", "--every", "4"]
+ATLAS_SMALL = ["atlas", "--from", "14", "--to", "15", "--cells", "20", "--seeds", "2",
+               "--kinds", "depth_fold", "--out", "{o}"]
+
+
+def signalled_case(folder: Path, argv: list[str], method: str, k: int, sig: signal.Signals,
+                   after: int) -> Outcome:
+    """A signal from inside the k-th ``method`` callback: exit 130, at most ``after`` further
+    calls (the solve under way), no traceback."""
+    o = Outcome("signals", argv[0], argv[1:] + [f"(signal {sig.name} in {method} #{k})"])
+    t0 = time.perf_counter()
+    try:
+        run = subprocess.run([sys.executable, "-c", SIGNALLED, method, str(k), str(int(sig)),
+                              *argv], capture_output=True, text=True, cwd=folder, timeout=300)
+    except subprocess.TimeoutExpired:
+        o.problems.append("hang")
+        return o
+    o.seconds, o.status, err = time.perf_counter() - t0, run.returncode, run.stderr
+    o.signals.append((sig.name, o.status))
+    calls = int(err.rsplit("calls after the signal: ", 1)[-1].split()[0]) \
+        if "calls after the signal: " in err else None
+    if "Traceback" in err or "PETSC ERROR" in err or o.status < 0:
+        o.problems.append(f"traceback or crash (exit {o.status}): {err.strip()[-300:]!r}")
+    elif o.status != 130:
+        o.problems.append(f"bad exit {o.status} after {sig.name}: {err.strip()[-200:]!r}")
+    elif calls is None or calls > after:
+        o.problems.append(f"the run went on: {calls} calls of {method} after the signal")
+    elif not ("kept" in err or "nothing was written" in err):
+        o.problems.append("interrupted without saying what was kept")
+    return o
+
+
+def random_interrupt(rng: random.Random, folder: Path, argv: list[str], lo: float,
+                     hi: float) -> Outcome:
+    """SIGINT or SIGTERM at U(lo, hi) s after the start: 0 (it had finished) or 130 within
+    INTERRUPT_S, no traceback or crash."""
+    stem = f"r{rng.randrange(10 ** 9)}"
+    argv = [a.replace("{o}", stem) for a in argv]
+    o = Outcome("signals", argv[0], argv[1:])
+    sig = rng.choice([signal.SIGINT, signal.SIGTERM])
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([*GRANFLOW, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=folder)
+    time.sleep(rng.uniform(lo, hi))
+    proc.send_signal(sig)
+    sent = time.perf_counter()
+    try:
+        _, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        o.problems.append("hang")
+        return o
+    latency = time.perf_counter() - sent
+    o.seconds, o.status = time.perf_counter() - t0, proc.returncode
+    o.signals.append((sig.name, o.status))
+    if "Traceback" in err or "PETSC ERROR" in err or "Exception ignored" in err \
+            or o.status < 0:
+        o.problems.append(f"traceback or crash (exit {o.status}) after {sig.name}: "
+                          f"{err.strip()[-300:]!r}")
+    elif o.status not in (0, 130):
+        o.problems.append(f"bad exit {o.status} after {sig.name}: {err.strip()[-200:]!r}")
+    elif o.status == 130 and latency > INTERRUPT_S:
+        o.problems.append(f"slow interrupt: {latency:.1f} s from {sig.name} to the exit")
+    return o
+
+
+def signal_cases(tmp: Path) -> list[Outcome]:
+    """Signals inside PETSc's callbacks, random kills and a branch stopped by --max-points."""
+    folder = fresh(tmp, "signals")
+    rng = random.Random(SEED + 20)
+    steady = ["steady", "--depth", "9.89", "--cells", "400"]
+    transient = ["transient", "--holdup", "5", "--t-final", "40", "--cells", "40", "--csv",
+                 "s.csv"]
+    branch = ["branch", "--from", "3.5", "--to", "8", "--cells", "40", "--out", "b.csv"]
+    cases = [signalled_case(folder, steady, "_snes_J", 2, signal.SIGINT, 0),
+             signalled_case(folder, steady, "_snes_F", 2, signal.SIGTERM, 2),
+             signalled_case(folder, transient, "jacobian", 30, signal.SIGTERM, 1),
+             signalled_case(folder, transient + ["--scheme", "ts-bdf"], "jacobian", 30,
+                            signal.SIGINT, 20),
+             signalled_case(folder, branch, "_snes_J", 20, signal.SIGINT, 0),
+             signalled_case(folder, [a.replace("{o}", "a") for a in ATLAS_SMALL], "_snes_J", 5,
+                            signal.SIGTERM, 0)]
+    for argv, lo, hi, n in ((TRANSIENT_ALL, 0.8, 3.0, 12),
+                            (["steady", "--depth", "9.89", "--cells", "1500"], 0.8, 3.0, 12),
+                            (["steady", "--depth", "9.89", "--cells", "6000"], 1.2, 3.0, 6),
+                            (branch[:-1] + ["{o}.csv"], 1.0, 5.0, 6),
+                            (ATLAS_SMALL, 1.0, 6.0, 6)):
+        cases += [random_interrupt(rng, folder, argv, lo, hi) for _ in range(n)]
+    stopped = output_case("signals", ["branch", "--from", "3", "--to", "3.5", *CELLS,
+                                      "--max-points", "2", "--out", "mp.csv"], 3, folder,
+                          check=lambda err: None if "stopped after 2 points (--max-points) at "
+                          "depth = " in err and len((folder / "mp.csv").read_text().splitlines())
+                          == 3 else f"no line saying where it stopped, or rows lost: {err!r}")
+    return cases + [stopped]
+
+
 OUTPUT_CASES = {"collisions": collision_cases, "refused": refused_cases,
                 "concurrency": concurrency_cases, "enospc": enospc_cases, "cache": cache_cases,
-                "paths": path_cases}
+                "paths": path_cases, "signals": signal_cases}
 
 
 def sweep_cases(tmp: Path) -> list[Outcome]:
@@ -915,12 +1039,13 @@ def report(outcomes: list[Outcome], seconds: float) -> str:
              "Generated by `python benchmarks/redteam.py` (seed "
              f"{SEED}); {len(outcomes)} cases in {seconds:.0f} s.  The contract is in "
              "docs/cli.md: exit 0 done, 1 failed with the reason, 2 bad input naming the "
-             "option or file, 130 interrupted with what was kept.", "",
+             "option or file, 3 stopped at an option's limit saying where, 130 interrupted "
+             "with what was kept.", "",
              "| category | subcommand | cases | tracebacks | hangs | false successes | "
-             "lost rows | other | exit 0/1/2/130 |", "|---|---|---|---|---|---|---|---|---|"]
+             "lost rows | other | exit 0/1/2/3/130 |", "|---|---|---|---|---|---|---|---|---|"]
     for cat, cmd in groups:
         rows = [o for o in outcomes if (o.category, o.command) == (cat, cmd)]
-        statuses = "/".join(str(sum(o.status == s for o in rows)) for s in (0, 1, 2, 130))
+        statuses = "/".join(str(sum(o.status == s for o in rows)) for s in (0, 1, 2, 3, 130))
         lines.append(f"| {cat} | {cmd} | {len(rows)} | {count(rows, 'traceback')} | "
                      f"{count(rows, 'hang')} | {count(rows, 'false success')} | "
                      f"{count(rows, 'lost rows')} | {other(rows)} | {statuses} |")

@@ -22,6 +22,7 @@ from granflow_fem.chute.transient import Transient
 from granflow_fem.io.xdmf import read_profile_series
 from granflow_fem.discretize.model import ChuteModel
 from granflow_fem.solvers.timestep import StepPolicy
+from granflow_fem.solvers.stability import verdict
 
 CELLS = ["--cells", "60"]
 TRANSIENT_KEYS = {"t_final", "steps", "rejected_steps", "depth", "mdot", "steady", "mass_error"}
@@ -182,6 +183,12 @@ def test_stability_json_against_dense_eigenvalues(coarse, capsys, settled_flow,
     assert np.max(dense.real) == pytest.approx(data["growth_rate"], abs=1e-7)
     for lam in eig:
         assert np.min(np.abs(dense - lam)) < 1e-7 * max(1.0, abs(lam))
+    # the verdict's accuracy bounds the distance to dense QZ's rightmost; within it of zero a
+    # growth rate has no resolved sign: "marginal", not a guessed 1 or 0
+    accuracy = data["growth_accuracy"]
+    assert abs(np.max(dense.real) - data["growth_rate"]) <= accuracy < abs(data["growth_rate"])
+    assert [verdict(g, accuracy) for g in (-accuracy / 2, accuracy / 2, 2 * accuracy)] == \
+        ["marginal", "marginal", False]
 
 
 @pytest.mark.parametrize("relax", [None, 10.0])

@@ -50,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     """Solve the steady state and print its rightmost eigenvalues."""
     from ..chute.transient import Transient
     from ..discretize.model import ChuteModel
+    from ..solvers.stability import verdict
 
     chute, sol = _steady_state(args, check=((args.nev < 1,
                                              f"nev = {args.nev} must be at least 1"),))
@@ -66,7 +67,9 @@ def run(args: argparse.Namespace) -> int:
         flow.settle()
     sigma = _growth_rates(flow, args.nev)
     v = sol.values
-    out = dict(growth_rate=float(sigma[0].real), stable=bool(sigma[0].real < 0),
+    out = dict(growth_rate=float(sigma[0].real), stable=verdict(sigma[0].real,
+                                                                flow.growth_accuracy),
+               growth_accuracy=flow.growth_accuracy,
                eigenvalues=[{"real": float(s.real), "imag": float(s.imag)} for s in sigma],
                depth=v["depth"], holdup=v["holdup"], mdot=v["mdot"],
                chute="fed" if fed else "closed", relax=args.relax,

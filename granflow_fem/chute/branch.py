@@ -19,6 +19,7 @@ from ..core.signals import deferred_interrupt
 from ..discretize.model import TOL_CELLS, Discretization
 from ..physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ..solvers.continuation import Event, Point, save_checkpoint
+from ..solvers.stability import verdict
 from .metadata import run_metadata
 from .refine import BranchMarks, branch_change, refine
 from .steady import SteadyStates
@@ -81,9 +82,11 @@ class BranchRecorder:
 
 def branch_growth(chute, parameter: str = "depth", hold: str | None = None,
                   relax: float | None = None) -> Callable[[np.ndarray], dict]:
-    """X -> growth_rate (rightmost Re sigma, unit sqrt(g cos theta/d)) and stable (1/0) of a
-    point of ``chute``'s branch in ``parameter``: the closed chute (H fixed), or with ``relax``
-    the fed chute of MODEL.md 5c with that relaxation length."""
+    """X -> growth_rate (rightmost Re sigma, unit sqrt(g cos theta/d)) and stable (1/0, or
+    "marginal" where the growth rate is within the eigen solve's accuracy of zero:
+    :func:`~granflow_fem.solvers.stability.verdict`) of a point of ``chute``'s branch in
+    ``parameter``: the closed chute (H fixed), or with ``relax`` the fed chute of MODEL.md 5c
+    with that relaxation length."""
     flow = Transient(chute.model, fed=relax is not None)
     if relax is not None:
         flow.set_feed(0.0, relax)
@@ -91,7 +94,8 @@ def branch_growth(chute, parameter: str = "depth", hold: str | None = None,
 
     def growth(X: np.ndarray) -> dict:
         sigma = growth_rate(flow, system.set, X)
-        return {"growth_rate": sigma, "stable": int(sigma < 0)}
+        stable = verdict(sigma, flow.growth_accuracy)
+        return {"growth_rate": sigma, "stable": stable if stable == "marginal" else int(stable)}
 
     return growth
 

@@ -28,7 +28,7 @@ from ..core.files import atomic_savez
 from ..core.parameters import StateValues, metadata_changes
 from ..core.signals import deferred_interrupt
 from ..discretize.model import ChuteModel
-from ..solvers.stability import rightmost
+from ..solvers.stability import resolution, rightmost
 from ..solvers.timestep import SCHEMES, Integrator, Record, RunResult, StepPolicy
 from .metadata import run_metadata
 
@@ -65,6 +65,7 @@ class Transient:
                  feed: Callable[[float], float] | None = None, relax: float = 10.0) -> None:
         self.model, self.fed, self.feed = model, fed, feed
         self.steps = 0        # steps accepted since the run's start (kept by a checkpoint)
+        self.growth_accuracy: float | None = None    # of the last growth_rates: resolution()
         S, G = model.scalars, model.constraints
         scalars = [S[name] for name, _ in model.closure]
         constraints = [G[name] for _, name in model.closure]
@@ -244,11 +245,13 @@ class Transient:
     # --- stability ------------------------------------------------------------------------
     def growth_rates(self, nev: int = 6, target: float = 0.05) -> np.ndarray:
         """Rightmost eigenvalues of the current (steady) state; for a fed chute the feed is
-        set to the state's own mdot*, so that the state is steady under flow-rate control."""
+        set to the state's own mdot*, so that the state is steady under flow-rate control.
+        ``growth_accuracy`` is then the smallest |Re sigma| the solve resolves."""
         if self.fed:
             self.set_feed(self.model.evaluate()["mdot"])
         J, M = self.integrator.linearization()
         try:
+            self.growth_accuracy = resolution(J, M)
             return rightmost(J, M, nev=nev, target=target)
         finally:
             J.destroy()

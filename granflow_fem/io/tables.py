@@ -47,7 +47,10 @@ def read_csv_columns(path: Path | str, option: str) -> dict[str, np.ndarray]:
 
 
 def fmt(x) -> str | int:
-    """A CSV cell: integers and booleans as integers, numbers with 12 significant digits."""
+    """A CSV cell: integers and booleans as integers, numbers with 12 significant digits, a
+    word (a verdict: "marginal") as it is."""
+    if isinstance(x, str):
+        return x
     if isinstance(x, (bool, np.bool_, numbers.Integral)):
         return int(x)
     return f"{float(x):.12g}"

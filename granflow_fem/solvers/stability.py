@@ -22,6 +22,7 @@ from .bordered import mumps_options, unprefixed_options
 NEV_SHARE = 0.25        # max_nev: the share of the unknowns with a rate
 FINITE_LIMIT = 1e3      # |sigma| <= FINITE_LIMIT ||J||/||M||: a finite eigenvalue
 RESIDUAL_TOL = 1e-8     # relative residual of a reported eigenpair
+EIGEN_TOL = 1e-10       # SLEPc's convergence tolerance of rightmost
 
 
 def _rate_rows(M: PETSc.Mat) -> int:
@@ -40,8 +41,25 @@ def max_nev(M: PETSc.Mat) -> int:
     return max(1, int(NEV_SHARE * _rate_rows(M)))
 
 
+def resolution(J: PETSc.Mat, M: PETSc.Mat, tol: float = EIGEN_TOL) -> float:
+    """The smallest |Re sigma| that :func:`rightmost` with tolerance ``tol`` tells from zero:
+    tol ||J||/||M|| (infinity norms), its tolerance relative to the scale of the finite
+    spectrum (which lies within a few tens of that ratio).  At a fold of a branch an
+    eigenvalue crosses zero; a growth rate within this of zero has no resolved sign."""
+    return tol * J.norm(PETSc.NormType.INFINITY) / M.norm(PETSc.NormType.INFINITY)
+
+
+def verdict(growth: float, accuracy: float) -> bool | str:
+    """The stability a growth rate (rightmost Re sigma) shows: True (stable) below -accuracy,
+    False (unstable) above accuracy, else "marginal" (its sign not resolved:
+    :func:`resolution`)."""
+    if abs(growth) <= accuracy:
+        return "marginal"
+    return growth < 0
+
+
 def rightmost(J: PETSc.Mat, M: PETSc.Mat, nev: int = 6, target: float = 0.05,
-              tol: float = 1e-10) -> np.ndarray:
+              tol: float = EIGEN_TOL) -> np.ndarray:
     """The ``nev`` finite eigenvalues sigma of J x = sigma (-M) x nearest ``target``, sorted by
     decreasing real part (the first is the growth rate of the least stable mode).
 
