@@ -771,7 +771,7 @@ def signalled_case(folder: Path, argv: list[str], method: str, k: int, sig: sign
         o.problems.append(f"bad exit {o.status} after {sig.name}: {err.strip()[-200:]!r}")
     elif calls is None or calls > after:
         o.problems.append(f"the run went on: {calls} calls of {method} after the signal")
-    elif not ("kept" in err or "nothing was written" in err):
+    elif not any(w in err for w in ("kept", "nothing was written", "so far are in")):
         o.problems.append("interrupted without saying what was kept")
     return o
 
