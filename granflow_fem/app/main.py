@@ -40,8 +40,9 @@ _READY = False               # main() has started the subcommand (before: start-
 
 def _on_signal(signum: int, frame) -> None:
     """SIGINT/SIGTERM: end the run as Ctrl-C does, once (a second signal is ignored while the
-    outputs are closed and the summary written), once the file being written, if any, is
-    whole (:mod:`granflow_fem.core.signals`).  During start-up (imports of compiled
+    outputs are closed and the summary written), once the file being written or the PETSc
+    solve under way, if any, has come to a safe end (the end of the write, of the Newton
+    iteration: :mod:`granflow_fem.core.signals`).  During start-up (imports of compiled
     modules, where a KeyboardInterrupt can crash the interpreter at exit) exit at once:
     nothing has been computed."""
     if not _READY:

@@ -333,7 +333,7 @@ def _integrate(args: argparse.Namespace, data: dict | None, opened: contextlib.E
                        until_steady=args.until_steady, steady_tol=args.steady_tol,
                        policy=policy, on_step=on_step, max_steps=MAX_STEPS)
         reason = res.reason
-        if _SIGNALS:       # the interrupt hit a Newton solve, which counted it as a failure
+        if _SIGNALS:       # a signal arrived: interrupted, whatever the solver made of it
             res, reason, status = None, "interrupted", EXIT_INTERRUPTED
     except BaseException as err:
         if not _interrupted(err):
