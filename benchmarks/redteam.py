@@ -454,12 +454,14 @@ def output_case(category: str, argv: list[str], expect: int, folder: Path,
         o.problems.append("hang")
         return o
     o.seconds, o.status, err = time.perf_counter() - t0, run.returncode, run.stderr
+    # the reason, without the progress line a run longer than 30 s writes off a terminal
+    reason = [line for line in err.strip().splitlines() if not line.startswith(f"{argv[0]}: ")]
     if "Traceback" in err or "PETSC ERROR" in err or o.status < 0:
         o.problems.append(f"traceback or crash (exit {o.status}): {err.strip()[-300:]!r}")
     elif o.status != expect:
         o.problems.append(f"bad exit {o.status}, want {expect}: {err.strip()[-200:]!r}")
-    elif o.status in (1, 2) and not (len(err.strip().splitlines()) == 1 and
-                                     err.startswith(f"granflow {argv[0]}")):
+    elif o.status in (1, 2) and not (len(reason) == 1 and reason[0].startswith(
+            f"granflow {argv[0]}")):
         o.problems.append(f"failure without a one-line reason: {err.strip()[-300:]!r}")
     if leftovers(folder):
         o.problems.append(f"left {leftovers(folder)}")
