@@ -3,8 +3,10 @@ analytic theory, the explicit locked flow and the regime atlas (one module per s
 they share in :mod:`.options`).
 
 Exit status: 0 done; 1 the run failed or there is no steady state (the reason on stderr, and
-in the JSON with --json); 2 bad input (the option or file is named); 130 interrupted by Ctrl-C
-or kill (what was kept is listed); 141 stdout closed by its reader (``| head``), quietly.
+in the JSON with --json); 2 bad input (the option or file is named); 3 incomplete: stopped at a
+limit of its options (branch --max-points) before the end asked for (where, on stderr); 130
+interrupted by Ctrl-C or kill (what was kept is listed); 141 stdout closed by its reader
+(``| head``), quietly.
 Every output goes through :mod:`granflow_fem.io`; see docs/cli.md."""
 
 from __future__ import annotations
@@ -38,8 +40,9 @@ _READY = False               # main() has started the subcommand (before: start-
 
 def _on_signal(signum: int, frame) -> None:
     """SIGINT/SIGTERM: end the run as Ctrl-C does, once (a second signal is ignored while the
-    outputs are closed and the summary written), once the file being written, if any, is
-    whole (:mod:`granflow_fem.core.signals`).  During start-up (imports of compiled
+    outputs are closed and the summary written), once the file being written or the PETSc
+    solve under way, if any, has come to a safe end (the end of the write, of the Newton
+    iteration: :mod:`granflow_fem.core.signals`).  During start-up (imports of compiled
     modules, where a KeyboardInterrupt can crash the interpreter at exit) exit at once:
     nothing has been computed."""
     if not _READY:
@@ -138,6 +141,7 @@ def _start(argv: list[str], process: bool = False) -> argparse.Namespace:
     _READY = False
     for s in _STOP:
         signal.signal(s, _on_signal)
+        signal.siginterrupt(s, False)   # C code's system calls resume after the handler
     signal.signal(signal.SIGPIPE, signal.SIG_IGN)     # a closed pipe: BrokenPipeError
     argv, petsc = _petsc_options(argv)
     args = build_parser().parse_args(_negative_values(argv))     # --help, --version: stdout
@@ -332,8 +336,9 @@ def _quiet_broken_pipe() -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; the exit status is 0 done, 1 failed (the reason on stderr),
-    2 bad input (the option or file named), 130 interrupted (what was kept on stderr), 141
-    stdout closed by its reader.
+    2 bad input (the option or file named), 3 stopped at an option's limit before the end
+    (where, on stderr), 130 interrupted (what was kept on stderr), 141 stdout closed by its
+    reader.
 
     As the ``granflow`` command (no ``argv``) the process then ends at once: every output is
     closed and synced, and the interpreter's shutdown (MPI/PETSc finalization, where a signal
@@ -404,6 +409,8 @@ def _status(argv: list[str], started: list[argparse.Namespace], process: bool = 
             except BrokenPipeError:
                 return _quiet_broken_pipe()
             except Failed as err:
+                if _SIGNALS:           # a failure the interrupt caused (a cut write, a solve)
+                    raise KeyboardInterrupt from err
                 if args.json and err.result is not None:
                     emit(err.result, True)
                 print(f"granflow {args.command}: {err} {_where(args)}", file=sys.stderr)
@@ -414,7 +421,9 @@ def _status(argv: list[str], started: list[argparse.Namespace], process: bool = 
                 if not _quiet_rank():
                     print(f"granflow {args.command}: error: {err}", file=sys.stderr)
                 return EXIT_INPUT
-            except MemoryError:
+            except MemoryError as err:
+                if _SIGNALS:
+                    raise KeyboardInterrupt from err
                 print(f"granflow {args.command}: out of memory; use fewer --cells",
                       file=sys.stderr)
                 return EXIT_FAILED
@@ -433,9 +442,9 @@ def _status(argv: list[str], started: list[argparse.Namespace], process: bool = 
               file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
-        _READY = False
-        for s, handler in previous.items():
+        for s, handler in previous.items():   # first: a signal now must not end the exit
             signal.signal(s, signal.SIG_IGN if process else handler)
+        _READY = False
 
 
 if __name__ == "__main__":
