@@ -1,12 +1,13 @@
 # granflow_fem: every set-up step lives here, so that a fresh machine, CI and the Dockerfile run
-# the same commands.  `make demo` runs the main demo, `make test` the test suite; both create
-# (or reuse) the virtual environment .venv first, with the exact versions of constraints.txt.
+# the same commands.  `make demo` runs the main demo, `make test` the test suite, `make verify`
+# the slow verifications it leaves out (tests marked `verify`); each creates (or reuses) the
+# virtual environment .venv first, with the exact versions of constraints.txt.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test demos bench bench-sweep docker-check constraints clean
+.PHONY: venv demo test verify demos bench bench-sweep docker-check constraints clean
 
 venv: $(STAMP)
 
@@ -26,6 +27,11 @@ demos: venv
 
 test: venv
 	$(BIN)/python -m pytest
+
+# the tests marked `verify` (pyproject.toml), spread test by test over the cores: the demos
+# are one file
+verify: venv
+	$(BIN)/python -m pytest -m verify --dist load
 
 # work-precision benchmarks against the exact model, the collocation peer and AUTO-07p (issues
 # 5, 9, 12), the atlas against AUTO-07p's two-parameter continuation (issue 23) and the friction

@@ -184,6 +184,7 @@ def _curves(out: Path) -> list:
     return [json.loads(f.read_text())["curves"] for f in sorted((out / "tasks").glob("*.json"))]
 
 
+@pytest.mark.verify       # three sweeps on MPI ranks; one sweep: test_reliable_answers
 @pytest.mark.skipif(not MPIEXEC.exists(), reason="no mpiexec next to the interpreter")
 def test_sweep_on_two_ranks_and_resume(tmp_path) -> None:
     """Two ranks share the tasks and give the one-rank results; a sweep with a task lost

@@ -1,4 +1,7 @@
-"""granflow_fem.figures: the plotting pieces (no solves; a synthetic S-shaped branch)."""
+"""granflow_fem.figures: the plotting pieces, on a synthetic S-shaped branch (no solves), against
+what was put in: the stable and unstable runs of its mask (dashed where unstable), the marks,
+arrows and labels drawn where the branch puts them, and the CSV, PNG and XDMF marks series
+reading back the branch's own values (to 1e-11)."""
 
 from pathlib import Path
 

@@ -53,6 +53,7 @@ def test_fitted_vertex_sits_on_the_yield_surface():
     assert m.evaluate()["depth"] == pytest.approx(DEPTH, rel=1e-12)
 
 
+@pytest.mark.verify       # 200-1600 cells; the fitted vertex, the smooth branch: the tests above
 def test_fitted_mesh_converges_at_order_three_to_the_same_limit():
     cells = (200, 400, 800, 1600)
     fitted = {n: _mdot(_solved(n, fit=True)) for n in cells}
@@ -91,6 +92,7 @@ def test_yield_vertices_are_checked():
         fitted(thin)
 
 
+@pytest.mark.verify       # atlas --mesh-check at 40 and 80 cells; cusps on a fitted mesh: below
 def test_cusp_mesh_check_converges(tmp_path, capsys):
     """The two cusps of the fold curve at e = 0.9133 (docs/atlas.md), located again on fitted
     meshes (``atlas --mesh-check``): the change N -> 2N falls with N in h/d and in theta
@@ -143,6 +145,7 @@ def _lower_extremum(fit: bool) -> tuple[Atlas, Curve]:
     return atlas, min(atlas.curves, key=lambda c: min(p["depth"] for p in c.points))
 
 
+@pytest.mark.verify   # two atlases; a fitted one: test_fitted_cusps_are_verified_on_the_plain_mesh
 def test_fitted_atlas_traces_through_the_run_of_corners():
     """The lower mdot* extremum curve near 13.7 deg (h/d 1.6-2.0: a locked layer at the plane
     under a shearing one, docs/atlas.md): on the plain mesh the yield surface crossing

@@ -1,4 +1,6 @@
-"""granflow_fem.io: XDMF/HDF5 profile series round-trip through meshio and h5py."""
+"""granflow_fem.io: XDMF/HDF5 profile series round-trip through meshio and h5py, bit for bit
+against the profiles written (also a series cut short by a killed writer, and one continued
+after a restart); the progress line's exact bytes on a terminal and in a log."""
 
 import io
 import subprocess

@@ -1,4 +1,6 @@
-"""Parameters, Table 1, unit conversion and validation (docs/model.md §1)."""
+"""Parameters, Table 1, unit conversion and validation (docs/model.md §1): the values against
+the paper's Table 1 and the derived groups (C, D, B = tan theta, Fr*) against their formulas
+written out here; SI input against the cgs values; out-of-range input refused by name."""
 
 import math
 

@@ -146,6 +146,7 @@ def test_transient_end_message_says_what_the_layer_does(capsys) -> None:
 
 
 # --- item 11: a resumed run equals the uninterrupted one ---------------------------------------
+@pytest.mark.verify       # --tol 1e-6 (up to 1080 cells); a resumed branch: test_cli_errors
 def test_resumed_branch_to_a_tolerance_ends_on_the_same_mesh(tmp_path) -> None:
     """branch --tol interrupted in its second pass and resumed: the same passes, the same
     last mesh and estimate, the CSV byte for byte (the resume forgot the passes before its

@@ -79,6 +79,7 @@ def transient_reference():
     return np.array(times), np.array(mdot)
 
 
+@pytest.mark.verify       # three runs to steady; tol 1e-2: test_transient_tol_on_the_command_line
 def test_transient_estimate_bounds_the_true_error(transient_reference):
     ref = transient_reference
     scale = np.max(np.abs(ref[1]))
