@@ -128,12 +128,14 @@ _REASONS = {v: k for k, v in PETSc.SNES.ConvergedReason.__dict__.items() if not 
 _REASONS[PETSc.SNES.ConvergedReason.DIVERGED_DTOL] = "no contraction"  # BorderedSystem._watch
 
 
-def compile_form(form):
-    """fem.form of a UFL form, or None when the form is identically zero."""
-    form = ufl.algorithms.expand_derivatives(form)
-    if form.empty():
-        return None
-    return fem.form(form)
+def compile_form(form: ufl.Form, of: ufl.Form, *depends) -> fem.Form | None:
+    """fem.form of ``form``, a derivative of the form ``of`` in the coefficients ``depends``,
+    or None when none of them appears in ``of`` (the derivative is zero; the derivative's own
+    coefficients name them all).  Compiled as written: FFCx expands the derivatives when it
+    compiles, so that on a JIT cache hit only the small unexpanded form's signature is
+    computed (expanding them here took 0.17 s of a 0.41 s cold steady solve)."""
+    present = set(of.coefficients()) | set(of.constants())
+    return fem.form(form) if present & set(depends) else None
 
 
 def stacked(forms: Sequence[ufl.Form], q) -> ufl.Form:
@@ -183,14 +185,14 @@ class BorderedSystem:
         self.k = len(constraints)
         self.F = fem.form(F)
         self.J = fem.form(ufl.derivative(F, w, ufl.TrialFunction(V)))
-        self.dF = [compile_form(scalar_derivative(F, s)) for s in self.columns]
+        self.dF = [compile_form(scalar_derivative(F, s), F, s) for s in self.columns]
         # the scalar rows in as few forms as possible (each form costs its UFL processing at
         # set-up and a call per assembly): the k constraints as one form tested in R^k, the
         # derivatives of a functional in all the scalars as one form tested in R^c
         self._real = lambda size: ufl.TestFunction(fem.functionspace(
             V.mesh, basix.ufl.real_element(V.mesh.topology.cell_name(), (size,))))
-        self.G = compile_form(stacked(constraints, self._real(self.k))) if self.k else None
-        self.dGdw = [compile_form(ufl.derivative(g, w, v)) for g in constraints]
+        self.G = fem.form(stacked(constraints, self._real(self.k))) if self.k else None
+        self.dGdw = [compile_form(ufl.derivative(g, w, v), g, w) for g in constraints]
         self.dGds = [self._scalar_gradient(g) for g in constraints]
         self.arclength = np.zeros(self.m)              # row l of l . X = r
         self.arclength_rhs = 0.0
@@ -279,7 +281,8 @@ class BorderedSystem:
         def gradient() -> np.ndarray:
             if not forms:
                 test = ufl.TestFunction(self.w.function_space)
-                forms.append(compile_form(ufl.derivative(functional, self.w, test)))
+                forms.append(compile_form(ufl.derivative(functional, self.w, test),
+                                          functional, self.w))
                 forms.append(self._scalar_gradient(functional))
             dw, ds = forms
             return np.concatenate([self._vector(dw), self._vector(ds, len(self.columns))])
@@ -293,7 +296,8 @@ class BorderedSystem:
             return None
         q = self._real(len(self.columns))
         return compile_form(sum((ufl.derivative(functional, s, q[j])
-                                 for j, s in enumerate(self.columns)), start=ufl.Form([])))
+                                 for j, s in enumerate(self.columns)), start=ufl.Form([])),
+                            functional, *self.columns)
 
     def _vector(self, form, size: int | None = None) -> np.ndarray:
         """The assembled vector of a form (zeros for None), of length ``size`` (default n)."""
