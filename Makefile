@@ -9,7 +9,11 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: venv demo test verify demos bench bench-sweep docker-check constraints clean
 
+# the package's bytecode too, as pip writes it for the packages it installs (an editable
+# install has none): where PYTHONDONTWRITEBYTECODE is set, every granflow process (hundreds in
+# the tests) would otherwise compile the package again, 0.1 s of CPU each
 venv: $(STAMP)
+	@$(BIN)/python -m compileall -q granflow_fem
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 12) else "granflow_fem needs Python >= 3.12 (found " + sys.version.split()[0] + "); with pyenv, .python-version selects 3.12")'

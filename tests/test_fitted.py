@@ -92,7 +92,7 @@ def test_yield_vertices_are_checked():
         fitted(thin)
 
 
-@pytest.mark.verify       # atlas --mesh-check at 40 and 80 cells; cusps on a fitted mesh: below
+@pytest.mark.verify       # atlas --mesh-check at 40 and 80 cells; the fitted vertex: above
 def test_cusp_mesh_check_converges(tmp_path, capsys):
     """The two cusps of the fold curve at e = 0.9133 (docs/atlas.md), located again on fitted
     meshes (``atlas --mesh-check``): the change N -> 2N falls with N in h/d and in theta
@@ -117,6 +117,7 @@ def test_cusp_mesh_check_converges(tmp_path, capsys):
     assert "--mesh-check" in capsys.readouterr().err
 
 
+@pytest.mark.verify       # two atlases; cusps verified: test_atlas, a fitted branch: above
 def test_fitted_cusps_are_verified_on_the_plain_mesh(tmp_path, capsys):
     """A cusp found on a fitted stretch of a curve is verified on one-parameter branches of
     the plain mesh: at e = 0.9133 (40 cells) the branches on the fitted mesh pass where the
@@ -145,7 +146,7 @@ def _lower_extremum(fit: bool) -> tuple[Atlas, Curve]:
     return atlas, min(atlas.curves, key=lambda c: min(p["depth"] for p in c.points))
 
 
-@pytest.mark.verify   # two atlases; a fitted one: test_fitted_cusps_are_verified_on_the_plain_mesh
+@pytest.mark.verify       # two atlases; a fitted branch: test_fitted_branch_is_smooth (above)
 def test_fitted_atlas_traces_through_the_run_of_corners():
     """The lower mdot* extremum curve near 13.7 deg (h/d 1.6-2.0: a locked layer at the plane
     under a shearing one, docs/atlas.md): on the plain mesh the yield surface crossing

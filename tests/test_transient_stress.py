@@ -229,6 +229,7 @@ def _continuous_budget_error(flow: Transient, budgets: Budgets, scheme: str,
     return error(E, SE), error(K, SK), res.steps
 
 
+@pytest.mark.verify       # three rtols per scheme; test_discrete_budgets_close_at_every_step
 @pytest.mark.parametrize("scheme, order", [("bdf2", 2), ("be", 1)])
 def test_continuous_budgets_close_to_the_time_stepping_error(flow60, budgets, scheme,
                                                              order) -> None:
