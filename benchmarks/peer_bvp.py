@@ -1,8 +1,12 @@
 """An independent peer: the steady equations in the paper's own form, by collocation.
 
-This solver shares nothing with the finite-element package but the closure functions
-(``granflow_fem.closures``) and the parameter set (``granflow_fem.params``): no UFL, no mass
-coordinate, no PETSc, no continuation code.  It solves docs/model.md §7 (the paper's Appendix
+This solver shares nothing with the finite-element package but the closure set (any
+:class:`granflow_fem.physics.closures.ClosureSet`, the paper's by default: the same objects the
+FE model evaluates on UFL, here on numpy and complex arrays) and the parameter set
+(``granflow_fem.core.parameters``): no UFL, no mass coordinate, no PETSc, no continuation code.
+It takes from the set f1, f2, f3, f5, N_f*, the yield stresses (13), the wall laws (17)-(18)
+and W; its Coulomb law is its own (exact locking, or the regularized law solved below), so a
+set that replaces ``coulomb_regularized`` or ``coulomb_inverse`` is refused.  It solves docs/model.md §7 (the paper's Appendix
 A1-A6) in Y = y/h in [0, 1] with ``scipy.integrate.solve_bvp`` (4th-order Lobatto IIIA
 collocation with residual control and mesh adaptation).
 
@@ -26,16 +30,17 @@ complex step through the same closure functions.  The ODEs are
     dM/dY = nu u
 
 with gamma = du~/dy~ (u~ = u/sqrt(g d cos theta), y~ = y/d) the root of the shear balance (A2)
-    f2 sqrt(T*) gamma + sin(phi) N_f* gamma/sqrt(gamma^2 + eps^2) = B N,
+    f2 sqrt(T*) gamma + S_f gamma/sqrt(gamma^2 + eps^2) = B N,   S_f = N_f* sin(phi) (13),
 the Coulomb law regularized exactly as in the finite-element model (docs/model.md §3, eps in
 the same units), so that the two solvers solve the same continuous problem.  The root is found
 by a vectorized Newton iteration that is globally convergent here (the left side is increasing
 and concave for gamma > 0, and the iteration is started at the upper bound B N/(f2 sqrt T*)).
 
 Boundary conditions: Y = 1: N = W(nu_s), Q = 0;  Y = 0: (A5) with the regularized wall
-friction, B N = phi' c_w sqrt(T*) u~ + N_f* tan(delta) u~/sqrt(u~^2 + eps^2), u~ = sqrt(A B) u*,
-c_w = pi sqrt(3)/(6 nu0) nu g0 (= f2 f8), and (A6), Q = f3 sqrt(T*) (A C f6 T* - A^2 B D f7 u*^2);
-M(0) = 0.  Outputs: mdot* = A^(3/2) sqrt(sin theta) M(1), hold-up H = N(0) - N(1).
+friction, B N = s_w sqrt(T*) u~ + Y_w u~/sqrt(u~^2 + eps^2), u~ = sqrt(A B) u*, s_w the set's
+``wall_slip`` (the paper's phi' pi sqrt(3)/(6 nu0) nu g0) and Y_w its ``wall_yield_stress``
+(N_f* tan(delta)), and (A6), Q = -A q_w sqrt(T*) with q_w the set's ``wall_energy_flux`` (for
+the paper's, f3 sqrt(T*) (A C f6 T* - A^2 B D f7 u*^2)); M(0) = 0.  Outputs: mdot* = A^(3/2) sqrt(sin theta) M(1), hold-up H = N(0) - N(1).
 
 Branches.  The slip velocity u_sl* = u*(0) falls monotonically along the whole steady branch of
 both theories at 15 deg on the smooth plane (the peer checks this on its own branch: every step
@@ -57,8 +62,8 @@ import numpy as np
 from scipy.integrate import solve_bvp
 from scipy.optimize import minimize_scalar
 
-from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON as paper
 from granflow_fem.core.parameters import Parameters
+from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 
 
 class PeerError(RuntimeError):
@@ -86,29 +91,35 @@ class PeerBVP:
         tol: solve_bvp ``tol`` (relative collocation residual) and ``bc_tol``.
         max_nodes: solve_bvp mesh limit.
         exact: exact Coulomb locking instead of the eps-regularized law: gamma =
-            max(0, B N - sin(phi) N_f)/(f2 sqrt T*) (A2) and at the wall u~ = max(0, B N -
-            tan(delta) N_f)/(phi' c_w sqrt T*) (A5); ``params.eps`` is then not used.
+            max(0, B N - S_f)/(f2 sqrt T*) (A2) and at the wall u~ = max(0, B N - Y_w)/(s_w
+            sqrt T*) (A5); ``params.eps`` is then not used.
+        closures: the closure set (its closures must take complex arrays: the volume
+            fraction's derivative is a complex step).
     """
 
     def __init__(self, params: Parameters, tol: float = 1e-8, max_nodes: int = 20000,
-                 exact: bool = False) -> None:
-        self.p = params
+                 exact: bool = False, closures: ClosureSet = LUN_JOHNSON_JACKSON) -> None:
+        own = [k for k in ("coulomb_regularized", "coulomb_inverse")
+               if getattr(type(closures), k) is not getattr(ClosureSet, k)]
+        if own:
+            raise ValueError(f"the peer has its own Coulomb law; {closures.name} replaces "
+                             f"{', '.join(own)}")
+        self.p, self.cs = params, closures
         self.tol, self.max_nodes = tol, max_nodes
         th = math.radians(params.theta)
-        self.B, self.C, self.D = params.B, params.C, params.D
+        self.B = params.B
         self.cos_t, self.sin_t = math.cos(th), math.sin(th)
-        self.sin_phi = math.sin(math.radians(params.phi))
-        self.tan_delta = math.tan(math.radians(params.delta))
+        self.phi, self.delta = math.radians(params.phi), math.radians(params.delta)
         self.nu0, self.eps = params.nu0, 0.0 if exact else params.eps
 
     # --- closures -----------------------------------------------------------------------
     def _Nf(self, nu):
         p = self.p
-        return paper.frictional_normal_stress(nu, p.nu0, p.nu_min, p.Fr_star, p.p, p.n,
-                                           self.cos_t, p.p_f)
+        return self.cs.frictional_normal_stress(nu, p.nu0, p.nu_min, p.Fr_star, p.p, p.n,
+                                                self.cos_t, p.p_f)
 
     def _load(self, nu):
-        return paper.surface_load(nu, self.nu0, self.p.k_surface)
+        return self.cs.surface_load(nu, self.nu0, self.p.k_surface)
 
     def volume_fraction(self, N, T):
         """nu from (A1): f1(nu) T + N_f(nu) = N, vectorized Newton in z = logit(nu/nu0)."""
@@ -121,7 +132,7 @@ class PeerBVP:
         for _ in range(60):
             nu = self.nu0 / (1.0 + np.exp(-z))
             nuc = nu + 1j * h
-            lhs = paper.f1(nuc, self.nu0) * T + self._Nf(nuc)
+            lhs = self.cs.f1(nuc, self.nu0) * T + self._Nf(nuc)
             val, dval = lhs.real, lhs.imag / h                 # value and d/dnu
             phi = np.log(val) - lnN
             dz = -phi / (dval / val * nu * (1.0 - nu / self.nu0))
@@ -167,8 +178,9 @@ class PeerBVP:
 
     def rhs(self, Y, y, A):
         N, T, sqT, nu = self._fields(y, A)
-        f2, f3, f5 = paper.f2(nu, self.nu0), paper.f3(nu, self.nu0), paper.f5(nu, self.nu0, self.p.e)
-        g = self.shear_rate(self.B * N, f2 * sqT, self.sin_phi * self._Nf(nu))
+        cs = self.cs
+        f2, f3, f5 = cs.f2(nu, self.nu0), cs.f3(nu, self.nu0), cs.f5(nu, self.nu0, self.p.e)
+        g = self.shear_rate(self.B * N, f2 * sqT, cs.yield_stress(self._Nf(nu), self.phi))
         return np.vstack([-A * nu / N,
                           y[2] / (f3 * sqT * T),
                           A * A * (f5 * T * sqT - f2 * sqT * g * g),
@@ -176,19 +188,18 @@ class PeerBVP:
                           nu * y[3]])
 
     def bc(self, ya, yb, A):
-        B, eps = self.B, self.eps
+        B, eps, cs, p = self.B, self.eps, self.cs, self.p
         N0, T0, sq0, nu_b = (v[0] for v in self._fields(ya[:, None], A))
         N1, _, _, nu_s = (v[0] for v in self._fields(yb[:, None], A))
         ut = np.sqrt(A * B) * ya[3]                          # u~ at the plane
-        wc = paper.wall_coefficient(nu_b, self.nu0)
-        f3 = paper.f3(nu_b, self.nu0)
-        friction = self._Nf(nu_b) * self.tan_delta
+        slip = cs.wall_slip(nu_b, self.nu0, p.specularity) * sq0 * ut
+        friction = cs.wall_yield_stress(self._Nf(nu_b), self.delta)
         if eps == 0.0:                                       # (A5), exact: slip where B N > friction
-            shear = self.D * wc * sq0 * ut + np.minimum(friction, B * N0)
+            shear = slip + np.minimum(friction, B * N0)
         else:                                                # (A5), regularized as the FE
-            shear = self.D * wc * sq0 * ut + friction * ut / np.sqrt(ut * ut + eps * eps)
-        flux = f3 * sq0 * (A * self.C * paper.f6(nu_b, self.nu0) * T0
-                           - A * A * B * self.D * paper.f7(nu_b, self.nu0) * ya[3] ** 2)   # (A6)
+            shear = slip + friction * ut / np.sqrt(ut * ut + eps * eps)
+        # (A6): Q = f3 sqrt(T*) dT*/dY = A f3 sqrt(T*) dT*/dy~ = -A (18) at the plane
+        flux = -A * sq0 * cs.wall_energy_flux(nu_b, self.nu0, T0, ut, p.specularity, p.e_w)
         return np.array([(B * N0 - shear) / N0, ya[2] - flux, ya[4],
                          yb[0] - np.log(self._load(nu_s)), yb[2]])
 

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from granflow_fem.io.tables import write_block
 from granflow_fem.physics.menu import MENU, openfoam
 
 HERE = Path(__file__).resolve().parent
@@ -121,19 +121,6 @@ def mdot_table(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def put(path: Path, name: str, body: str, heading: str = "") -> None:
-    """Write ``body`` between the markers <!-- name --> and <!-- /name --> of ``path``
-    (appended after ``heading`` where they are missing)."""
-    text = path.read_text() if path.exists() else ""
-    block = f"<!-- {name} -->\n{body}<!-- /{name} -->\n"
-    pattern = re.compile(rf"<!-- {re.escape(name)} -->\n.*?<!-- /{re.escape(name)} -->\n", re.S)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: block, text)
-    else:
-        text = text.rstrip("\n") + f"\n\n{heading}\n\n{block}"
-    path.write_text(text)
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--no-mdot", action="store_true", help="skip the finite-element solves")
@@ -145,8 +132,8 @@ def main() -> int:
     if not args.no_mdot:
         out["mdot"] = mdot_rows()
         body += "\n" + mdot_table(out["mdot"])
-        put(DOC, "closures:mdot", mdot_table(out["mdot"]), "## What each closure does to mdot*")
-    put(REPORT, "numbers:openfoam", body, "## OpenFOAM twoPhaseEulerFoam closure probe")
+        write_block(DOC, "closures:mdot", mdot_table(out["mdot"]), "## What each closure does to mdot*")
+    write_block(REPORT, "numbers:openfoam", body, "## OpenFOAM twoPhaseEulerFoam closure probe")
     OUT.write_text(json.dumps(out, indent=1) + "\n")
     bad = [r for r in rows if not r["worst"] <= TOL]
     for r in bad:

@@ -9,6 +9,7 @@ import csv
 import io
 import numbers
 import os
+import re
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
@@ -184,6 +185,23 @@ def write_csv(path: Path | str, columns: Sequence[str], rows: Iterable[dict]) ->
         w.writerow(list(columns))
         w.writerows([fmt(r[c]) for c in columns] for r in rows)
     return Path(path)
+
+
+def write_block(path: Path | str, name: str, body: str, heading: str = "") -> Path:
+    """Write ``body`` between the marker comments ``<!-- name -->`` and ``<!-- /name -->`` of
+    the Markdown file ``path`` (atomically), the rest of the file kept; where the markers are
+    missing, the block is appended after ``heading``."""
+    path = Path(path)
+    text = path.read_text() if path.exists() else ""
+    block = f"<!-- {name} -->\n{body}<!-- /{name} -->\n"
+    pattern = re.compile(rf"<!-- {re.escape(name)} -->\n.*?<!-- /{re.escape(name)} -->\n", re.S)
+    if pattern.search(text):
+        text = pattern.sub(lambda _: block, text)
+    else:
+        text = text.rstrip("\n") + f"\n\n{heading}\n\n{block}"
+    with atomic_open(path, "w") as f:
+        f.write(text)
+    return path
 
 
 class CheckpointExport:
