@@ -49,6 +49,7 @@ bench: venv
 	$(BIN)/python benchmarks/friction_limit.py
 	$(BIN)/python benchmarks/openfoam/probe.py || [ $$? -eq 3 ]
 	$(BIN)/python benchmarks/openfoam/compare.py
+	$(BIN)/python benchmarks/closure_peer.py
 	$(BIN)/python benchmarks/docs_numbers.py
 
 # the atlas sweep's speed-up on 2 MPI ranks against 1 in the same run (issue 13):
