@@ -3,14 +3,17 @@ independent collocation peer (benchmarks/peer_bvp.py) on the same closure object
 
 Both solvers take the set's closures (the FE model on UFL, the peer on numpy and complex
 arrays) and solve the same exact model: the FE the inverse Coulomb law at its default eps =
-1e-6 (mdot* within 1e-9 of exact locking at Table 3, docs/model.md §3) on FE_CELLS P2 cells,
-the peer exact locking (``exact=True``) at solve_bvp tolerance PEER_TOL, as work_precision.py
-compares them against the exact model (eps -> 0, mesh -> 0).  States: the first steady state
+1e-6 (mdot* within 1e-9 of exact locking at Table 3, docs/model.md §3) on the P2 mesh that
+meets FE_TOL (``solve_to_tolerance``: the mesh doubled until mdot* changes by less than FE_TOL,
+its error then about a seventh of that, the error falling as N^-3), the peer exact locking
+(``exact=True``) at solve_bvp tolerance PEER_TOL (its mdot* error 6e-10 at Table 3 already at
+tol 1e-5, benchmarks/REPORT.md), as work_precision.py compares them against the exact model
+(eps -> 0, mesh -> 0).  A fixed mesh is not enough: the hot, dilute layers of the sets with
+OpenFOAM's Johnson-Jackson wall flux need 1600 cells at h/d 20 for 2e-7.  States: the first steady state
 at Table 3's hold-up (the FE's ``solve("holdup", H)``; the peer at the FE's depth, on the
 crossing of its branch nearest that hold-up) and the flowing branch (the first crossing from a
 thin layer on both) at h/d 5, 10 and 20.  Each row: mdot* of both, their relative difference,
-that of the hold-up, and the FE's own change from FE_CELLS/2 cells (its discretization error's
-size).  A state the peer's branch does not reach (its continuation in u_sl* stalls, or the
+that of the hold-up, the FE's cells and its error estimate.  A state the peer's branch does not reach (its continuation in u_sl* stalls, or the
 state lies beyond it) is listed with the reason.
 
 Writes the section "Closure sets against the collocation peer" of benchmarks/REPORT.md between
@@ -36,24 +39,20 @@ from benchmarks.openfoam.compare import HOLDUP  # noqa: E402
 from benchmarks.peer_bvp import PeerBVP, PeerError, PeerState  # noqa: E402
 from demos.closure_workbench import SETS, WorkbenchSet  # noqa: E402
 from granflow_fem.chute.branch import STOPS  # noqa: E402
-from granflow_fem.chute.steady import SteadyStates  # noqa: E402
+from granflow_fem.chute.refine import solve_to_tolerance  # noqa: E402
 from granflow_fem.core.parameters import Parameters, make_parameters  # noqa: E402
-from granflow_fem.discretize.model import Discretization  # noqa: E402
 from granflow_fem.io.tables import write_block  # noqa: E402
 
 REPORT, OUT = ROOT / "benchmarks" / "REPORT.md", ROOT / "benchmarks" / "closure_peer.json"
 TOL = 1e-6                  # mdot*, relative
-FE_CELLS = 400
-PEER_TOL = 1e-7
+FE_TOL = 1e-7               # the FE's mesh: mdot* changes by less on doubling it
+PEER_TOL = 1e-6
+PEER_NODES = 5000          # solve_bvp's mesh limit: a state that needs more is out of reach
 DEPTHS = (5.0, 10.0, 20.0)
 
 
-def fe_chute(ws: WorkbenchSet, params: Parameters, cells: int) -> SteadyStates:
-    return SteadyStates(params, Discretization(cells=cells), closures=ws.closures(params))
-
-
 def peer_of(ws: WorkbenchSet, params: Parameters) -> PeerBVP:
-    return PeerBVP(params, tol=PEER_TOL, exact=True, max_nodes=100000,
+    return PeerBVP(params, tol=PEER_TOL, exact=True, max_nodes=PEER_NODES,
                    closures=ws.closures(params))
 
 
@@ -77,17 +76,18 @@ def peer_at(peer: PeerBVP, branch: list[PeerState], depth: float,
 
 
 def compare(ws: WorkbenchSet, params: Parameters, states: list[tuple[str, float]],
-            cells: int = FE_CELLS, log=lambda s: None) -> list[dict]:
-    """FE against peer at ``states`` ((name, h/d) of the flowing branch, or ("holdup", H) for
-    the first state at that hold-up): one row each, with ``reason`` where one side has none."""
-    fine, coarse = fe_chute(ws, params, cells), fe_chute(ws, params, cells // 2)
+            fe_tol: float = FE_TOL, log=lambda s: None) -> list[dict]:
+    """FE (to ``fe_tol``) against peer at ``states`` ((name, h/d) of the flowing branch, or
+    ("holdup", H) for the first state at that hold-up): one row each, with ``reason`` where one
+    side has none."""
+    cs = ws.closures(params)
     fe = []
     for name, target in states:
-        parameter = "holdup" if name == "holdup" else "depth"
         try:
-            values = fine.solve(parameter, target).values
-            change = abs(coarse.solve(parameter, target).values["mdot"] / values["mdot"] - 1.0)
-            fe.append((name, dict(values), change))
+            chute, sol = solve_to_tolerance(params, "H" if name == "holdup" else "depth", target,
+                                            fe_tol, closures=cs)
+            fe.append((name, dict(sol.values, cells=chute.model.disc.cells,
+                                  estimate=sol.error_estimate), None))
         except STOPS as err:
             fe.append((name, None, f"FE: {err}"))
     reach = max([v["depth"] for _, v, _ in fe if v is not None], default=0.0)
@@ -97,10 +97,10 @@ def compare(ws: WorkbenchSet, params: Parameters, states: list[tuple[str, float]
     log(f"  peer branch: {len(branch)} states to h/d {branch[-1].A if branch else 0:.4g} "
         f"({time.perf_counter() - t0:.1f} s)" + (f"; {peer.stalled}" if peer.stalled else ""))
     rows = []
-    for name, values, change in fe:
+    for name, values, failure in fe:
         row = {"set": ws.key, "state": name}
         if values is None:
-            rows.append(dict(row, reason=change))
+            rows.append(dict(row, reason=failure))
             continue
         try:
             st = peer_at(peer, branch, values["depth"],
@@ -114,7 +114,8 @@ def compare(ws: WorkbenchSet, params: Parameters, states: list[tuple[str, float]
         rows.append(dict(row, depth=values["depth"], fe_mdot=values["mdot"], peer_mdot=p["mdot"],
                          mdot_diff=abs(values["mdot"] / p["mdot"] - 1.0),
                          holdup_diff=abs(values["holdup"] / p["holdup"] - 1.0),
-                         fe_change=change, peer_nodes=st.nodes))
+                         fe_cells=values["cells"], fe_estimate=values["estimate"],
+                         peer_nodes=st.nodes))
     return rows
 
 
@@ -123,24 +124,25 @@ def section(rows: list[dict], seconds: float) -> str:
     worst = max((r["mdot_diff"] for r in compared), default=float("nan"))
     lines = [f"Generated by `benchmarks/closure_peer.py` ({seconds:.0f} s): every closure set of "
              "the closure workbench (demos/closure_workbench.py, docs/closures.md), FE (inverse "
-             f"law, eps 1e-6, {FE_CELLS} P2 cells) against the collocation peer on the same "
+             f"law, eps 1e-6, P2, the mesh doubled until mdot* changes by less than {FE_TOL:g}) "
+             "against the collocation peer on the same "
              f"closure objects (exact locking, solve_bvp tol {PEER_TOL:g}), smooth plane, 15 deg: "
              f"the first state at Table 3's hold-up H = {HOLDUP:.6f} and the flowing branch "
              f"at h/d {', '.join(f'{d:g}' for d in DEPTHS)}. {len(compared)} states compared, "
-             f"worst mdot* difference {worst:.1e} (tolerance {TOL:g}); FE change: "
-             f"|mdot*({FE_CELLS // 2} cells)/mdot*({FE_CELLS}) - 1|.", "",
+             f"worst mdot* difference {worst:.1e} (tolerance {TOL:g}); FE estimate: "
+             "|mdot*(N/2 cells)/mdot*(N) - 1| on its last two meshes.", "",
              "| set | state | h/d | mdot* FE | mdot* peer | mdot* diff | hold-up diff "
-             "| FE change | peer nodes |", "|---|---|---|---|---|---|---|---|---|"]
+             "| FE cells | FE estimate | peer nodes |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "mdot_diff" in r:
             lines.append(f"| {r['set']} | {r['state']} | {r['depth']:.4f} | {r['fe_mdot']:.10f} "
                          f"| {r['peer_mdot']:.10f} | {r['mdot_diff']:.1e} | {r['holdup_diff']:.1e} "
-                         f"| {r['fe_change']:.1e} | {r['peer_nodes']} |")
+                         f"| {r['fe_cells']} | {r['fe_estimate']:.1e} | {r['peer_nodes']} |")
         else:
             depth = f"{r['depth']:.4f}" if "depth" in r else ""
             fe = f"{r['fe_mdot']:.10f}" if "fe_mdot" in r else ""
             lines.append(f"| {r['set']} | {r['state']} | {depth} | {fe} | not compared: "
-                         f"{r['reason']} | | | | |")
+                         f"{r['reason']} | | | | | |")
     return "\n".join(lines) + "\n"
 
 
@@ -159,7 +161,8 @@ def main(argv: list[str] | None = None) -> int:
         new = compare(ws, params, states, log=lambda s: print(s, file=sys.stderr, flush=True))
         for r in new:
             print("  " + (f"{r['state']}: h/d {r['depth']:.4f}, mdot* FE {r['fe_mdot']:.10f} "
-                          f"peer {r['peer_mdot']:.10f}, diff {r['mdot_diff']:.1e}"
+                          f"({r['fe_cells']} cells) peer {r['peer_mdot']:.10f}, diff "
+                          f"{r['mdot_diff']:.1e}"
                           if "mdot_diff" in r else f"{r['state']}: {r['reason']}"),
                   file=sys.stderr, flush=True)
         print(f"  ({time.perf_counter() - t1:.0f} s)", file=sys.stderr, flush=True)
@@ -167,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     seconds = time.perf_counter() - t0
     write_block(REPORT, "numbers:closure-peer", section(rows, seconds),
                 "## Closure sets against the collocation peer")
-    OUT.write_text(json.dumps({"tol": TOL, "fe_cells": FE_CELLS, "peer_tol": PEER_TOL,
+    OUT.write_text(json.dumps({"tol": TOL, "fe_tol": FE_TOL, "peer_tol": PEER_TOL,
                                "wall_time_s": seconds, "rows": rows}, indent=1) + "\n")
     bad = [r for r in rows if r.get("mdot_diff", 0.0) > TOL]
     print(f"closure_peer.py: {sum('mdot_diff' in r for r in rows)} of {len(rows)} states "

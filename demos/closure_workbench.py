@@ -172,14 +172,15 @@ def unstable_runs(points: list[dict]) -> list[tuple[float, float]]:
 
 
 # --- 2. hysteresis over theta -----------------------------------------------------------------
-def fold_count(curves: list[dict], theta: float) -> int:
-    """The folds in h/d at ``theta``: the crossings of theta by the fold curves (a closed
-    curve's last point joined to its first)."""
-    count = 0
+def folds_at(curves: list[dict], theta: float) -> list[float]:
+    """h/d of the folds at ``theta``: where the fold curves cross theta (linear between their
+    points; a closed curve's last point joined to its first)."""
+    depths = []
     for c in curves:
-        th = np.array([p[0] for p in c["points"]] + [c["points"][0][0]] * c["closed"])
-        count += int(np.count_nonzero((th[:-1] - theta) * (th[1:] - theta) < 0))
-    return count
+        th, d = np.array(c["points"] + c["points"][:1] * c["closed"]).T
+        for i in np.flatnonzero((th[:-1] - theta) * (th[1:] - theta) < 0):
+            depths.append(float(d[i] + (theta - th[i]) / (th[i + 1] - th[i]) * (d[i + 1] - d[i])))
+    return sorted(depths)
 
 
 def fold_curves(result: dict) -> list[dict]:
@@ -203,7 +204,7 @@ def hysteresis(result: dict, curves: list[dict]) -> list[dict]:
     edges = sorted(b for b in breaks if lo <= b <= hi)
     ranges: list[list[float]] = []
     for a, b in zip(edges, edges[1:]):
-        if b - a > 1e-9 and fold_count(curves, 0.5 * (a + b)) >= 2:
+        if b - a > 1e-9 and len(folds_at(curves, 0.5 * (a + b))) >= 2:
             if ranges and ranges[-1][1] == a:
                 ranges[-1][1] = b
             else:
@@ -221,9 +222,12 @@ def bound(result: dict, curves: list[dict], theta: float) -> str:
             return f"cusp at h/d {cusp['depth']:.3g}" + (" (unverified)" if "reason" in cusp
                                                            else "")
     for end in result["ends"]:
-        if abs(end["theta"] - theta) < 1e-9 and not end["reason"].startswith("closed curve"):
-            window = "leaves the window" in end["reason"]
-            return f"fold at h/d {end['depth']:.3g}" + ("" if window else f": {end['reason']}")
+        reason = end["reason"]
+        if abs(end["theta"] - theta) < 1e-9 and not reason.startswith("closed curve"):
+            why = "" if "leaves the window" in reason else \
+                " (its curve stops: a singular point)" if "singular point" in reason \
+                else f" ({reason})"
+            return f"fold at h/d {end['depth']:.3g}{why}"
     for c in curves:
         if c["closed"] and theta in (c["points"][0][0], c["points"][-1][0]):
             return f"a turn of a closed fold curve near h/d {c['points'][0][1]:.3g}"
@@ -250,7 +254,7 @@ def atlas_folds(cs: ClosureSet, params: Parameters, progress: Progress) -> dict:
         failure = f"{type(err).__name__}: {err}"
         result = atlas.result()
     curves = fold_curves(result)
-    return {"ranges": hysteresis(result, curves), "folds_at_theta": fold_count(curves, THETA),
+    return {"ranges": hysteresis(result, curves), "folds_at_theta": folds_at(curves, THETA),
             "failure": failure,
             "cusps": [{k: c[k] for k in ("theta", "depth", "mdot")} for c in result["cusps"]],
             "ends": [{k: e[k] for k in ("theta", "depth", "reason")} for e in result["ends"]],
@@ -310,11 +314,12 @@ def row(s: dict) -> dict:
     stable = "yes" if not unstable else "unstable h/d " + ", ".join(
         f"{a:.2f}-{c:.2f}" for a, c in unstable) + f" (growth rate up to {max(rates):.2g})"
     if b["unresolved_stability"]:
-        stable += f" ({len(b['unresolved_stability'])} points unresolved)"
+        stable += f" (eigenvalues unresolved at {len(b['unresolved_stability'])} points)"
     atlas = s["atlas"]
-    if "folds_at_theta" in atlas and atlas["folds_at_theta"] != len(b["folds"]):
-        notes.append(f"the atlas's coarse mesh has {atlas['folds_at_theta']} folds at "
-                     f"{THETA:g} deg")
+    if len(atlas["folds_at_theta"]) != len(b["folds"]):
+        notes.append(f"the atlas's fold curves ({ATLAS_CELLS} cells) cross {THETA:g} deg at h/d "
+                     + (", ".join(f"{d:.3g}" for d in atlas["folds_at_theta"]) or "nowhere")
+                     + ", not all on this branch")
     notes.append(f"mdot* {pts[0]['mdot']:.3g} to {pts[-1]['mdot']:.3g} over h/d "
                  f"{pts[0]['depth']:.3g}-{pts[-1]['depth']:.3g}")
     return {"set": s["key"], "closures": s["selection"], "folds": folds, "extrema": extrema,
