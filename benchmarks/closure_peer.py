@@ -11,8 +11,10 @@ tol 1e-5, benchmarks/REPORT.md), as work_precision.py compares them against the 
 (eps -> 0, mesh -> 0).  A fixed mesh is not enough: the hot, dilute layers of the sets with
 OpenFOAM's Johnson-Jackson wall flux need 1600 cells at h/d 20 for 2e-7.  States: the first steady state
 at Table 3's hold-up (the FE's ``solve("holdup", H)``; the peer at the FE's depth, on the
-crossing of its branch nearest that hold-up) and the flowing branch (the first crossing from a
-thin layer on both) at h/d 5, 10 and 20.  Each row: mdot* of both, their relative difference,
+crossing of its branch nearest that hold-up; where that crossing's hold-up differs by more than
+SAME_STATE, the FE's state is another one, not on the peer's branch from a thin layer, and is
+not compared) and the flowing branch (the first crossing from a thin layer on both) at h/d 5,
+10 and 20.  Each row: mdot* of both, their relative difference,
 that of the hold-up, the FE's cells and its error estimate.  A state the peer's branch does not reach (its continuation in u_sl* stalls, or the
 state lies beyond it) is listed with the reason.
 
@@ -49,6 +51,7 @@ FE_TOL = 1e-7               # the FE's mesh: mdot* changes by less on doubling i
 PEER_TOL = 1e-6
 PEER_NODES = 5000          # solve_bvp's mesh limit: a state that needs more is out of reach
 DEPTHS = (5.0, 10.0, 20.0)
+SAME_STATE = 1e-4           # the hold-ups of the two states at one depth: the same state
 
 
 def peer_of(ws: WorkbenchSet, params: Parameters) -> PeerBVP:
@@ -111,6 +114,12 @@ def compare(ws: WorkbenchSet, params: Parameters, states: list[tuple[str, float]
                                                       else "")))
             continue
         p = st.values
+        if abs(values["holdup"] / p["holdup"] - 1.0) > SAME_STATE:
+            rows.append(dict(row, depth=values["depth"], fe_mdot=values["mdot"],
+                             reason=f"another state: the peer's branch from a thin layer has "
+                                    f"H = {p['holdup']:.6g} at this depth (the FE's state at "
+                                    "this hold-up is not on that branch)"))
+            continue
         rows.append(dict(row, depth=values["depth"], fe_mdot=values["mdot"], peer_mdot=p["mdot"],
                          mdot_diff=abs(values["mdot"] / p["mdot"] - 1.0),
                          holdup_diff=abs(values["holdup"] / p["holdup"] - 1.0),
@@ -130,7 +139,11 @@ def section(rows: list[dict], seconds: float) -> str:
              f"the first state at Table 3's hold-up H = {HOLDUP:.6f} and the flowing branch "
              f"at h/d {', '.join(f'{d:g}' for d in DEPTHS)}. {len(compared)} states compared, "
              f"worst mdot* difference {worst:.1e} (tolerance {TOL:g}); FE estimate: "
-             "|mdot*(N/2 cells)/mdot*(N) - 1| on its last two meshes.", "",
+             "|mdot*(N/2 cells)/mdot*(N) - 1| on its last two meshes (low where the FE "
+             "converges irregularly, a yield surface crossing quadrature points, docs/model.md "
+             "§5a: there the difference can exceed it). The peer continues its branch in "
+             f"u_sl* from h/d 1 with at most {PEER_NODES} collocation nodes; where it stalls, "
+             "the states beyond are not compared, with its reason.", "",
              "| set | state | h/d | mdot* FE | mdot* peer | mdot* diff | hold-up diff "
              "| FE cells | FE estimate | peer nodes |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
