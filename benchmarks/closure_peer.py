@@ -109,9 +109,8 @@ def compare(ws: WorkbenchSet, params: Parameters, states: list[tuple[str, float]
             st = peer_at(peer, branch, values["depth"],
                          values["holdup"] if name == "holdup" else None)
         except PeerError as err:
-            rows.append(dict(row, depth=values["depth"], fe_mdot=values["mdot"],
-                             reason=f"peer: {err}" + (f" ({peer.stalled})" if peer.stalled
-                                                      else "")))
+            reason = f"beyond the peer's reach: {peer.stalled}" if peer.stalled else f"peer: {err}"
+            rows.append(dict(row, depth=values["depth"], fe_mdot=values["mdot"], reason=reason))
             continue
         p = st.values
         if abs(values["holdup"] / p["holdup"] - 1.0) > SAME_STATE:

@@ -95,7 +95,7 @@ SETS = (
                  "the tutorial's noSlip particle velocity is not on the menu (the paper's slip "
                  "law (17) kept); Table 1's e, nu0, Fr and the menu's alphaDeltaMin 0.05 for "
                  "its 0.8, 0.62, 0.05 Pa, 0.01"),
-    WorkbenchSet("sinclair-jackson", "Sinclair & Jackson (1989) as OpenFOAM v1912's "
+    WorkbenchSet("sinclair-jackson", "Sinclair & Jackson (1989) as the OpenFOAM.com releases' "
                  "twoPhaseEulerFoam fluidisedBed: the Johnson-Jackson walls of the paper",
                  "radial=SinclairJackson,pressure=Lun,viscosity=Gidaspow,"
                  "conductivity=Gidaspow,frictional=JohnsonJackson",
