@@ -924,7 +924,9 @@ def write_report(R: dict, path: Path) -> None:
     w("### granflow and AUTO-07p side by side (one run, same machine)\n")
     if "load_side_by_side" in R:
         w(f"1-min load average when this part started: {R['load_side_by_side']:.2f} "
-          f"({R['cpus']} cores).\n")
+          f"({R['cpus']} cores)"
+          + (f"; rerun alone on {R['fig7a_rerun']} (`--fig7a`)" if "fig7a_rerun" in R else "")
+          + ".\n")
     if "skipped" in auto:
         w(f"AUTO-07p part skipped: {auto['skipped']}\n")
     else:
@@ -1067,12 +1069,69 @@ def write_report(R: dict, path: Path) -> None:
 
 
 # --- main -----------------------------------------------------------------------------------------
+def fig7a_targets(R: dict, rows: list[dict]) -> list[dict]:
+    """The target rows of the Fig 7a deliverable: each `granflow branch` process of
+    R["branch"]["cli"] against AUTO-07p's timed run (``rows``: the in-process FE rows)."""
+    targets = []
+    a = R["auto"].get("timed")
+    for c in R["branch"]["cli"]:
+        if a is None or "failed" in c:
+            continue
+        ok = max(c.get("fold_err", 1), c.get("extremum_err", 1)) <= 1e-6
+        ratio = c["cpu_s"] / a["cpu_s"]
+        inproc = inprocess_row(rows, c)
+        targets.append(dict(
+            target=f"issue 12: Fig 7a deliverable (folds and mdot* extrema within 1e-6 of the "
+                   f"exact model), `granflow branch --from 1 --to 30 {c['setting']}` "
+                   f"/ AUTO-07p (NTST {a['ntst']}, NCOL 4) <= 0.5",
+            measured=f"{ratio:.2f} (process: granflow {c['cpu_s']:.2f} s cpu / {c['wall_s']:.2f} "
+                     f"wall, {c['points']} points, fold err {fmt(c.get('fold_err'), '.1e')}, "
+                     f"extremum err {fmt(c.get('extremum_err'), '.1e')}; AUTO {a['cpu_s']:.2f} s "
+                     f"cpu / {a['wall_s']:.2f} wall, {a['points']} + {a['points_mdot_run']} points, "
+                     f"fold err {a['fold_err']:.1e}, extremum err {a['extremum_err']:.1e}); "
+                     + (f"in-process solve only: {inproc['cpu_s'] / a['cpu_s']:.2f}"
+                        if inproc else ""),
+            met=ok and ratio <= 0.5))
+    return targets
+
+
+def fig7a_only(out: Path, log) -> None:
+    """Rerun only the Fig 7a processes side by side (AUTO-07p's timed run, the bare import,
+    the `granflow branch` processes) into OUT/results.json and rewrite REPORT.md: a check of
+    the deliverable's ratio in a minute instead of the whole benchmark."""
+    R = json.loads((out / "results.json").read_text())
+    fc = make_parameters("smooth", "frictional-collisional", theta=15.0)
+    ref_events = exact_events(R["exact"]["branch"])
+    R["load_side_by_side"] = load()
+    if "timed" in R["auto"]:
+        work = Path(tempfile.mkdtemp(prefix="granflow-auto07p-"))
+        timed = [auto07p.fig7a(fc, auto07p.Settings(ntst=AUTO_TIMED_NTST), work)
+                 for _ in range(3)]
+        shutil.rmtree(work, ignore_errors=True)
+        R["auto"]["timed"].update(cpu_s=min(r["cpu_s"] for r in timed),
+                                  wall_s=min(r["wall_s"] for r in timed))
+        log(f"  AUTO NTST {AUTO_TIMED_NTST}: {R['auto']['timed']['cpu_s']:.2f} s cpu")
+    b = R["branch"]
+    b["bare_import"] = bare_import(2)
+    b["cli"] = [granflow_cli_branch(law, ref_events, 2, log) for law in ("inverse", "regularized")]
+    b["cli"].append(granflow_cli_branch("inverse", ref_events, 2, log,
+                                        ("--degree", str(DELIVERABLE[0]),
+                                         "--cells", str(DELIVERABLE[1]))))
+    R["targets"] = [t for t in R["targets"] if not t["target"].startswith("issue 12: Fig 7a")] \
+        + fig7a_targets(R, b["rows"])
+    R["fig7a_rerun"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    (out / "results.json").write_text(json.dumps(R, indent=1, default=float))
+    write_report(R, out / "REPORT.md")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer configurations (smoke run)")
     ap.add_argument("--out", default=str(HERE), help="directory of REPORT.md and the plots")
     ap.add_argument("--from-json", action="store_true",
                     help="only rewrite REPORT.md and the plots from OUT/results.json")
+    ap.add_argument("--fig7a", action="store_true", help="only rerun the Fig 7a processes "
+                    "side by side with AUTO-07p (into OUT/results.json) and rewrite REPORT.md")
     args = ap.parse_args(argv)
     out = Path(args.out)
     if args.from_json:
@@ -1081,6 +1140,9 @@ def main(argv=None) -> int:
         plot_branches(R["compare"]["fig6a"], R["compare"]["fig7a"], R["compare"]["fig6a_400"],
                       R["compare"]["fig7a_400"], out / "branches.png")
         write_report(R, out / "REPORT.md")
+        return 0
+    if args.fig7a:
+        fig7a_only(out, lambda msg: print(msg, flush=True))
         return 0
     quick = args.quick
     out.mkdir(parents=True, exist_ok=True)
@@ -1272,25 +1334,7 @@ def main(argv=None) -> int:
                                    "folds <= 1e-6)",
                             measured=f"{ratio:.1f}x (peer {best_pb['setting']}: "
                                      f"{best_pb['cpu_s']:.1f} s cpu)", met=ratio >= 10))
-    a = R["auto"].get("timed")
-    for c in branch["cli"]:
-        if a is None or "failed" in c:
-            continue
-        ok = max(c.get("fold_err", 1), c.get("extremum_err", 1)) <= 1e-6
-        ratio = c["cpu_s"] / a["cpu_s"]
-        inproc = inprocess_row(rows, c)
-        targets.append(dict(
-            target=f"issue 12: Fig 7a deliverable (folds and mdot* extrema within 1e-6 of the "
-                   f"exact model), `granflow branch --from 1 --to 30 {c['setting']}` "
-                   f"/ AUTO-07p (NTST {a['ntst']}, NCOL 4) <= 0.5",
-            measured=f"{ratio:.2f} (process: granflow {c['cpu_s']:.2f} s cpu / {c['wall_s']:.2f} "
-                     f"wall, {c['points']} points, fold err {fmt(c.get('fold_err'), '.1e')}, "
-                     f"extremum err {fmt(c.get('extremum_err'), '.1e')}; AUTO {a['cpu_s']:.2f} s "
-                     f"cpu / {a['wall_s']:.2f} wall, {a['points']} + {a['points_mdot_run']} points, "
-                     f"fold err {a['fold_err']:.1e}, extremum err {a['extremum_err']:.1e}); "
-                     + (f"in-process solve only: {inproc['cpu_s'] / a['cpu_s']:.2f}"
-                        if inproc else ""),
-            met=ok and ratio <= 0.5))
+    targets += fig7a_targets(R, rows)
     R["targets"] = targets
     R["load_end"] = load()
     R["runtime_s"] = time.perf_counter() - T0

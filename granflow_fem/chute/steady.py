@@ -154,7 +154,7 @@ class SteadyStates:
             if not free_H:
                 funcs["depth"] = sys_.gradient(m.functionals["depth"])
             cont = Continuation(sys_, funcs, evaluate=self._evaluator(parameter),
-                                control=StepControl(ds=0.05, ds_max=1.0, drift=0.01,
+                                control=StepControl(ds=0.05, ds_max=3.0, drift=0.01,
                                                     contraction=0.5))
             self._systems[key] = (sys_, cont)
         return self._systems[key]

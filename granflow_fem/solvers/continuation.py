@@ -274,35 +274,62 @@ class Continuation:
 
     def _refine(self, a: Point, b: Point, name: str, fa: float, fb: float) -> Event:
         """Locate the zero of d(name)/ds between a and b, where its values are fa and fb."""
-        best = self.locate(a, b, lambda p: self._rates(p)[name], fa, fb)
+        best = self.locate(a, b, lambda p: self._rates(p)[name], fa, fb,
+                           value=lambda p: self._value(p, name))
         if name == "fold":
             return Event("fold", "parameter", best)
         return Event("max" if fa > 0 else "min", name, best)
 
+    def _value(self, point: Point, name: str) -> float:
+        """The quantity whose rate along the branch is ``self._rates(point)[name]``: the
+        parameter (folds) or the value ``name`` the evaluator stored with the point."""
+        return float(point.X[-1]) if name == "fold" else float(point.values[name])
+
     def locate(self, a: Point, b: Point, f: Callable[[Point], float], fa: float, fb: float,
-               ftol: float = 0.0, max_its: int = 60) -> Point:
+               ftol: float = 0.0, max_its: int = 60,
+               value: Callable[[Point], float] | None = None) -> Point:
         """The point of the branch between a and b where f vanishes (fa, fb: f at a and b, of
-        opposite signs): regula falsi, Illinois variant, on the arclength, until the bracket
-        or the last update of the iterate is below ``refine_tol`` (relative to the arclength
-        from a to b) or |f| <= ftol.  Each iterate is corrected from the nearer end of the
-        bracket, so that Newton starts close to it (the updates shrink superlinearly)."""
+        opposite signs), to ``refine_tol`` in arclength (relative to the arclength from a to b)
+        or until |f| <= ftol.
+
+        With ``value`` (f is its rate d(value)/ds, as for a fold or an extremum) the first
+        iterate is where the derivative of the cubic Hermite interpolant of value through both
+        ends (their values and rates) vanishes, O(h^3) from the zero for a bracket of length h,
+        and the next ones are secants through the last two iterates (kept in the bracket, else
+        Hermite on it again); without, each is the secant of regula falsi in its Illinois
+        variant.  Each iterate is corrected from the nearer end of the bracket, so that Newton
+        starts close to it.  The iteration stops once the next iterate would move the last one
+        by less than the tolerance: the last one is then located to it (the updates shrink
+        superlinearly), and the correction that would only confirm it is saved."""
         tol = self.refine_tol * (1.0 + abs(b.arclength - a.arclength))
-        best = b
+        va, vb = (value(a), value(b)) if value is not None else (0.0, 0.0)
+        ga, gb = fa, fb                          # the rates at a and b (fa is halved, ga not)
+        last = None                              # (s, rate) of the iterate before b, once b is one
         for _ in range(max_its):
             if abs(b.arclength - a.arclength) <= tol or abs(fb) <= ftol:
                 break
-            sm = b.arclength - fb * (b.arclength - a.arclength) / (fb - fa)
+            if value is None:
+                sm = b.arclength - fb * (b.arclength - a.arclength) / (fb - fa)
+            else:
+                sm = math.nan if last is None or last[1] == gb else \
+                    b.arclength - gb * (b.arclength - last[0]) / (gb - last[1])
+                if not min(a.arclength, b.arclength) < sm < max(a.arclength, b.arclength):
+                    sm = hermite_zero(a.arclength, b.arclength, va, vb, ga, gb)
+            if last is not None and abs(sm - b.arclength) <= tol:
+                break
             near = a if abs(sm - a.arclength) < abs(sm - b.arclength) else b
+            last = (b.arclength, gb)
             best = self._correct(near, sm - near.arclength)
             fm = f(best)
-            if fm == 0.0 or abs(sm - b.arclength) <= tol:
-                break
             if fm * fb < 0:
-                a, fa = b, fb
+                a, fa, va, ga = b, fb, vb, gb
             else:
                 fa *= 0.5
-            b, fb = best, fm
-        return best
+            b, fb, gb = best, fm, fm
+            vb = value(best) if value is not None else 0.0
+            if fm == 0.0:
+                break
+        return b
 
     # --- direct fold solve -----------------------------------------------------------------
     def fold_newton(self, guess: Point, tol: float = 1e-11, max_its: int = 20,
@@ -392,6 +419,28 @@ class Continuation:
         x.array[:] = v
         A.multTranspose(x, y)
         return y.array_r.copy()
+
+
+def hermite_zero(sa: float, sb: float, va: float, vb: float, ga: float, gb: float) -> float:
+    """The arclength in [sa, sb] where the derivative of the cubic Hermite interpolant of a
+    quantity with values va, vb and rates ga, gb (of opposite signs) at sa, sb vanishes: the
+    stationary point (fold, extremum) of the quantity to O(h^3) for a bracket of length h,
+    where the secant of the rates is O(h^2)."""
+    h = sb - sa
+    slope = (vb - va) / h
+    # p'(sa + t h) = A t^2 + B t + C on t in [0, 1], with p'(0) = ga and p'(1) = gb
+    A, B, C = 3.0 * (ga + gb - 2.0 * slope), 6.0 * slope - 4.0 * ga - 2.0 * gb, ga
+    t = ga / (ga - gb)                                     # the secant's zero: the fallback
+    if abs(A) > 1e-12 * (abs(B) + abs(C)):
+        root = math.sqrt(max(B * B - 4.0 * A * C, 0.0))
+        q = -0.5 * (B + math.copysign(root, B))
+        for cand in (q / A, C / q if q != 0.0 else math.nan):
+            if 0.0 <= cand <= 1.0:
+                t = cand
+                break
+    elif B != 0.0:
+        t = min(max(-C / B, 0.0), 1.0)
+    return sa + t * h
 
 
 def save_checkpoint(path: str, point: Point, meta: dict) -> None:
