@@ -10,8 +10,9 @@ Predictor: the tangent t, from [dR/dX; l_prev] t = e_last.  Corrector: Newton (P
 shrinks when it needs many, and a failed corrector halves the step and retries.
 
 Folds (sign changes of dlam/ds) and extrema of monitored functionals (sign changes of
-dphi/ds = grad(phi) . t) are bracketed between accepted points and refined by the secant-
-Illinois method on the arclength until the quantity is located to ``refine_tol``.  A fold can
+dphi/ds = grad(phi) . t) are bracketed between accepted points and located on the arclength
+to ``refine_tol``: first at the stationary point of the cubic Hermite interpolant of lam (phi)
+through the bracket's ends, then by secants (:meth:`Continuation.locate`).  A fold can
 also be solved for directly (:meth:`Continuation.fold_newton`): Newton on the minimally extended
 system [R(X) = 0; g(X) = 0], where g is the parameter component of the tangent t(X) defined by
 [dR/dX; l] t = e_last, which vanishes exactly at a turning point.
