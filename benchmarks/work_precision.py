@@ -1069,6 +1069,88 @@ def write_report(R: dict, path: Path) -> None:
 
 
 # --- main -----------------------------------------------------------------------------------------
+def fe_branch_rows(fc, fc_reg, ref_events: list[dict], quick: bool, log):
+    """The in-process FE branches of Fig 7a (both laws; the package defaults and settings
+    chosen for 1e-6): their rows, the errors of the P2 400-cell references against the exact
+    events, and the points of the regularized law's default and reference branches."""
+    rows = []
+    fe_refs = {}
+    for prm in (fc, fc_reg):
+        _, res = fe_branch(prm, Discretization(cells=400))
+        fe_refs[prm.friction] = res
+    reference = {law: fold_errors(r["events"], ref_events) for law, r in fe_refs.items()}
+    fe7_fine = fe_refs[fc_reg.friction]["points"]
+    branch_cfgs = [(fc, "package defaults (P2 200 cells)", Discretization(), None, None),
+                   (fc, "P2 100 cells", Discretization(cells=100), None, None),
+                   (fc, "P2 75 cells", Discretization(cells=75), None, None),
+                   (fc, f"P{DELIVERABLE[0]} {DELIVERABLE[1]} cells",
+                    Discretization(cells=DELIVERABLE[1], degree=DELIVERABLE[0]), None, None),
+                   (fc_reg, "package defaults (P2 200 cells)", Discretization(), None, None)]
+    if quick:
+        branch_cfgs = branch_cfgs[::3]
+    for prm, setting, disc, ds_max, rtol in branch_cfgs:
+        t, res = fe_branch(prm, disc, ds_max, rtol, runs=1 if quick else 2)
+        disc_err = fold_errors(res["events"], fe_refs[prm.friction]["events"])
+        row = dict(solver="FE", friction=prm.friction, eps=prm.eps, setting=setting,
+                   time_s=t[0], cpu_s=t[1], points=len(res["points"]), stop=res["stop"],
+                   fold_err_disc=disc_err.get("fold_err"),
+                   extremum_err_disc=disc_err.get("extremum_err"),
+                   **fold_errors(res["events"], ref_events))
+        log(f"  FE {prm.friction} {setting}: {t[0]:.2f} s (cpu {t[1]:.2f}), {row['points']} "
+            f"points, fold err {fmt(row.get('fold_err'))}, extremum err "
+            f"{fmt(row.get('extremum_err'))}")
+        rows.append(row)
+        if prm is fc_reg and setting.startswith("package"):
+            fe7_points = res["points"]
+    return rows, reference, fe7_points, fe7_fine
+
+
+def targets_of(R: dict, rows: list[dict]) -> list[dict]:
+    """The target rows of REPORT.md from the results ``R`` and the branch rows ``rows``."""
+    fe_ok = [r for r in R["steady_fe"] if "failed" not in r and r["mdot_err"] <= 1e-6
+             and r["warm_mdot_err"] <= 1e-6]
+    best_fe = min(fe_ok, key=lambda r: r["warm_cpu_s"]) if fe_ok else None
+    peer_ok = [r for r in R["steady_peer"] if r["mdot_err"] <= 1e-6]
+    best_peer = min(peer_ok, key=lambda r: r["warm_cpu_s"]) if peer_ok else None
+    fe_br = [r for r in rows if r["solver"] == "FE" and r.get("fold_err", 1) <= 1e-6]
+    pe_br = [r for r in rows if r["solver"] == "peer" and r.get("fold_err", 1) <= 1e-6]
+    best_fb = min(fe_br, key=lambda r: r["cpu_s"]) if fe_br else None
+    best_pb = min(pe_br, key=lambda r: r["cpu_s"]) if pe_br else None
+    targets = []
+    if best_fe:
+        targets.append(dict(
+            target="steady solve at Table 3, mdot* error <= 1e-6, < 10 ms (warm)",
+            measured=f"{1e3 * best_fe['warm_cpu_s']:.2f} ms cpu, {1e3 * best_fe['warm_s']:.2f} wall ({best_fe['solver']}, {best_fe['cells']} "
+                     f"cells, grading {best_fe['grading']:g}; error {best_fe['mdot_err']:.1e})",
+            met=best_fe["warm_cpu_s"] < 0.010))
+        cold = [r for r in fe_ok if "cold_s" in r]
+        if cold:
+            c = min(cold, key=lambda r: r["cold_cpu_s"])
+            targets.append(dict(
+                target="(same, cold start from a thin layer, SteadyStates.solve)",
+                measured=f"{c['cold_cpu_s']:.2f} s cpu, {c['cold_s']:.2f} wall ({c['solver']}, {c['cells']} cells)",
+                met=c["cold_cpu_s"] < 0.010))
+    if best_fb:
+        targets.append(dict(target="Fig 7a branch 1..30 with folds to 1e-6, < 1 s",
+                            measured=f"{best_fb['cpu_s']:.2f} s cpu, {best_fb['time_s']:.2f} wall ({best_fb['setting']}; fold "
+                                     f"error {best_fb['fold_err']:.1e})",
+                            met=best_fb["cpu_s"] < 1.0))
+    if best_fe and best_peer:
+        ratio = best_peer["warm_cpu_s"] / best_fe["warm_cpu_s"]
+        targets.append(dict(target=">= 10x faster than the peer at equal accuracy (steady, "
+                                   "mdot* error <= 1e-6, warm)",
+                            measured=f"{ratio:.1f}x (peer tol {best_peer['tol']:.0e}: "
+                                     f"{1e3 * best_peer['warm_cpu_s']:.1f} ms cpu)", met=ratio >= 10))
+    if best_fb and best_pb:
+        ratio = best_pb["cpu_s"] / best_fb["cpu_s"]
+        targets.append(dict(target=">= 10x faster than the peer at equal accuracy (branch, "
+                                   "folds <= 1e-6)",
+                            measured=f"{ratio:.1f}x (peer {best_pb['setting']}: "
+                                     f"{best_pb['cpu_s']:.1f} s cpu)", met=ratio >= 10))
+    targets += fig7a_targets(R, rows)
+    return targets
+
+
 def fig7a_targets(R: dict, rows: list[dict]) -> list[dict]:
     """The target rows of the Fig 7a deliverable: each `granflow branch` process of
     R["branch"]["cli"] against AUTO-07p's timed run (``rows``: the in-process FE rows)."""
@@ -1112,16 +1194,37 @@ def fig7a_only(out: Path, log) -> None:
                                   wall_s=min(r["wall_s"] for r in timed))
         log(f"  AUTO NTST {AUTO_TIMED_NTST}: {R['auto']['timed']['cpu_s']:.2f} s cpu")
     b = R["branch"]
+    fc_reg = make_parameters("smooth", "frictional-collisional", theta=15.0,
+                             friction="regularized")
+    fe_rows, b["reference"], _, _ = fe_branch_rows(fc, fc_reg, ref_events, False, log)
+    b["rows"] = fe_rows + [r for r in b["rows"] if r["solver"] != "FE"]
     b["bare_import"] = bare_import(2)
     b["cli"] = [granflow_cli_branch(law, ref_events, 2, log) for law in ("inverse", "regularized")]
     b["cli"].append(granflow_cli_branch("inverse", ref_events, 2, log,
                                         ("--degree", str(DELIVERABLE[0]),
                                          "--cells", str(DELIVERABLE[1]))))
-    R["targets"] = [t for t in R["targets"] if not t["target"].startswith("issue 12: Fig 7a")] \
-        + fig7a_targets(R, b["rows"])
+    R["targets"] = targets_of(R, b["rows"])
     R["fig7a_rerun"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     (out / "results.json").write_text(json.dumps(R, indent=1, default=float))
-    write_report(R, out / "REPORT.md")
+    fresh = out / "REPORT.fig7a.md"
+    write_report(R, fresh)
+    report = out / "REPORT.md"
+    report.write_text(splice_fig7a(report.read_text(), fresh.read_text()))
+    fresh.unlink()
+
+
+# the parts of REPORT.md that --fig7a rewrites: (first line, the line after the part)
+FIG7A_PARTS = (("| target | measured | met |", "\n\n"),
+               ("## 2. Whole Fig 7a branch", "`granflow branch --from 1 --to 30 --tol"))
+
+
+def splice_fig7a(old: str, new: str) -> str:
+    """``old`` (REPORT.md, with the sections other scripts add) with its targets table and its
+    Fig 7a branch section taken from ``new`` (write_report of the rerun)."""
+    for first, after in FIG7A_PARTS:
+        a, c = old.index(first), new.index(first)
+        old = old[:a] + new[c:new.index(after, c)] + old[old.index(after, a):]
+    return old
 
 
 def main(argv=None) -> int:
@@ -1213,37 +1316,8 @@ def main(argv=None) -> int:
                       for law, r in refs.items()}
 
     log("branches")
-    rows = []
-    fe_refs = {}
-    for prm in (fc, fc_reg):
-        _, res = fe_branch(prm, Discretization(cells=400))
-        fe_refs[prm.friction] = res
-    branch = dict(exact=exact_branch,
-                  reference={law: fold_errors(r["events"], ref_events)
-                             for law, r in fe_refs.items()})
-    fe7_fine = fe_refs[fc_reg.friction]["points"]
-    branch_cfgs = [(fc, "package defaults (P2 200 cells)", Discretization(), None, None),
-                   (fc, "P2 100 cells", Discretization(cells=100), None, None),
-                   (fc, "P2 75 cells", Discretization(cells=75), None, None),
-                   (fc, f"P{DELIVERABLE[0]} {DELIVERABLE[1]} cells",
-                    Discretization(cells=DELIVERABLE[1], degree=DELIVERABLE[0]), None, None),
-                   (fc_reg, "package defaults (P2 200 cells)", Discretization(), None, None)]
-    if quick:
-        branch_cfgs = branch_cfgs[::3]
-    for prm, setting, disc, ds_max, rtol in branch_cfgs:
-        t, res = fe_branch(prm, disc, ds_max, rtol, runs=1 if quick else 2)
-        disc_err = fold_errors(res["events"], fe_refs[prm.friction]["events"])
-        row = dict(solver="FE", friction=prm.friction, eps=prm.eps, setting=setting,
-                   time_s=t[0], cpu_s=t[1], points=len(res["points"]), stop=res["stop"],
-                   fold_err_disc=disc_err.get("fold_err"),
-                   extremum_err_disc=disc_err.get("extremum_err"),
-                   **fold_errors(res["events"], ref_events))
-        log(f"  FE {prm.friction} {setting}: {t[0]:.2f} s (cpu {t[1]:.2f}), {row['points']} "
-            f"points, fold err {fmt(row.get('fold_err'))}, extremum err "
-            f"{fmt(row.get('extremum_err'))}")
-        rows.append(row)
-        if prm is fc_reg and setting.startswith("package"):
-            fe7_points = res["points"]
+    rows, reference, fe7_points, fe7_fine = fe_branch_rows(fc, fc_reg, ref_events, quick, log)
+    branch = dict(exact=exact_branch, reference=reference)
     for tol in ((1e-5,) if quick else (1e-5, 1e-6)):
         t, br, events, peer = peer_branch(fc, tol)
         row = dict(solver="peer", friction="exact", setting=f"tol {tol:.0e}, Brent xtol 1e-7",
@@ -1293,49 +1367,7 @@ def main(argv=None) -> int:
     log("transient")
     R["transient"] = transient_section(quick, log)
 
-    # targets
-    fe_ok = [r for r in R["steady_fe"] if "failed" not in r and r["mdot_err"] <= 1e-6
-             and r["warm_mdot_err"] <= 1e-6]
-    best_fe = min(fe_ok, key=lambda r: r["warm_cpu_s"]) if fe_ok else None
-    peer_ok = [r for r in R["steady_peer"] if r["mdot_err"] <= 1e-6]
-    best_peer = min(peer_ok, key=lambda r: r["warm_cpu_s"]) if peer_ok else None
-    fe_br = [r for r in rows if r["solver"] == "FE" and r.get("fold_err", 1) <= 1e-6]
-    pe_br = [r for r in rows if r["solver"] == "peer" and r.get("fold_err", 1) <= 1e-6]
-    best_fb = min(fe_br, key=lambda r: r["cpu_s"]) if fe_br else None
-    best_pb = min(pe_br, key=lambda r: r["cpu_s"]) if pe_br else None
-    targets = []
-    if best_fe:
-        targets.append(dict(
-            target="steady solve at Table 3, mdot* error <= 1e-6, < 10 ms (warm)",
-            measured=f"{1e3 * best_fe['warm_cpu_s']:.2f} ms cpu, {1e3 * best_fe['warm_s']:.2f} wall ({best_fe['solver']}, {best_fe['cells']} "
-                     f"cells, grading {best_fe['grading']:g}; error {best_fe['mdot_err']:.1e})",
-            met=best_fe["warm_cpu_s"] < 0.010))
-        cold = [r for r in fe_ok if "cold_s" in r]
-        if cold:
-            c = min(cold, key=lambda r: r["cold_cpu_s"])
-            targets.append(dict(
-                target="(same, cold start from a thin layer, SteadyStates.solve)",
-                measured=f"{c['cold_cpu_s']:.2f} s cpu, {c['cold_s']:.2f} wall ({c['solver']}, {c['cells']} cells)",
-                met=c["cold_cpu_s"] < 0.010))
-    if best_fb:
-        targets.append(dict(target="Fig 7a branch 1..30 with folds to 1e-6, < 1 s",
-                            measured=f"{best_fb['cpu_s']:.2f} s cpu, {best_fb['time_s']:.2f} wall ({best_fb['setting']}; fold "
-                                     f"error {best_fb['fold_err']:.1e})",
-                            met=best_fb["cpu_s"] < 1.0))
-    if best_fe and best_peer:
-        ratio = best_peer["warm_cpu_s"] / best_fe["warm_cpu_s"]
-        targets.append(dict(target=">= 10x faster than the peer at equal accuracy (steady, "
-                                   "mdot* error <= 1e-6, warm)",
-                            measured=f"{ratio:.1f}x (peer tol {best_peer['tol']:.0e}: "
-                                     f"{1e3 * best_peer['warm_cpu_s']:.1f} ms cpu)", met=ratio >= 10))
-    if best_fb and best_pb:
-        ratio = best_pb["cpu_s"] / best_fb["cpu_s"]
-        targets.append(dict(target=">= 10x faster than the peer at equal accuracy (branch, "
-                                   "folds <= 1e-6)",
-                            measured=f"{ratio:.1f}x (peer {best_pb['setting']}: "
-                                     f"{best_pb['cpu_s']:.1f} s cpu)", met=ratio >= 10))
-    targets += fig7a_targets(R, rows)
-    R["targets"] = targets
+    R["targets"] = targets_of(R, rows)
     R["load_end"] = load()
     R["runtime_s"] = time.perf_counter() - T0
 
@@ -1344,7 +1376,7 @@ def main(argv=None) -> int:
     plot_branches(R["compare"]["fig6a"], R["compare"]["fig7a"], R["compare"]["fig6a_400"],
                   R["compare"]["fig7a_400"], out / "branches.png")
     write_report(R, out / "REPORT.md")
-    for row in targets:
+    for row in R["targets"]:
         log(f"TARGET {row['target']}: {row['measured']} -> {'met' if row['met'] else 'MISSED'}")
     log(f"done in {R['runtime_s']:.0f} s; report {out / 'REPORT.md'}")
     return 0
