@@ -12,7 +12,7 @@ shrinks when it needs many, and a failed corrector halves the step and retries.
 Folds (sign changes of dlam/ds) and extrema of monitored functionals (sign changes of
 dphi/ds = grad(phi) . t) are bracketed between accepted points and located on the arclength
 to ``refine_tol``: first at the stationary point of the cubic Hermite interpolant of lam (phi)
-through the bracket's ends, then by secants (:meth:`Continuation.locate`).  A fold can
+through the bracket's ends, then by the secant-Illinois method (:meth:`Continuation.locate`).  A fold can
 also be solved for directly (:meth:`Continuation.fold_newton`): Newton on the minimally extended
 system [R(X) = 0; g(X) = 0], where g is the parameter component of the tangent t(X) defined by
 [dR/dX; l] t = e_last, which vanishes exactly at a turning point.
@@ -276,15 +276,20 @@ class Continuation:
     def _refine(self, a: Point, b: Point, name: str, fa: float, fb: float) -> Event:
         """Locate the zero of d(name)/ds between a and b, where its values are fa and fb."""
         best = self.locate(a, b, lambda p: self._rates(p)[name], fa, fb,
-                           value=lambda p: self._value(p, name))
+                           value=self._value(name, a, b))
         if name == "fold":
             return Event("fold", "parameter", best)
         return Event("max" if fa > 0 else "min", name, best)
 
-    def _value(self, point: Point, name: str) -> float:
-        """The quantity whose rate along the branch is ``self._rates(point)[name]``: the
-        parameter (folds) or the value ``name`` the evaluator stored with the point."""
-        return float(point.X[-1]) if name == "fold" else float(point.values[name])
+    def _value(self, name: str, a: Point, b: Point) -> Callable[[Point], float] | None:
+        """The quantity whose rate along the branch is ``self._rates(point)[name]``, as a
+        function of a point: the parameter (folds) or the functional's value that the
+        evaluator stores with each point under its name; None if a or b lacks it."""
+        if name == "fold":
+            return lambda p: float(p.X[-1])
+        if name in a.values and name in b.values:
+            return lambda p: float(p.values[name])
+        return None
 
     def locate(self, a: Point, b: Point, f: Callable[[Point], float], fa: float, fb: float,
                ftol: float = 0.0, max_its: int = 60,
@@ -293,41 +298,32 @@ class Continuation:
         opposite signs), to ``refine_tol`` in arclength (relative to the arclength from a to b)
         or until |f| <= ftol.
 
-        With ``value`` (f is its rate d(value)/ds, as for a fold or an extremum) the first
-        iterate is where the derivative of the cubic Hermite interpolant of value through both
-        ends (their values and rates) vanishes, O(h^3) from the zero for a bracket of length h,
-        and the next ones are secants through the last two iterates (kept in the bracket, else
-        Hermite on it again); without, each is the secant of regula falsi in its Illinois
-        variant.  Each iterate is corrected from the nearer end of the bracket, so that Newton
+        The iterates are those of regula falsi on the arclength, Illinois variant, except the
+        first with ``value`` (f is its rate d(value)/ds, as for a fold or an extremum): the
+        stationary point of the cubic Hermite interpolant of value through both ends (their
+        values and rates), O(h^3) from the zero for a bracket of length h where the secant is
+        O(h^2).  Each iterate is corrected from the nearer end of the bracket, so that Newton
         starts close to it.  The iteration stops once the next iterate would move the last one
         by less than the tolerance: the last one is then located to it (the updates shrink
         superlinearly), and the correction that would only confirm it is saved."""
         tol = self.refine_tol * (1.0 + abs(b.arclength - a.arclength))
-        va, vb = (value(a), value(b)) if value is not None else (0.0, 0.0)
-        ga, gb = fa, fb                          # the rates at a and b (fa is halved, ga not)
-        last = None                              # (s, rate) of the iterate before b, once b is one
-        for _ in range(max_its):
+        for its in range(max_its):
             if abs(b.arclength - a.arclength) <= tol or abs(fb) <= ftol:
                 break
-            if value is None:
+            if value is None or its:
                 sm = b.arclength - fb * (b.arclength - a.arclength) / (fb - fa)
             else:
-                sm = math.nan if last is None or last[1] == gb else \
-                    b.arclength - gb * (b.arclength - last[0]) / (gb - last[1])
-                if not min(a.arclength, b.arclength) < sm < max(a.arclength, b.arclength):
-                    sm = hermite_zero(a.arclength, b.arclength, va, vb, ga, gb)
-            if last is not None and abs(sm - b.arclength) <= tol:
+                sm = hermite_zero(a.arclength, b.arclength, value(a), value(b), fa, fb)
+            if its and abs(sm - b.arclength) <= tol:
                 break
             near = a if abs(sm - a.arclength) < abs(sm - b.arclength) else b
-            last = (b.arclength, gb)
             best = self._correct(near, sm - near.arclength)
             fm = f(best)
             if fm * fb < 0:
-                a, fa, va, ga = b, fb, vb, gb
+                a, fa = b, fb
             else:
                 fa *= 0.5
-            b, fb, gb = best, fm, fm
-            vb = value(best) if value is not None else 0.0
+            b, fb = best, fm
             if fm == 0.0:
                 break
         return b
