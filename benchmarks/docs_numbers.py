@@ -151,7 +151,8 @@ def auto(d: Data) -> str:
     solve = min(inp["cpu_s"] for _, inp in rows if inp) / a["cpu_s"]
     verdict = "met" if best <= 0.5 else "missed"
     return ("\n".join(lines) + "\n\n" + para(
-        f"(`make bench` on {R['date']}, 1-min load {R['load_side_by_side']:.2f} on "
+        (f"(`--fig7a` rerun on {R['fig7a_rerun']}" if "fig7a_rerun" in R
+         else f"(`make bench` on {R['date']}") + f", 1-min load {R['load_side_by_side']:.2f} on "
         f"{R['cpus']} cores.) The goal of issue 12, at most half of AUTO-07p, is {verdict}: "
         f"the best process is {best:.2f}x AUTO and the solve itself {solve:.2f}x, while "
         f"`import dolfinx` alone is already {bare['cpu_s'] / a['cpu_s']:.2f}x."))
