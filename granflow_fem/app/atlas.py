@@ -26,6 +26,8 @@ from ..io.atlas import (ATLAS_FILES, FIG7_THETA, SWEEP_FILES, TABLE3_DEPTH, regi
 from ..io.console import Progress, results
 from .options import Output, _closures, writing
 
+TRACE_CELLS = 30         # --trace-cells: the mesh the curves are traced on (see add_arguments)
+
 if TYPE_CHECKING:
     import numpy as np
 
@@ -49,6 +51,10 @@ def add_arguments(p) -> None:
     p.add_argument("--sections", help="comma-separated values of --over at which every "
                    "curve is solved exactly (the sections of the JSON; default 15 for theta "
                    "when the range holds it, the Fig 7 inclination)")
+    p.add_argument("--trace-cells", type=int, default=TRACE_CELLS, metavar="N",
+                   help="trace the curves, seed them and check the cusps on N cells, and "
+                   "solve every cusp, section and curve end again on --cells (default "
+                   f"{TRACE_CELLS}; used where N is at most half of --cells; 0: all on --cells)")
     p.add_argument("--out", default="atlas", help="output folder (default atlas/)")
     p.add_argument("--fit", action="store_true", help="trace curves whose states have locked "
                    "parts on meshes with vertices on their yield surfaces (smooth curves)")
@@ -66,7 +72,9 @@ def _atlas(params: Parameters, disc: Discretization, args) -> Atlas:
 
     return Atlas(params, disc, args.over, args.lower, args.upper,
                  (args.depth_min, args.depth_max), args.seeds, tuple(args.kinds.split(",")),
-                 fit=args.fit, closures=_closures(args))
+                 fit=args.fit, closures=_closures(args),
+                 trace_cells=args.trace_cells if 0 < 2 * args.trace_cells <= args.cells
+                 else None)
 
 
 class Interrupted(KeyboardInterrupt):
@@ -89,7 +97,7 @@ def _run_atlas(atlas: Atlas, args, report) -> dict:
                 cusp["mesh_check"] = check
         except KeyboardInterrupt as err:      # the verified cusps and the checks so far stay
             raise Interrupted(result) from err
-    disc = atlas.chute.model.disc
+    disc = atlas.disc
     sections = [s for value in _section_values(args) for c in atlas.curves
                 for s in atlas.section(c, value)]
     result.update(sections=sections, cells=disc.cells, degree=disc.degree,
@@ -172,7 +180,7 @@ def _one_atlas(args, params: Parameters, disc: Discretization, progress) -> int:
     progress("")
     if args.over == "theta" and args.lower <= FIG7_THETA <= args.upper \
             and args.plane == "smooth" and params.p_f == 1.0:
-        result["table3"] = _table3(atlas.chute, params)
+        result["table3"] = _table3(atlas.fine.chute, params)
     write_atlas(result, out)
     try:
         regime_map(result, out / "regime_map.png", title=f"{args.plane} plane, {args.theory}")

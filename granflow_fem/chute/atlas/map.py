@@ -3,6 +3,7 @@ not yet on a curve of its kind, and the cusps on the curves (see the package's d
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Iterator
 
@@ -38,17 +39,26 @@ class Atlas(CurveSystems):
             vertices on them (:func:`granflow_fem.chute.refine.fitted`): no corners where they cross quadrature
             points, and cusps that converge at the elements' order.
         closures: the closure set of the chute (that of ``chute`` if given).
+        trace_cells: trace the curves, seed them and check the cusps on a mesh of this many
+            cells (the elements and grading of ``disc``), and solve every cusp, section and
+            end again on ``disc`` (:meth:`on_fine`): the reported numbers are those of
+            ``disc``, the curves' points those of the coarse mesh (``trace_mesh`` of the
+            result).  None: everything on ``disc``.
     """
 
     def __init__(self, params: Parameters, disc: Discretization, over: str, lower: float,
                  upper: float, depth_range: tuple[float, float] = (1.0, 40.0), seeds: int = 8,
                  kinds: tuple[str, ...] = KINDS, chute: SteadyStates | None = None,
-                 fit: bool = False, closures: ClosureSet = LUN_JOHNSON_JACKSON) -> None:
+                 fit: bool = False, closures: ClosureSet = LUN_JOHNSON_JACKSON,
+                 trace_cells: int | None = None) -> None:
         self.check(params, over, lower, upper, depth_range, seeds, kinds)
         self.kinds = tuple(kinds)
         self.nseeds = seeds
+        self.disc = disc
+        trace = disc if trace_cells is None else dataclasses.replace(disc, cells=trace_cells)
         super().__init__(params, over, lower, upper, depth_range,
-                         chute or SteadyStates(params, disc, closures=closures))
+                         chute or SteadyStates(params, trace, closures=closures))
+        self._fine: CurveSystems | None = None
         self.fit = fit
         self.curves: list[Curve] = []
         self.confirmed: list[tuple[Curve, dict]] = []  # the cusps of the last result
@@ -70,6 +80,58 @@ class Atlas(CurveSystems):
             raise ValueError(f"seeds = {seeds} must be at least 1")
         if not kinds or set(kinds) - set(KINDS):
             raise ValueError(f"kinds {list(kinds)}: choose from {list(KINDS)}")
+
+    @property
+    def fine(self) -> CurveSystems:
+        """The systems of the reported mesh ``disc``: the atlas's own, or (``trace_cells``)
+        those of ``disc``, built at the first call."""
+        if self.chute.model.disc == self.disc:
+            return self
+        if self._fine is None:
+            self._fine = self._on(self.disc, False)
+        return self._fine
+
+    def _fine_row(self, kind: str, owner: CurveSystems, Y: np.ndarray, row: dict,
+                  hold_depth: bool = False) -> dict:
+        """``row``, a point of a ``kind`` curve with the state Y in ``owner``'s systems, solved
+        again on the reported mesh at its ``over`` (with ``hold_depth`` at its h/d, and where
+        that fails at its ``over``: ``CurveSystems._carry``): its values there, those of the
+        trace mesh under ``coarse``; where that fails the trace mesh's, with ``fine_error``.
+        ``row`` itself where the curves are traced on ``disc``."""
+        if self.fine is self:
+            return row
+        coarse = {k: row[k] for k in (self.over, "depth", "mdot", "holdup")}
+        for hold in dict.fromkeys((hold_depth, False)):
+            try:
+                p = owner._carry(kind, Y, self.fine, hold)
+                return dict(row, **self.fine._row(p), coarse=coarse)
+            except ConvergenceError as err:
+                error = str(err)
+        return dict(row, coarse=coarse, fine_error=error)
+
+    def _fine_end(self, curve: Curve, end: dict, at: int) -> dict:
+        """An end of ``curve`` (its point ``at``) on the reported mesh: at the same ``over``
+        where it is on the range's boundary, else at the same h/d (the window's edge, or
+        where the march stopped)."""
+        inside = self.lower < end[self.over] < self.upper
+        return self._fine_row(curve.kind, curve.owners[at], curve.states[at][0], end, inside)
+
+    def _fine_cusp(self, curve: Curve, row: dict) -> dict:
+        """A cusp of ``curve`` located again on the reported mesh (:func:`cusps.cusp_on`,
+        from the curve's point next to it), the trace mesh's values under ``coarse``; where
+        that fails the trace mesh's, with ``fine_error``."""
+        if self.fine is self:
+            return row
+        keys = (self.over, "depth", "mdot", "holdup")
+        coarse = {k: row[k] for k in keys}
+        try:
+            there = cusps.cusp_on(self, curve, row, self.disc, False, self.fine)
+        except ConvergenceError as err:
+            return dict(row, coarse=coarse, fine_error=str(err))
+        out = dict(row, **{k: there[k] for k in keys}, coarse=coarse)
+        if "pair_error" in there:
+            out["fine_error"] = f"its turn's own values there: {there['pair_error']}"
+        return out
 
     # --- seeds ------------------------------------------------------------------------------
     def seed_values(self) -> np.ndarray:
@@ -147,7 +209,8 @@ class Atlas(CurveSystems):
         return curve
 
     def section(self, curve: Curve, value: float) -> list[dict]:
-        """The curve's points at ``over`` = value exactly (one per crossing)."""
+        """The curve's points at ``over`` = value exactly (one per crossing), on the reported
+        mesh (:meth:`_fine_row`)."""
         out = []
         pts = curve.points
         for i in range(len(pts) - 1):
@@ -158,9 +221,11 @@ class Atlas(CurveSystems):
                 continue
             near = i if abs(a - value) <= abs(b - value) else i + 1
             try:
-                out.append(dict(self._row(self._solve_on(curve, near, value)), kind=curve.kind))
+                on = self._solve_on(curve, near, value)
             except ConvergenceError:
-                pass
+                continue
+            out.append(dict(self._fine_row(curve.kind, curve.owners[near], on.X,
+                                           self._row(on)), kind=curve.kind))
         return out
 
     # --- cusps --------------------------------------------------------------------------------
@@ -191,7 +256,7 @@ class Atlas(CurveSystems):
                 row, reason = cusps.classify(self, self.curves, turn, curve.kind, verify)
                 row = dict(row, kind=curve.kind, curve=i)
                 if reason is None:
-                    self.confirmed.append((curve, row))
+                    self.confirmed.append((curve, self._fine_cusp(curve, row)))
                 else:
                     candidates.append(dict(row, reason=reason))
         return [row for _, row in self.confirmed], candidates
@@ -233,9 +298,12 @@ class Atlas(CurveSystems):
         (``candidates``; without ``verify`` every turn, as none is checked on one-parameter
         branches: :meth:`classify`) and ends (JSON-ready)."""
         checked, candidates = self.classify(verify)
-        ends = [dict(e, kind=curve.kind, curve=i) for i, curve in enumerate(self.curves)
-                for e in curve.ends]
+        ends = [dict(self._fine_end(curve, e, at) if verify else e, kind=curve.kind, curve=i)
+                for i, curve in enumerate(self.curves)
+                for e, at in zip(curve.ends, (-1, 0))]   # the ends of the march forward, back
+        trace = self.chute.model.disc
         return {"parameter": self.over, "range": [self.lower, self.upper],
+                "trace_mesh": {"cells": trace.cells, "degree": trace.degree},
                 "depth_range": list(self.depth_range),
                 "closures": self.chute.closures.metadata(),
                 "curves": [{"kind": c.kind, "points": c.points} for c in self.curves],
