@@ -26,7 +26,7 @@ from ..io.atlas import (ATLAS_FILES, FIG7_THETA, SWEEP_FILES, TABLE3_DEPTH, regi
 from ..io.console import Progress, results
 from .options import Output, _closures, writing
 
-TRACE_CELLS = 30         # --trace-cells: the mesh the curves are traced on (see add_arguments)
+TRACE_CELLS = 20         # --trace-cells: the mesh the curves are traced on (see add_arguments)
 
 if TYPE_CHECKING:
     import numpy as np
@@ -54,7 +54,7 @@ def add_arguments(p) -> None:
     p.add_argument("--trace-cells", type=int, default=TRACE_CELLS, metavar="N",
                    help="trace the curves, seed them and check the cusps on N cells, and "
                    "solve every cusp, section and curve end again on --cells (default "
-                   f"{TRACE_CELLS}; used where N is at most half of --cells; 0: all on --cells)")
+                   f"{TRACE_CELLS}; used where N is at most a quarter of --cells; 0: all on --cells)")
     p.add_argument("--out", default="atlas", help="output folder (default atlas/)")
     p.add_argument("--fit", action="store_true", help="trace curves whose states have locked "
                    "parts on meshes with vertices on their yield surfaces (smooth curves)")
@@ -73,7 +73,7 @@ def _atlas(params: Parameters, disc: Discretization, args) -> Atlas:
     return Atlas(params, disc, args.over, args.lower, args.upper,
                  (args.depth_min, args.depth_max), args.seeds, tuple(args.kinds.split(",")),
                  fit=args.fit, closures=_closures(args),
-                 trace_cells=args.trace_cells if 0 < 2 * args.trace_cells <= args.cells
+                 trace_cells=args.trace_cells if 0 < 4 * args.trace_cells <= args.cells
                  else None)
 
 

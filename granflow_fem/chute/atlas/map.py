@@ -210,7 +210,8 @@ class Atlas(CurveSystems):
 
     def section(self, curve: Curve, value: float) -> list[dict]:
         """The curve's points at ``over`` = value exactly (one per crossing), on the reported
-        mesh (:meth:`_fine_row`)."""
+        mesh (:meth:`_fine_row`; a crossing of the trace mesh's curve where the fine mesh's
+        has no point is left out)."""
         out = []
         pts = curve.points
         for i in range(len(pts) - 1):
@@ -224,8 +225,9 @@ class Atlas(CurveSystems):
                 on = self._solve_on(curve, near, value)
             except ConvergenceError:
                 continue
-            out.append(dict(self._fine_row(curve.kind, curve.owners[near], on.X,
-                                           self._row(on)), kind=curve.kind))
+            row = self._fine_row(curve.kind, curve.owners[near], on.X, self._row(on))
+            if "fine_error" not in row:       # no point of the fine mesh's curve there
+                out.append(dict(row, kind=curve.kind))
         return out
 
     # --- cusps --------------------------------------------------------------------------------
