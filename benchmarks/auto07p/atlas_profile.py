@@ -6,7 +6,8 @@ the counts: its times are wall clock).
 
 Stages (cumulative, each call counted once): building the systems (forms), the seed branches,
 tracing the curves (locating each turn on them included), the cusp checks on one-parameter
-branches, the coverage checks of seeds, the sections, Table 3.  Kinds of work: MUMPS LU
+branches, the coverage checks of seeds (all on the trace mesh), the cusps and curve ends
+solved again on the fine mesh (its systems built at the first), the sections, Table 3.  Kinds of work: MUMPS LU
 factorizations and solves (the own time of the functions that call PETSc), finite-element
 assembly (dolfinx), form compilation,
 and the rest (Python).  cProfile's own overhead inflates the Python part: the whole-process
@@ -38,7 +39,9 @@ STAGES = {"systems (forms)": [("app/atlas.py", "_atlas")],
           "  of which locating turns": [("atlas/cusps.py", "cusp_at")],
           "cusp checks (branches)": [("atlas/cusps.py", "verify")],
           "seed coverage": [("atlas/map.py", "covered")],
-          "sections": [("atlas/map.py", "section")],
+          "fine mesh: cusps (its systems built)": [("atlas/map.py", "_fine_cusp")],
+          "fine mesh: curve ends": [("atlas/map.py", "_fine_end")],
+          "sections (fine mesh)": [("atlas/map.py", "section")],
           "Table 3": [("app/atlas.py", "_table3")],
           "outputs (tables, map)": [("io/atlas.py", "write_atlas"), ("io/atlas.py", "regime_map")]}
 ASSEMBLY = ("_assemble_vector_array", "_assemble_matrix_csr", "assemble_scalar")

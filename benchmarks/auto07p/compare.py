@@ -49,6 +49,8 @@ NAME = "auto2p"
 TITLE = "## Atlas against AUTO-07p's two-parameter continuation"
 TARGETS = {"cusp": 1e-5, "section": 5e-4, "cpu": 0.25}     # issue 23's goals
 KEYS = ("depth_fold", "mdot_extremum")
+BRANCH_CELLS = 800        # the one-parameter branch that checks a section off by more than the
+                          # goal (4 times the default mesh)
 MATCH = 1e-3              # an atlas cusp farther from AUTO's (relative theta or h/d): none
 
 
@@ -70,6 +72,26 @@ def atlas_process(lower: float, upper: float, out: Path, extra: tuple[str, ...] 
     result = json.loads((out / "atlas.json").read_text())
     return dict(command=" ".join(["granflow", *cmd[3:]]), result=result, wall_s=wall,
                 cpu_s=(after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime))
+
+
+def branch_checks(sections: list[dict], cells: int = BRANCH_CELLS) -> None:
+    """For every section off by more than the goal: the points of its kind on the
+    one-parameter branch (``granflow branch`` at that theta, h/d from half to twice AUTO's, on
+    ``cells`` cells) as an independent third value, nearest AUTO's h/d, under ``branch``."""
+    for s in sections:
+        if s["error"] is None or s["error"] <= TARGETS["section"]:
+            continue
+        with tempfile.TemporaryDirectory(prefix="granflow-branch-") as work:
+            cmd = [sys.executable, "-m", "granflow_fem", "branch", "--theta", f"{s['theta']:g}",
+                   "--from", f"{max(1.0, 0.5 * s['auto']):g}", "--to", f"{2 * s['auto']:g}",
+                   "--cells", str(cells), "--out", str(Path(work) / "branch.csv"), "--json"]
+            res = subprocess.run(cmd, capture_output=True, text=True,
+                                 env=dict(os.environ, OMP_NUM_THREADS="1"))
+        if res.returncode != 0:
+            continue
+        found = json.loads(res.stdout)["folds" if s["kind"] == "depth_fold" else "mdot_extrema"]
+        depth = nearest([p["depth"] for p in found], s["auto"])
+        s["branch"] = {"cells": cells, "depth": depth}
 
 
 def crossings(points: list[dict], theta: float) -> list[float]:
@@ -169,6 +191,16 @@ def _e(v: float | None, none: str = "-") -> str:
     return none if v is None else e(v)
 
 
+def _mesh(atlas: dict) -> str:
+    """The atlas's meshes in words: the reported one and, if coarser, the one it traced on."""
+    fine = f"{atlas['cells']} P{atlas['degree']} cells"
+    trace = atlas.get("trace_mesh")
+    if not trace or trace["cells"] == atlas["cells"]:
+        return f"default mesh, {fine}"
+    return (f"curves traced on {trace['cells']} P{trace['degree']} cells, cusps, sections "
+            f"and curve ends solved again on the default {fine}")
+
+
 def section(doc: dict) -> str:
     """The markdown between the markers: cusps, sections, times, verdict."""
     runs, atlas, cmp = doc["runs"], doc["atlas"], doc["comparison"]
@@ -180,7 +212,7 @@ def section(doc: dict) -> str:
         f"of the 15 deg branch over theta, both ways, to theta {doc['range'][0]:g} / "
         f"{doc['range'][1]:g}, the h/d window [1, 40], its first limit point in theta (a cusp)"
         f" or where its Newton fails (MX: exact locking puts corners into the curves).  Against "
-        f"it, `{re.sub(r'--out \S+', '--out DIR', atlas['command'])}` (default mesh, "
+        f"it, `{re.sub(r'--out \S+', '--out DIR', atlas['command'])}` ({_mesh(atlas)}, "
         f"inverse friction law) in the same run "
         f"({doc['date']}, 1-min load {doc['load'][0]:.2f} at the start and "
         f"{doc['load'][1]:.2f} at the end on {doc['cpus']} cores).  Differences are relative, "
@@ -214,6 +246,14 @@ def section(doc: dict) -> str:
                      f"{_x(s['atlas'])} | {_e(s['error'], 'no atlas curve')} |"
                      + "".join(f" {_e(v)} |" for n, v in s["auto_ntst"].items()
                                if int(n) in coarse))
+    checked = [x for x in cmp["sections"] if x.get("branch") and x["branch"]["depth"]]
+    if checked:
+        lines += ["", para("Sections off by more than the goal, checked on the one-parameter "
+                           "branch at that theta (`granflow branch`, no extended system): " + "; ".join(
+            f"{x['kind']} at {x['theta']:g} deg on {x['branch']['cells']} cells h/d "
+            f"{x['branch']['depth']:.6f}, {_e(rel(x['branch']['depth'], x['atlas']))} from the "
+            f"atlas's and {_e(rel(x['branch']['depth'], x['auto']))} from AUTO's" for x in checked)
+            + ".").rstrip("\n")]
     ends = "; ".join(f"{c['kind']} from h/d {c['start']['depth']:.3f}: "
                      + " and ".join(f"{x['reason']} at theta {x['theta']:.4f}"
                                     for x in c["ends"]) for c in runs[-1]["curves"])
@@ -327,6 +367,7 @@ def main(argv: list[str] | None = None) -> int:
         doc["profile"] = json.loads(out.read_text()).get("profile")
     out.write_text(json.dumps(doc, indent=1) + "\n")       # the measurements first
     doc["comparison"] = comparison(runs, doc["atlas"])
+    branch_checks(doc["comparison"]["sections"])
     out.write_text(json.dumps(doc, indent=1) + "\n")
     write_report(doc, report)
     print(section(doc))
@@ -347,7 +388,7 @@ def _atlas_doc(atlas: dict) -> dict:
               for x in result["ends"] if x["kind"] in KEYS],
         sections=[{k: x[k] for k in ("kind", *tp.COLUMNS)} for x in result["sections"]
                   if x["kind"] in KEYS],
-        cells=result["cells"], degree=result["degree"])
+        cells=result["cells"], degree=result["degree"], trace_mesh=result.get("trace_mesh"))
     return atlas
 
 
