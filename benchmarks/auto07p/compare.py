@@ -248,8 +248,9 @@ def section(doc: dict) -> str:
                                if int(n) in coarse))
     checked = [x for x in cmp["sections"] if x.get("branch") and x["branch"]["depth"]]
     if checked:
-        lines += ["", para("Sections off by more than the goal, checked on the one-parameter "
-                           "branch at that theta (`granflow branch`, no extended system): " + "; ".join(
+        lines += ["", para(
+            "Sections off by more than the goal, checked on the one-parameter branch at that "
+            "theta (`granflow branch`, no extended system): " + "; ".join(
             f"{x['kind']} at {x['theta']:g} deg on {x['branch']['cells']} cells h/d "
             f"{x['branch']['depth']:.6f}, {_e(rel(x['branch']['depth'], x['atlas']))} from the "
             f"atlas's and {_e(rel(x['branch']['depth'], x['auto']))} from AUTO's" for x in checked)

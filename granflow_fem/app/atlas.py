@@ -54,7 +54,8 @@ def add_arguments(p) -> None:
     p.add_argument("--trace-cells", type=int, default=TRACE_CELLS, metavar="N",
                    help="trace the curves, seed them and check the cusps on N cells, and "
                    "solve every cusp, section and curve end again on --cells (default "
-                   f"{TRACE_CELLS}; used where N is at most a quarter of --cells; 0: all on --cells)")
+                   f"{TRACE_CELLS}; used where N is at most a quarter of --cells; 0: all on "
+                   "--cells)")
     p.add_argument("--out", default="atlas", help="output folder (default atlas/)")
     p.add_argument("--fit", action="store_true", help="trace curves whose states have locked "
                    "parts on meshes with vertices on their yield surfaces (smooth curves)")

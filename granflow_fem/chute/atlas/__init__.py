@@ -20,6 +20,10 @@ give the folds and extrema there (seeds); each seed not already on a traced curv
 continued both ways.  A piece of the solution set that has split off the thin-layer branch is
 reached by continuing its curves from a mu where it was still connected.
 
+Two meshes (``Atlas(trace_cells=...)``): the curves may be traced, seeded and checked on a
+coarse copy of the mesh, every cusp, section and curve end then solved again on the fine one,
+whose numbers are the ones reported (the curves' points stay the coarse mesh's).
+
 Modules: :mod:`.systems` (the branch and extended systems on one mesh, moves between meshes;
 :class:`Curve`), :mod:`.tracing` (one curve, its corners and refits), :mod:`.cusps` (location
 from pairs, verification on branches, mesh check), :mod:`.atlas` (:class:`Atlas`: seeds,
