@@ -16,7 +16,7 @@ from conftest import rel
 
 from granflow_fem.chute.transient import Transient
 from granflow_fem.discretize.model import ChuteModel, Discretization
-from granflow_fem.solvers.timestep import SCHEMES, StepPolicy
+from granflow_fem.solvers.timestep import SCHEMES, STEADY_DISTANCE, StepPolicy
 
 COARSE = 60
 
@@ -95,6 +95,27 @@ def test_unknown_scheme_is_refused(coarse_flow) -> None:
     with pytest.raises(ValueError, match="scheme"):
         coarse_flow.run("rk4")
     assert set(SCHEMES) == {"be", "bdf2", "ts-bdf", "ts-arkimex", "ts-pseudo"}
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_a_run_until_steady_ends_at_the_first_steady_step(coarse, coarse_flow, scheme) -> None:
+    """Every scheme stops at the first accepted step where the steady criterion holds (RMS rate
+    below steady_tol, estimated distance below STEADY_DISTANCE, judged here after each step),
+    not later (PETSc TS carried on to t~ = 1e12 when told between its steps), and that state is
+    the steady solution of the same residual (Newton on F(w, 0) = 0 from it) to the RMS
+    distance STEADY_DISTANCE (measured 3.5e-10 to 9.5e-10)."""
+    integ = coarse_flow.integrator
+    coarse_flow.rest(coarse.values["holdup"])
+    held: list[bool] = []
+    res = coarse_flow.run(scheme, on_step=lambda rec: held.append(integ.is_steady(rec.rate, 1e-9)),
+                          policy=StepPolicy(dt=0.1) if scheme == "ts-arkimex" else None)
+    assert held.index(True) == len(held) - 1 == res.steps - 1
+    assert res.t_final == res.history[-1].t == integ.t
+    _check_reached(coarse_flow, coarse, res)
+    n = integ.sys.n
+    X = integ.sys.get()[:n]
+    coarse_flow.settle()
+    assert np.sqrt(np.mean((X - integ.sys.get()[:n]) ** 2)) < STEADY_DISTANCE
 
 
 # --- checkpoints -----------------------------------------------------------------------------

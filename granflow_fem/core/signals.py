@@ -7,7 +7,7 @@ section raises it where it ends.  Two kinds of section:
 - the writing of an output file: a KeyboardInterrupt raised inside ``np.savez`` leaves its
   zip half closed, and its clean-up prints "Exception ignored ... seek of closed file";
 - a PETSc solve that calls back into Python (a SNES residual, Jacobian or monitor, a Python
-  preconditioner, a TS monitor): an exception raised in a callback unwinds PETSc's C frames
+  preconditioner, a TS post-step): an exception raised in a callback unwinds PETSc's C frames
   past their clean-up, so the solve ends as a PETSc error (code 101, taken for a failed
   Newton solve and retried) and leaves its vectors locked and its factorization half done;
   using those objects again fails and destroying them can crash the process.  A solve asks

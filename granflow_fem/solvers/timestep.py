@@ -467,13 +467,18 @@ class Integrator:
         snes.setTolerances(rtol=1e-10, atol=1e-12, max_it=p.max_newton)
         ts.setFromOptions()
         records: list[Record] = []
-        state = {"reason": None}
+        state = {"reason": None, "step": 0}
         start = _time.perf_counter()
 
-        def monitor(ts_, k, t, X):
-            if k == 0:
+        def post_step(ts_) -> None:
+            # a post-step, not a monitor: TSStep resets a reason set between steps (a monitor
+            # runs before the next TSStep), TSSolve's loop ends on one set here, after the
+            # accepted step it was decided on
+            k, t = ts_.getStepNumber(), ts_.getTime()
+            if k == state["step"]:           # no step accepted since the last call
                 return
-            Xa = X.array_r.copy()
+            state["step"] = k
+            Xa = ts_.getSolution().array_r.copy()
             t_prev = self.history[-1][0]
             self.t = t
             self.history = (self.history + [(t, Xa)])[-3:]
@@ -487,11 +492,10 @@ class Integrator:
                 (stop() if stop else None)
             if why:
                 state["reason"] = why
+            if why or interrupt_pending():   # an interrupt: ts.solve's section raises it
                 ts_.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
-            if interrupt_pending():          # the last step: ts.solve's section raises it
-                ts_.setMaxSteps(k)
 
-        ts.setMonitor(monitor)
+        ts.setPostStep(post_step)
         x.array[:] = self.history[-1][1]
         with deferred_interrupt():       # not inside PETSc's frames: core.signals
             ts.solve(x)
