@@ -112,7 +112,7 @@ ax.legend(fontsize=8, loc="upper left")
 png = figures.save(fig, OUT / "fig06.png")
 figures.write_branch_csv(OUT / "fig06_branch.csv", branch,
                          extra={"growth_rate": branch.values["growth_rate"],
-                                "stable": branch.stable.astype(int)})
+                                "stable": branch.verdicts})
 figures.write_marks(OUT / "fig06_points", branch)
 print(f"wrote {png}, fig06_branch.csv, fig06_points.csv, fig06_points.xdmf in {OUT}")
 

@@ -137,7 +137,7 @@ ax.legend(fontsize=8, loc="upper left")
 png = figures.save(fig, OUT / "fig07.png")
 figures.write_branch_csv(OUT / "fig07_branch.csv", branch,
                          extra={"growth_rate": branch.values["growth_rate"],
-                                "stable": branch.stable.astype(int)})
+                                "stable": branch.verdicts})
 figures.write_marks(OUT / "fig07_points", branch)
 print(f"wrote {png}, fig07_branch.csv, fig07_points.csv, fig07_points.xdmf in {OUT}")
 

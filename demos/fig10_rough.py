@@ -107,14 +107,14 @@ OUT.mkdir(parents=True, exist_ok=True)
 fig = figures.branch_figure(branch, f"Frictional-collisional theory, rough plane, {THETA:g}"
                             "$^\\circ$ (Anderson & Jackson 1992, figure 10)",
                             zoom=(3.3, 4.2, 0.9, 1.7))
-unstable = np.flatnonzero(~branch.stable)
+unstable = np.flatnonzero(~branch.stable & ~branch.marginal)
 first_arc = unstable[: np.argmax(np.diff(np.r_[unstable, unstable[-1] + 2]) > 1) + 1]
 fig.axes[0].child_axes[0].set_title(f"dashed: unstable points, h/d {branch.depth[first_arc[0]]:.2f}"
                                     f" to {branch.depth[first_arc[-1]]:.2f}", fontsize=7)
 png = figures.save(fig, OUT / "fig10.png")
 figures.write_branch_csv(OUT / "fig10_branch.csv", branch,
                          extra={"growth_rate": branch.values["growth_rate"],
-                                "stable": branch.stable.astype(int)})
+                                "stable": branch.verdicts})
 figures.write_marks(OUT / "fig10_points", branch)
 print(f"wrote {png}, fig10_branch.csv, fig10_points.csv, fig10_points.xdmf in {OUT}")
 

@@ -109,11 +109,13 @@ T_TURN = (FEED_HIGH - FEED_LOW) / RAMP                       # time of the top o
 flow = Transient(chute.model, fed=True, relax=RELAX,
                  feed=lambda t: FEED_LOW + RAMP * min(t, 2 * T_TURN - t))
 branch = {k: np.array([r[k] for r in rows]) for k in ("depth", "holdup", "mdot", "growth_rate")}
-stable = branch["growth_rate"] < 0
+marginal = np.array([r["stable"] == "marginal" for r in rows])   # sign not resolved
+stable = (branch["growth_rate"] < 0) & ~marginal
 print(f"steady branch: {len(points)} points, folds at h/d = {folds[1]:.4f} and {folds[0]:.4f}; "
       f"mdot* max {extremum['max']['mdot']:.4f} (h/d {extremum['max']['depth']:.4f}), "
       f"min {extremum['min']['mdot']:.4f} (h/d {extremum['min']['depth']:.4f}); "
-      f"{np.count_nonzero(~stable)} points unstable under flow-rate control")
+      f"{np.count_nonzero(~stable & ~marginal)} points unstable under flow-rate control, "
+      f"{np.count_nonzero(marginal)} marginal")
 # -
 
 # ## 2. The fed chute, the feed ramped up and down
@@ -191,7 +193,8 @@ write_csv(OUT / "fig7_hysteresis_run.csv", RUN_COLUMNS, [dict(zip(RUN_COLUMNS, r
 
 fig = Figure(figsize=(7, 5.4), layout="constrained")
 ax = fig.add_subplot()
-plot_branch(ax, branch["depth"], branch["mdot"], stable=stable, color="k", transpose=True,
+plot_branch(ax, branch["depth"], branch["mdot"], stable=stable, marginal=marginal, color="k",
+            transpose=True,
             label="steady, stable with the feed fixed",
             unstable_label="steady, unstable with the feed fixed")
 ax.plot(feed[up], depth[up], color="tab:red", lw=1, label="fed chute, feed rising")
@@ -240,7 +243,8 @@ print(f"wrote {OUT / 'fig7_hysteresis.png'}, {picture.name} and fig7_hysteresis_
 # ## Checks
 
 # the stability changes sign at the extrema of mdot* (flow-rate control) ...
-sign_changes = branch["mdot"][np.flatnonzero(np.diff(stable.astype(int)))]
+resolved = np.flatnonzero(~marginal)
+sign_changes = branch["mdot"][resolved[np.flatnonzero(np.diff(stable[resolved].astype(int)))]]
 assert len(sign_changes) == 2 and np.allclose(np.sort(sign_changes), [extremum["min"]["mdot"],
                                                                       extremum["max"]["mdot"]],
                                               rtol=0.01), sign_changes

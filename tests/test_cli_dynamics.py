@@ -19,6 +19,7 @@ import granflow_fem.io.console
 from granflow_fem.app import main as cli
 from granflow_fem.app.transient import SERIES_COLUMNS
 from granflow_fem.chute.transient import Transient
+from granflow_fem.io.figures import read_branch_csv
 from granflow_fem.io.xdmf import read_profile_series
 from granflow_fem.discretize.model import ChuteModel
 from granflow_fem.solvers.timestep import StepPolicy
@@ -201,13 +202,12 @@ def test_branch_stability_columns_change_sign_at_the_turns(capsys, tmp_path, rel
     code, out_text, _ = _main(capsys, argv)
     summary = json.loads(out_text)
     assert code == 0 and summary["completed"]
-    with open(out) as f:
-        rows = list(csv.DictReader(f))
-    col = {k: np.array([float(r[k]) for r in rows]) for k in ("holdup", "mdot", "growth_rate",
-                                                                "stable")}
-    assert np.array_equal(col["stable"], (col["growth_rate"] < 0).astype(float))
+    col = read_branch_csv(out)                 # stable: 1, 0 or marginal (sign unresolved)
+    resolved = np.flatnonzero(~col["marginal"])
+    assert np.array_equal(col["stable"][resolved], col["growth_rate"][resolved] < 0)
     turning = col["holdup" if relax is None else "mdot"]
     turns = np.flatnonzero(np.diff(np.sign(np.diff(turning)))) + 1      # interior extrema
-    changes = np.flatnonzero(np.diff(col["stable"])) + 0.5             # between two points
+    flips = np.flatnonzero(np.diff(col["stable"][resolved].astype(int)))
+    changes = (resolved[flips] + resolved[flips + 1]) / 2              # between two points
     assert len(turns) == len(changes) == 2
     assert np.all(np.abs(np.sort(changes) - np.sort(turns)) <= 1.0)

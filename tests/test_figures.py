@@ -99,3 +99,35 @@ def test_feed_jumps_arrows_and_arc_labels() -> None:
                 "1", "2", "3", "4"} <= set(texts)
     with pytest.raises(ValueError, match="no S"):
         figures.plot_feed_jumps(ax, depth, depth, peak, trough)
+
+
+def test_marginal_points_are_neither_stable_nor_unstable(tmp_path: Path) -> None:
+    """A branch CSV's stable column holds 1, 0 or "marginal" (the growth rate's sign not
+    resolved): read back as stable and marginal masks, a marginal point in neither the stable
+    nor the unstable set; drawn dotted with open diamonds and its own legend entry, and the
+    stability changes counted between resolved points only."""
+    b = synthetic_branch()
+    growth = np.where(np.arange(len(b)) < 20, -1.0, 1.0)
+    growth[19:22] = 1e-12                      # at the change: unresolved
+    b.values.update(growth_rate=growth, marginal=np.abs(growth) < 1e-9)
+    assert b.verdicts[18:23] == [1, "marginal", "marginal", "marginal", 0]
+    assert not (b.stable[19:22].any() or b.marginal[:19].any() or b.marginal[22:].any())
+    changes = b.stability_changes()
+    assert [c["growth_rate"] for c in changes] == [(-1.0, 1.0)]
+    figures.write_branch_csv(tmp_path / "b.csv", b, extra={"stable": b.verdicts})
+    back = figures.read_branch_csv(tmp_path / "b.csv")
+    np.testing.assert_array_equal(back["stable"], b.stable)
+    np.testing.assert_array_equal(back["marginal"], b.marginal)
+    fig = Figure()
+    ax = fig.subplots()
+    figures.plot_branch(ax, b.depth, b.mdot, stable=back["stable"], marginal=back["marginal"],
+                        label="FC")
+    styles = [line.get_linestyle() for line in ax.lines if len(line.get_xdata()) > 1]
+    assert styles == ["-", ":", "--", "None"]           # the last: the diamonds
+    diamonds = ax.lines[-1]
+    assert diamonds.get_marker() == "D" and len(diamonds.get_xdata()) == 3
+    labels = [t.get_text() for t in ax.legend().get_texts()]
+    assert labels == ["FC", "FC, marginal", "FC, unstable (H fixed)"]
+    (tmp_path / "bad.csv").write_text("depth,stable\n1,1\n2,maybe\n")
+    with pytest.raises(ValueError, match="maybe"):
+        figures.read_branch_csv(tmp_path / "bad.csv")

@@ -344,17 +344,39 @@ class Branch:
 
     @property
     def stable(self) -> np.ndarray | None:
-        """Per point: stable with H fixed (traced with ``stability=True``), else None."""
+        """Per point: stable with H fixed (traced with ``stability=True``: growth rate below
+        zero by more than the eigen solve resolves), else None."""
         g = self.values.get("growth_rate")
-        return None if g is None else g < 0
+        return None if g is None else (g < 0) & ~self.marginal
+
+    @property
+    def marginal(self) -> np.ndarray | None:
+        """Per point: the sign of the growth rate not resolved (neither stable nor unstable:
+        :func:`~granflow_fem.solvers.stability.verdict`), None without ``stability=True``."""
+        g, m = self.values.get("growth_rate"), self.values.get("marginal")
+        if g is None:
+            return None
+        return np.zeros(len(g), bool) if m is None else np.asarray(m, bool)
+
+    @property
+    def verdicts(self) -> list[int | str] | None:
+        """The ``stable`` column of a branch CSV: 1, 0 or "marginal" per point."""
+        if self.stable is None:
+            return None
+        return ["marginal" if m else int(s) for s, m in zip(self.stable, self.marginal)]
 
     def report_stability(self) -> list[dict]:
         """Print where the stability (H fixed) changes along the branch, check that it changes
         exactly where the hold-up turns (a closed chute can lose stability only at a fold in
         H), and return the changes."""
         changes = self.stability_changes()
+        marginal = np.count_nonzero(self.marginal)
+        if marginal:
+            print(f"  stability (closed chute): {marginal} of {len(self)} points marginal (the "
+                  "growth rate's sign not resolved)")
         if changes:
-            print(f"  stability (closed chute): {np.count_nonzero(~self.stable)} of {len(self)} "
+            print(f"  stability (closed chute): "
+                  f"{np.count_nonzero(~self.stable & ~self.marginal)} of {len(self)} "
                   "points unstable; changes between h/d = " + ", ".join(
                       f"{c['depth'][0]:.4f} and {c['depth'][1]:.4f} (H {c['holdup'][0]:.4f}, "
                       f"{c['holdup'][1]:.4f})" for c in changes))
@@ -366,11 +388,14 @@ class Branch:
         return changes
 
     def stability_changes(self) -> list[dict]:
-        """Where the stability changes between consecutive points: both points' values."""
+        """Where the stability changes between consecutive resolved points (stable and
+        unstable, marginal points between them skipped): both points' values."""
         if self.stable is None:
             return []
-        return [{k: (v[i], v[i + 1]) for k, v in self.values.items()}
-                for i in np.flatnonzero(np.diff(self.stable.astype(int)))]
+        resolved = np.flatnonzero(~self.marginal)
+        turns = np.flatnonzero(np.diff(self.stable[resolved].astype(int)))
+        return [{k: (v[i], v[j]) for k, v in self.values.items()}
+                for i, j in zip(resolved[turns], resolved[turns + 1])]
 
     @property
     def end_depth(self) -> float:
@@ -401,7 +426,8 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
         ds_max: largest arclength step (default: the chute's); smaller gives a smoother curve.
         stability: also compute each point's growth rate (rightmost eigenvalue, closed chute
             with H fixed: :meth:`granflow_fem.dynamics.Transient.growth_rates`), stored as the
-            value "growth_rate"; :meth:`Branch.stable` is then growth_rate < 0.
+            value "growth_rate", and "marginal" where its sign is not resolved;
+            :meth:`Branch.stable` is then growth_rate < 0 where resolved.
 
     The trace ends when the branch leaves the range, at an "asymptote"/"end" event of the
     chute (the collisional branch's dense limit, nu -> nu0, T* -> 0), or at a ConvergenceError
@@ -426,7 +452,8 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
     growth = None
     if stability:
         def growth(X: np.ndarray, closed=branch_growth(chute)) -> dict:
-            return {"growth_rate": closed(X)["growth_rate"]}
+            g = closed(X)
+            return {"growth_rate": g["growth_rate"], "marginal": g["stable"] == "marginal"}
     record = BranchRecorder(growth)
     kw = {} if max_points is None else {"max_points": max_points}
     try:

@@ -11,7 +11,9 @@ Data side
 
 Plot side (matplotlib, object interface only: no pyplot state, works under any backend)
     :func:`plot_branch` - mdot* against h/d, with the numbered points; with a boolean ``stable``
-    array the unstable parts are drawn dashed;
+    array the unstable parts are drawn dashed, and the ``marginal`` points (the sign of their
+    growth rate not resolved: :func:`~granflow_fem.solvers.stability.verdict`) dotted, each
+    with an open diamond;
     :func:`plot_profiles` - one profile (nu, u*, T*, stresses) against y/h per numbered point;
     :func:`branch_figure` - the paper's four panels (a) mdot*-h/d, (b) nu, (c) u*, (d) T*.
 
@@ -58,15 +60,22 @@ def write_branch_csv(path: Path | str, branch: Branch, extra: dict | None = None
 
 
 def read_branch_csv(path: Path | str) -> dict[str, np.ndarray]:
-    """Columns of a branch CSV (ours or ``granflow branch --out``); a ``stable`` column, when
-    present, comes back as a boolean array (1/0, true/false)."""
+    """Columns of a branch CSV (ours or ``granflow branch --out``).  A ``stable`` column, when
+    present, holds verdicts (1/0, true/false, or "marginal": the sign of the growth rate not
+    resolved) and comes back as two boolean arrays: ``stable`` (stable) and ``marginal``; a
+    point in neither is unstable."""
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     out: dict[str, np.ndarray] = {}
     for name in (rows[0].keys() if rows else ()):
-        col = [r[name] for r in rows]
+        col = [r[name].strip().lower() for r in rows]
         if name == "stable":
-            out[name] = np.array([c.strip().lower() in ("1", "true", "yes") for c in col])
+            known = {"1", "true", "yes", "0", "false", "no", "marginal"}
+            if not known.issuperset(col):
+                raise ValueError(f"{path}: stable column holds {sorted(set(col) - known)}, not "
+                                 "1, 0 or marginal")
+            out[name] = np.array([c in ("1", "true", "yes") for c in col])
+            out["marginal"] = np.array([c == "marginal" for c in col])
         else:
             out[name] = np.array([float(c) for c in col])
     return out
@@ -87,7 +96,7 @@ def write_marks(path: Path | str, branch: Branch) -> tuple[Path, Path]:
 
 # --- plots ------------------------------------------------------------------------------------
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[start, stop) index runs of equal values in a boolean array."""
+    """[start, stop) index runs of equal values in a boolean or integer array."""
     edges = np.flatnonzero(np.diff(mask.astype(int))) + 1
     bounds = [0, *edges.tolist(), len(mask)]
     return list(zip(bounds[:-1], bounds[1:]))
@@ -96,7 +105,8 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 def plot_branch(ax: Axes, depth: np.ndarray, mdot: np.ndarray,
                 stable: np.ndarray | None = None, marks: Sequence[Mark] = (),
                 label: str | None = None, color: str | None = None, number_marks: bool = True,
-                transpose: bool = False, unstable_label: str | None = None, **style) -> None:
+                transpose: bool = False, unstable_label: str | None = None,
+                marginal: np.ndarray | None = None, **style) -> None:
     """mdot* against h/d on ``ax`` (h/d against mdot* with ``transpose``).
 
     Args:
@@ -104,6 +114,10 @@ def plot_branch(ax: Axes, depth: np.ndarray, mdot: np.ndarray,
         stable: optional boolean per point; unstable runs are drawn dashed (the legend gets
             one ``unstable_label`` entry, default "<label>, unstable (H fixed)").  None draws
             the whole branch solid.
+        marginal: optional boolean per point (with ``stable``): points whose stability is not
+            resolved (:func:`read_branch_csv`), neither stable nor unstable whatever
+            ``stable`` says there, drawn dotted with open diamonds (one legend entry
+            "<label>, marginal").
         marks: numbered points, drawn as open circles labelled with their numbers.
         label, color, style: passed to ``ax.plot``.
     """
@@ -119,19 +133,23 @@ def plot_branch(ax: Axes, depth: np.ndarray, mdot: np.ndarray,
         color = line.get_color()
     else:
         stable = np.asarray(stable, bool)
-        if stable.shape != depth.shape:
-            raise ValueError(f"stable has shape {stable.shape}, the branch {depth.shape}")
-        labelled = {True: False, False: False}
-        for a, b in _runs(stable):
-            solid = bool(stable[a])
-            lab = None
-            if not labelled[solid]:
-                lab = label if solid else unstable_label
-                labelled[solid] = True
+        unresolved = np.zeros_like(stable) if marginal is None else np.asarray(marginal, bool)
+        for name, mask in (("stable", stable), ("marginal", unresolved)):
+            if mask.shape != depth.shape:
+                raise ValueError(f"{name} has shape {mask.shape}, the branch {depth.shape}")
+        verdict = np.where(unresolved, 2, stable.astype(int))   # 0 unstable, 1 stable, 2 marginal
+        labels = {1: label, 0: unstable_label, 2: f"{label}, marginal" if label else "marginal"}
+        linestyles = {1: "-", 0: "--", 2: ":"}
+        for a, b in _runs(verdict):
+            kind = int(verdict[a])
+            lab = labels.pop(kind, None)          # one legend entry per kind
             sl = slice(max(a - 1, 0), b)          # join each run to the one before
             (line,) = ax.plot(*xy(depth[sl], mdot[sl]), color=color, label=lab,
-                              linestyle="-" if solid else "--", **style)
+                              linestyle=linestyles[kind], **style)
             color = line.get_color()
+        if unresolved.any():
+            ax.plot(*xy(depth[unresolved], mdot[unresolved]), "D", mfc="white", mec=color,
+                    ms=4, zorder=3)
     for m in marks:
         at = xy(m.values["depth"], m.values["mdot"])
         ax.plot(*at, "o", mfc="white", mec=color or "k", ms=5, zorder=3)
@@ -276,20 +294,23 @@ def branch_figure(branch: Branch, title: str, stable: np.ndarray | None = None,
         branch: the traced branch with its marks.
         title: the figure title.
         stable: boolean per branch point, unstable parts dashed (default: ``branch.stable``,
-            present when traced with ``stability=True``).
+            present when traced with ``stability=True``, with ``branch.marginal`` dotted).
         extra_curves: (depth, mdot, plot kwargs) added to panel (a).
         zoom: (h/d min, max, mdot* min, max) of an inset of panel (a), e.g. round the folds.
     """
     fig = Figure(figsize=(10, 8), layout="constrained")
     (a, b), (c, d) = fig.subplots(2, 2)
+    marginal = branch.marginal if stable is None else None
     stable = branch.stable if stable is None else stable
-    plot_branch(a, branch.depth, branch.mdot, stable=stable, marks=branch.marks, label="granflow")
+    plot_branch(a, branch.depth, branch.mdot, stable=stable, marks=branch.marks, label="granflow",
+                marginal=marginal)
     for dep, md, kw in extra_curves:
         a.plot(dep, md, **kw)
     a.legend(fontsize=8, loc="best" if zoom is None else "upper left")
     if zoom is not None:
         inset = a.inset_axes([0.6, 0.06, 0.38, 0.36])     # lower right: below the rising curve
-        plot_branch(inset, branch.depth, branch.mdot, stable=stable, marks=branch.marks)
+        plot_branch(inset, branch.depth, branch.mdot, stable=stable, marks=branch.marks,
+                    marginal=marginal)
         for dep, md, kw in extra_curves:
             inset.plot(dep, md, **{k: v for k, v in kw.items() if k != "label"})
         inset.set_xlim(zoom[0], zoom[1])
