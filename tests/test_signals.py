@@ -10,8 +10,10 @@ import subprocess
 import sys
 
 import pytest
+from conftest import run_interrupted
 
 from granflow_fem.core.signals import defer_interrupt, deferred_interrupt, interrupt_pending
+from granflow_fem.io.xdmf import read_profile_series
 
 # granflow's main in a new process; the k-th call of BorderedSystem.METHOD (a callback of the
 # SNES or TS solve) sends SIG to the process itself; the calls of METHOD after it are counted
@@ -93,3 +95,19 @@ def test_a_section_raises_a_deferred_interrupt_where_it_ends() -> None:
         with deferred_interrupt():
             raise ValueError("a failure")
     assert not interrupt_pending()
+
+
+def test_an_interrupt_in_the_transient_summary_names_the_files_on_disk(tmp_path) -> None:
+    """A Ctrl-C after the outputs are closed, in the summary (its steady residual): exit 130
+    naming the files kept, which are whole (ten steps of 1e-3 to t~ = 0.01: eleven frames, ten
+    CSV rows, the last at t~ = 0.01), not "nothing was written"."""
+    table, xdmf = tmp_path / "run.csv", tmp_path / "run.xdmf"
+    run = run_interrupted(["transient", "--holdup", "5", "--t-final", "0.01", "--cells", "20",
+                           "--dt", "1e-3", "--dt-max", "1e-3", "--every", "1", "--csv",
+                           str(table), "--xdmf", str(xdmf)], "Transient.steady_residual", 1)
+    assert run.returncode == 130, run.stderr
+    assert f"interrupted in its summary at t~ = 0.01 after 10 steps; kept {table}, {xdmf}" \
+        in run.stderr and "nothing was written" not in run.stderr, run.stderr
+    rows = table.read_text().splitlines()
+    assert len(rows) == 11 and float(rows[-1].split(",")[0]) == pytest.approx(0.01, rel=1e-12)
+    assert len(read_profile_series(xdmf)) == 11

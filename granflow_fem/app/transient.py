@@ -290,6 +290,7 @@ def _integrate(args: argparse.Namespace, data: dict | None, opened: contextlib.E
     series = opened.enter_context(ProfileSeries(
         args.xdmf, keep=None if restart is None else restart if on_grid
         else float(np.nextafter(restart, -math.inf)))) if args.xdmf else None
+    xdmf = str(series.path) if series else None
     checkpoints = CheckpointExport(args.checkpoint, flow.save, args.checkpoint_every) \
         if args.checkpoint else None
     frames = [] if args.spacetime else None
@@ -357,26 +358,44 @@ def _integrate(args: argparse.Namespace, data: dict | None, opened: contextlib.E
                     export.close()
     except KeyboardInterrupt:
         reason, status = "interrupted", EXIT_INTERRUPTED
+    try:
+        return _report(args, flow, res, reason, status, steps, peak, begin["depth"], dict(
+            start=start, fed=fed, accuracy=accuracy, t0=t0, spacetime=spacetime, xdmf=xdmf))
+    except KeyboardInterrupt:        # during the summary: the outputs are closed, whole
+        print(f"\ngranflow transient: interrupted in its summary at t~ = "
+              f"{flow.integrator.t:.6g} after {steps} steps; kept "
+              f"{_kept(args, xdmf, spacetime)}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _kept(args: argparse.Namespace, xdmf: str | None, spacetime: str | None) -> str:
+    """The outputs on disk once a run's outputs are closed ("nothing" without any)."""
+    return ", ".join(p for p in (args.csv, xdmf, args.checkpoint, spacetime) if p) or "nothing"
+
+
+def _report(args: argparse.Namespace, flow, res, reason: str, status: int, steps: int,
+            peak: float, start_depth: float, run: dict) -> int:
+    """The summary of a run of :func:`_integrate` (its outputs closed): JSON or text on stdout,
+    on stderr what failed or was kept; returns the exit status.  ``run``: start, fed,
+    accuracy (of --tol), t0 (its start), the spacetime and xdmf files written."""
+    accuracy, spacetime = run["accuracy"], run["spacetime"]
     obs = flow.observe()
     out = dict(t_final=flow.integrator.t, steps=res.steps if res else steps,
                rejected_steps=res.rejected_steps if res else None, depth=obs["depth"],
                holdup=obs["holdup"], mdot=obs["mdot"], T_base=obs["T_base"],
                steady=bool(res and res.steady), mass_error=obs["mass_error"],
                steady_residual=flow.steady_residual(), reason=reason, scheme=args.scheme,
-               start=start, fed=fed, friction=args.friction,
+               start=run["start"], fed=run["fed"], friction=args.friction,
                closures=flow.model.closures.metadata(), cells=args.cells,
                degree=args.degree, rtol=args.rtol, tol=args.tol,
                error_estimate=accuracy.estimate if accuracy else None,
                error_estimate_space=accuracy.space if accuracy else None,
                error_estimate_time=accuracy.time if accuracy else None,
-               wall_time_s=time.perf_counter() - t0,
-               xdmf=str(series.path) if series else None, csv=args.csv,
+               wall_time_s=time.perf_counter() - run["t0"], xdmf=run["xdmf"], csv=args.csv,
                checkpoint=args.checkpoint, spacetime=spacetime)
-    kept = ", ".join(p for p in (args.csv, out["xdmf"], args.checkpoint, spacetime)
-                     if p) or "nothing"
     if status == EXIT_INTERRUPTED:
         print(f"\ngranflow transient: interrupted at t~ = {out['t_final']:.6g} after {steps} "
-              f"steps; kept {kept}", file=sys.stderr)
+              f"steps; kept {_kept(args, run['xdmf'], spacetime)}", file=sys.stderr)
     elif not all(math.isfinite(obs[k]) for k in ("depth", "mdot", "T_base")):
         status = EXIT_FAILED
         print(f"granflow transient: the state is not finite ({reason}) {_where(args)}",
@@ -385,8 +404,8 @@ def _integrate(args: argparse.Namespace, data: dict | None, opened: contextlib.E
         status = EXIT_FAILED
         what = "not steady" if args.until_steady else \
             f"stopped at t~ = {out['t_final']:.6g} before --t-final {args.t_final:g}"
-        print(f"granflow transient: {what}: {reason}; the layer {flow.fate(peak, reason, begin['depth'])} "
-              f"{_where(args)}", file=sys.stderr)
+        print(f"granflow transient: {what}: {reason}; the layer "
+              f"{flow.fate(peak, reason, start_depth)} {_where(args)}", file=sys.stderr)
     emit(out, args.json)
     return status
 
