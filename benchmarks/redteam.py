@@ -215,15 +215,17 @@ def value_cases() -> list[Outcome]:
             if override and command not in ("haff", "locked") and option[2:] not in FE_OVERRIDES:
                 continue
             for value in BAD:
-                extra = []          # what the option needs beside it; the option stays last
+                # what the option needs beside it (the option stays last); a branch writes
+                # into the temporary folder, not the working one
+                extra = ["--out", "{tmp}/branch.csv"] if command == "branch" else []
                 if command == "transient" and option in ("--checkpoint-every", "--every"):
                     extra = ["--checkpoint", "{tmp}/ck.npz"]
                 if command in ("transient",) and option == "--relax":
                     extra = ["--feed", "1"]
                 if command == "branch" and option in ("--depth", "--holdup"):
-                    extra = ["--parameter", "theta", "--from", "15", "--to", "15.2"]
+                    extra += ["--parameter", "theta", "--from", "15", "--to", "15.2"]
                 if command == "branch" and option == "--relax":
-                    extra = ["--stability"]
+                    extra += ["--stability"]
                 cases.append(Outcome("values", command, with_option(base + extra, option, value)))
     return cases
 
