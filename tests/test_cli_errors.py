@@ -286,3 +286,18 @@ def test_sigterm_and_broken_pipe(tmp_path) -> None:
     run = subprocess.run(["bash", "-c", shell + "; echo \" ${PIPESTATUS[0]}\""], env=env,
                          capture_output=True, text=True, timeout=300)
     assert run.stderr == "" and run.stdout.split()[-1] in ("0", "141"), run
+
+
+def test_a_branch_interrupted_while_writing_a_row_resumes_from_the_rows_on_disk(tmp_path
+                                                                                ) -> None:
+    """Ctrl-C while the 5th row is written: the point is not counted, so the checkpoint holds
+    the 4 points of the CSV (it said 5, and --resume refused: "has 4 rows, its checkpoint
+    5"); --resume then gives the uninterrupted branch's CSV."""
+    out, whole = tmp_path / "b.csv", tmp_path / "whole.csv"
+    argv = ["branch", "--from", "3.5", "--to", "8", *FAST, "--out", str(out)]
+    code, err = _run(argv, "CsvSeries.write", 5)
+    assert code == 130 and "4 points kept" in err and "Traceback" not in err, err
+    assert len(out.read_text().splitlines()) == 1 + 4
+    assert _run(argv + ["--resume"])[0] == 0
+    assert _run(argv[:-1] + [str(whole)])[0] == 0
+    assert out.read_text() == whole.read_text()

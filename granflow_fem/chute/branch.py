@@ -39,6 +39,10 @@ class BranchRecorder:
     Args:
         growth: X -> {"growth_rate": ..., "stable": ...} of a point (see :func:`branch_growth`).
         events, points: the state of an earlier run that is continued (``--resume``).
+        on_point(values, item): called with each point as it is counted, in one section of
+            :func:`~granflow_fem.core.signals.deferred_interrupt` with the counting; a point
+            it does not take (an exception) is not counted: the points counted, and so an
+            interrupt's checkpoint, are the rows a consumer wrote.
 
     Attributes:
         points: points added; last: the latest point (a continuation Point); end: the message
@@ -46,8 +50,10 @@ class BranchRecorder:
     """
 
     def __init__(self, growth: Callable[[np.ndarray], dict] | None = None,
-                 events: list[dict] | None = None, points: int = 0) -> None:
+                 events: list[dict] | None = None, points: int = 0,
+                 on_point: Callable[[dict, Point], None] | None = None) -> None:
         self.growth, self.events, self.points = growth, list(events or []), points
+        self.on_point = on_point
         self.last = None
         self.end: str | None = None
 
@@ -63,8 +69,16 @@ class BranchRecorder:
         values = {k: float(x) for k, x in item.values.items()}
         if self.growth:
             values.update(self.growth(item.X))
-        self.points += 1
-        self.last = item
+        with deferred_interrupt():
+            self.points += 1
+            previous, self.last = self.last, item
+            try:
+                if self.on_point:
+                    self.on_point(values, item)
+            except BaseException:            # not delivered (a cut row): not counted
+                self.points -= 1
+                self.last = previous
+                raise
         return values
 
     def of_kind(self, *kinds: str) -> list[dict]:
@@ -234,7 +248,8 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
         marks = BranchMarks()
         items = marks.watch(chute.branch(lower, upper, resume=start, **kw))
         growth = branch_growth(chute, parameter, hold, relax) if stability else None
-        record = BranchRecorder(growth, meta["events"], meta["points"])
+        record = BranchRecorder(growth, meta["events"], meta["points"], on_point and (
+            lambda v, item: on_point(dict(v, newton_iterations=item.newton_its), record, n)))
         run = BranchRun(record, meta, checkpoint)
         if on_pass:
             on_pass(n, meta["points"] if start is not None else None)
@@ -243,11 +258,8 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
         saved = time.monotonic()
         try:
             for item in items:
-                v = record.add(item)
-                if v is None:
+                if record.add(item) is None:
                     continue
-                if on_point:
-                    on_point(dict(v, newton_iterations=item.newton_its), record, n)
                 interrupted()
                 if time.monotonic() - saved >= CHECKPOINT_INTERVAL:
                     run.save()
