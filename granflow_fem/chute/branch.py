@@ -39,6 +39,10 @@ class BranchRecorder:
     Args:
         growth: X -> {"growth_rate": ..., "stable": ...} of a point (see :func:`branch_growth`).
         events, points: the state of an earlier run that is continued (``--resume``).
+        on_point(values, item): called with each point as it is counted, in one section of
+            :func:`~granflow_fem.core.signals.deferred_interrupt` with the counting; a point
+            it does not take (an exception) is not counted: the points counted, and so an
+            interrupt's checkpoint, are the rows a consumer wrote.
 
     Attributes:
         points: points added; last: the latest point (a continuation Point); end: the message
@@ -46,8 +50,10 @@ class BranchRecorder:
     """
 
     def __init__(self, growth: Callable[[np.ndarray], dict] | None = None,
-                 events: list[dict] | None = None, points: int = 0) -> None:
+                 events: list[dict] | None = None, points: int = 0,
+                 on_point: Callable[[dict, Point], None] | None = None) -> None:
         self.growth, self.events, self.points = growth, list(events or []), points
+        self.on_point = on_point
         self.last = None
         self.end: str | None = None
 
@@ -63,8 +69,16 @@ class BranchRecorder:
         values = {k: float(x) for k, x in item.values.items()}
         if self.growth:
             values.update(self.growth(item.X))
-        self.points += 1
-        self.last = item
+        with deferred_interrupt():
+            self.points += 1
+            previous, self.last = self.last, item
+            try:
+                if self.on_point:
+                    self.on_point(values, item)
+            except BaseException:            # not delivered (a cut row): not counted
+                self.points -= 1
+                self.last = previous
+                raise
         return values
 
     def of_kind(self, *kinds: str) -> list[dict]:
@@ -234,7 +248,8 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
         marks = BranchMarks()
         items = marks.watch(chute.branch(lower, upper, resume=start, **kw))
         growth = branch_growth(chute, parameter, hold, relax) if stability else None
-        record = BranchRecorder(growth, meta["events"], meta["points"])
+        record = BranchRecorder(growth, meta["events"], meta["points"], on_point and (
+            lambda v, item: on_point(dict(v, newton_iterations=item.newton_its), record, n)))
         run = BranchRun(record, meta, checkpoint)
         if on_pass:
             on_pass(n, meta["points"] if start is not None else None)
@@ -243,11 +258,8 @@ def run_branch(params: Parameters, lower: float, upper: float, *, parameter: str
         saved = time.monotonic()
         try:
             for item in items:
-                v = record.add(item)
-                if v is None:
+                if record.add(item) is None:
                     continue
-                if on_point:
-                    on_point(dict(v, newton_iterations=item.newton_its), record, n)
                 interrupted()
                 if time.monotonic() - saved >= CHECKPOINT_INTERVAL:
                     run.save()
@@ -344,17 +356,39 @@ class Branch:
 
     @property
     def stable(self) -> np.ndarray | None:
-        """Per point: stable with H fixed (traced with ``stability=True``), else None."""
+        """Per point: stable with H fixed (traced with ``stability=True``: growth rate below
+        zero by more than the eigen solve resolves), else None."""
         g = self.values.get("growth_rate")
-        return None if g is None else g < 0
+        return None if g is None else (g < 0) & ~self.marginal
+
+    @property
+    def marginal(self) -> np.ndarray | None:
+        """Per point: the sign of the growth rate not resolved (neither stable nor unstable:
+        :func:`~granflow_fem.solvers.stability.verdict`), None without ``stability=True``."""
+        g, m = self.values.get("growth_rate"), self.values.get("marginal")
+        if g is None:
+            return None
+        return np.zeros(len(g), bool) if m is None else np.asarray(m, bool)
+
+    @property
+    def verdicts(self) -> list[int | str] | None:
+        """The ``stable`` column of a branch CSV: 1, 0 or "marginal" per point."""
+        if self.stable is None:
+            return None
+        return ["marginal" if m else int(s) for s, m in zip(self.stable, self.marginal)]
 
     def report_stability(self) -> list[dict]:
         """Print where the stability (H fixed) changes along the branch, check that it changes
         exactly where the hold-up turns (a closed chute can lose stability only at a fold in
         H), and return the changes."""
         changes = self.stability_changes()
+        marginal = np.count_nonzero(self.marginal)
+        if marginal:
+            print(f"  stability (closed chute): {marginal} of {len(self)} points marginal (the "
+                  "growth rate's sign not resolved)")
         if changes:
-            print(f"  stability (closed chute): {np.count_nonzero(~self.stable)} of {len(self)} "
+            print(f"  stability (closed chute): "
+                  f"{np.count_nonzero(~self.stable & ~self.marginal)} of {len(self)} "
                   "points unstable; changes between h/d = " + ", ".join(
                       f"{c['depth'][0]:.4f} and {c['depth'][1]:.4f} (H {c['holdup'][0]:.4f}, "
                       f"{c['holdup'][1]:.4f})" for c in changes))
@@ -366,11 +400,14 @@ class Branch:
         return changes
 
     def stability_changes(self) -> list[dict]:
-        """Where the stability changes between consecutive points: both points' values."""
+        """Where the stability changes between consecutive resolved points (stable and
+        unstable, marginal points between them skipped): both points' values."""
         if self.stable is None:
             return []
-        return [{k: (v[i], v[i + 1]) for k, v in self.values.items()}
-                for i in np.flatnonzero(np.diff(self.stable.astype(int)))]
+        resolved = np.flatnonzero(~self.marginal)
+        turns = np.flatnonzero(np.diff(self.stable[resolved].astype(int)))
+        return [{k: (v[i], v[j]) for k, v in self.values.items()}
+                for i, j in zip(resolved[turns], resolved[turns + 1])]
 
     @property
     def end_depth(self) -> float:
@@ -401,7 +438,8 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
         ds_max: largest arclength step (default: the chute's); smaller gives a smoother curve.
         stability: also compute each point's growth rate (rightmost eigenvalue, closed chute
             with H fixed: :meth:`granflow_fem.dynamics.Transient.growth_rates`), stored as the
-            value "growth_rate"; :meth:`Branch.stable` is then growth_rate < 0.
+            value "growth_rate", and "marginal" where its sign is not resolved;
+            :meth:`Branch.stable` is then growth_rate < 0 where resolved.
 
     The trace ends when the branch leaves the range, at an "asymptote"/"end" event of the
     chute (the collisional branch's dense limit, nu -> nu0, T* -> 0), or at a ConvergenceError
@@ -426,7 +464,8 @@ def trace_branch(chute, lower: float, upper: float, marks: Sequence = (),
     growth = None
     if stability:
         def growth(X: np.ndarray, closed=branch_growth(chute)) -> dict:
-            return {"growth_rate": closed(X)["growth_rate"]}
+            g = closed(X)
+            return {"growth_rate": g["growth_rate"], "marginal": g["stable"] == "marginal"}
     record = BranchRecorder(growth)
     kw = {} if max_points is None else {"max_points": max_points}
     try:
