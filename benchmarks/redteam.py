@@ -78,6 +78,7 @@ from granflow_fem.app import main as cli
 from granflow_fem.core.parameters import option_specs
 
 HERE = Path(__file__).parent
+SIGNALLED = HERE.parent / "tests" / "signalled.py"     # a signal from inside a PETSc solve
 SEED = 20261215
 CELLS = ["--cells", "20"]
 BAD = ["nan", "inf", "-1", "0", "1e-300", "1e300", "abc"]
@@ -727,24 +728,6 @@ def path_cases(tmp: Path) -> list[Outcome]:
     return cases
 
 
-# granflow's main in a new process; the k-th call of BorderedSystem.METHOD (a callback of a
-# PETSc solve) sends SIG to the process; the calls of METHOD after it are counted on stderr
-SIGNALLED = """
-import os, sys
-from granflow_fem.app import main as cli
-from granflow_fem.solvers import bordered
-method, k, sig = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-original, calls = getattr(bordered.BorderedSystem, method), [0]
-def wrapper(self, *args, **kwargs):
-    calls[0] += 1
-    if calls[0] == k:
-        os.kill(os.getpid(), sig)
-    return original(self, *args, **kwargs)
-setattr(bordered.BorderedSystem, method, wrapper)
-status = cli.main(sys.argv[4:])
-print(f"calls after the signal: {calls[0] - k}", file=sys.stderr)
-sys.exit(status)
-"""
 INTERRUPT_S = 2.0       # s from a SIGINT/SIGTERM to the exit (a Newton iteration, one step)
 TRANSIENT_ALL = ["transient", "--holdup", "5", "--t-final", "60", "--cells", "40", "--csv",
                  "{o}.csv", "--checkpoint", "{o}.npz", "--checkpoint-every", "3", "--xdmf",
@@ -760,7 +743,7 @@ def signalled_case(folder: Path, argv: list[str], method: str, k: int, sig: sign
     o = Outcome("signals", argv[0], argv[1:] + [f"(signal {sig.name} in {method} #{k})"])
     t0 = time.perf_counter()
     try:
-        run = subprocess.run([sys.executable, "-c", SIGNALLED, method, str(k), str(int(sig)),
+        run = subprocess.run([sys.executable, str(SIGNALLED), method, str(k), str(int(sig)),
                               *argv], capture_output=True, text=True, cwd=folder, timeout=300)
     except subprocess.TimeoutExpired:
         o.problems.append("hang")

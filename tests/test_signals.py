@@ -8,6 +8,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import run_interrupted
@@ -15,29 +16,14 @@ from conftest import run_interrupted
 from granflow_fem.core.signals import defer_interrupt, deferred_interrupt, interrupt_pending
 from granflow_fem.io.xdmf import read_profile_series
 
-# granflow's main in a new process; the k-th call of BorderedSystem.METHOD (a callback of the
-# SNES or TS solve) sends SIG to the process itself; the calls of METHOD after it are counted
-_SIGNALLED = """
-import os, sys
-from granflow_fem.app import main as cli
-from granflow_fem.solvers import bordered
-method, k, sig = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-original, calls = getattr(bordered.BorderedSystem, method), [0]
-def wrapper(self, *args, **kwargs):
-    calls[0] += 1
-    if calls[0] == k:
-        os.kill(os.getpid(), sig)
-    return original(self, *args, **kwargs)
-setattr(bordered.BorderedSystem, method, wrapper)
-status = cli.main(sys.argv[4:])
-print(f"calls after the signal: {calls[0] - k}", file=sys.stderr)
-sys.exit(status)
-"""
+
+# granflow with a signal sent from inside a PETSc solve's callback (its docstring)
+SIGNALLED = Path(__file__).with_name("signalled.py")
 
 
 def _signalled(method: str, k: int, sig: int, argv: list[str]) -> tuple[int, str, int]:
     """(exit status, stderr, calls of ``method`` after the signal) of ``granflow argv``."""
-    run = subprocess.run([sys.executable, "-c", _SIGNALLED, method, str(k), str(sig), *argv],
+    run = subprocess.run([sys.executable, str(SIGNALLED), method, str(k), str(sig), *argv],
                          capture_output=True, text=True, timeout=300)
     after = int(run.stderr.rsplit("calls after the signal: ", 1)[1].split()[0])
     return run.returncode, run.stderr, after
