@@ -287,3 +287,54 @@ def test_curve_is_continued_across_corners_and_the_onset_of_frictional_stress() 
         atlas.curves_of[curve.kind].sys.set(state[0])
         excess.append(np.max(m.nu0 / (1.0 + np.exp(-m.w.x.array[m.dofs["z"]]))) - params.nu_min)
     assert min(excess) < 0.0 < max(excess)
+
+
+@pytest.mark.parametrize("trap", ["runaway", "far", "undefined"])
+def test_a_corrector_that_leaves_the_window_is_refused_and_the_curve_ends_with_the_reason(
+        trap) -> None:
+    """Past 15.1 deg every Newton correction of the fold curve is sent out of the window of
+    states, as a diverging corrector went for MFIX's closure set (h/d 3e174; docs/closures.md):
+    ``runaway`` to h/d 3e174 (the iterate's norm overflows, and a test of the correction
+    relative to it passes), ``far`` to h/d 1e3 and theta -57 deg where Newton then stops
+    (converged far out), ``undefined`` the same with the window unchecked (the values there
+    are a math domain error, tan(theta) < 0).  No such point is accepted: the steps are refused
+    and shortened until the curve stops short of 15.1 deg with the refusal in its end's
+    reason; its other end is the range's."""
+    atlas = Atlas(make_parameters("smooth", "frictional-collisional"),
+                  Discretization(cells=20), "theta", 14.8, 15.2, seeds=1,
+                  kinds=("depth_fold",))
+    seeds, failure = atlas.seeds_at(15.0)
+    assert failure is None
+    start = atlas._start("depth_fold", next(p for k, p in seeds if k == "depth_fold"), 15.0)
+    cont = atlas.curves_of["depth_fold"]
+    system = cont.sys
+    solve_linear = system.solve_linear
+    depth = 3e174 if trap == "runaway" else 1e3
+
+    def trapped(rhs, transpose=False):
+        Y = system.get()                      # the iterate whose correction is asked for
+        if not np.any(rhs[:-1]):              # a tangent's solve (right side e_last)
+            return solve_linear(rhs, transpose)
+        if Y[-2] > 100.0:                     # out there: Newton stops
+            return np.zeros_like(Y)
+        if Y[-1] / atlas.scale > 15.1:
+            out = Y.copy()
+            out[-2], out[-1] = depth, -1.0    # theta -1 rad
+            return out - Y
+        return solve_linear(rhs, transpose)
+
+    system.solve_linear = trapped
+    if trap == "undefined":
+        cont.admissible = None
+    curve = atlas.trace("depth_fold", start)
+    theta = [p["theta"] for p in curve.points]
+    assert max(theta) < 15.1 and min(theta) == pytest.approx(14.8, abs=1e-9)
+    assert all(1.0 < p["depth"] < 40.0 for p in curve.points)
+    ends = sorted(e["reason"] for e in curve.ends)
+    assert "leaves the range" in ends[1]
+    why = {"runaway": "extended Newton did not converge",
+           "far": "corrector refused: h/d = 1e+03 is far outside the window [1, 40]",
+           "undefined": "corrector refused: its values cannot be evaluated there (math domain "
+                        "error)"}[trap]
+    assert ends[0].startswith("continuation stalled") and why in ends[0]
+    assert max(theta) > 15.1 - 1e-3

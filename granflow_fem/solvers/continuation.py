@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from petsc4py import PETSc
 
-from ..core.errors import ConvergenceError
+from ..core.errors import ConvergenceError, ParameterError
 from ..core.files import atomic_savez
 from .bordered import BorderedSystem, mumps_workspace
 
@@ -106,16 +106,21 @@ class Continuation:
         functionals: name -> callable returning the gradient dphi/dX at the current state;
             extrema of these are located along the branch.
         evaluate: callable returning a dict of values stored with each point.
+        admissible: callable saying why unknowns X are no state of the problem (far outside
+            the window of its states), None if they are; a corrected point it refuses is a
+            failed correction (:meth:`_values`).
     """
 
     def __init__(self, system: BorderedSystem, functionals: dict[str, Callable] | None = None,
                  evaluate: Callable[[], dict] | None = None, control: StepControl | None = None,
-                 refine_tol: float = 1e-10) -> None:
+                 refine_tol: float = 1e-10,
+                 admissible: Callable[[np.ndarray], str | None] | None = None) -> None:
         if system.parameter is None:
             raise ValueError("the system needs a parameter column")
         self.sys = system
         self.functionals = functionals or {}
         self.evaluate = evaluate or (lambda: {})
+        self.admissible = admissible
         self.control = control or StepControl()
         self.refine_tol = refine_tol
         self._ksp: PETSc.KSP | None = None
@@ -161,9 +166,29 @@ class Continuation:
         self._fix(column, value)
         its = self.sys.solve(X0)
         X = self.sys.get()
+        values = self._values(X, X0)
         e = np.zeros(self.sys.m)
         e[-1] = 1.0
-        return Point(X, self.tangent(X, e), 0.0, its, self.evaluate())
+        return Point(X, self.tangent(X, e), 0.0, its, values)
+
+    def _values(self, X: np.ndarray, start: np.ndarray) -> dict:
+        """The values (``evaluate``) at the corrected unknowns X, the current state.
+        ConvergenceError, with the state set back to ``start`` (where Newton began), if X is
+        no state of the problem: not finite, refused by ``admissible`` (a Newton that ran away
+        far outside the window of states, where a relative test of its correction means
+        nothing), or with values that cannot be evaluated there (a math domain error)."""
+        why = None if np.all(np.isfinite(X)) else "its state is not finite"
+        if why is None and self.admissible is not None:
+            why = self.admissible(X)
+        if why is None:
+            try:
+                return self.evaluate()
+            except ParameterError:
+                raise
+            except (ValueError, ArithmeticError) as err:
+                why = f"its values cannot be evaluated there ({err})"
+        self.sys.set(start)
+        raise ConvergenceError(f"corrector refused: {why}")
 
     def _correct(self, base: Point, ds: float, exact: bool = True) -> Point:
         """The point at arclength ds from base: Newton from the predictor on the arclength row
@@ -177,8 +202,9 @@ class Continuation:
             else {"contraction": self.control.contraction}
         its = s.solve(pred, max_it=None if exact else self._max_its(), **give_up)
         X = s.get()
+        values = self._values(X, pred)
         reuse = not exact and its > 0
-        return Point(X, self.tangent(X, base.tangent, reuse), base.arclength + ds, its, self.evaluate())
+        return Point(X, self.tangent(X, base.tangent, reuse), base.arclength + ds, its, values)
 
     def _max_its(self) -> int:
         """The most Newton iterations an accepted march step may take."""
@@ -199,7 +225,8 @@ class Continuation:
 
         Every yielded point carries in ``step`` the step the march takes next, so that a march
         restarted from it (``ds=point.step, include_start=False``) repeats this one exactly.
-        Raises ConvergenceError if the step falls below ds_min.
+        Raises ConvergenceError, with the last corrector's failure, if the step falls below
+        ds_min.
         """
         c = self.control
         ds = c.ds if ds is None else ds
@@ -216,12 +243,12 @@ class Continuation:
                     point = self._correct(prev, ds, exact=False)
                     factor = self._check_step(prev, point, ds)
                     break
-                except ConvergenceError:
+                except ConvergenceError as err:
                     ds *= c.shrink
                     if ds < c.ds_min:
                         raise ConvergenceError(
                             f"continuation stalled at parameter {prev.X[-1]:.6g} "
-                            f"(step below {c.ds_min:g})") from None
+                            f"(step below {c.ds_min:g}; last corrector: {err})") from None
             rates = self._rates(point) if events else {}
             for name in rates:
                 if rates[name] * prev_rates[name] < 0:
@@ -365,11 +392,12 @@ class Continuation:
             s.jacobian(X)
             dX = self._solve(-np.concatenate([R, [t[-1]]]))
             X = X + dX
-            if not np.all(np.isfinite(X)):
+            if not math.isfinite(self.norm(X)):       # ran away (or its norm overflows)
                 break
-            if self.norm(dX) <= tol * (1.0 + self.norm(X)):
+            if converged(self.norm(dX), self.norm(guess.X), self.norm(X), tol):
                 s.set(X)
-                return Point(X, self.tangent(X, guess.tangent), guess.arclength, its, self.evaluate())
+                values = self._values(X, guess.X)
+                return Point(X, self.tangent(X, guess.tangent), guess.arclength, its, values)
         s.set(guess.X)
         raise ConvergenceError(f"fold Newton did not converge in {its} iterations "
                                f"(last correction {self.norm(dX):.3e})")
@@ -416,6 +444,14 @@ class Continuation:
         x.array[:] = v
         A.multTranspose(x, y)
         return y.array_r.copy()
+
+
+def converged(correction: float, start: float, iterate: float, tol: float) -> bool:
+    """Newton's test on the (weighted) norms of its last correction, of the unknowns it
+    started from and of its iterate: the correction is below ``tol`` relative to 1 plus the
+    smaller of the two, so that an iterate that ran away (its norm huge, or inf where its
+    square overflows) cannot pass it by its own size."""
+    return correction <= tol * (1.0 + min(start, iterate))
 
 
 def hermite_zero(sa: float, sb: float, va: float, vb: float, ga: float, gb: float) -> float:

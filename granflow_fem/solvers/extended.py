@@ -16,7 +16,7 @@ from dolfinx import fem
 
 from ..core.errors import ConvergenceError
 from .bordered import BorderedSystem, mumps_workspace, scalar_derivative, stacked
-from .continuation import Continuation
+from .continuation import Continuation, converged
 
 
 class _Factor:
@@ -264,7 +264,10 @@ class ExtendedSystem:
         a = self._lu.solve(np.append(rhs[:-2], 0.0))
         lhs = np.array([[g_mu - g_X @ b, g_X @ t],
                         [row[-1] - row[:-1] @ b, row[:-1] @ t]])
-        y_mu, s = np.linalg.solve(lhs, rhs[-2:] - np.array([g_X @ a, row[:-1] @ a]))
+        try:
+            y_mu, s = np.linalg.solve(lhs, rhs[-2:] - np.array([g_X @ a, row[:-1] @ a]))
+        except np.linalg.LinAlgError:
+            raise ConvergenceError("singular extended matrix (its 2 x 2 border block)") from None
         return np.append(a - y_mu * b + s * t, y_mu)
 
     def _mult(self, y: np.ndarray) -> np.ndarray:
@@ -285,7 +288,8 @@ class ExtendedSystem:
     def solve(self, Y0: np.ndarray | None = None, max_it: int | None = None) -> int:
         """Newton from Y0 (default: the current unknowns) in at most ``max_it`` iterations
         (default ``max_its``); returns the iteration count.  Raises ConvergenceError (state and
-        reference restored) if the weighted correction does not fall below ``tol``.  (The
+        reference restored) if the weighted correction does not fall below ``tol``
+        (:func:`~granflow_fem.solvers.continuation.converged`).  (The
         iterates do not depend on the kernel reference, only on the kernel: g is normalized,
         and a reference of the other sign flips g and its row together.)"""
         Y0 = self.get() if Y0 is None else Y0.copy()
@@ -294,9 +298,9 @@ class ExtendedSystem:
         for its in range(1, (max_it or self.max_its) + 1):
             dY = self.solve_linear(-self._assemble(Y))
             Y = Y + dY
-            if not np.all(np.isfinite(Y)):
+            if not math.isfinite(self.norm(Y)):       # ran away (or its norm overflows)
                 break
-            if self.norm(dY) <= self.tol * (1.0 + self.norm(Y)):
+            if converged(self.norm(dY), self.norm(Y0), self.norm(Y), self.tol):
                 self.set(Y)
                 return its
         self.set(Y0)

@@ -27,6 +27,9 @@ from ..steady import LOCKED, SteadyStates
 
 FIT_GAP = (4, 6)          # fitted meshes keep yield surfaces 4 cells apart; the plain mesh is
                           # fitted where they are 6 apart (hysteresis against refit cycles)
+REACH = 1.0               # a corrected curve state is refused (a failed correction) where h/d
+                          # is not positive or h/d or over lies beyond the window or the range
+                          # by more than REACH times its width: far past where a curve ends
 
 
 def finite(p: Point) -> Point:
@@ -86,12 +89,25 @@ class CurveSystems:
         curvature = Curvature(self.base, mu)
         self.curves_of = {k: CurveContinuation(
             ExtendedSystem(self.base, mu, g, phi, curvature, tol=1e-9), evaluate=self._evaluate,
-            control=StepControl(ds=0.02, ds_min=1e-5, ds_max=0.5))
+            control=StepControl(ds=0.02, ds_min=1e-5, ds_max=0.5), admissible=self._admissible)
             for k, (g, phi) in gradients.items()}
 
     def _evaluate(self) -> dict:
         m = self.chute.model
         return dict(m.evaluate(), **{self.over: m.scalar(self.name) / self.scale})
+
+    def _admissible(self, Y: np.ndarray) -> str | None:
+        """Why the curve state Y = (X, over) is far outside the window of the curves' states
+        (REACH), or None: a Newton that ran away (h/d 3e174) is no curve point."""
+        depth, value = float(Y[-2]), float(Y[-1]) / self.scale
+        lo, hi = self.depth_range
+        if not 0.0 < depth <= hi + REACH * (hi - lo):
+            return f"h/d = {depth:.3g} is far outside the window [{lo:g}, {hi:g}]"
+        span = REACH * (self.upper - self.lower)
+        if not self.lower - span <= value <= self.upper + span:
+            return (f"{self.over} = {value:.3g} is far outside the range "
+                    f"[{self.lower:g}, {self.upper:g}]")
+        return None
 
     def _set_over(self, value: float) -> None:
         """Load the parameter set with ``over`` = value into the chute (user units)."""
