@@ -15,7 +15,7 @@ from petsc4py import PETSc
 from dolfinx import fem
 
 from ..core.errors import ConvergenceError
-from .bordered import BorderedSystem, mumps_workspace, scalar_derivative, stacked
+from .bordered import BorderedSystem, compile_form, mumps_workspace, scalar_derivative, stacked
 from .continuation import Continuation, converged
 
 
@@ -69,15 +69,6 @@ class _Factor:
         return self.b.array_r.copy()
 
 
-def _form(form: ufl.Form, *depends) -> fem.Form | None:
-    """The compiled form, None if none of ``depends`` (coefficients) appears in it, so that
-    its derivative in them vanishes.  Compiled as written, derivatives unexpanded: the JIT
-    cache's key is then the small unexpanded form (an expanded second derivative costs 0.1-1 s
-    of UFL processing per form and process, cache hit or not)."""
-    present = set(form.coefficients()) | set(form.constants())
-    return fem.form(form) if present & set(depends) else None
-
-
 class Curvature:
     """The derivatives of R and g in the border of an extended matrix, exact from UFL, for
     every extended system on ``base`` with the second parameter ``mu``.
@@ -100,8 +91,9 @@ class Curvature:
         self.psi_s = fem.Constant(V.mesh, np.zeros(base.k))
         self.t_s = fem.Constant(V.mesh, np.zeros(len(base.columns)))
         self._R = self._forms(ufl.action(F, self.psi) + stacked(constraints, self.psi_s))
-        G_mu = scalar_derivative(stacked(constraints, base._real(base.k)), mu)
-        self._mu = (_form(scalar_derivative(F, mu), mu), _form(G_mu, mu))
+        G = stacked(constraints, base._real(base.k))
+        self._mu = (compile_form(scalar_derivative(F, mu), F, mu),
+                    compile_form(scalar_derivative(G, mu), G, mu))
 
     def _forms(self, L: ufl.Form) -> tuple:
         """The forms of d(D_t L)/dX (w, then the columns' scalars) and d(D_t L)/dmu."""
@@ -112,8 +104,9 @@ class Curvature:
         q = b._real(len(b.columns))
         DL_s = sum((ufl.derivative(DL, s, q[j]) for j, s in enumerate(b.columns)),
                    start=ufl.Form([]))
-        return (_form(ufl.derivative(DL, w, ufl.TestFunction(w.function_space)), w, t),
-                _form(DL_s, *b.columns), _form(scalar_derivative(DL, self.mu), self.mu))
+        return (compile_form(ufl.derivative(DL, w, ufl.TestFunction(w.function_space)), DL, w),
+                compile_form(DL_s, DL, *b.columns),
+                compile_form(scalar_derivative(DL, self.mu), DL, self.mu))
 
     def _apply(self, forms: tuple) -> tuple[np.ndarray, float]:
         b = self.base
