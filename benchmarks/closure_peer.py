@@ -141,7 +141,8 @@ def section(rows: list[dict], seconds: float) -> str:
              "|mdot*(N/2 cells)/mdot*(N) - 1| on its last two meshes (low where the FE "
              "converges irregularly, a yield surface crossing quadrature points, docs/model.md "
              "§5a: there the difference can exceed it). The peer continues its branch in "
-             f"u_sl* from h/d 1 with at most {PEER_NODES} collocation nodes; where it stalls, "
+             "u_sl* from h/d 1 (in h/d where u_sl* turns, and back where h/d turns) with at "
+             f"most {PEER_NODES} collocation nodes; where it stalls, "
              "the states beyond are not compared, with its reason.", "",
              "| set | state | h/d | mdot* FE | mdot* peer | mdot* diff | hold-up diff "
              "| FE cells | FE estimate | peer nodes |", "|---|---|---|---|---|---|---|---|---|---|"]

@@ -21,7 +21,9 @@ Unknowns (all functions of Y), chosen so that every collocation iterate is physi
 The volume fraction is not a state: it is the root of (A1), f1(nu) T* + N_f*(nu) = N, which
 is unique in (0, nu0) because the left side rises from 0 to infinity; it is found by a
 vectorized Newton iteration on ln(f1 T* + N_f*) - ln N in z = logit(nu/nu0), derivatives by
-complex step through the same closure functions.  The ODEs are
+complex step through the same closure functions, and where Newton fails (a stiff N_f*, as
+Schaeffer's (nu - nu_min)^10, sends it past the root) by Newton safeguarded by bisection on a
+bracket of the root, which converges for every increasing left side.  The ODEs are
 
     dL/dY = -A nu / N                                              (definition of N, A1)
     ds/dY = Q / (f3 sqrt(T*) T*)
@@ -49,7 +51,8 @@ parameter of the BVP and u*(0) = u_sl* one more boundary condition: the folds of
 curve of Fig 7a are regular points of A(u_sl*) and need no arclength.  They, and the extrema
 of mdot*, are located by Brent's method on A(u_sl*) and mdot*(u_sl*).  The start is a thin
 layer at h/d = 1 from a uniform guess (nothing from the finite-element solver); a given depth
-is then reached by solving with A fixed from the bracketing branch state.
+is then reached by solving with A fixed from the bracketing branch state.  Other closure sets
+can turn in u_sl*: there the continuation goes on in A, and back in u_sl* at a fold in A.
 """
 
 from __future__ import annotations
@@ -64,6 +67,10 @@ from scipy.optimize import minimize_scalar
 
 from granflow_fem.core.parameters import Parameters
 from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
+
+
+MIN_STEP = 1e-7          # the smallest continuation step, in u_sl* or in h/d
+DEPTH_STEP, DEPTH_STEP_MAX = 0.05, 1.0   # the first and the largest step in h/d
 
 
 class PeerError(RuntimeError):
@@ -121,31 +128,66 @@ class PeerBVP:
     def _load(self, nu):
         return self.cs.surface_load(nu, self.nu0, self.p.k_surface)
 
+    def _logit_residual(self, z, T, lnN):
+        """phi(z) = ln(f1(nu) T + N_f(nu)) - ln N at nu = nu0/(1 + e^-z) (A1) and dphi/dz, the
+        derivative by complex step in nu through the set's closures."""
+        h = 1e-30
+        nu = self.nu0 / (1.0 + np.exp(-z))
+        lhs = self.cs.f1(nu + 1j * h, self.nu0) * T + self._Nf(nu + 1j * h)
+        val, dval = lhs.real, lhs.imag / h                     # value and d/dnu
+        return np.log(val) - lnN, dval / val * nu * (1.0 - nu / self.nu0)
+
     def volume_fraction(self, N, T):
-        """nu from (A1): f1(nu) T + N_f(nu) = N, vectorized Newton in z = logit(nu/nu0)."""
+        """nu from (A1): f1(nu) T + N_f(nu) = N, vectorized Newton in z = logit(nu/nu0); the
+        entries where it fails (a stiff N_f, Schaeffer's (nu - nu_min)^10, makes it overshoot)
+        are solved again by Newton safeguarded by bisection on a bracket of the root."""
         N, T = np.broadcast_arrays(np.asarray(N, float), np.asarray(T, float))
         lnN = np.log(N)
         # start: the dilute estimate nu ~ N/T, capped
         z = np.clip(np.log(np.minimum(N / T, 0.5 * self.nu0) / self.nu0)
                     - np.log1p(-np.minimum(N / T, 0.5 * self.nu0) / self.nu0), -30.0, 3.0)
-        h = 1e-30
-        for _ in range(60):
-            nu = self.nu0 / (1.0 + np.exp(-z))
-            nuc = nu + 1j * h
-            lhs = self.cs.f1(nuc, self.nu0) * T + self._Nf(nuc)
-            val, dval = lhs.real, lhs.imag / h                 # value and d/dnu
-            phi = np.log(val) - lnN
-            dz = -phi / (dval / val * nu * (1.0 - nu / self.nu0))
-            dz = np.clip(dz, -2.0, 2.0)
+        for _ in range(20):           # the paper's set: at most 7
+            phi, dphi = self._logit_residual(z, T, lnN)
+            dz = np.clip(-phi / dphi, -2.0, 2.0)
             z = z + dz
             if np.all((np.abs(dz) < 1e-12) | (np.abs(phi) < 1e-15)):
                 break
         else:
             # near nu0 the closures see nu0 - nu with a relative round-off of ~1e-16/(nu0 - nu):
             # Newton then stalls at that level, which is accepted (it is far below every tol)
-            if not np.all(np.abs(dz) < 1e-8):
-                raise PeerError("volume fraction iteration did not converge")
+            bad = ~(np.abs(dz) < 1e-8)
+            if np.any(bad):
+                z = np.array(z)
+                z[bad] = self._safeguarded_logit(T[bad], lnN[bad])
         return self.nu0 / (1.0 + np.exp(-z))
+
+    def _safeguarded_logit(self, T, lnN):
+        """The root z of phi (``_logit_residual``, increasing in z) by Newton safeguarded by
+        bisection (a Newton step that leaves the bracket, or does not halve the previous step,
+        is replaced by the bracket's midpoint), vectorized.  The bracket: z = -40 (nu/nu0 =
+        4e-18) up to z = 33 (nu0 - nu = 3e-15, a few units in the last place of nu0), widened
+        below while phi(lo) > 0."""
+        lo, hi = np.full_like(T, -40.0), np.full_like(T, 33.0)
+        for _ in range(20):
+            up = self._logit_residual(lo, T, lnN)[0] > 0
+            if not np.any(up):
+                break
+            lo[up] -= 40.0
+        if np.any(self._logit_residual(lo, T, lnN)[0] > 0) or \
+                np.any(~(self._logit_residual(hi, T, lnN)[0] > 0)):
+            raise PeerError("volume fraction: no bracket of the root of (A1)")
+        z, step = 0.5 * (lo + hi), hi - lo
+        for _ in range(200):
+            phi, dphi = self._logit_residual(z, T, lnN)
+            lo, hi = np.where(phi < 0, z, lo), np.where(phi > 0, z, hi)
+            newton = z - phi / dphi
+            bisect = ~((newton > lo) & (newton < hi) & (np.abs(newton - z) < 0.5 * np.abs(step)))
+            z_new = np.where(bisect, 0.5 * (lo + hi), newton)
+            step, z = z_new - z, z_new
+            # converged: a step or bracket at the resolution of z, or phi at round-off
+            if np.all((np.abs(step) < 1e-12) | (hi - lo < 1e-12) | (np.abs(phi) < 1e-15)):
+                return z
+        raise PeerError("volume fraction iteration did not converge")
 
     def shear_rate(self, S, a, b):
         """gamma >= 0 with a gamma + b gamma/sqrt(gamma^2 + eps^2) = S (S >= 0, a > 0, b >= 0);
@@ -275,33 +317,47 @@ class PeerBVP:
         """The branch from a thin layer (h/d = 1) by natural continuation in u_sl* (falling),
         with a secant predictor, until the depth exceeds ``upper`` or u_sl* < lower_slip.
 
-        A stall (the step in u_sl* below 1e-7) ends the branch early; ``self.stalled`` then
-        says where and why (None otherwise)."""
+        Where u_sl* turns (closure sets other than the paper's: the step in u_sl* falls below
+        MIN_STEP) the continuation goes on in the depth, and back in u_sl* where the depth
+        turns, each in the direction of the last secant.  A stall (the step below MIN_STEP in
+        both, one after the other) ends the branch early; ``self.stalled`` then says where and
+        why (None otherwise)."""
         self.stalled = None
         st = start or self.thin_layer(1.0)
         states = [st]
+        key, step, largest, switched = "u_slip", du, du_max, False
+
+        def value(state: PeerState) -> float:       # the continuation parameter
+            return state.values["u_slip"] if key == "u_slip" else state.A
+
         while st.A <= upper and st.values["u_slip"] > lower_slip:
-            target = st.values["u_slip"] - du
+            sign = -1.0 if len(states) < 2 else math.copysign(1.0, value(st) - value(states[-2]))
+            target = value(st) + sign * step
             try:
                 guess = st
-                if len(states) > 1:        # secant predictor in u_sl on the common mesh
+                if len(states) > 1:        # secant predictor in the parameter, on the common mesh
                     a, b = states[-2], states[-1]
-                    w = du / (a.values["u_slip"] - b.values["u_slip"])
+                    w = (target - value(b)) / (value(b) - value(a))
                     yb, ya = b.y, _interp(a, b.x)
                     guess = PeerState(b.x, yb + w * (yb - ya), b.A + w * (b.A - a.A))
-                new = self.at_slip(guess, target)
+                new = (self.at_slip(guess, target) if key == "u_slip"
+                       else self.at_depth(guess, target))
                 if abs(new.A - st.A) > max(1.0, 0.25 * st.A):
                     raise PeerError("step jumped")
             except PeerError as err:
-                du *= 0.5
-                if du < 1e-7:
-                    self.stalled = (f"peer continuation stalled at u_sl* = "
-                                    f"{st.values['u_slip']:.6g}, h/d = {st.A:.6g}: {err}")
-                    return states
+                step *= 0.5
+                if step < MIN_STEP:
+                    if switched or len(states) < 2:
+                        self.stalled = (f"peer continuation stalled at u_sl* = "
+                                        f"{st.values['u_slip']:.6g}, h/d = {st.A:.6g}: {err}")
+                        return states
+                    key, switched = ("depth", True) if key == "u_slip" else ("u_slip", True)
+                    step, largest = (DEPTH_STEP if key == "depth" else du), \
+                        (DEPTH_STEP_MAX if key == "depth" else du_max)
                 continue
             states.append(new)
-            st = new
-            du = min(du * (1.5 if new.niter <= 3 else 1.0), du_max)
+            st, switched = new, False
+            step = min(step * (1.5 if new.niter <= 3 else 1.0), largest)
         return states
 
     def locate(self, states: list[PeerState], key: str, kind: str,
