@@ -69,7 +69,7 @@ from granflow_fem.core.parameters import Parameters
 from granflow_fem.physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 
 
-MIN_STEP = 1e-7          # the smallest continuation step, in u_sl* or in h/d
+MIN_STEP = 1e-4          # the smallest continuation step, in u_sl* or in h/d
 DEPTH_STEP, DEPTH_STEP_MAX = 0.05, 1.0   # the first and the largest step in h/d
 
 
