@@ -10,7 +10,8 @@ its error then about a seventh of that, the error falling as N^-3), the peer exa
 tol 1e-5, benchmarks/REPORT.md), as work_precision.py compares them against the exact model
 (eps -> 0, mesh -> 0).  A fixed mesh is not enough: the hot, dilute layers of the sets with
 OpenFOAM's Johnson-Jackson wall flux need 1600 cells at h/d 20 for 2e-7.  States: the first steady state
-at Table 3's hold-up (the FE's ``solve("holdup", H)``; the peer at the FE's depth, on the
+at Table 3's hold-up (the FE's ``solve("holdup", H)``; the peer at the FE's hold-up
+(:func:`at_holdup`) next to its state at the FE's depth, on the
 crossing of its branch nearest that hold-up; where that crossing's hold-up differs by more than
 SAME_STATE, the FE's state is another one, not on the peer's branch from a thin layer, and is
 not compared) and the flowing branch (the first crossing from a thin layer on both) at h/d 5,
@@ -78,6 +79,19 @@ def peer_at(peer: PeerBVP, branch: list[PeerState], depth: float,
     return best
 
 
+def at_holdup(peer: PeerBVP, st: PeerState, holdup: float) -> float:
+    """The peer's mdot* at the hold-up ``holdup`` near its state ``st``: the FE's hold-up state
+    is compared at equal hold-up, not at the FE's depth (the FE's refinement watches mdot* at
+    fixed H, not the depth: gidaspow's hot layer at h/d 54.8 on 6400 P2 cells has mdot* to 8e-8
+    and its depth off by 8.8e-7, which moves mdot* at that depth by 2.6e-6).  One more peer
+    state at a depth 1e-5 deeper gives dmdot*/dH along the branch; the linear correction's error
+    is of order (dH)^2."""
+    near = peer.at_depth(st, st.A * (1.0 + 1e-5))
+    slope = (near.values["mdot"] - st.values["mdot"]) / (near.values["holdup"]
+                                                          - st.values["holdup"])
+    return st.values["mdot"] + slope * (holdup - st.values["holdup"])
+
+
 def compare(ws: WorkbenchSet, params: Parameters, states: list[tuple[str, float]],
             fe_tol: float = FE_TOL, log=lambda s: None) -> list[dict]:
     """FE (to ``fe_tol``) against peer at ``states`` ((name, h/d) of the flowing branch, or
@@ -119,8 +133,11 @@ def compare(ws: WorkbenchSet, params: Parameters, states: list[tuple[str, float]
                                     f"H = {p['holdup']:.6g} at this depth (the FE's state at "
                                     "this hold-up is not on that branch)"))
             continue
-        rows.append(dict(row, depth=values["depth"], fe_mdot=values["mdot"], peer_mdot=p["mdot"],
-                         mdot_diff=abs(values["mdot"] / p["mdot"] - 1.0),
+        peer_mdot = p["mdot"]
+        if name == "holdup":
+            peer_mdot = at_holdup(peer, st, values["holdup"])
+        rows.append(dict(row, depth=values["depth"], fe_mdot=values["mdot"], peer_mdot=peer_mdot,
+                         mdot_diff=abs(values["mdot"] / peer_mdot - 1.0),
                          holdup_diff=abs(values["holdup"] / p["holdup"] - 1.0),
                          fe_cells=values["cells"], fe_estimate=values["estimate"],
                          peer_nodes=st.nodes))
