@@ -66,17 +66,7 @@ def peer_at(peer: PeerBVP, branch: list[PeerState], depth: float,
     the crossing whose hold-up is nearest."""
     if holdup is None:
         return peer.on_branch_at_depth(branch, depth)
-    best = None
-    for which in range(len(branch)):
-        try:
-            st = peer.on_branch_at_depth(branch, depth, which)
-        except PeerError:
-            break
-        if best is None or abs(st.values["holdup"] - holdup) < abs(best.values["holdup"] - holdup):
-            best = st
-    if best is None:
-        raise PeerError(f"the peer's branch does not reach h/d = {depth:.6g}")
-    return best
+    return peer.nearest_at_depth(branch, depth, "holdup", holdup)
 
 
 def at_holdup(peer: PeerBVP, st: PeerState, holdup: float) -> float:

@@ -309,6 +309,22 @@ class PeerBVP:
         guess = PeerState(b.x, (1 - w) * _interp(a, b.x) + w * b.y, A)
         return self.at_depth(guess, A)
 
+    def nearest_at_depth(self, states: list[PeerState], A: float, key: str,
+                         value: float) -> PeerState:
+        """Of the branch's crossings of depth A, the state whose ``key`` (a value, e.g. mdot or
+        holdup) is nearest ``value``."""
+        best = None
+        for which in range(len(states)):
+            try:
+                st = self.on_branch_at_depth(states, A, which)
+            except PeerError:
+                break
+            if best is None or abs(st.values[key] - value) < abs(best.values[key] - value):
+                best = st
+        if best is None:
+            raise PeerError(f"the peer's branch does not reach h/d = {A:.6g}")
+        return best
+
     def at_slip(self, guess: PeerState, u_sl: float) -> PeerState:
         return self._solve(guess.x, guess.y, guess.A, slip=u_sl)
 

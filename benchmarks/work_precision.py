@@ -573,14 +573,7 @@ def spot_check(params, depth: float, mdot_hint: float, log) -> dict:
     fe = SteadyStates(params, Discretization(cells=800)).solve("depth", depth, near_mdot=mdot_hint).values
     peer = PeerBVP(params, tol=1e-8)
     br = peer.branch(depth * 1.05)
-    best = None
-    for which in range(3):
-        try:
-            st = peer.on_branch_at_depth(br, depth, which)
-        except PeerError:
-            break
-        if best is None or abs(st.values["mdot"] - mdot_hint) < abs(best.values["mdot"] - mdot_hint):
-            best = st
+    best = peer.nearest_at_depth(br, depth, "mdot", mdot_hint)
     diff = abs(best.values["mdot"] / fe["mdot"] - 1)
     log(f"  spot check h/d = {depth:.4f}: FE 800 cells mdot* {fe['mdot']:.10f}, peer tol 1e-8 "
         f"{best.values['mdot']:.10f}, relative difference {diff:.1e}")
