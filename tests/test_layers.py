@@ -74,8 +74,6 @@ def test_no_import_circle() -> None:
         state[m] = 1
         path.append(m)
         for n in sorted(GRAPH[m]):
-            if n.startswith(m + "."):   # a package importing its own submodules
-                continue
             if state.get(n) == 1:
                 raise AssertionError("import circle: " + " -> ".join(path[path.index(n):] + [n]))
             if n not in state:

@@ -16,9 +16,9 @@ from ...physics.closures import LUN_JOHNSON_JACKSON, ClosureSet
 from ...solvers.continuation import Event, Point
 from ..regimes import KINDS, OVER
 from ..steady import SteadyStates
-from . import cusps, tracing
-from .cusps import VERIFY
+from .cusps import VERIFY, classify, cusp_on, mesh_check, nearest, verify
 from .systems import Curve, CurveSystems, finite
+from .tracing import trace
 
 SEED_SHIFTS = np.array([0.0, 1e-3, -1e-3])   # tries of a seed branch, in units of the range
 SAME_TURN = 1e-7          # two turns of a kind this close (relative, in over and h/d) are one
@@ -125,7 +125,7 @@ class Atlas(CurveSystems):
         keys = (self.over, "depth", "mdot", "holdup")
         coarse = {k: row[k] for k in keys}
         try:
-            there = cusps.cusp_on(self, curve, row, self.disc, False, self.fine)
+            there = cusp_on(self, curve, row, self.disc, False, self.fine)
         except ConvergenceError as err:
             return dict(row, coarse=coarse, fine_error=str(err))
         out = dict(row, **{k: there[k] for k in keys}, coarse=coarse)
@@ -204,7 +204,7 @@ class Atlas(CurveSystems):
               ) -> Curve:
         """The curve of ``kind`` through ``start`` (:func:`tracing.trace`), added to the
         curves."""
-        curve = tracing.trace(self, kind, start, self.curves, self.fit, report)
+        curve = trace(self, kind, start, self.curves, self.fit, report)
         self.curves.append(curve)
         return curve
 
@@ -233,12 +233,12 @@ class Atlas(CurveSystems):
     # --- cusps --------------------------------------------------------------------------------
     def nearest(self, point: dict) -> tuple[Curve, int]:
         """The curve and index of the stored point nearest ``point`` (:func:`cusps.nearest`)."""
-        return cusps.nearest(self, self.curves, point)
+        return nearest(self, self.curves, point)
 
     def verify(self, cusp: dict, kind: str, delta: float = VERIFY[0], window: float = VERIFY[1]
                ) -> dict:
         """The check of ``cusp`` on one-parameter branches near it (:func:`cusps.verify`)."""
-        return cusps.verify(self, self.curves, cusp, kind, delta, window)
+        return verify(self, self.curves, cusp, kind, delta, window)
 
     def classify(self, verify: bool) -> tuple[list[dict], list[dict]]:
         """The turns of every curve in ``over``, as cusps and candidates (each with ``kind``
@@ -255,7 +255,7 @@ class Atlas(CurveSystems):
                        and abs(d - here[2]) <= SAME_TURN * abs(here[2]) for k, v, d in seen):
                     continue
                 seen.append(here)
-                row, reason = cusps.classify(self, self.curves, turn, curve.kind, verify)
+                row, reason = classify(self, self.curves, turn, curve.kind, verify)
                 row = dict(row, kind=curve.kind, curve=i)
                 if reason is None:
                     self.confirmed.append((curve, self._fine_cusp(curve, row)))
@@ -267,7 +267,7 @@ class Atlas(CurveSystems):
                    ) -> Iterator[dict]:
         """Every cusp of the last verified result located again on ``cells`` and 2 ``cells``
         cells (:func:`cusps.mesh_check`)."""
-        return cusps.mesh_check(self, self.confirmed, cells, report)
+        return mesh_check(self, self.confirmed, cells, report)
 
     # --- the whole atlas ----------------------------------------------------------------------
     def run(self, report: Callable[[str], None] = lambda s: None) -> dict:
