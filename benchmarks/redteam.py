@@ -919,19 +919,7 @@ def physics_cases(tmp: Path) -> list[Outcome]:
 
 
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
-MPI_FAILURE = """
-import sys
-from granflow_fem.app import atlas, main as cli
-failing, original = int(sys.argv[1]), atlas._run_atlas
-def run_atlas(a, args, report):
-    from mpi4py import MPI
-    if MPI.COMM_WORLD.rank == failing:
-        raise RuntimeError("injected failure")
-    return original(a, args, report)
-atlas._run_atlas = run_atlas
-sys.argv = ["granflow", *sys.argv[2:]]
-sys.exit(cli.main())
-"""
+RANK_FAILURE = SIGNALLED.with_name("rank_failure.py")   # a failure on one rank
 
 
 def mpi_cases(tmp: Path) -> list[Outcome]:
@@ -941,14 +929,14 @@ def mpi_cases(tmp: Path) -> list[Outcome]:
         return []
     sweep = ["atlas", "--from", "14", "--to", "15", "--cells", "20", "--seeds", "2", "--kinds",
              "depth_fold", "--sweep", "e=0.9:0.91:4"]
-    runs = [(["-c", MPI_FAILURE, str(rank), *sweep, "--out", str(tmp / f"mpi{rank}")],
+    runs = [([str(RANK_FAILURE), str(rank), *sweep, "--out", str(tmp / f"mpi{rank}")],
              "injected failure") for rank in (0, 1)]
     runs += [([*GRANFLOW, "atlas", "--from", "14", "--to", "15", "--sweep", "e=1:1:3"],
               "error: --sweep"), ([*GRANFLOW, "steady", "--depth", "-1"], "error: depth")]
     cases = []
     for argv, words in runs:
-        command = [sys.executable, *argv] if argv[0] == "-c" else argv
-        o = Outcome("answers", "mpiexec", argv[3:] if argv[0] == "-c" else argv[1:])
+        command = [sys.executable, *argv] if argv[0] == str(RANK_FAILURE) else argv
+        o = Outcome("answers", "mpiexec", argv[1:])
         t0 = time.perf_counter()
         try:
             run = subprocess.run([str(MPIEXEC), "-n", "2", *command], capture_output=True,

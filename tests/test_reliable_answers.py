@@ -244,20 +244,7 @@ def test_resume_under_other_physics_is_refused(capsys, tmp_path) -> None:
 
 
 # --- item 13: MPI: an error on one rank ends every rank ------------------------------------------
-_MPI_RUN = """
-import sys
-from granflow_fem.app import atlas, main as cli
-failing = int(sys.argv[1])
-original = atlas._run_atlas
-def run_atlas(a, args, report):
-    from mpi4py import MPI
-    if MPI.COMM_WORLD.rank == failing:
-        raise RuntimeError("injected failure")
-    return original(a, args, report)
-atlas._run_atlas = run_atlas
-sys.argv = ["granflow", *sys.argv[2:]]
-sys.exit(cli.main())
-"""
+RANK_FAILURE = Path(__file__).with_name("rank_failure.py")   # its docstring
 
 
 @pytest.mark.skipif(not MPIEXEC.exists(), reason="no mpiexec next to the interpreter")
@@ -266,7 +253,7 @@ def test_an_error_on_one_rank_ends_every_rank(tmp_path, failing) -> None:
     argv = ["atlas", "--from", "14", "--to", "15", "--cells", "20", "--seeds", "2", "--kinds",
             "depth_fold", "--sweep", "e=0.9:0.91:4", "--out", str(tmp_path / "a")]
     t0 = time.monotonic()
-    run = subprocess.run([str(MPIEXEC), "-n", "2", sys.executable, "-c", _MPI_RUN,
+    run = subprocess.run([str(MPIEXEC), "-n", "2", sys.executable, str(RANK_FAILURE),
                           str(failing), *argv], capture_output=True, text=True, timeout=120)
     assert run.returncode != 0
     assert run.stderr.count("injected failure") == 1, run.stderr
